@@ -1,0 +1,52 @@
+"""Shared fixtures: a real Zenoh router on a free loopback port (multicast off), and clients."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from usv import procs
+from usv.session import ZenohSettings, open_session
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+
+
+@pytest.fixture
+def router(tmp_path: Path) -> Iterator[str]:
+    """Endpoint of a router process started for this test."""
+    port = procs.free_port()
+    proc = procs.spawn_router(port, log=tmp_path / "router.log")
+    try:
+        procs.wait_for_port(port)
+        yield procs.loopback_endpoint(port)
+    finally:
+        procs.stop(proc)
+
+
+@pytest.fixture
+def client(router: str):
+    """A client session connected to the test's router."""
+    session = open_session(ZenohSettings(connect=[router]))
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def wait_until(pred, timeout: float = 10.0, step: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step)
+    return pred()
+
+
+@pytest.fixture
+def shared() -> Path:
+    if not SHARED.is_dir():
+        pytest.skip("../shared is not beside the repository")
+    return SHARED

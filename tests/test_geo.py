@@ -1,0 +1,38 @@
+from __future__ import annotations
+
+import pytest
+
+from usv.geo import GeoReference
+
+
+@pytest.fixture
+def plymouth(shared):
+    return GeoReference.from_sidecar(shared / "data/plymouth/plymouth_500.json")
+
+
+def test_drakes_island_centroid_is_its_documented_cell(plymouth) -> None:
+    x, y = plymouth.latlon_to_cell(50.3554, -4.1536)
+    assert (int(x), int(y)) == (146, 269)
+    # the ellipsoidal ENU plane differs from the sidecar's sphere by ~0.3%: within a cell here
+    enu = GeoReference(**{**plymouth.to_sidecar(), "projection": "enu_wgs84"})
+    ex, ey = enu.latlon_to_cell(50.3554, -4.1536)
+    assert abs(ex - x) < 1 and abs(ey - y) < 1
+
+
+def test_round_trips(plymouth) -> None:
+    for x, y in [(0.5, 0.5), (141.5, 113.5), (499.5, 250.0)]:
+        lat, lon = plymouth.cell_to_latlon(x, y)
+        assert plymouth.latlon_to_cell(lat, lon) == pytest.approx((x, y), abs=1e-6)
+    assert plymouth.en_to_cell(0, 0) == (250, 250)
+    # grid: x grows east, y grows south
+    x0, y0 = plymouth.en_to_cell(0, 0)
+    x1, y1 = plymouth.en_to_cell(4.0, 4.0)
+    assert (x1 - x0, y1 - y0) == (1.0, -1.0)
+
+
+def test_projections_agree_within_a_cell_over_the_map(plymouth) -> None:
+    enu = GeoReference(**{**plymouth.to_sidecar(), "projection": "enu_wgs84"})
+    for x, y in [(0, 0), (500, 500), (0, 500)]:
+        lat, lon = plymouth.cell_to_latlon(x, y)
+        ex, ey = enu.latlon_to_cell(lat, lon)
+        assert abs(ex - x) < 1 and abs(ey - y) < 1

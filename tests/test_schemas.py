@@ -1,0 +1,69 @@
+"""Every message's golden example round-trips and validates; bad payloads get a typed error."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import msgpack
+import pytest
+
+from schemas.registry import PUBLISHED, TOPICS, load_schema, schema_names
+from usv.codec import MessageError, decode, encode
+
+NAMES = schema_names()
+
+
+def test_every_topic_has_a_schema_and_every_schema_a_topic() -> None:
+    used = {t.schema for t in TOPICS.values()}
+    assert used == set(NAMES)
+    assert all(t.key.startswith("usv/") for t in TOPICS.values())
+    assert len({t.key for t in PUBLISHED}) == len(PUBLISHED)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_golden_example_round_trips(name: str) -> None:
+    schema = load_schema(name)
+    (example,) = schema["examples"]
+    assert decode(name, encode(name, example)) == example
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_field_states_its_unit_or_meaning(name: str) -> None:
+    schema = load_schema(name)
+    for field, spec in schema["properties"].items():
+        assert spec.get("description") or "$ref" in spec, f"{name}.{field} has no description"
+    assert schema["required"][:2] == ["stamp_ns", "source"]
+
+
+def _example(name: str) -> dict:
+    return copy.deepcopy(load_schema(name)["examples"][0])
+
+
+BAD = [
+    ("not msgpack", lambda: b"\xc1\xff\x00garbage"),
+    ("not a map", lambda: msgpack.packb([1, 2, 3])),
+    ("missing field", lambda: msgpack.packb({k: v for k, v in _example("gps_fix").items()
+                                            if k != "lat_deg"})),
+    ("wrong type", lambda: msgpack.packb({**_example("gps_fix"), "lat_deg": "fifty"})),
+    ("out of range", lambda: msgpack.packb({**_example("gps_fix"), "lat_deg": 91.0})),
+    ("NaN", lambda: msgpack.packb({**_example("gps_fix"), "lon_deg": math.nan})),
+    ("inf nested", lambda: msgpack.packb({**_example("imu_sample"),
+                                          "accel_mps2": [0.0, math.inf, 9.8]})),
+    ("extra field", lambda: msgpack.packb({**_example("gps_fix"), "surprise": 1})),
+    ("negative time", lambda: msgpack.packb({**_example("gps_fix"), "stamp_ns": -5})),
+    ("float time", lambda: msgpack.packb({**_example("gps_fix"), "stamp_ns": 1.5})),
+]
+
+
+@pytest.mark.parametrize("label,payload", BAD, ids=[b[0] for b in BAD])
+def test_bad_payload_raises_typed_error(label: str, payload) -> None:
+    schema = "imu_sample" if "nested" in label else "gps_fix"
+    with pytest.raises(MessageError) as err:
+        decode(schema, payload())
+    assert err.value.schema == schema and err.value.reason
+
+
+def test_encode_refuses_invalid_messages() -> None:
+    with pytest.raises(MessageError):
+        encode("gps_fix", {**_example("gps_fix"), "accuracy_m": -1.0})

@@ -1,0 +1,42 @@
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import pytest
+
+from usv import settings
+from usv.session import ZenohSettings
+
+
+@dataclass
+class Demo:
+    rate_hz: float = 1.0
+    name: str = "a"
+    enabled: bool = False
+    cells: list[int] = field(default_factory=lambda: [1, 2])
+    limit: float | None = None
+
+
+def test_layers_file_then_env_then_flags(tmp_path) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text('[demo]\nrate_hz = 5.0\nname = "file"\ncells = [3, 4]\n')
+    assert settings.load(Demo, "demo", file=f, env={}) == Demo(5.0, "file", False, [3, 4])
+    env = {"USV_DEMO_NAME": "env", "USV_DEMO_ENABLED": "yes", "USV_DEMO_LIMIT": "2.5"}
+    s = settings.load(Demo, "demo", file=f, env=env, flags={"rate_hz": "7", "name": None})
+    assert s == Demo(7.0, "env", True, [3, 4], 2.5)
+
+
+def test_unknown_or_bad_settings_are_errors(tmp_path) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text("[demo]\nspeed = 1\n")
+    with pytest.raises(ValueError, match="no setting"):
+        settings.load(Demo, "demo", file=f, env={})
+    with pytest.raises(ValueError, match="USV_DEMO_RATE_HZ"):
+        settings.load(Demo, "demo", env={"USV_DEMO_RATE_HZ": "fast"})
+
+
+def test_zenoh_settings_from_env() -> None:
+    s = ZenohSettings.from_env({"USV_ZENOH_CONNECT": "tcp/127.0.0.1:1,tcp/127.0.0.1:2",
+                                "USV_NAMESPACE": "/boat1/"})
+    assert s.connect == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"] and s.namespace == "boat1"
+    assert ZenohSettings.from_env({}).connect == ["tcp/127.0.0.1:7447"]

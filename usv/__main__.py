@@ -1,0 +1,3 @@
+from usv.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,160 @@
+"""Typed publish/subscribe over a Zenoh session: keys from the registry, payloads through the
+codec, a vessel namespace in front of every key, and counters of what went in, out, and was
+rejected. A bad payload is logged (rate-limited), counted, and dropped; the handler never sees it.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from schemas.registry import ALIVE, Topic
+from usv.codec import MessageError, decode, encode
+
+log = logging.getLogger(__name__)
+
+Handler = Callable[[Topic, dict], None]
+
+
+class Stats:
+    """Thread-safe counters: received / published per message, rejected per reason."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.received: Counter[str] = Counter()
+        self.published: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self._last_log: dict[str, float] = {}
+
+    def count(self, counter: Counter[str], name: str) -> None:
+        with self._lock:
+            counter[name] += 1
+
+    def reject(self, what: str, reason: str) -> None:
+        """Count a rejected input and log it, at most once a second per kind."""
+        with self._lock:
+            self.rejected[what] += 1
+            n = self.rejected[what]
+            now = time.monotonic()
+            due = now - self._last_log.get(what, 0.0) >= 1.0
+            if due:
+                self._last_log[what] = now
+        if due:
+            log.warning("rejected %s (%d so far): %s", what, n, reason)
+
+    def snapshot(self) -> dict[str, dict[str, int]]:
+        with self._lock:
+            return {"received": dict(self.received), "published": dict(self.published),
+                    "rejected": dict(self.rejected)}
+
+
+class Publisher:
+    def __init__(self, bus: Bus, topic: Topic, key: str) -> None:
+        self._bus, self.topic = bus, topic
+        self._pub = bus.session.declare_publisher(key)
+
+    def put(self, msg: dict) -> None:
+        self._pub.put(encode(self.topic.schema, msg))
+        self._bus.stats.count(self._bus.stats.published, self.topic.schema)
+
+
+class Inbox:
+    """One queue for every subscription of a service, so its loop handles them in one thread."""
+
+    def __init__(self, maxsize: int = 100_000) -> None:
+        self._q: queue.Queue[tuple[Topic, dict]] = queue.Queue(maxsize)
+        self.dropped = 0
+
+    def put(self, topic: Topic, msg: dict) -> None:
+        try:
+            self._q.put_nowait((topic, msg))
+        except queue.Full:
+            self.dropped += 1
+
+    def get(self, timeout: float) -> tuple[Topic, dict] | None:
+        try:
+            return self._q.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def qsize(self) -> int:
+        return self._q.qsize()
+
+
+class Bus:
+    def __init__(self, session: zenoh.Session, namespace: str = "", service: str = "") -> None:
+        self.session = session
+        self.namespace = namespace.strip("/")
+        self.service = service
+        self.stats = Stats()
+        self._keep: list[Any] = []  # declared entities live as long as the bus
+
+    def key(self, topic: Topic | str, **fields: str) -> str:
+        k = topic.key_for(**fields) if isinstance(topic, Topic) else topic.format(**fields)
+        return f"{self.namespace}/{k}" if self.namespace else k
+
+    def pattern(self, topic: Topic) -> str:
+        return self.key(topic.pattern)
+
+    def publisher(self, topic: Topic, **fields: str) -> Publisher:
+        return Publisher(self, topic, self.key(topic, **fields))
+
+    def decode(self, topic: Topic, payload: bytes, what: str | None = None) -> dict | None:
+        """Decode or count a rejection; None when rejected."""
+        try:
+            msg = decode(topic.schema, payload)
+        except MessageError as exc:
+            self.stats.reject(what or f"{topic.schema}: malformed", exc.reason)
+            return None
+        self.stats.count(self.stats.received, topic.schema)
+        return msg
+
+    def subscribe(self, topic: Topic, handler: Handler, key: str | None = None) -> None:
+        """Call ``handler(topic, msg)`` on a Zenoh thread for every valid message on ``topic``.
+
+        ``key`` overrides the subscription key (already namespaced), e.g. a wildcard.
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            msg = self.decode(topic, sample.payload.to_bytes())
+            if msg is not None:
+                try:
+                    handler(topic, msg)
+                except Exception:  # a handler bug must not kill Zenoh's thread
+                    log.exception("handler for %s failed", topic.key)
+                    self.stats.reject(f"{topic.schema}: handler error", "see traceback")
+
+        sub = self.session.declare_subscriber(key or self.pattern(topic), on_sample)
+        self._keep.append(sub)
+
+    def declare_queryable(self, key_topic: Topic, handler: Callable[[zenoh.Query], None]) -> None:
+        self._keep.append(self.session.declare_queryable(self.key(key_topic), handler))
+
+    def liveliness_token(self, service: str) -> Any:
+        tok = self.session.liveliness().declare_token(self.key(ALIVE, service=service))
+        self._keep.append(tok)
+        return tok
+
+    def alive_services(self, timeout: float = 1.0) -> list[str]:
+        """Names of services whose liveliness token is present."""
+        prefix = self.key(ALIVE, service="")
+        names = []
+        for reply in self.session.liveliness().get(self.key(ALIVE, service="*"), timeout=timeout):
+            if reply.ok is not None:
+                names.append(str(reply.ok.key_expr)[len(prefix):])
+        return sorted(names)
+
+    def close(self) -> None:
+        for ent in reversed(self._keep):
+            try:
+                ent.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._keep.clear()

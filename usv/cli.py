@@ -1,0 +1,46 @@
+"""``usv``: one command for the whole system.
+
+    usv up [--settings FILE]     router + all four services on loopback, with a live status line
+    usv router                   a Zenoh router
+    usv sensors|fusion|planner|monitor [flags]   one service
+    usv <command> --help         its flags
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+# command -> (module with a ``main(argv)``, one-line help). Each tool adds its line here.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "up": ("usv.up", "run router and all services locally, with a live status line"),
+    "router": ("usv.router", "run a Zenoh router"),
+    "sensors": ("services.sensors.__main__", "run the sensors service"),
+    "fusion": ("services.fusion.__main__", "run the fusion service"),
+    "planner": ("services.planner.__main__", "run the planner service"),
+    "monitor": ("services.monitor.__main__", "run the monitor service"),
+}
+
+
+def usage() -> str:
+    width = max(map(len, COMMANDS))
+    lines = [f"  {name:<{width}}  {text}" for name, (_, text) in COMMANDS.items()]
+    return "usage: usv COMMAND [ARGS]\n\ncommands:\n" + "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help", "help"):
+        sys.stdout.write(usage())
+        return 0
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        sys.stderr.write(f"usv: unknown command {name!r}\n\n" + usage())
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,76 @@
+"""Wire codec: msgpack on the wire, validated against the message's JSON Schema both ways.
+
+Non-finite floats (NaN, inf) are never valid on the wire: schemas use ``null`` for unknown.
+A bad payload raises ``MessageError`` carrying the schema name and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import cache
+from typing import Any
+
+import fastjsonschema
+import msgpack
+
+from schemas.registry import load_schema
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of its schema."""
+
+    def __init__(self, schema: str, reason: str) -> None:
+        super().__init__(f"{schema}: {reason}")
+        self.schema = schema
+        self.reason = reason
+
+
+@cache
+def _validator(schema: str) -> Callable[[Any], Any]:
+    return fastjsonschema.compile(load_schema(schema))
+
+
+def _first_non_finite(obj: Any, path: str = "") -> str | None:
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else (path or "/")
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            bad = _first_non_finite(v, f"{path}/{k}")
+            if bad:
+                return bad
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            bad = _first_non_finite(v, f"{path}/{i}")
+            if bad:
+                return bad
+    return None
+
+
+def validate(schema: str, msg: Any) -> dict:
+    """Check ``msg`` against ``schema``; return it, or raise ``MessageError``."""
+    if not isinstance(msg, dict):
+        raise MessageError(schema, f"expected a map, got {type(msg).__name__}")
+    bad = _first_non_finite(msg)
+    if bad:
+        raise MessageError(schema, f"non-finite number at {bad}")
+    try:
+        _validator(schema)(msg)
+    except fastjsonschema.JsonSchemaValueException as exc:
+        raise MessageError(schema, exc.message) from None
+    return msg
+
+
+def encode(schema: str, msg: dict) -> bytes:
+    """Validate and pack a message."""
+    return msgpack.packb(validate(schema, msg), use_bin_type=True)
+
+
+def decode(schema: str, payload: bytes) -> dict:
+    """Unpack and validate a message; ``MessageError`` if it is not one."""
+    try:
+        msg = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError,
+            TypeError) as exc:
+        raise MessageError(schema, f"not msgpack: {exc}") from None
+    return validate(schema, msg)

@@ -1,0 +1,38 @@
+"""The one command-line entry every service shares: Zenoh flags, a settings file, the service's
+own settings as flags, logging; then ``service.main(settings, zenoh_settings)``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from usv import settings as settings_mod
+from usv.session import ZenohSettings, add_zenoh_args, zenoh_settings_from_args
+
+
+def setup_logging(level: str = "INFO") -> None:
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+def run_service(name: str, settings_cls: type, main: Callable[[Any, ZenohSettings], int | None],
+                argv: Sequence[str] | None = None, description: str = "") -> int:
+    p = argparse.ArgumentParser(prog=f"usv {name}", description=description)
+    p.add_argument("--settings", metavar="FILE",
+                   help=f"TOML file; its [{name}] table overrides the defaults (env: USV_SETTINGS)")
+    p.add_argument("--log-level", default="INFO")
+    add_zenoh_args(p)
+    settings_mod.add_flags(p, settings_cls)
+    args = p.parse_args(argv)
+    setup_logging(args.log_level)
+
+    file = args.settings or os.environ.get("USV_SETTINGS")
+    try:
+        s = settings_mod.load(settings_cls, name, file=file,
+                              flags=settings_mod.flags_of(args, settings_cls))
+    except (ValueError, OSError) as exc:
+        p.error(str(exc))
+    return int(main(s, zenoh_settings_from_args(args)) or 0)

@@ -1,0 +1,92 @@
+"""Frames: geodetic (WGS84 lat/lon) <-> local east/north metres about a datum <-> map grid cells.
+
+Fusion and the planner both use this module, so a position means the same cell everywhere.
+
+The datum and grid come from a chart's georeference sidecar (``*.json`` beside the image): centre
+latitude/longitude, cell size, width, height. Grid: x is the column (grows east), y the row (grows
+south), cell (0, 0) is the north-west corner, a cell's centre is at (x + 0.5, y + 0.5); the map
+centre is the point (width/2, height/2).
+
+Two projections, chosen by the sidecar's ``projection`` (or the caller):
+- ``tangent_sphere`` (the sidecars' own definition, the default): east = R cos(lat0) dlon,
+  north = R dlat, R = 6378137 m.
+- ``enu_wgs84``: the exact local east-north-up tangent plane on the WGS84 ellipsoid (pymap3d);
+  the better choice for charts of more than a few kilometres.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pymap3d
+
+R_EARTH_M = 6378137.0
+PROJECTIONS = ("tangent_sphere", "enu_wgs84")
+
+
+@dataclass(frozen=True)
+class GeoReference:
+    width: int  # cells
+    height: int  # cells
+    cell_m: float  # metres per cell
+    center_lat: float  # degrees
+    center_lon: float  # degrees
+    projection: str = "tangent_sphere"
+
+    def __post_init__(self) -> None:
+        if self.projection not in PROJECTIONS:
+            raise ValueError(f"unknown projection {self.projection!r}; one of {PROJECTIONS}")
+        if self.width <= 0 or self.height <= 0 or not self.cell_m > 0:
+            raise ValueError("width, height and cell_m must be positive")
+
+    @classmethod
+    def from_sidecar(cls, data: dict | str | Path, projection: str | None = None) -> GeoReference:
+        if not isinstance(data, dict):
+            data = json.loads(Path(data).read_text())
+        proj = projection or ("tangent_sphere" if str(data.get("projection", "")).startswith(
+            "local tangent plane") or "projection" not in data else data["projection"])
+        return cls(int(data["width"]), int(data["height"]), float(data["cell_m"]),
+                   float(data["center_lat"]), float(data["center_lon"]), proj)
+
+    def to_sidecar(self) -> dict:
+        return {"width": self.width, "height": self.height, "cell_m": self.cell_m,
+                "center_lat": self.center_lat, "center_lon": self.center_lon,
+                "projection": self.projection}
+
+    # geodetic <-> east/north metres
+    def latlon_to_en(self, lat: float, lon: float) -> tuple[float, float]:
+        if self.projection == "enu_wgs84":
+            e, n, _ = pymap3d.geodetic2enu(lat, lon, 0.0, self.center_lat, self.center_lon, 0.0)
+            return float(e), float(n)
+        dlon = (lon - self.center_lon + 180.0) % 360.0 - 180.0
+        return (R_EARTH_M * math.cos(math.radians(self.center_lat)) * math.radians(dlon),
+                R_EARTH_M * math.radians(lat - self.center_lat))
+
+    def en_to_latlon(self, east: float, north: float) -> tuple[float, float]:
+        if self.projection == "enu_wgs84":
+            lat, lon, _ = pymap3d.enu2geodetic(east, north, 0.0, self.center_lat,
+                                               self.center_lon, 0.0)
+            return float(lat), float(lon)
+        lat = self.center_lat + math.degrees(north / R_EARTH_M)
+        lon = self.center_lon + math.degrees(east / (R_EARTH_M * math.cos(
+            math.radians(self.center_lat))))
+        return lat, (lon + 180.0) % 360.0 - 180.0
+
+    # east/north metres <-> grid (fractional cell coordinates)
+    def en_to_cell(self, east: float, north: float) -> tuple[float, float]:
+        return self.width / 2 + east / self.cell_m, self.height / 2 - north / self.cell_m
+
+    def cell_to_en(self, x: float, y: float) -> tuple[float, float]:
+        return (x - self.width / 2) * self.cell_m, (self.height / 2 - y) * self.cell_m
+
+    def latlon_to_cell(self, lat: float, lon: float) -> tuple[float, float]:
+        return self.en_to_cell(*self.latlon_to_en(lat, lon))
+
+    def cell_to_latlon(self, x: float, y: float) -> tuple[float, float]:
+        return self.en_to_latlon(*self.cell_to_en(x, y))
+
+    def contains_cell(self, x: float, y: float) -> bool:
+        return 0 <= x < self.width and 0 <= y < self.height

@@ -1,0 +1,104 @@
+"""Starting and stopping the system's processes: each in its own process group, stopped by
+SIGTERM and, after a grace period, SIGKILL. Used by ``usv up``, the tests and the benchmarks."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SERVICE_MODULES = {
+    "sensors": "services.sensors",
+    "fusion": "services.fusion",
+    "planner": "services.planner",
+    "monitor": "services.monitor",
+}
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def loopback_endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+def _env(extra: dict[str, str] | None) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    env.update(extra or {})
+    return env
+
+
+def spawn(args: Sequence[str], *, env: dict[str, str] | None = None, log: Path | None = None,
+          cwd: Path | None = None) -> subprocess.Popen:
+    """Start ``python args...`` in a new process group, output to ``log`` (or inherited)."""
+    out = open(log, "ab") if log else None  # noqa: SIM115 - closed by the child's exit
+    try:
+        return subprocess.Popen([sys.executable, *args], env=_env(env), cwd=cwd or ROOT,
+                                stdout=out, stderr=subprocess.STDOUT if out else None,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+    finally:
+        if out:
+            out.close()
+
+
+def spawn_router(port: int, *, extra: Sequence[str] = (), log: Path | None = None,
+                 env: dict[str, str] | None = None) -> subprocess.Popen:
+    return spawn(["-m", "usv", "router", "--listen", loopback_endpoint(port), *extra], log=log,
+                 env=env)
+
+
+def spawn_service(name: str, endpoint: str, *, extra: Sequence[str] = (),
+                  log: Path | None = None, env: dict[str, str] | None = None) -> subprocess.Popen:
+    return spawn(["-m", SERVICE_MODULES[name], "--connect", endpoint, *extra], log=log, env=env)
+
+
+def wait_for_port(port: int, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listening on 127.0.0.1:{port} after {timeout} s")
+
+
+def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, grace: float = 3.0) -> float:
+    """Signal the process's group; SIGKILL after ``grace`` s. Returns seconds until it exited."""
+    t0 = time.monotonic()
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait()
+    return time.monotonic() - t0
+
+
+def group_alive(pgid: int) -> bool:
+    """True if any process of group ``pgid`` is left (an orphan)."""
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

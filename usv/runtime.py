@@ -1,0 +1,98 @@
+"""Service runtime: one session, one liveliness token, a health heartbeat, and one stop path.
+
+SIGTERM and SIGINT set ``stop``; the service's loop returns; leaving the ``with`` block
+undeclares everything and closes the Zenoh session (zenoh-python hangs at exit if a session is
+left open), so a service exits well within 2 s.
+
+    with ServiceRuntime("fusion", zenoh_settings) as rt:
+        rt.bus.subscribe(GPS, inbox.put)
+        while not rt.stop.is_set():
+            ...
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from schemas.registry import HEALTH
+from usv.bus import Bus
+from usv.session import ZenohSettings, open_session
+
+log = logging.getLogger(__name__)
+
+
+class ServiceRuntime:
+    def __init__(self, name: str, zenoh_settings: ZenohSettings, *,
+                 health_period_s: float = 1.0, handle_signals: bool = True) -> None:
+        self.name = name
+        self.zs = zenoh_settings
+        self.stop = threading.Event()
+        self.state = "starting"
+        self.sim_time_ns = 0  # latest sensor/simulation time the service has handled
+        self.details: Callable[[], dict[str, Any]] = dict
+        self._health_period_s = health_period_s
+        self._handle_signals = handle_signals
+        self._t0 = time.monotonic()
+        self._thread: threading.Thread | None = None
+        self.session: Any = None
+        self.bus: Bus = None  # type: ignore[assignment]
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        log.info("%s: %s, stopping", self.name, signal.Signals(signum).name)
+        self.stop.set()
+
+    def __enter__(self) -> ServiceRuntime:
+        if self._handle_signals and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, self._on_signal)
+            signal.signal(signal.SIGINT, self._on_signal)
+        self.session = open_session(self.zs)
+        self.bus = Bus(self.session, self.zs.namespace, self.name)
+        self.bus.liveliness_token(self.name)
+        self._health_pub = self.bus.publisher(HEALTH, service=self.name)
+        self._thread = threading.Thread(target=self._heartbeat, name=f"{self.name}-health",
+                                        daemon=True)
+        self._thread.start()
+        self.state = "running"
+        log.info("%s: up (namespace %r)", self.name, self.zs.namespace)
+        return self
+
+    def health(self) -> dict[str, Any]:
+        snap = self.bus.stats.snapshot()
+        try:
+            details = self.details()
+        except Exception as exc:  # a broken status callback must not stop the heartbeat
+            details = {"error": repr(exc)}
+        return {"stamp_ns": int(self.sim_time_ns), "source": self.name, "service": self.name,
+                "state": self.state, "uptime_s": time.monotonic() - self._t0, **snap,
+                "details": details}
+
+    def publish_health(self) -> None:
+        try:
+            self._health_pub.put(self.health())
+        except Exception:
+            log.exception("%s: health not published", self.name)
+
+    def _heartbeat(self) -> None:
+        while not self.stop.wait(self._health_period_s):
+            self.publish_health()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Sleep until stopped or ``timeout`` (wall seconds); True if stopped."""
+        return self.stop.wait(timeout)
+
+    def __exit__(self, *exc: Any) -> None:
+        self.state = "stopping"
+        self.stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        try:
+            self.publish_health()
+            self.bus.close()
+        finally:
+            self.session.close()
+        log.info("%s: stopped", self.name)

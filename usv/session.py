@@ -1,0 +1,93 @@
+"""Opening a Zenoh session from configuration: a Zenoh config file, the environment, or flags.
+
+Default: client mode connecting to a router at tcp/127.0.0.1:7447, multicast scouting off.
+Environment: ``ZENOH_CONFIG`` (a Zenoh JSON5 config file), ``USV_ZENOH_CONNECT`` and
+``USV_ZENOH_LISTEN`` (comma-separated endpoints), ``USV_ZENOH_MODE``, ``USV_NAMESPACE``.
+Flags (``add_zenoh_args``): ``--zenoh-config``, ``-e/--connect``, ``-l/--listen``, ``--mode``,
+``--namespace``. Explicit endpoints override the file's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import zenoh
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+
+@dataclass
+class ZenohSettings:
+    mode: str | None = None  # client | peer | router; None: the file's, else client
+    connect: list[str] = field(default_factory=lambda: [DEFAULT_ROUTER])
+    listen: list[str] = field(default_factory=list)
+    config_file: str | None = None  # a Zenoh JSON5 config; TLS and credentials go here
+    namespace: str = ""  # prefix of every key, for several vessels on one network
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None) -> ZenohSettings:
+        env = os.environ if env is None else env
+        s = cls()
+        if env.get("ZENOH_CONFIG"):
+            s.config_file = env["ZENOH_CONFIG"]
+            s.connect = []  # the file says where to connect unless told otherwise
+        if env.get("USV_ZENOH_CONNECT"):
+            s.connect = _split(env["USV_ZENOH_CONNECT"])
+        if env.get("USV_ZENOH_LISTEN"):
+            s.listen = _split(env["USV_ZENOH_LISTEN"])
+        s.mode = env.get("USV_ZENOH_MODE") or s.mode
+        s.namespace = env.get("USV_NAMESPACE", s.namespace).strip("/")
+        return s
+
+
+def _split(s: str) -> list[str]:
+    return [e.strip() for e in s.split(",") if e.strip()]
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("zenoh (flags override ZENOH_CONFIG / USV_ZENOH_* environment)")
+    g.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 configuration file")
+    g.add_argument("-e", "--connect", action="append", metavar="ENDPOINT",
+                   help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
+    g.add_argument("-l", "--listen", action="append", metavar="ENDPOINT",
+                   help="endpoint to listen on (repeatable)")
+    g.add_argument("--mode", choices=["client", "peer", "router"], help="Zenoh mode")
+    g.add_argument("--namespace", metavar="NS", help="key prefix of this vessel")
+
+
+def zenoh_settings_from_args(args: argparse.Namespace,
+                             env: Mapping[str, str] | None = None) -> ZenohSettings:
+    s = ZenohSettings.from_env(env)
+    if args.zenoh_config:
+        s.config_file = args.zenoh_config
+        if not args.connect:
+            s.connect = []
+    if args.connect:
+        s.connect = list(args.connect)
+    if args.listen:
+        s.listen = list(args.listen)
+    if args.mode:
+        s.mode = args.mode
+    if args.namespace is not None:
+        s.namespace = args.namespace.strip("/")
+    return s
+
+
+def zenoh_config(s: ZenohSettings) -> zenoh.Config:
+    conf = zenoh.Config.from_file(s.config_file) if s.config_file else zenoh.Config()
+    if s.mode or not s.config_file:
+        conf.insert_json5("mode", json.dumps(s.mode or "client"))
+    if s.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(s.connect))
+    if s.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(s.listen))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+def open_session(s: ZenohSettings) -> zenoh.Session:
+    return zenoh.open(zenoh_config(s))

@@ -1,0 +1,109 @@
+"""Settings: defaults in code (a dataclass), overridden by a TOML file, then the environment,
+then command-line flags. Every service describes its settings once, as a dataclass whose field
+comments are the documentation; this module turns it into flags and reads the layers.
+
+File: a TOML table named after the service (``[fusion]``), so one file can configure a whole
+vessel (a scenario). Environment: ``USV_<SECTION>_<FIELD>``, e.g. ``USV_FUSION_GATE_SIGMA=4``.
+Flags: ``--gate-sigma 4``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+def _base_type(tp: Any) -> tuple[Any, bool]:
+    """(inner type, optional) for ``X | None`` annotations."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return args[0], True
+    return tp, False
+
+
+def _convert(tp: Any, raw: Any, what: str) -> Any:
+    tp, optional = _base_type(tp)
+    if raw is None or (optional and isinstance(raw, str) and raw.lower() in ("", "none", "null")):
+        if optional:
+            return None
+        raise ValueError(f"{what}: a value is required")
+    origin = typing.get_origin(tp)
+    if origin in (list, tuple):
+        (inner, *_) = typing.get_args(tp) or (str,)
+        items = raw if isinstance(raw, (list, tuple)) else [s for s in str(raw).split(",") if s]
+        vals = [_convert(inner, v.strip() if isinstance(v, str) else v, what) for v in items]
+        return tuple(vals) if origin is tuple else vals
+    if tp is bool:
+        if isinstance(raw, bool):
+            return raw
+        s = str(raw).strip().lower()
+        if s in ("1", "true", "yes", "on"):
+            return True
+        if s in ("0", "false", "no", "off"):
+            return False
+        raise ValueError(f"{what}: not a boolean: {raw!r}")
+    try:
+        return tp(raw)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: cannot read {raw!r} as {getattr(tp, '__name__', tp)}") from None
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def read_file(path: str | os.PathLike | None, section: str) -> dict[str, Any]:
+    if not path:
+        return {}
+    data = tomllib.loads(Path(path).read_text())
+    table = data.get(section, {})
+    if not isinstance(table, dict):
+        raise ValueError(f"{path}: [{section}] must be a table")
+    return table
+
+
+def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
+         env: Mapping[str, str] | None = None, flags: Mapping[str, Any] | None = None) -> T:
+    """Build ``cls`` from its defaults, then ``file``'s [section], env, then ``flags``."""
+    env = os.environ if env is None else env
+    hints = _hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    values: dict[str, Any] = {}
+    for k, v in read_file(file, section).items():
+        key = k.replace("-", "_")
+        if key not in names:
+            raise ValueError(f"{file}: [{section}] has no setting {k!r}")
+        values[key] = _convert(hints[key], v, f"{file} [{section}] {k}")
+    prefix = f"USV_{section.upper()}_"
+    for name in names:
+        raw = env.get(prefix + name.upper())
+        if raw is not None:
+            values[name] = _convert(hints[name], raw, prefix + name.upper())
+    for name, v in (flags or {}).items():
+        if name in names and v is not None:
+            values[name] = _convert(hints[name], v, f"--{name.replace('_', '-')}")
+    return cls(**values)
+
+
+def add_flags(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One ``--field-name`` flag per field of ``cls``; all default to None (= not given)."""
+    group = parser.add_argument_group(f"{cls.__name__} (file, then USV_* environment, then flags)")
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else (
+            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+        group.add_argument(f"--{f.name.replace('_', '-')}", dest=f"s_{f.name}", default=None,
+                           metavar="V", help=f"default: {default}")
+
+
+def flags_of(args: argparse.Namespace, cls: type) -> dict[str, Any]:
+    return {f.name: getattr(args, f"s_{f.name}", None) for f in dataclasses.fields(cls)}

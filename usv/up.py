@@ -1,0 +1,138 @@
+"""``usv up``: a whole simulated vessel on this machine.
+
+Starts a Zenoh router on loopback and the four services as processes connected to it, shows a
+live status line (vessel position, CR, risk grade, age of the last plan, messages/s), and stops
+everything on Ctrl-C or SIGTERM. Each service's output goes to ``--log-dir``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from schemas.registry import CR, FUSED, PATH, RISK
+from usv import procs
+from usv.bus import Bus
+from usv.entry import setup_logging
+from usv.session import ZenohSettings, open_session
+
+SERVICES = ("monitor", "planner", "fusion", "sensors")  # consumers first, so nothing is missed
+
+
+class Status:
+    """What the status line shows, fed from Zenoh callbacks."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.fused: dict | None = None
+        self.cr: dict | None = None
+        self.risk: dict | None = None
+        self.path: dict | None = None
+        self.samples = 0
+
+    def on(self, topic: Any, msg: dict) -> None:
+        with self.lock:
+            setattr(self, topic.name, msg)
+
+    def count(self, _sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.samples += 1
+
+    def line(self, rate: float) -> str:
+        with self.lock:
+            f, cr, risk, path = self.fused, self.cr, self.risk, self.path
+        parts = []
+        if f:
+            parts.append(f"t={f['stamp_ns'] / 1e9:7.1f}s pos {f['lat_deg']:.5f},{f['lon_deg']:.5f} "
+                         f"cell ({f['cell_xy'][0]:.0f},{f['cell_xy'][1]:.0f}) "
+                         f"{f['speed_mps']:.1f} m/s")
+        else:
+            parts.append("waiting for fused position")
+        parts.append(f"CR {cr['cr_pct']:5.1f}%" if cr else "CR   -  ")
+        parts.append(f"RA {risk['ra']} a={risk['alpha']:.3f}" if risk else "RA -")
+        if path and f:
+            age_s = (f["stamp_ns"] - path["stamp_ns"]) / 1e9
+            parts.append(f"plan #{path['plan_id']} age {age_s:.0f}s")
+        else:
+            parts.append("no plan")
+        parts.append(f"{rate:6.0f} msg/s")
+        return " | ".join(parts)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="usv up", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--port", type=int, default=7447, help="router port on 127.0.0.1")
+    p.add_argument("--settings", "--scenario", metavar="FILE",
+                   help="TOML file with a table per service, e.g. scenarios/*.toml")
+    p.add_argument("--namespace", default="", help="key prefix of this vessel")
+    p.add_argument("--log-dir", default="logs", help="service output and recordings")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop by itself after S wall seconds")
+    p.add_argument("--only", default=",".join(SERVICES), help="services to start, comma-separated")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+    args = p.parse_args(argv)
+    setup_logging("WARNING")
+
+    log_dir = Path(args.log_dir).resolve()
+    log_dir.mkdir(parents=True, exist_ok=True)
+    endpoint = procs.loopback_endpoint(args.port)
+    extra: list[str] = []
+    if args.settings:
+        extra += ["--settings", str(Path(args.settings).resolve())]
+    if args.namespace:
+        extra += ["--namespace", args.namespace]
+    env = {"USV_LOG_DIR": str(log_dir)}
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+
+    children: list[tuple[str, Any]] = []
+    router = procs.spawn_router(args.port, log=log_dir / "router.log")
+    children.append(("router", router))
+    session = None
+    try:
+        procs.wait_for_port(args.port)
+        for name in [s.strip() for s in args.only.split(",") if s.strip()]:
+            children.append((name, procs.spawn_service(name, endpoint, extra=extra, env=env,
+                                                       log=log_dir / f"{name}.log")))
+        session = open_session(ZenohSettings(connect=[endpoint], namespace=args.namespace))
+        bus = Bus(session, args.namespace, "up")
+        status = Status()
+        for topic in (FUSED, CR, RISK, PATH):
+            bus.subscribe(topic, status.on)
+        counter = session.declare_subscriber(bus.key("usv/**"), status.count)
+        print(f"vessel up: router {endpoint}, logs in {log_dir}; Ctrl-C stops", flush=True)
+        t_end = time.monotonic() + args.duration if args.duration else float("inf")
+        last_n, last_t = 0, time.monotonic()
+        tty = sys.stdout.isatty()
+        while not stop.wait(1.0) and time.monotonic() < t_end:
+            dead = [n for n, pr in children if pr.poll() is not None]
+            if dead:
+                print(f"\nexited: {', '.join(dead)} (see {log_dir})", flush=True)
+                break
+            now = time.monotonic()
+            rate = (status.samples - last_n) / (now - last_t)
+            last_n, last_t = status.samples, now
+            if not args.quiet:
+                line = status.line(rate)
+                print(("\r" + line[:160].ljust(160)) if tty else line, end="" if tty else "\n",
+                      flush=True)
+        counter.undeclare()
+        bus.close()
+    finally:
+        if session is not None:
+            session.close()
+        for _name, pr in reversed(children):
+            procs.stop(pr)
+        print("\nvessel stopped", flush=True)
+    return 0
