@@ -40,3 +40,11 @@ def test_zenoh_settings_from_env() -> None:
                                 "USV_NAMESPACE": "/boat1/"})
     assert s.connect == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"] and s.namespace == "boat1"
     assert ZenohSettings.from_env({}).connect == ["tcp/127.0.0.1:7447"]
+
+
+def test_vessel_table_applies_to_every_service_below_its_own(tmp_path) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text('[vessel]\nname = "shared"\nrate_hz = 2.0\nunknown_elsewhere = 1\n'
+                 '[demo]\nrate_hz = 3.0\n')
+    assert settings.load(Demo, "demo", file=f, env={}) == Demo(3.0, "shared")
+    assert settings.load(Demo, "demo", file=f, env={"USV_VESSEL_NAME": "env"}).name == "env"

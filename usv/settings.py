@@ -3,8 +3,9 @@ then command-line flags. Every service describes its settings once, as a datacla
 comments are the documentation; this module turns it into flags and reads the layers.
 
 File: a TOML table named after the service (``[fusion]``), so one file can configure a whole
-vessel (a scenario). Environment: ``USV_<SECTION>_<FIELD>``, e.g. ``USV_FUSION_GATE_SIGMA=4``.
-Flags: ``--gate-sigma 4``.
+vessel (a scenario); a ``[vessel]`` table sets a field of that name in every service that has it
+(e.g. ``chart``), below the service's own table. Environment: ``USV_VESSEL_<FIELD>``, then
+``USV_<SECTION>_<FIELD>``, e.g. ``USV_FUSION_GATE_SIGMA=4``. Flags: ``--gate-sigma 4``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+SHARED = "vessel"  # the table and env prefix that apply to every service
 
 
 def _base_type(tp: Any) -> tuple[Any, bool]:
@@ -79,16 +81,20 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
     hints = _hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     values: dict[str, Any] = {}
+    for k, v in read_file(file, SHARED).items():
+        key = k.replace("-", "_")
+        if key in names:
+            values[key] = _convert(hints[key], v, f"{file} [{SHARED}] {k}")
     for k, v in read_file(file, section).items():
         key = k.replace("-", "_")
         if key not in names:
             raise ValueError(f"{file}: [{section}] has no setting {k!r}")
         values[key] = _convert(hints[key], v, f"{file} [{section}] {k}")
-    prefix = f"USV_{section.upper()}_"
-    for name in names:
-        raw = env.get(prefix + name.upper())
-        if raw is not None:
-            values[name] = _convert(hints[name], raw, prefix + name.upper())
+    for prefix in (f"USV_{SHARED.upper()}_", f"USV_{section.upper()}_"):
+        for name in names:
+            raw = env.get(prefix + name.upper())
+            if raw is not None:
+                values[name] = _convert(hints[name], raw, prefix + name.upper())
     for name, v in (flags or {}).items():
         if name in names and v is not None:
             values[name] = _convert(hints[name], v, f"--{name.replace('_', '-')}")

@@ -90,7 +90,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         extra += ["--settings", str(Path(args.settings).resolve())]
     if args.namespace:
         extra += ["--namespace", args.namespace]
-    env = {"USV_LOG_DIR": str(log_dir)}
+    env = {"USV_MONITOR_LOG_DIR": str(log_dir)}  # where the monitor records
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

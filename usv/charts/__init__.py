@@ -1,0 +1,1 @@
+"""Charts the project generates itself."""
