@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fusion": ("services.fusion.__main__", "run the fusion service"),
     "planner": ("services.planner.__main__", "run the planner service"),
     "monitor": ("services.monitor.__main__", "run the monitor service"),
+    "log": ("services.monitor.logtool", "summary, replay and recovery of MCAP recordings"),
 }
 
 

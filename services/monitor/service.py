@@ -1,16 +1,309 @@
-"""Monitor service: records every key to MCAP and raises alerts on usv/monitor/alerts."""
+"""Monitor service: records every published key to MCAP and raises alerts on usv/monitor/alerts.
+
+Reads: every key of schemas/registry.py PUBLISHED (sensors, truth, fused, CR, path, risk, map,
+alerts of other monitors, health) and the liveliness tokens usv/alive/*.
+Writes: usv/monitor/alerts; MCAP files in ``log_dir`` (recorder.py); its health.
+
+Zenoh threads only append (key, payload, receive time) to a queue; this service's loop decodes,
+validates, writes the file, derives the Foxglove channels and runs the alert rules, in one thread.
+"""
 
 from __future__ import annotations
 
+import collections
+import json
+import logging
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from schemas.registry import (
+    ALERTS,
+    ALIVE,
+    COMPASS,
+    CR,
+    FUSED,
+    GPS,
+    HEALTH,
+    IMU,
+    MAP,
+    PATH,
+    PUBLISHED,
+    RISK,
+    TRUTH,
+    Topic,
+    load_schema,
+)
+from services.monitor import foxglove_convert as fx
+from services.monitor.alerts import Alert, AlertConfig, AlertRules
+from services.monitor.foxglove_schemas import SCHEMAS as FOXGLOVE_SCHEMAS
+from services.monitor.recorder import Recorder, RecorderConfig
 from services.monitor.settings import MonitorSettings
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
 
 NAME = "monitor"
+log = logging.getLogger(__name__)
+
+SENSOR_TOPICS = {GPS.name, IMU.name, COMPASS.name, TRUTH.name}  # advance sensor time
+LATCHED = {MAP.name, PATH.name, RISK.name}  # repeated at the head of each new file
+BATCH = 2000  # messages handled between two ticks of the loop
+SHUTDOWN_DRAIN_S = 1.0  # at most this long writing the queue's rest on SIGTERM
+_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode
+_LOG_LEVEL = {"info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
+
+
+def schema_name(schema: str) -> str:
+    """MCAP schema name of one of our messages (Foxglove's are ``foxglove.*``)."""
+    return f"usv.{schema}"
+
+
+def schema_body(name: str) -> dict[str, Any]:
+    if name in FOXGLOVE_SCHEMAS:
+        return FOXGLOVE_SCHEMAS[name]
+    return load_schema(name.removeprefix("usv."))
+
+
+class KeyFilter:
+    """include / exclude key expressions (relative to the namespace), decided once per key."""
+
+    def __init__(self, include: list[str], exclude: list[str]) -> None:
+        self._inc = [zenoh.KeyExpr(k) for k in include]
+        self._exc = [zenoh.KeyExpr(k) for k in exclude]
+        self._cache: dict[str, bool] = {}
+
+    def __call__(self, key: str) -> bool:
+        ok = self._cache.get(key)
+        if ok is None:
+            k = zenoh.KeyExpr(key.lstrip("/"))  # derived channels: /foxglove/x -> foxglove/x
+            ok = ((not self._inc or any(i.includes(k) for i in self._inc))
+                  and not any(e.includes(k) for e in self._exc))
+            self._cache[key] = ok
+        return ok
+
+
+def recorder_config(s: MonitorSettings) -> RecorderConfig:
+    return RecorderConfig(log_dir=s.log_dir, file_prefix=s.file_prefix,
+                          rotate_size_bytes=int(s.rotate_size_mib * 2**20),
+                          rotate_duration_s=s.rotate_duration_s, flush_period_s=s.flush_period_s,
+                          fsync=s.fsync, chunk_bytes=s.chunk_kib * 1024,
+                          compression=s.compression, retry_s=s.retry_s)
+
+
+def alert_config(s: MonitorSettings) -> AlertConfig:
+    return AlertConfig(cr_tolerant_pct=s.cr_tolerant_pct, cr_hysteresis_pct=s.cr_hysteresis_pct,
+                       stale_fused_s=s.stale_fused_s, stale_plan_s=s.stale_plan_s,
+                       silence_s=s.silence_s,
+                       rejection_alert_interval_s=s.rejection_alert_interval_s)
+
+
+class Monitor:
+    def __init__(self, s: MonitorSettings, rt: ServiceRuntime) -> None:
+        self.s, self.rt, self.bus = s, rt, rt.bus
+        self.selected = KeyFilter(s.include, s.exclude)
+        self.rules = AlertRules(alert_config(s), time.monotonic())
+        self._pending: list[Alert] = []  # alerts raised from inside the recorder
+        self.recorder = Recorder(
+            recorder_config(s), schema_body,
+            metadata={"namespace": self.bus.namespace, "service": NAME,
+                      "log_time": "wall clock receive time, ns since Unix epoch",
+                      "publish_time": "message stamp_ns, sensor/simulation time"},
+            on_error=lambda m: self._pending.append(Alert("error", "recorder", m, {},
+                                                          self.rules.now_ns)),
+            on_recover=lambda m: self._pending.append(Alert("info", "recorder", m, {},
+                                                            self.rules.now_ns)))
+        self._q: collections.deque[tuple[Topic, str, bytes, int]] = collections.deque()
+        self._live: collections.deque[tuple[str, bool]] = collections.deque()
+        self.queue_dropped = 0
+        self._subs: list[Any] = []
+        self._prefix = f"{self.bus.namespace}/" if self.bus.namespace else ""
+        self._alert_pub = self.bus.publisher(ALERTS)
+        self._last_vessel_ns: int | None = None
+        self._last_tick = 0.0
+        self._handlers: dict[str, Callable[[dict[str, Any], int], list[Alert]]] = {
+            FUSED.name: self._on_fused, PATH.name: self._on_path, RISK.name: self._on_risk,
+            CR.name: self._on_cr, MAP.name: self._on_map, HEALTH.name: self._on_health,
+            TRUTH.name: self._on_truth, GPS.name: self._on_gps, ALERTS.name: self._on_alert,
+        }
+
+    # --- Zenoh side (its threads): only queue --------------------------------------------
+
+    def _callback(self, topic: Topic) -> Callable[[zenoh.Sample], None]:
+        q, limit = self._q, self.s.queue_max
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if len(q) >= limit:
+                self.queue_dropped += 1
+                return
+            q.append((topic, str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+        return on_sample
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).removeprefix(self.bus.key(ALIVE, service=""))
+        self._live.append((name, sample.kind == zenoh.SampleKind.PUT))
+
+    def start(self) -> None:
+        self.recorder.open()
+        session = self.bus.session
+        for topic in PUBLISHED:
+            # our own alerts are recorded directly; only other monitors' come from the bus
+            origin = zenoh.Locality.REMOTE if topic is ALERTS else zenoh.Locality.ANY
+            self._subs.append(session.declare_subscriber(
+                self.bus.pattern(topic), self._callback(topic), allowed_origin=origin))
+        self._subs.append(session.liveliness().declare_subscriber(
+            self.bus.key(ALIVE, service="*"), self._on_liveliness, history=True))
+        self.rt.details = self.details
+
+    # --- the loop ------------------------------------------------------------------------
+
+    def step(self) -> bool:
+        """Handle up to BATCH queued messages, then the timers; False if nothing was queued."""
+        q = self._q
+        n = 0
+        while q and n < BATCH:
+            self._handle(*q.popleft())
+            n += 1
+        while self._live:
+            name, alive = self._live.popleft()
+            self._emit(self.rules.on_liveliness(name, alive))
+        now = time.monotonic()
+        self.recorder.tick(now)
+        if now - self._last_tick >= 0.2:
+            self._last_tick = now
+            self._emit(self.rules.tick(now))
+        if self._pending:
+            pending, self._pending = self._pending, []
+            self._emit(pending)
+        self.rt.state = "degraded" if self.recorder.error else "running"
+        return n > 0
+
+    def _handle(self, topic: Topic, key: str, payload: bytes, recv_ns: int) -> None:
+        msg = self.bus.decode(topic, payload)
+        if msg is None:  # counted and logged as rejected by the bus
+            return
+        stamp = msg["stamp_ns"]
+        rel = key[len(self._prefix):] if self._prefix and key.startswith(self._prefix) else key
+        if self.selected(rel):
+            self.recorder.write(rel, schema_name(topic.schema), _JSON(msg).encode(), recv_ns,
+                                stamp, latch=topic.name in LATCHED)
+        alerts: list[Alert] = []
+        if topic.name in SENSOR_TOPICS:
+            alerts += self.rules.on_sensor(stamp, time.monotonic())
+            if stamp > self.rt.sim_time_ns:
+                self.rt.sim_time_ns = stamp
+        handler = self._handlers.get(topic.name)
+        if handler is not None:
+            alerts += handler(msg, recv_ns)
+        self._emit(alerts)
+
+    def _derived(self, channel: str, schema: str, make: Callable[[dict], dict], msg: dict,
+                 recv_ns: int, latch: bool = False) -> None:
+        if not self.s.foxglove or not self.selected(channel):
+            return
+        try:
+            out = make(msg)
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            self.bus.stats.reject(f"{schema}: not convertible", str(exc))
+            return
+        self.recorder.write(channel, schema, _JSON(out).encode(), recv_ns, msg["stamp_ns"],
+                            latch=latch)
+
+    def _on_fused(self, m: dict, recv_ns: int) -> list[Alert]:
+        self._derived("/foxglove/fused", "foxglove.LocationFix", fx.location_from_fused, m,
+                      recv_ns)
+        period_ns = 1e9 / self.s.vessel_marker_hz if self.s.vessel_marker_hz > 0 else None
+        if period_ns is not None and (self._last_vessel_ns is None
+                                      or m["stamp_ns"] - self._last_vessel_ns >= period_ns
+                                      or m["stamp_ns"] < self._last_vessel_ns):
+            self._last_vessel_ns = m["stamp_ns"]
+            self._derived("/foxglove/vessel", "foxglove.GeoJSON", fx.geojson_vessel, m, recv_ns)
+        return self.rules.on_fused(m["stamp_ns"])
+
+    def _on_truth(self, m: dict, recv_ns: int) -> list[Alert]:
+        self._derived("/foxglove/truth", "foxglove.LocationFix", fx.location_from_truth, m,
+                      recv_ns)
+        return []
+
+    def _on_gps(self, m: dict, recv_ns: int) -> list[Alert]:
+        self._derived("/foxglove/gps", "foxglove.LocationFix", fx.location_from_gps, m, recv_ns)
+        return []
+
+    def _on_path(self, m: dict, recv_ns: int) -> list[Alert]:
+        self._derived("/foxglove/path", "foxglove.GeoJSON", fx.geojson_from_path, m, recv_ns,
+                      latch=True)
+        return self.rules.on_plan(m["stamp_ns"])
+
+    def _on_map(self, m: dict, recv_ns: int) -> list[Alert]:
+        self._derived("/foxglove/map", "foxglove.Grid", fx.grid_from_map, m, recv_ns, latch=True)
+        return []
+
+    def _on_risk(self, m: dict, recv_ns: int) -> list[Alert]:
+        extra = {k: m[k] for k in ("alpha", "cr_pct", "w_cr", "w_obs", "min_dobs_cells",
+                                   "d_safe_cells")}
+        return self.rules.on_risk(m["stamp_ns"], m["ra"], extra)
+
+    def _on_cr(self, m: dict, recv_ns: int) -> list[Alert]:
+        return self.rules.on_cr(m["stamp_ns"], m["cr_pct"], {"mode": m["mode"]})
+
+    def _on_health(self, m: dict, recv_ns: int) -> list[Alert]:
+        return self.rules.on_health(m["service"], m["rejected"], time.monotonic())
+
+    def _on_alert(self, m: dict, recv_ns: int) -> list[Alert]:  # another monitor's alert
+        self._derived("/foxglove/alerts", "foxglove.Log", fx.log_from_alert, m, recv_ns)
+        return []
+
+    def _emit(self, alerts: list[Alert]) -> None:
+        for a in alerts:
+            msg = a.to_msg(NAME)
+            log.log(_LOG_LEVEL[a.level], "alert %s: %s %s", a.kind, a.reason, a.values)
+            try:
+                self._alert_pub.put(msg)
+            except Exception:  # a bad value must not stop the recorder; still recorded
+                log.exception("alert not published")
+            recv_ns = time.time_ns()
+            if self.selected(ALERTS.key):
+                self.recorder.write(ALERTS.key, schema_name(ALERTS.schema), _JSON(msg).encode(),
+                                    recv_ns, msg["stamp_ns"])
+            self._derived("/foxglove/alerts", "foxglove.Log", fx.log_from_alert, msg, recv_ns)
+
+    def details(self) -> dict[str, Any]:
+        r = self.recorder
+        return {"file": str(r.path) if r.path else None, "files": len(r.files),
+                "written": r.written, "dropped_write": r.dropped,
+                "dropped_queue": self.queue_dropped, "queue": len(self._q),
+                "recorder_error": r.error, "alive": sorted(self.rules.alive),
+                "lost": sorted(self.rules.lost)}
+
+    def close(self) -> None:
+        for sub in reversed(self._subs):
+            try:
+                sub.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._subs.clear()
+        deadline = time.monotonic() + SHUTDOWN_DRAIN_S
+        while self._q and time.monotonic() < deadline:
+            self._handle(*self._q.popleft())
+        if self._q:
+            log.warning("%d queued messages not written at shutdown", len(self._q))
+            self.queue_dropped += len(self._q)
+        self.recorder.close()
+        if self.recorder.path:
+            log.info("finished %s (%d messages written)", self.recorder.path,
+                     self.recorder.written)
 
 
 def main(settings: MonitorSettings, zs: ZenohSettings) -> int:
     with ServiceRuntime(NAME, zs) as rt:
-        while not rt.wait(0.5):
-            pass
+        mon = Monitor(settings, rt)
+        mon.start()
+        try:
+            while not rt.stop.is_set():
+                if not mon.step():
+                    rt.wait(0.01)
+        finally:
+            mon.close()
     return 0

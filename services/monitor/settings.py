@@ -2,9 +2,53 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass
 class MonitorSettings:
-    pass
+    # Folder the MCAP files go to (created if missing). `usv up` sets USV_MONITOR_LOG_DIR.
+    log_dir: str = "logs"
+    # File name prefix: <prefix>_<UTC start YYYYmmddTHHMMSSZ>_<pid>_<part>.mcap
+    file_prefix: str = "usv"
+    # Start a new file when the current one reaches this many MiB on disk.
+    rotate_size_mib: float = 256.0
+    # Start a new file after this many wall-clock seconds of recording (0: never by time).
+    rotate_duration_s: float = 3600.0
+    # Close and write the current chunk at least this often, wall-clock seconds: the most a
+    # SIGKILL or power cut can lose. Must be <= 1.
+    flush_period_s: float = 1.0
+    # fsync the file at every flush, so a power cut loses no more than a SIGKILL does.
+    fsync: bool = True
+    # Chunk size before compression, KiB; a chunk is also closed at every flush.
+    chunk_kib: int = 1024
+    # Chunk compression: lz4 (fast), zstd (needs the zstandard package) or none.
+    compression: str = "lz4"
+    # Keys to record, as registry keys or Zenoh key expressions relative to the namespace;
+    # empty: every published key (schemas/registry.py PUBLISHED).
+    include: list[str] = field(default_factory=list)
+    # Keys not to record (key expressions, relative to the namespace), e.g. usv/sensors/imu.
+    exclude: list[str] = field(default_factory=list)
+    # Write the Foxglove well-known channels (/foxglove/...) derived from our messages.
+    foxglove: bool = True
+    # Most often a foxglove.GeoJSON vessel marker is written, per second of sensor time.
+    vessel_marker_hz: float = 2.0
+    # Seconds to wait before trying to open a new file after a write error (full disk,
+    # unwritable folder), wall clock.
+    retry_s: float = 5.0
+    # Messages buffered between Zenoh and the writer before new ones are dropped (counted).
+    queue_max: int = 1_000_000
+
+    # --- alerts ---
+    # Tolerant value A of the confidence rate, percent (Table III): CR below it raises low_cr.
+    cr_tolerant_pct: float = 75.0
+    # CR must climb back to A + this before low_cr is cleared, percent (stops chatter).
+    cr_hysteresis_pct: float = 2.0
+    # No nav/fused for this long in sensor time (newest sensor stamp - newest fused stamp): stale.
+    stale_fused_s: float = 2.0
+    # No plan/path for this long in sensor time: stale.
+    stale_plan_s: float = 60.0
+    # No sensor message at all for this many wall-clock seconds: stale (total silence).
+    silence_s: float = 5.0
+    # At most one rejections alert per service per this many wall-clock seconds.
+    rejection_alert_interval_s: float = 10.0

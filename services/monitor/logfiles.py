@@ -1,0 +1,150 @@
+"""Reading the monitor's MCAP files, complete or cut short (SIGKILL, power cut).
+
+Reading is sequential with the ``mcap`` library's stream reader, which needs no summary or
+footer: a file the recorder never finished reads up to its last complete chunk, and ``recover``
+rewrites it as a complete, indexed file. Used by ``usv log`` and the tests.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from schemas.registry import ALERTS
+
+FOXGLOVE_PREFIX = "/foxglove/"  # derived channels; every other topic is a bus key
+
+
+@dataclass
+class Record:
+    topic: str
+    schema: str
+    log_time: int
+    publish_time: int
+    data: bytes
+
+    def json(self) -> Any:
+        return json.loads(self.data)
+
+
+@dataclass
+class LogReader:
+    """Messages of one file in file order (= the order the monitor received them)."""
+
+    path: Path
+    complete: bool = False  # the footer was reached: the file was finished
+    error: str | None = None  # why reading stopped early
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    def records(self) -> Iterator[Record]:
+        with open(self.path, "rb") as f:
+            reader = StreamReader(f, validate_crcs=True)
+            try:
+                for rec in reader.records:
+                    if isinstance(rec, Schema):
+                        self.schemas[rec.id] = rec
+                    elif isinstance(rec, Channel):
+                        self.channels[rec.id] = rec
+                    elif isinstance(rec, Metadata):
+                        self.metadata[rec.name] = dict(rec.metadata)
+                    elif isinstance(rec, Message):
+                        ch = self.channels[rec.channel_id]
+                        sc = self.schemas.get(ch.schema_id)
+                        yield Record(ch.topic, sc.name if sc else "", rec.log_time,
+                                     rec.publish_time, rec.data)
+                    elif isinstance(rec, Footer):
+                        self.complete = True
+            except (McapError, EOFError, struct.error, zlib.error, RuntimeError,
+                    ValueError, KeyError) as exc:
+                # a cut-off tail: everything before the last complete chunk has been read
+                self.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+
+
+def expand(paths: list[str | Path]) -> list[Path]:
+    """Files, or folders of *.mcap files, in name order (= recording order)."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        out += sorted(p.glob("*.mcap")) if p.is_dir() else [p]
+    return out
+
+
+def summarize(paths: list[Path]) -> dict[str, Any]:
+    counts: Counter[str] = Counter()
+    schema_of: dict[str, str] = {}
+    alerts: list[dict[str, Any]] = []
+    files = []
+    t_log = [None, None]
+    t_pub = [None, None]
+    for path in paths:
+        r = LogReader(path)
+        n = 0
+        for rec in r.records():
+            n += 1
+            counts[rec.topic] += 1
+            schema_of[rec.topic] = rec.schema
+            for t, v in ((t_log, rec.log_time), (t_pub, rec.publish_time)):
+                t[0] = v if t[0] is None else min(t[0], v)
+                t[1] = v if t[1] is None else max(t[1], v)
+            if rec.topic == ALERTS.key:
+                alerts.append(rec.json())
+        files.append({"path": str(path), "messages": n, "complete": r.complete,
+                      "stopped_by": r.error})
+
+    def span(t: list) -> float:
+        return 0.0 if t[0] is None else (t[1] - t[0]) / 1e9
+
+    return {"files": files,
+            "channels": {k: {"schema": schema_of[k], "count": counts[k]} for k in sorted(counts)},
+            "messages": sum(counts.values()),
+            "log_start_ns": t_log[0], "log_end_ns": t_log[1],
+            "duration_wall_s": span(t_log), "duration_sensor_s": span(t_pub),
+            "alerts": alerts}
+
+
+def recover(src: Path, dst: Path, compression: str = "lz4") -> dict[str, Any]:
+    """Rewrite what can be read of ``src`` as a complete, indexed MCAP file ``dst``."""
+    stopped_by: str | None = None
+    kind = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD,
+            "none": CompressionType.NONE}[compression]
+    n = 0
+    with open(dst, "xb") as f:
+        w = Writer(f, compression=kind)
+        w.start(library="usv-ng log recover")
+        sids: dict[int, int] = {}
+        cids: dict[int, int] = {}
+        meta_done: set[str] = set()
+        with open(src, "rb") as g:
+            stream = StreamReader(g, validate_crcs=True)
+            try:
+                for rec in stream.records:
+                    if isinstance(rec, Schema) and rec.id not in sids:
+                        sids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                    elif isinstance(rec, Channel) and rec.id not in cids:
+                        cids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
+                                                          sids.get(rec.schema_id, 0),
+                                                          dict(rec.metadata))
+                    elif isinstance(rec, Metadata) and rec.name not in meta_done:
+                        meta_done.add(rec.name)
+                        w.add_metadata(rec.name, dict(rec.metadata))
+                    elif isinstance(rec, Message):
+                        w.add_message(cids[rec.channel_id], rec.log_time, rec.data,
+                                      rec.publish_time, rec.sequence)
+                        n += 1
+            except (McapError, EOFError, struct.error, zlib.error, RuntimeError, ValueError,
+                    KeyError) as exc:
+                stopped_by = f"{type(exc).__name__}: {exc}"
+        w.finish()
+    return {"messages": n, "stopped_by": stopped_by}

@@ -1,0 +1,145 @@
+"""``usv log``: look at and replay the monitor's MCAP recordings.
+
+    usv log summary FILE|DIR ...            channels, counts, duration, alerts (--json)
+    usv log replay FILE|DIR ... [--speed K] [--keys EXPR ...] [--clock log|stamp]
+                                            republish the recorded bus keys onto Zenoh
+    usv log recover FILE OUT                rewrite a cut-off file (SIGKILL) as a complete one
+
+Replay publishes on the recorded keys (under ``--namespace`` if given), in file order, paced by
+the recorded receive times (``--clock log``, default) or the message stamps (``--clock stamp``),
+``--speed`` times faster (0: as fast as possible). Payloads are re-encoded with the codec, so a
+replayed message is the recorded one, validated; Zenoh publishes with congestion control BLOCK,
+so nothing is dropped on the way out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import zenoh
+
+from schemas.registry import PUBLISHED, Topic
+from services.monitor.logfiles import FOXGLOVE_PREFIX, LogReader, expand, recover, summarize
+from usv.codec import MessageError, encode
+from usv.session import add_zenoh_args, open_session, zenoh_settings_from_args
+
+_BY_SCHEMA: dict[str, Topic] = {f"usv.{t.schema}": t for t in PUBLISHED}
+
+
+def _fmt_summary(s: dict) -> str:
+    lines = []
+    for f in s["files"]:
+        state = "complete" if f["complete"] else f"cut off ({f['stopped_by'] or 'no footer'})"
+        lines.append(f"{f['path']}: {f['messages']} messages, {state}")
+    lines.append(f"{s['messages']} messages, {s['duration_wall_s']:.1f} s wall, "
+                 f"{s['duration_sensor_s']:.1f} s sensor time")
+    width = max([len(k) for k in s["channels"]] or [0])
+    for k, c in s["channels"].items():
+        lines.append(f"  {k:<{width}}  {c['count']:>9}  {c['schema']}")
+    lines.append(f"alerts: {len(s['alerts'])}")
+    for a in s["alerts"]:
+        lines.append(f"  t={a['stamp_ns'] / 1e9:10.3f} s  {a['level']:<7} {a['kind']:<17} "
+                     f"{a['reason']}")
+    return "\n".join(lines)
+
+
+def cmd_summary(args: argparse.Namespace) -> int:
+    s = summarize(expand(args.files))
+    sys.stdout.write((json.dumps(s, indent=2) if args.json else _fmt_summary(s)) + "\n")
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    r = recover(Path(args.file), Path(args.out))
+    sys.stdout.write(f"{args.out}: {r['messages']} messages"
+                     + (f" (stopped at: {r['stopped_by']})" if r["stopped_by"] else "") + "\n")
+    return 0
+
+
+def replay(files: list[Path], session: zenoh.Session, *, namespace: str = "",
+           keys: Sequence[str] = (), speed: float = 1.0, clock: str = "log") -> int:
+    """Republish the recorded bus messages; returns how many were published."""
+    wanted = [zenoh.KeyExpr(k) for k in keys]
+    pubs: dict[str, zenoh.Publisher] = {}
+    prefix = f"{namespace.strip('/')}/" if namespace.strip("/") else ""
+    t0_rec: int | None = None
+    t0_wall = time.monotonic()
+    n = 0
+    for path in files:
+        for rec in LogReader(path).records():
+            if rec.topic.startswith(FOXGLOVE_PREFIX) or rec.schema not in _BY_SCHEMA:
+                continue
+            if wanted and not any(w.includes(zenoh.KeyExpr(rec.topic)) for w in wanted):
+                continue
+            try:
+                payload = encode(_BY_SCHEMA[rec.schema].schema, rec.json())
+            except (MessageError, ValueError) as exc:
+                sys.stderr.write(f"skipped a {rec.schema} on {rec.topic}: {exc}\n")
+                continue
+            t = rec.log_time if clock == "log" else rec.publish_time
+            if t0_rec is None:
+                t0_rec = t
+            if speed > 0:
+                due = t0_wall + (t - t0_rec) / 1e9 / speed
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            pub = pubs.get(rec.topic)
+            if pub is None:
+                pub = session.declare_publisher(
+                    prefix + rec.topic, congestion_control=zenoh.CongestionControl.BLOCK)
+                pubs[rec.topic] = pub
+            pub.put(payload)
+            n += 1
+    for pub in pubs.values():
+        pub.undeclare()
+    return n
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    zs = zenoh_settings_from_args(args)
+    session = open_session(zs)
+    try:
+        t0 = time.monotonic()
+        n = replay(expand(args.files), session, namespace=zs.namespace, keys=args.keys or (),
+                   speed=args.speed, clock=args.clock)
+        sys.stdout.write(f"replayed {n} messages in {time.monotonic() - t0:.1f} s\n")
+    finally:
+        session.close()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="usv log", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("summary", help="channels, counts, duration, alerts")
+    s.add_argument("files", nargs="+", metavar="FILE|DIR")
+    s.add_argument("--json", action="store_true", help="machine-readable output")
+    s.set_defaults(func=cmd_summary)
+    r = sub.add_parser("replay", help="republish recorded messages onto Zenoh")
+    r.add_argument("files", nargs="+", metavar="FILE|DIR")
+    r.add_argument("--speed", type=float, default=1.0,
+                   help="times faster than recorded (default 1; 0: as fast as possible)")
+    r.add_argument("--keys", action="append", metavar="EXPR",
+                   help="only keys matching this key expression (repeatable), e.g. "
+                        "'usv/sensors/**'")
+    r.add_argument("--clock", choices=["log", "stamp"], default="log",
+                   help="pace by receive time (log) or message stamp (stamp)")
+    add_zenoh_args(r)
+    r.set_defaults(func=cmd_replay)
+    c = sub.add_parser("recover", help="rewrite a cut-off file as a complete MCAP file")
+    c.add_argument("file")
+    c.add_argument("out")
+    c.set_defaults(func=cmd_recover)
+    args = p.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
