@@ -1,0 +1,122 @@
+"""The alert rules on scripted sequences of CR, risk grades, stamps, liveliness and health."""
+
+from __future__ import annotations
+
+from services.monitor.alerts import AlertConfig, AlertRules
+from usv.codec import validate
+
+S = 1_000_000_000
+
+
+def rules(**kw) -> AlertRules:
+    return AlertRules(AlertConfig(**kw), start_wall_s=0.0)
+
+
+def test_risk_grade_up_and_down_each_change_once() -> None:
+    r = rules()
+    script = [0, 0, 1, 1, 2, 3, 3, 2, 1, 0, 0]
+    got = []
+    for i, ra in enumerate(script):
+        for a in r.on_risk(i * S, ra):
+            got.append((a.values["ra_from"], a.values["ra_to"], a.level, a.stamp_ns))
+    assert got == [(0, 1, "warning", 2 * S), (1, 2, "warning", 4 * S), (2, 3, "error", 5 * S),
+                   (3, 2, "info", 7 * S), (2, 1, "info", 8 * S), (1, 0, "info", 9 * S)]
+
+
+def test_first_grade_above_zero_alerts() -> None:
+    r = rules()
+    [a] = r.on_risk(0, 2)
+    assert (a.values["ra_from"], a.values["ra_to"]) == (0, 2)
+
+
+def test_cr_below_a_then_back_with_hysteresis() -> None:
+    r = rules(cr_tolerant_pct=75.0, cr_hysteresis_pct=2.0)
+    script = [90, 80, 74.9, 60, 76, 74, 76.9, 77.0, 90, 70]
+    got = []
+    for i, cr in enumerate(script):
+        got += [(i, a.level, a.values["cr_pct"]) for a in r.on_cr(i * S, cr)]
+    # below A at 74.9; 76 and 76.9 are inside the hysteresis band; cleared at 77; low again at 70
+    assert got == [(2, "warning", 74.9), (7, "info", 77.0), (9, "warning", 70)]
+
+
+def test_a_is_configurable() -> None:
+    r = rules(cr_tolerant_pct=50.0)
+    assert r.on_cr(0, 60) == []
+    [a] = r.on_cr(S, 49)
+    assert a.values["a_pct"] == 50.0 and a.kind == "low_cr"
+
+
+def test_stale_fused_in_sensor_time_not_wall_time() -> None:
+    r = rules(stale_fused_s=2.0, stale_plan_s=1000.0)
+    out = []
+    # sensor time advances 0.1 s per step; fused stops after 1 s of sensor time
+    for i in range(40):
+        t = i * S // 10
+        out += r.on_sensor(t, wall_s=0.0)  # wall time does not move: only sensor time counts
+        if t <= S:
+            out += r.on_fused(t)
+    stale = [a for a in out if a.kind == "stale"]
+    assert len(stale) == 1 and stale[0].level == "warning"
+    assert stale[0].values["stream"] == "fused"
+    assert stale[0].stamp_ns == 31 * S // 10  # first sensor time more than 2 s after 1 s
+    back = r.on_fused(4 * S)
+    assert [(a.kind, a.level) for a in back] == [("stale", "info")]
+
+
+def test_plan_never_seen_is_stale_from_first_sensor_stamp() -> None:
+    r = rules(stale_plan_s=5.0, stale_fused_s=1000.0)
+    out = []
+    for i in range(100, 107):
+        out += r.on_sensor(i * S, wall_s=0.0)
+    [a] = out
+    assert a.values == {"stream": "plan", "age_s": 6.0, "limit_s": 5.0, "never_seen": True}
+
+
+def test_silence_watchdog_on_wall_clock() -> None:
+    r = rules(silence_s=5.0)
+    r.on_sensor(10 * S, wall_s=1.0)
+    assert r.tick(5.9) == []
+    [a] = r.tick(6.5)
+    assert (a.kind, a.level, a.stamp_ns) == ("stale", "error", 10 * S)
+    assert r.tick(20.0) == []  # once, not every tick
+    [back] = r.on_sensor(11 * S, wall_s=21.0)
+    assert (back.kind, back.level) == ("stale", "info")
+
+
+def test_service_lost_and_back() -> None:
+    r = rules()
+    assert r.on_liveliness("fusion", True) == []
+    [lost] = r.on_liveliness("fusion", False)
+    assert (lost.kind, lost.level, lost.values) == ("service_lost", "error",
+                                                    {"service": "fusion"})
+    assert r.on_liveliness("fusion", False) == []
+    [back] = r.on_liveliness("fusion", True)
+    assert back.kind == "service_back"
+
+
+def test_rejections_rising_rate_limited() -> None:
+    r = rules(rejection_alert_interval_s=10.0, silence_s=1e9)
+    assert r.on_health("fusion", {"gps_fix: malformed": 3}, wall_s=0.0) == []  # baseline
+    assert r.on_health("fusion", {"gps_fix: malformed": 3}, wall_s=1.0) == []
+    [a] = r.on_health("fusion", {"gps_fix: malformed": 5}, wall_s=2.0)
+    assert a.values == {"service": "fusion", "new": 2, "total": 5,
+                        "by_reason": {"gps_fix: malformed": 2}}
+    # more within the interval: held back, then reported by tick with the accumulated count
+    assert r.on_health("fusion", {"gps_fix: malformed": 6, "imu: late": 1}, wall_s=3.0) == []
+    assert r.tick(5.0) == []
+    [b] = r.tick(12.5)
+    assert b.values["new"] == 2 and b.values["by_reason"] == {"gps_fix: malformed": 1,
+                                                              "imu: late": 1}
+    # a restart (counters fall) is a new baseline, not an alert
+    assert r.on_health("fusion", {}, wall_s=30.0) == []
+
+
+def test_every_alert_is_a_valid_message() -> None:
+    r = rules(stale_fused_s=0.5, silence_s=1.0)
+    alerts = (r.on_risk(0, 3) + r.on_cr(0, 10.0) + r.on_sensor(0, 0.0) + r.on_sensor(S, 0.0)
+              + r.tick(2.0) + r.on_liveliness("x", False)
+              + r.on_health("x", {"a": 1}, 0.0) + r.on_health("x", {"a": 2}, 0.0))
+    assert {a.kind for a in alerts} == {"risk_grade_change", "low_cr", "stale", "service_lost",
+                                        "rejections"}
+    for a in alerts:
+        validate("monitor_alert", a.to_msg("monitor"))

@@ -1,0 +1,180 @@
+"""The monitor as a real process on a real router, fed by a real publisher: what was published is
+what is in the file (counts, schemas, order); SIGTERM finishes the file; after SIGKILL the file
+reads up to the last flush; an unwritable folder degrades the service instead of killing it;
+scripted CR / risk sequences and a lost service raise alerts that are published and recorded."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+from conftest import wait_until
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader, make_reader
+from monitor_helpers import (
+    Watcher,
+    as_json,
+    example,
+    publishers,
+    put,
+    read_all,
+    spawn_monitor,
+)
+
+from schemas.registry import ALERTS, CR, FUSED, GPS, IMU, MAP, PATH, RISK, TRUTH, load_schema
+from services.monitor.logfiles import recover
+from usv import procs
+from usv.session import ZenohSettings, open_session
+
+TOPICS = [IMU, GPS, TRUTH, FUSED, CR, PATH, RISK, MAP]
+
+
+@pytest.fixture
+def session(router):
+    s = open_session(ZenohSettings(connect=[router]))
+    yield s
+    s.close()
+
+
+def test_file_holds_what_was_published_in_order(router, session, tmp_path) -> None:
+    watcher = Watcher(session)
+    mon, log_dir = spawn_monitor(router, tmp_path)
+    try:
+        assert wait_until(watcher.ready, 20), (tmp_path / "monitor.log").read_text()
+        pubs = publishers(session, TOPICS)
+        sent: dict[str, list[dict]] = {t.key: [] for t in TOPICS}
+        for i in range(200):
+            for t in TOPICS:
+                m = example(t, i)
+                put(pubs[t.name], t, m)
+                sent[t.key].append(m)
+        pubs[IMU.name].put(b"\xc1 not msgpack")  # rejected and counted, not recorded
+        assert wait_until(lambda: watcher.health["details"]["written"] >= 200 * len(TOPICS),
+                          20)
+        elapsed = procs.stop(mon)
+        assert mon.returncode == 0 and elapsed < 2.0
+    finally:
+        procs.stop(mon)
+    records, readers = read_all(log_dir)
+    assert len(readers) == 1 and readers[0].complete
+    for t in TOPICS:
+        got = [as_json(r) for r in records if r.topic == t.key]
+        assert got == sent[t.key], t.key  # every message, identical, in publish order
+    # stamps kept: publish_time is the message's stamp, log_time the receive time
+    imu = [r for r in records if r.topic == IMU.key]
+    assert [r.publish_time for r in imu] == [m["stamp_ns"] for m in sent[IMU.key]]
+    assert all(abs(r.log_time - time.time_ns()) < 120e9 for r in imu)
+    # one schema per channel, the JSON Schema file itself
+    with open(readers[0].path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    topics = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+    for t in TOPICS:
+        sc = topics[t.key]
+        assert (sc.name, sc.encoding) == (f"usv.{t.schema}", "jsonschema")
+        assert json.loads(sc.data) == load_schema(t.schema)
+    assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+    assert topics["/foxglove/fused"].name == "foxglove.LocationFix"
+    assert topics["/foxglove/truth"].name == "foxglove.LocationFix"
+    assert topics["/foxglove/path"].name == "foxglove.GeoJSON"
+    assert topics["/foxglove/vessel"].name == "foxglove.GeoJSON"
+    assert topics["/foxglove/map"].name == "foxglove.Grid"
+    assert topics["/foxglove/alerts"].name == "foxglove.Log"  # RA 0 -> 1 in the example
+    counts = summary.statistics.channel_message_counts
+    by_topic = {c.topic: counts.get(c.id, 0) for c in summary.channels.values()}
+    assert by_topic["/foxglove/fused"] == 200 and by_topic["/foxglove/map"] == 200
+    assert watcher.health["rejected"] == {"imu_sample: malformed": 1}
+
+
+def test_sigkill_loses_at_most_the_last_second(router, session, tmp_path) -> None:
+    watcher = Watcher(session)
+    mon, log_dir = spawn_monitor(router, tmp_path)
+    try:
+        assert wait_until(watcher.ready, 20)
+        pubs = publishers(session, [IMU])
+        sent: list[tuple[float, dict]] = []
+        # 3.6 s: the kill falls mid-way between two flushes (the first health message, which
+        # the test waits for, comes about when the first flush does)
+        t_end = time.monotonic() + 3.6
+        i = 0
+        while time.monotonic() < t_end:
+            m = example(IMU, i)
+            put(pubs[IMU.name], IMU, m)
+            sent.append((time.monotonic(), m))
+            i += 1
+            time.sleep(0.002)
+        t_kill = time.monotonic()
+        procs.stop(mon, signal.SIGKILL)
+    finally:
+        procs.stop(mon)
+    [path] = sorted(log_dir.glob("*.mcap"))
+    # the mcap library's own streaming reader reads the unfinished file up to the cut
+    got = []
+    with pytest.raises(EndOfFile), open(path, "rb") as f:
+        for _, ch, msg in NonSeekingReader(f).iter_messages(log_time_order=False):
+            if ch.topic == IMU.key:
+                got.append(json.loads(msg.data))
+    assert got == [m for _, m in sent[:len(got)]]  # a prefix: nothing out of order or invented
+    lost = [t for t, _ in sent[len(got):]]
+    # flush period 1 s, plus the queue's latency on a shared machine
+    assert not lost or lost[0] >= t_kill - 1.5, (len(sent), len(got), t_kill - lost[0])
+    fixed = tmp_path / "fixed.mcap"
+    r = recover(path, fixed)
+    with open(fixed, "rb") as f:
+        stats = make_reader(f).get_summary().statistics
+    assert stats.message_count == r["messages"] >= len(got)
+
+
+def test_unwritable_log_dir_degrades_but_keeps_running(router, session, tmp_path) -> None:
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("")
+    watcher = Watcher(session)
+    mon = procs.spawn_service("monitor", router, extra=["--log-dir", str(blocker / "logs")],
+                              log=tmp_path / "monitor.log")
+    try:
+        assert wait_until(lambda: watcher.health and watcher.health["state"] == "degraded", 20)
+        assert "cannot open" in watcher.health["details"]["recorder_error"]
+        assert wait_until(lambda: any(a["kind"] == "recorder" for a in watcher.alerts), 10)
+        [a] = [a for a in watcher.alerts if a["kind"] == "recorder"]
+        assert a["level"] == "error"
+        time.sleep(2.0)
+        assert mon.poll() is None  # still running: no crash loop
+        assert len([a for a in watcher.alerts if a["kind"] == "recorder"]) == 1
+        assert procs.stop(mon) < 2.0 and mon.returncode == 0
+    finally:
+        procs.stop(mon)
+    assert "cannot open" in (tmp_path / "monitor.log").read_text()
+
+
+def test_scripted_alerts_are_published_and_recorded(router, session, tmp_path) -> None:
+    watcher = Watcher(session)
+    mon, log_dir = spawn_monitor(router, tmp_path, "--cr-tolerant-pct", "80")
+    fusion = procs.spawn_service("fusion", router, log=tmp_path / "fusion.log")
+    try:
+        assert wait_until(watcher.ready, 20)
+        assert wait_until(lambda: "fusion" in watcher.health["details"]["alive"], 20)
+        pubs = publishers(session, [RISK, CR])
+        for i, ra in enumerate([0, 1, 2, 3, 2, 0]):
+            put(pubs[RISK.name], RISK, dict(example(RISK, i), ra=ra))
+        for i, cr in enumerate([90.0, 85.0, 70.0, 60.0, 81.0, 95.0]):
+            put(pubs[CR.name], CR, dict(example(CR, i), cr_pct=cr))
+        procs.stop(fusion, signal.SIGKILL)  # its liveliness token goes with its session
+        assert wait_until(lambda: any(a["kind"] == "service_lost" for a in watcher.alerts), 20)
+        assert wait_until(lambda: len(watcher.alerts) >= 8, 10), watcher.alerts
+        procs.stop(mon)
+    finally:
+        procs.stop(fusion)
+        procs.stop(mon)
+    grades = [(a["values"]["ra_from"], a["values"]["ra_to"]) for a in watcher.alerts
+              if a["kind"] == "risk_grade_change"]
+    assert grades == [(0, 1), (1, 2), (2, 3), (3, 2), (2, 0)]
+    cr = [(a["level"], a["values"]["cr_pct"]) for a in watcher.alerts if a["kind"] == "low_cr"]
+    assert cr == [("warning", 70.0), ("info", 95.0)]  # 81 is inside the hysteresis band
+    [lost] = [a for a in watcher.alerts if a["kind"] == "service_lost"]
+    assert lost["values"] == {"service": "fusion"}
+    records, _ = read_all(log_dir)
+    recorded = [as_json(r) for r in records if r.topic == ALERTS.key]
+    assert recorded == watcher.alerts  # every alert published is in the file, same order
+    logs = [as_json(r) for r in records if r.topic == "/foxglove/alerts"]
+    assert len(logs) == len(recorded)

@@ -1,0 +1,150 @@
+"""The recorder on its own: what it writes reads back with the mcap library; flushes survive an
+unfinished file; rotation; a full disk and an unwritable folder are reported, not raised."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader, make_reader
+
+from services.monitor.logfiles import LogReader, recover
+from services.monitor.recorder import Recorder, RecorderConfig
+from services.monitor.service import schema_body
+
+
+def make(tmp_path: Path, **kw) -> tuple[Recorder, list[str]]:
+    errors: list[str] = []
+    cfg = RecorderConfig(log_dir=str(tmp_path / "logs"), **kw)
+    return Recorder(cfg, schema_body, {"namespace": ""}, on_error=errors.append), errors
+
+
+def put(rec: Recorder, i: int, topic: str = "usv/sensors/imu", latch: bool = False) -> bool:
+    msg = {"stamp_ns": i * 20_000_000, "source": "t", "accel_mps2": [0.0, 0.0, 9.81],
+           "gyro_radps": [0.0, 0.0, float(i)]}
+    return rec.write(topic, "usv.imu_sample", json.dumps(msg).encode(), 10**18 + i * 1000,
+                     msg["stamp_ns"], latch=latch)
+
+
+def test_finished_file_reads_back_with_summary_and_schemas(tmp_path) -> None:
+    rec, errors = make(tmp_path)
+    assert rec.open()
+    for i in range(500):
+        assert put(rec, i)
+    rec.close()
+    with open(rec.files[0], "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics.message_count == 500
+        [schema] = summary.schemas.values()
+        assert (schema.name, schema.encoding) == ("usv.imu_sample", "jsonschema")
+        assert json.loads(schema.data)["$id"] == "urn:usv:schema:imu_sample"
+        [channel] = summary.channels.values()
+        assert (channel.topic, channel.message_encoding) == ("usv/sensors/imu", "json")
+        assert all(c.compression == "lz4" for c in summary.chunk_indexes)
+        gyro = [json.loads(m.data)["gyro_radps"][2] for _, _, m in reader.iter_messages()]
+        assert gyro == [float(i) for i in range(500)]
+        msgs = list(make_reader(open(rec.files[0], "rb")).iter_messages())
+        assert msgs[3][2].publish_time == 3 * 20_000_000  # publish_time = stamp_ns
+        assert msgs[3][2].log_time == 10**18 + 3000  # log_time = receive time
+    assert errors == []
+
+
+def test_flushed_data_survives_an_unfinished_file(tmp_path) -> None:
+    rec, _ = make(tmp_path, flush_period_s=0.5)
+    rec.open()
+    t0 = time.monotonic()
+    for i in range(300):
+        put(rec, i)
+    rec.tick(t0 + 1.0)  # a flush is due: the open chunk is written
+    for i in range(300, 310):
+        put(rec, i)  # in the open chunk only, as at a SIGKILL
+    cut = tmp_path / "cut.mcap"
+    shutil.copy(rec.files[0], cut)  # the file as it is on disk now, never finished
+    # the mcap library's streaming reader reads everything flushed, then meets the cut
+    got = []
+    with pytest.raises(EndOfFile):
+        with open(cut, "rb") as f:
+            for _, _, m in NonSeekingReader(f).iter_messages(log_time_order=False):
+                got.append(m)
+    assert len(got) == 300
+    r = LogReader(cut)
+    assert len(list(r.records())) == 300 and not r.complete
+    out = tmp_path / "fixed.mcap"
+    assert recover(cut, out)["messages"] == 300
+    with open(out, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == 300
+    rec.close()
+
+
+def test_rotation_by_size_keeps_every_message_and_repeats_latched(tmp_path) -> None:
+    rec, _ = make(tmp_path, rotate_size_bytes=20_000, chunk_bytes=4096)
+    rec.open()
+    put(rec, 0, topic="usv/plan/map", latch=True)
+    for i in range(1, 5000):
+        put(rec, i)
+    rec.close()
+    assert len(rec.files) > 1
+    per_file = [[r for r in LogReader(p).records()] for p in rec.files]
+    imu = [json.loads(r.data)["gyro_radps"][2] for f in per_file for r in f
+           if r.topic == "usv/sensors/imu"]
+    assert imu == [float(i) for i in range(1, 5000)]
+    # each file starts with the latched map, so it can be viewed alone
+    assert all(f[0].topic == "usv/plan/map" for f in per_file)
+
+
+def test_rotation_by_duration(tmp_path) -> None:
+    rec, _ = make(tmp_path, rotate_duration_s=10.0)
+    rec.open()
+    now = time.monotonic()
+    put(rec, 0)
+    rec.tick(now + 5.0)
+    put(rec, 1)
+    rec.tick(now + 11.0)
+    put(rec, 2)
+    rec.close()
+    assert [len(list(LogReader(p).records())) for p in rec.files] == [2, 1]
+    for p in rec.files:
+        r = LogReader(p)
+        list(r.records())
+        assert r.complete
+
+
+def test_full_disk_is_reported_not_raised(tmp_path) -> None:
+    full = open("/dev/full", "wb")  # every write fails with ENOSPC
+    errors: list[str] = []
+    recovered: list[str] = []
+    opener = [lambda _p: full]
+    rec = Recorder(RecorderConfig(log_dir=str(tmp_path / "logs"), retry_s=0.0), schema_body,
+                   on_error=errors.append, on_recover=recovered.append,
+                   opener=lambda p: opener[0](p))
+    ok = rec.open() and all(put(rec, i) for i in range(20000))
+    rec.flush()
+    assert not ok or rec.error is not None
+    assert rec.error is not None and "No space left" in rec.error
+    assert len(errors) == 1
+    assert not put(rec, 1) and rec.dropped >= 1
+    # the disk has room again: the next tick opens a new file and recording resumes
+    opener[0] = lambda p: open(p, "xb")
+    rec.tick(time.monotonic() + 1)
+    assert rec.error is None and recovered and put(rec, 2)
+    rec.close()
+    assert len(list(LogReader(rec.files[-1]).records())) == 1
+
+
+def test_unwritable_folder_is_reported(tmp_path) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    errors: list[str] = []
+    rec = Recorder(RecorderConfig(log_dir=str(blocker / "logs")), schema_body,
+                   on_error=errors.append)
+    assert not rec.open()
+    assert errors and rec.error and not rec.ok
+    assert not put(rec, 0)
+    rec.tick()  # retry not yet due: no new error, no exception
+    rec.close()
+    assert len(errors) == 1
