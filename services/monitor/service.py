@@ -114,7 +114,9 @@ class Monitor:
                                                           self.rules.now_ns)),
             on_recover=lambda m: self._pending.append(Alert("info", "recorder", m, {},
                                                             self.rules.now_ns)))
-        self._q: collections.deque[tuple[Topic, str, bytes, int]] = collections.deque()
+        self._q: collections.deque[tuple[str, bytes, int]] = collections.deque()
+        self._queue_max = s.queue_max
+        self._topic_of: dict[str, Topic | None] = {}
         self._live: collections.deque[tuple[str, bool]] = collections.deque()
         self.queue_dropped = 0
         self._subs: list[Any] = []
@@ -130,16 +132,11 @@ class Monitor:
 
     # --- Zenoh side (its threads): only queue --------------------------------------------
 
-    def _callback(self, topic: Topic) -> Callable[[zenoh.Sample], None]:
-        q, limit = self._q, self.s.queue_max
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            if len(q) >= limit:
-                self.queue_dropped += 1
-                return
-            q.append((topic, str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
-
-        return on_sample
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if len(self._q) >= self._queue_max:
+            self.queue_dropped += 1
+            return
+        self._q.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).removeprefix(self.bus.key(ALIVE, service=""))
@@ -148,11 +145,11 @@ class Monitor:
     def start(self) -> None:
         self.recorder.open()
         session = self.bus.session
-        for topic in PUBLISHED:
-            # our own alerts are recorded directly; only other monitors' come from the bus
-            origin = zenoh.Locality.REMOTE if topic is ALERTS else zenoh.Locality.ANY
-            self._subs.append(session.declare_subscriber(
-                self.bus.pattern(topic), self._callback(topic), allowed_origin=origin))
+        # One subscriber for every key: zenoh-python runs each subscriber's callbacks on its own
+        # thread, so only a single subscription keeps the order in which messages arrived.
+        # Our own alerts and health come back through it too (local delivery), so they are
+        # recorded in the same stream as everything else.
+        self._subs.append(session.declare_subscriber(self.bus.key("usv/**"), self._on_sample))
         self._subs.append(session.liveliness().declare_subscriber(
             self.bus.key(ALIVE, service="*"), self._on_liveliness, history=True))
         self.rt.details = self.details
@@ -180,12 +177,24 @@ class Monitor:
         self.rt.state = "degraded" if self.recorder.error else "running"
         return n > 0
 
-    def _handle(self, topic: Topic, key: str, payload: bytes, recv_ns: int) -> None:
+    def topic_of(self, rel: str) -> Topic | None:
+        """The registry topic a key belongs to (cached); None for a key not in PUBLISHED."""
+        if rel not in self._topic_of:
+            k = zenoh.KeyExpr(rel)
+            self._topic_of[rel] = next(
+                (t for t in PUBLISHED if zenoh.KeyExpr(t.pattern).includes(k)), None)
+        return self._topic_of[rel]
+
+    def _handle(self, key: str, payload: bytes, recv_ns: int) -> None:
+        rel = key[len(self._prefix):] if self._prefix and key.startswith(self._prefix) else key
+        topic = self.topic_of(rel)
+        if topic is None:
+            self.bus.stats.reject("unknown key", f"{rel} is not in schemas/registry.py")
+            return
         msg = self.bus.decode(topic, payload)
         if msg is None:  # counted and logged as rejected by the bus
             return
         stamp = msg["stamp_ns"]
-        rel = key[len(self._prefix):] if self._prefix and key.startswith(self._prefix) else key
         if self.selected(rel):
             self.recorder.write(rel, schema_name(topic.schema), _JSON(msg).encode(), recv_ns,
                                 stamp, latch=topic.name in LATCHED)
@@ -251,7 +260,7 @@ class Monitor:
     def _on_health(self, m: dict, recv_ns: int) -> list[Alert]:
         return self.rules.on_health(m["service"], m["rejected"], time.monotonic())
 
-    def _on_alert(self, m: dict, recv_ns: int) -> list[Alert]:  # another monitor's alert
+    def _on_alert(self, m: dict, recv_ns: int) -> list[Alert]:  # ours or another monitor's
         self._derived("/foxglove/alerts", "foxglove.Log", fx.log_from_alert, m, recv_ns)
         return []
 
@@ -259,15 +268,10 @@ class Monitor:
         for a in alerts:
             msg = a.to_msg(NAME)
             log.log(_LOG_LEVEL[a.level], "alert %s: %s %s", a.kind, a.reason, a.values)
-            try:
+            try:  # recorded when it comes back through our own subscription
                 self._alert_pub.put(msg)
-            except Exception:  # a bad value must not stop the recorder; still recorded
+            except Exception:  # a bad value in an alert must not stop the monitor
                 log.exception("alert not published")
-            recv_ns = time.time_ns()
-            if self.selected(ALERTS.key):
-                self.recorder.write(ALERTS.key, schema_name(ALERTS.schema), _JSON(msg).encode(),
-                                    recv_ns, msg["stamp_ns"])
-            self._derived("/foxglove/alerts", "foxglove.Log", fx.log_from_alert, msg, recv_ns)
 
     def details(self) -> dict[str, Any]:
         r = self.recorder
