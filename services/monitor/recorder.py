@@ -12,6 +12,7 @@ Files: ``<log_dir>/<prefix>_<UTC start>_<pid>_<part>.mcap``, a new part on size 
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+from mcap.exceptions import McapError
 from mcap.writer import CompressionType, Writer
 
 log = logging.getLogger(__name__)
@@ -63,6 +65,10 @@ class Recorder:
                  opener: Callable[[Path], IO[bytes]] | None = None) -> None:
         if cfg.compression not in COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(COMPRESSION)}")
+        try:  # the compression's package must be installed (zstd needs zstandard)
+            Writer(io.BytesIO(), compression=COMPRESSION[cfg.compression])
+        except McapError as exc:
+            raise ValueError(f"compression {cfg.compression!r} unavailable: {exc}") from None
         if not 0 < cfg.flush_period_s <= 1.0:
             raise ValueError("flush_period_s must be in (0, 1]")
         self.cfg = cfg

@@ -302,7 +302,11 @@ class Monitor:
 
 def main(settings: MonitorSettings, zs: ZenohSettings) -> int:
     with ServiceRuntime(NAME, zs) as rt:
-        mon = Monitor(settings, rt)
+        try:
+            mon = Monitor(settings, rt)
+        except (ValueError, zenoh.ZError) as exc:  # a bad setting: say which, do not start
+            log.error("monitor: bad settings: %s", exc)
+            return 2
         mon.start()
         try:
             while not rt.stop.is_set():
