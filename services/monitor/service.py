@@ -11,6 +11,7 @@ validates, writes the file, derives the Foxglove channels and runs the alert rul
 from __future__ import annotations
 
 import collections
+import functools
 import json
 import logging
 import time
@@ -66,6 +67,16 @@ def schema_body(name: str) -> dict[str, Any]:
     return load_schema(name.removeprefix("usv."))
 
 
+@functools.lru_cache(maxsize=4096)  # bounded: keys come from the network
+def topic_for_key(key: str) -> Topic | None:
+    """The registry topic a key (relative to the namespace) belongs to; None if not PUBLISHED."""
+    try:
+        k = zenoh.KeyExpr(key)
+    except zenoh.ZError:
+        return None
+    return next((t for t in PUBLISHED if zenoh.KeyExpr(t.pattern).includes(k)), None)
+
+
 class KeyFilter:
     """include / exclude key expressions (relative to the namespace), decided once per key."""
 
@@ -116,7 +127,6 @@ class Monitor:
                                                             self.rules.now_ns)))
         self._q: collections.deque[tuple[str, bytes, int]] = collections.deque()
         self._queue_max = s.queue_max
-        self._topic_of: dict[str, Topic | None] = {}
         self._live: collections.deque[tuple[str, bool]] = collections.deque()
         self.queue_dropped = 0
         self._subs: list[Any] = []
@@ -177,17 +187,9 @@ class Monitor:
         self.rt.state = "degraded" if self.recorder.error else "running"
         return n > 0
 
-    def topic_of(self, rel: str) -> Topic | None:
-        """The registry topic a key belongs to (cached); None for a key not in PUBLISHED."""
-        if rel not in self._topic_of:
-            k = zenoh.KeyExpr(rel)
-            self._topic_of[rel] = next(
-                (t for t in PUBLISHED if zenoh.KeyExpr(t.pattern).includes(k)), None)
-        return self._topic_of[rel]
-
     def _handle(self, key: str, payload: bytes, recv_ns: int) -> None:
         rel = key[len(self._prefix):] if self._prefix and key.startswith(self._prefix) else key
-        topic = self.topic_of(rel)
+        topic = topic_for_key(rel)
         if topic is None:
             self.bus.stats.reject("unknown key", f"{rel} is not in schemas/registry.py")
             return

@@ -92,3 +92,4 @@ def test_alert_log_levels() -> None:
         out = check("foxglove.Log", fx.log_from_alert(a))
         assert out["level"] == want
         assert a["reason"] in out["message"]
+

@@ -1,0 +1,18 @@
+"""Which keys the monitor records (include / exclude) and which registry topic a key is."""
+
+from __future__ import annotations
+
+from schemas.registry import HEALTH, IMU
+from services.monitor.service import KeyFilter, topic_for_key
+
+
+def test_key_filter_and_topic_lookup() -> None:
+    f = KeyFilter([], ["usv/sensors/imu", "foxglove/**"])
+    assert f("usv/sensors/gps") and f("usv/health/fusion")
+    assert not f("usv/sensors/imu") and not f("/foxglove/map")
+    g = KeyFilter(["usv/nav/**", "usv/health/*"], ["usv/health/monitor"])
+    assert g("usv/nav/fused") and g("usv/health/fusion")
+    assert not g("usv/health/monitor") and not g("usv/sensors/gps")
+    assert topic_for_key("usv/sensors/imu") is IMU
+    assert topic_for_key("usv/health/planner") is HEALTH
+    assert topic_for_key("usv/nothing/here") is None
