@@ -11,7 +11,8 @@ Rules (docs/monitor.md has the reasoning):
   back at A + hysteresis.
 - stale: in sensor time, newest sensor stamp - newest fused (or plan) stamp > limit -> warning,
   info when it comes back; in wall time, no sensor message for ``silence_s`` -> error.
-- service_lost / service_back: a liveliness token disappears (error) / reappears (info).
+- service_lost / service_back: a liveliness token disappears (error; info when the service's last
+  health said ``stopping``: a clean shutdown) / reappears (info).
 - rejections: a service's total of rejected inputs rises (warning), at most once per interval.
 """
 
@@ -77,6 +78,7 @@ class AlertRules:
         self.alive: set[str] = set()
         self.lost: set[str] = set()
         self._rej: dict[str, _Rejections] = {}
+        self._state: dict[str, str] = {}  # last health state per service
 
     @property
     def now_ns(self) -> int:
@@ -180,11 +182,17 @@ class AlertRules:
         if service in self.lost:
             return []
         self.lost.add(service)
+        if self._state.get(service) == "stopping":
+            return [Alert("info", "service_lost", f"service {service} stopped (clean shutdown)",
+                          {"service": service, "clean": True}, self.now_ns)]
         return [Alert("error", "service_lost", f"service {service} lost (liveliness token gone)",
-                      {"service": service}, self.now_ns)]
+                      {"service": service, "clean": False}, self.now_ns)]
 
-    def on_health(self, service: str, rejected: dict[str, int], wall_s: float) -> list[Alert]:
-        """A health message's ``rejected`` counters (per reason, since the service started)."""
+    def on_health(self, service: str, rejected: dict[str, int], wall_s: float,
+                  state: str = "running") -> list[Alert]:
+        """A health message: its life-cycle state and ``rejected`` counters (per reason, since
+        the service started)."""
+        self._state[service] = state
         r = self._rej.get(service)
         if r is None or sum(rejected.values()) < sum(r.last.values()):
             # first sight or the service restarted: a new baseline, nothing has risen yet

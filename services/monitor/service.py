@@ -260,7 +260,7 @@ class Monitor:
         return self.rules.on_cr(m["stamp_ns"], m["cr_pct"], {"mode": m["mode"]})
 
     def _on_health(self, m: dict, recv_ns: int) -> list[Alert]:
-        return self.rules.on_health(m["service"], m["rejected"], time.monotonic())
+        return self.rules.on_health(m["service"], m["rejected"], time.monotonic(), m["state"])
 
     def _on_alert(self, m: dict, recv_ns: int) -> list[Alert]:  # ours or another monitor's
         self._derived("/foxglove/alerts", "foxglove.Log", fx.log_from_alert, m, recv_ns)

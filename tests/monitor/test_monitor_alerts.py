@@ -88,10 +88,19 @@ def test_service_lost_and_back() -> None:
     assert r.on_liveliness("fusion", True) == []
     [lost] = r.on_liveliness("fusion", False)
     assert (lost.kind, lost.level, lost.values) == ("service_lost", "error",
-                                                    {"service": "fusion"})
+                                                    {"service": "fusion", "clean": False})
     assert r.on_liveliness("fusion", False) == []
     [back] = r.on_liveliness("fusion", True)
     assert back.kind == "service_back"
+
+
+def test_clean_shutdown_is_info_not_error() -> None:
+    r = rules()
+    r.on_liveliness("planner", True)
+    r.on_health("planner", {}, 0.0, "running")
+    r.on_health("planner", {}, 1.0, "stopping")  # the runtime's last heartbeat
+    [a] = r.on_liveliness("planner", False)
+    assert (a.kind, a.level, a.values["clean"]) == ("service_lost", "info", True)
 
 
 def test_rejections_rising_rate_limited() -> None:

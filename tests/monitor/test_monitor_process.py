@@ -172,7 +172,8 @@ def test_scripted_alerts_are_published_and_recorded(router, session, tmp_path) -
     cr = [(a["level"], a["values"]["cr_pct"]) for a in watcher.alerts if a["kind"] == "low_cr"]
     assert cr == [("warning", 70.0), ("info", 95.0)]  # 81 is inside the hysteresis band
     [lost] = [a for a in watcher.alerts if a["kind"] == "service_lost"]
-    assert lost["values"] == {"service": "fusion"}
+    assert lost["values"] == {"service": "fusion", "clean": False}  # SIGKILL: not clean
+    assert lost["level"] == "error"
     records, _ = read_all(log_dir)
     recorded = [as_json(r) for r in records if r.topic == ALERTS.key]
     assert recorded == watcher.alerts  # every alert published is in the file, same order
