@@ -179,3 +179,27 @@ def test_scripted_alerts_are_published_and_recorded(router, session, tmp_path) -
     assert recorded == watcher.alerts  # every alert published is in the file, same order
     logs = [as_json(r) for r in records if r.topic == "/foxglove/alerts"]
     assert len(logs) == len(recorded)
+
+
+def test_rotation_by_size_and_exclude_in_a_real_run(router, session, tmp_path) -> None:
+    watcher = Watcher(session)
+    mon, log_dir = spawn_monitor(router, tmp_path, "--rotate-size-mib", "0.02",
+                                 "--chunk-kib", "8", "--exclude", "usv/sensors/gps,foxglove/gps")
+    try:
+        assert wait_until(watcher.ready, 20)
+        pubs = publishers(session, [IMU, GPS])
+        sent = []
+        for i in range(3000):
+            m = example(IMU, i)
+            put(pubs[IMU.name], IMU, m)
+            put(pubs[GPS.name], GPS, example(GPS, i))
+            sent.append(m)
+        assert wait_until(lambda: watcher.health["details"]["written"] >= 3000, 20)
+        procs.stop(mon)
+    finally:
+        procs.stop(mon)
+    records, readers = read_all(log_dir)
+    assert len(readers) >= 3 and all(r.complete for r in readers)
+    assert [as_json(r) for r in records if r.topic == IMU.key] == sent
+    assert not [r for r in records if r.topic in (GPS.key, "/foxglove/gps")]  # excluded
+    assert watcher.health["received"]["gps_fix"] == 3000  # still seen (alert rules), not kept
