@@ -67,6 +67,18 @@ def schema_body(name: str) -> dict[str, Any]:
     return load_schema(name.removeprefix("usv."))
 
 
+def all_keys_pattern() -> str:
+    """One key expression covering every PUBLISHED key (their common leading chunks + ``/**``),
+    derived from the registry rather than spelled here."""
+    chunks = [t.pattern.split("/") for t in PUBLISHED]
+    common: list[str] = []
+    for parts in zip(*chunks, strict=False):
+        if len(set(parts)) != 1 or "*" in parts[0]:
+            break
+        common.append(parts[0])
+    return "/".join([*common, "**"])
+
+
 @functools.lru_cache(maxsize=4096)  # bounded: keys come from the network
 def topic_for_key(key: str) -> Topic | None:
     """The registry topic a key (relative to the namespace) belongs to; None if not PUBLISHED."""
@@ -159,7 +171,8 @@ class Monitor:
         # thread, so only a single subscription keeps the order in which messages arrived.
         # Our own alerts and health come back through it too (local delivery), so they are
         # recorded in the same stream as everything else.
-        self._subs.append(session.declare_subscriber(self.bus.key("usv/**"), self._on_sample))
+        self._subs.append(session.declare_subscriber(self.bus.key(all_keys_pattern()),
+                                                     self._on_sample))
         self._subs.append(session.liveliness().declare_subscriber(
             self.bus.key(ALIVE, service="*"), self._on_liveliness, history=True))
         self.rt.details = self.details

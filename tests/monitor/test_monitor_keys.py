@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from schemas.registry import HEALTH, IMU
-from services.monitor.service import KeyFilter, topic_for_key
+from services.monitor.service import KeyFilter, all_keys_pattern, topic_for_key
 
 
 def test_key_filter_and_topic_lookup() -> None:
@@ -16,3 +16,13 @@ def test_key_filter_and_topic_lookup() -> None:
     assert topic_for_key("usv/sensors/imu") is IMU
     assert topic_for_key("usv/health/planner") is HEALTH
     assert topic_for_key("usv/nothing/here") is None
+
+
+def test_one_pattern_covers_every_published_key() -> None:
+    import zenoh
+
+    from schemas.registry import PUBLISHED
+
+    pat = zenoh.KeyExpr(all_keys_pattern())
+    assert all(pat.includes(zenoh.KeyExpr(t.pattern)) for t in PUBLISHED)
+    assert all_keys_pattern() == "usv/**"
