@@ -103,6 +103,8 @@ class KeyFilter:
             k = zenoh.KeyExpr(key.lstrip("/"))  # derived channels: /foxglove/x -> foxglove/x
             ok = ((not self._inc or any(i.includes(k) for i in self._inc))
                   and not any(e.includes(k) for e in self._exc))
+            if len(self._cache) >= 4096:  # keys come from the network: keep the cache bounded
+                self._cache.clear()
             self._cache[key] = ok
         return ok
 
