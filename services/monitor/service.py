@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import collections
 import functools
-import json
 import logging
 import time
 from collections.abc import Callable
@@ -39,9 +38,11 @@ from schemas.registry import (
 )
 from services.monitor import foxglove_convert as fx
 from services.monitor.alerts import Alert, AlertConfig, AlertRules
+from services.monitor.fastpath import decode_to_json, to_json
 from services.monitor.foxglove_schemas import SCHEMAS as FOXGLOVE_SCHEMAS
 from services.monitor.recorder import Recorder, RecorderConfig
 from services.monitor.settings import MonitorSettings
+from usv.codec import MessageError
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
 
@@ -52,7 +53,6 @@ SENSOR_TOPICS = {GPS.name, IMU.name, COMPASS.name, TRUTH.name}  # advance sensor
 LATCHED = {MAP.name, PATH.name, RISK.name}  # repeated at the head of each new file
 BATCH = 2000  # messages handled between two ticks of the loop
 SHUTDOWN_DRAIN_S = 1.0  # at most this long writing the queue's rest on SIGTERM
-_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode
 _LOG_LEVEL = {"info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
 
 
@@ -208,13 +208,16 @@ class Monitor:
         if topic is None:
             self.bus.stats.reject("unknown key", f"{rel} is not in schemas/registry.py")
             return
-        msg = self.bus.decode(topic, payload)
-        if msg is None:  # counted and logged as rejected by the bus
+        try:
+            msg, data = decode_to_json(topic.schema, payload)
+        except MessageError as exc:  # counted and logged, as the bus does
+            self.bus.stats.reject(f"{topic.schema}: malformed", exc.reason)
             return
+        self.bus.stats.count(self.bus.stats.received, topic.schema)
         stamp = msg["stamp_ns"]
         if self.selected(rel):
-            self.recorder.write(rel, schema_name(topic.schema), _JSON(msg).encode(), recv_ns,
-                                stamp, latch=topic.name in LATCHED)
+            self.recorder.write(rel, schema_name(topic.schema), data, recv_ns, stamp,
+                                latch=topic.name in LATCHED)
         alerts: list[Alert] = []
         if topic.name in SENSOR_TOPICS:
             alerts += self.rules.on_sensor(stamp, time.monotonic())
@@ -234,8 +237,7 @@ class Monitor:
         except (ValueError, KeyError, TypeError, IndexError) as exc:
             self.bus.stats.reject(f"{schema}: not convertible", str(exc))
             return
-        self.recorder.write(channel, schema, _JSON(out).encode(), recv_ns, msg["stamp_ns"],
-                            latch=latch)
+        self.recorder.write(channel, schema, to_json(out), recv_ns, msg["stamp_ns"], latch=latch)
 
     def _on_fused(self, m: dict, recv_ns: int) -> list[Alert]:
         self._derived("/foxglove/fused", "foxglove.LocationFix", fx.location_from_fused, m,
