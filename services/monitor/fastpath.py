@@ -1,0 +1,53 @@
+"""The recorder's decode: msgpack payload -> validated message and its JSON, in one pass.
+
+Accepts exactly what ``usv.codec.decode`` accepts (tested side by side), but checks for
+non-finite numbers with the C JSON encoder (``allow_nan=False``) it needs anyway for the file,
+instead of a Python walk over the message: at 20,000+ messages/s that walk was a third of the
+monitor's cost per message.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from functools import cache
+from typing import Any
+
+import fastjsonschema
+import msgpack
+
+from schemas.registry import load_schema
+from usv.codec import MessageError
+
+_ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode
+
+
+@cache
+def _validator(schema: str) -> Callable[[Any], Any]:
+    return fastjsonschema.compile(load_schema(schema))
+
+
+def to_json(msg: dict[str, Any]) -> bytes:
+    """Compact JSON; ValueError on NaN or infinity."""
+    return _ENCODE(msg).encode()
+
+
+def decode_to_json(schema: str, payload: bytes) -> tuple[dict[str, Any], bytes]:
+    """(message, its JSON) or ``MessageError``."""
+    try:
+        msg = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError,
+            TypeError) as exc:
+        raise MessageError(schema, f"not msgpack: {exc}") from None
+    if not isinstance(msg, dict):
+        raise MessageError(schema, f"expected a map, got {type(msg).__name__}")
+    try:
+        _validator(schema)(msg)
+    except fastjsonschema.JsonSchemaValueException as exc:
+        raise MessageError(schema, exc.message) from None
+    try:
+        return msg, to_json(msg)
+    except ValueError:
+        raise MessageError(schema, "non-finite number") from None
+    except TypeError as exc:  # e.g. bytes from a msgpack bin field: not JSON
+        raise MessageError(schema, f"not JSON-representable: {exc}") from None
