@@ -57,7 +57,8 @@ def test_namespaces_do_not_see_each_other(router, tmp_path) -> None:
 @pytest.mark.parametrize("name", ["sensors", "fusion", "planner", "monitor"])
 def test_service_exits_within_2s_of_signal(router, tmp_path, name, sig) -> None:
     session, _, seen = _health_seen(router)
-    p = procs.spawn_service(name, router, log=tmp_path / f"{name}.log")
+    p = procs.spawn_service(name, router, log=tmp_path / f"{name}.log",
+                            env={"USV_MONITOR_LOG_DIR": str(tmp_path / "rec")})
     try:
         assert wait_until(lambda: name in seen, 30), (tmp_path / f"{name}.log").read_text()
         elapsed = procs.stop(p, sig, grace=5.0)
