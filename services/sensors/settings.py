@@ -1,10 +1,76 @@
-"""Settings of the sensors service; each field's comment is its documentation."""
+"""Settings of the sensors service; each field's comment is its documentation.
+
+Times are simulation/sensor seconds unless a name says wall. Distances metres, angles degrees.
+Degradation episodes are TOML array-of-tables (``[[sensors.degradation]]``) or come from a
+``scenario`` file; their format is in docs/sensors.md and services/sensors/sim/degradation.py.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass
 class SensorsSettings:
-    pass
+    # --- which driver ------------------------------------------------------------------------
+    # "sim" (simulated vessel), "nmea", "gpsd", an entry point name of the group
+    # "usv.sensors.drivers", or "package.module:Class" for a user driver (docs/sensors.md).
+    driver: str = "sim"
+    # Free-form options for a user driver (TOML table [sensors.driver_options]; file only).
+    driver_options: dict[str, Any] = field(default_factory=dict)
+
+    # --- simulated vessel ----------------------------------------------------------------------
+    chart: str = "default"  # chart image with a .json sidecar, or "default" (usv.chart.load)
+    # Start cell (x, y) on the chart grid; empty: the sidecar's paper_start_xy, else its
+    # default_start_xy. The vessel starts at that cell's centre.
+    start_xy: list[float] = field(default_factory=list)
+    start_heading_deg: float = 60.0  # initial heading, clockwise from true north (Table III)
+    speed_mps: float = 1.5  # cruise speed through the water (Table III)
+    max_turn_rate_dps: float = 8.0  # turn-rate limit of the kinematic vessel
+    yaw_time_constant_s: float = 1.0  # first-order lag of the yaw rate behind its command
+    heading_gain: float = 0.5  # commanded yaw rate per heading error, 1/s
+    max_accel_mps2: float = 0.15  # limit on speed change (start, stop at goal)
+    lookahead_m: float = 20.0  # line-of-sight look-ahead distance Delta of the guidance law
+    goal_radius_m: float = 4.0  # arrived when the vessel is this close to the path's last point
+    no_plan: str = "hold"  # before any path / after arrival: "hold" (stop) or "loiter"
+    loiter_radius_m: float = 20.0  # circle radius about the start when no_plan = "loiter"
+    # Simulation speed: 1 = real time, 50 = fifty times faster, 0 = as fast as possible.
+    speed_factor: float = 1.0
+    seed: int = 0  # seed of every random stream; same seed + same inputs = same run
+    duration_s: float = 0.0  # stop the simulation after this much sim time; 0 = run forever
+
+    # --- simulated sensors ---------------------------------------------------------------------
+    gps_hz: float = 1.0  # GPS fix rate
+    gps_noise_m: float = 1.5  # white position noise, 1-sigma per axis
+    gps_bias_m: float = 1.0  # wandering bias (first-order Gauss-Markov), stationary 1-sigma/axis
+    gps_bias_tau_s: float = 120.0  # correlation time of the wandering bias
+    gps_speed_noise_mps: float = 0.05  # white noise on each velocity axis behind SOG/COG
+    gps_num_sats: int = 10  # satellites reported in a healthy fix
+    imu_hz: float = 50.0  # IMU rate; also the vessel's integration step (1 / imu_hz)
+    accel_noise_mps2: float = 0.05  # white accelerometer noise, 1-sigma per axis per sample
+    accel_bias_mps2: float = 0.02  # per-run constant accelerometer bias, 1-sigma per axis
+    gyro_noise_radps: float = 0.002  # white gyro noise, 1-sigma per axis per sample
+    gyro_bias_radps: float = 0.0005  # per-run constant gyro bias, 1-sigma per axis
+    compass_hz: float = 10.0  # compass rate
+    compass_noise_deg: float = 1.0  # white heading noise, 1-sigma
+    compass_bias_deg: float = 0.0  # constant heading offset (e.g. residual deviation)
+    truth_hz: float = 10.0  # rate of usv/sim/truth
+
+    # --- degradation ---------------------------------------------------------------------------
+    scenario: str = ""  # TOML file with [[sensors.degradation]] (or [[degradation]]) tables
+    degradation: list[dict[str, Any]] = field(default_factory=list)  # inline episodes
+
+    # --- NMEA 0183 driver ----------------------------------------------------------------------
+    # Where sentences come from: "serial:/dev/ttyUSB0", "udp:0.0.0.0:10110" (listen),
+    # "tcp:host:port" (connect), "file:path.log" (replay).
+    nmea_source: str = "udp:127.0.0.1:10110"
+    nmea_baud: int = 4800  # serial baud rate
+    replay_speed: float = 1.0  # file replay: 1 = recorded speed, 10 = ten times, 0 = at once
+    nmea_date: str = ""  # YYYY-MM-DD for streams without RMC/ZDA; empty: host UTC date
+    date_wait_s: float = 3.0  # NMEA seconds to wait for a date sentence before using nmea_date
+    retry_max_s: float = 10.0  # longest back-off between reconnects of a lost device
+
+    # --- gpsd driver ---------------------------------------------------------------------------
+    gpsd_host: str = "127.0.0.1"  # where gpsd listens
+    gpsd_port: int = 2947  # gpsd's TCP port

@@ -1,0 +1,45 @@
+"""Offline simulation: the simulated vessel's messages as a Python iterator, no Zenoh, no clock.
+
+For benchmarks and tests (fusion's among them). The same engine as the live service
+(services/sensors/sim/engine.py), so a run here equals a live run given the same path at t = 0.
+
+    from services.sensors.settings import SensorsSettings
+    from services.sensors.sim.offline import run
+    for topic, msg in run(SensorsSettings(scenario="scenarios/degraded_default.toml"), 600.0):
+        ...
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+from schemas.registry import Topic
+from services.sensors.settings import SensorsSettings
+from services.sensors.sim.engine import Simulation
+from usv.chart import Chart
+
+
+def run(settings: SensorsSettings, duration_s: float,
+        path_en: list[tuple[float, float]] | None = None,
+        goal_en: tuple[float, float] | None = None, *,
+        chart: Chart | None = None) -> Iterator[tuple[Topic, dict]]:
+    """(topic, message) for GPS, IMU, COMPASS and TRUTH in sim-time order, for ``duration_s``.
+
+    ``path_en``: waypoints (east, north metres about the chart datum) followed from t = 0 with
+    the live service's LOS guidance; its last point is the goal. ``goal_en`` alone: a straight
+    path from the start to it; with ``path_en``: appended as the final goal. Neither: the vessel
+    holds (or loiters) at the start. The vessel starts at ``speed_mps`` when it has a path, at
+    rest otherwise. ``chart``: an already loaded chart (saves reloading it per run).
+    """
+    sim = Simulation(settings, chart)
+    pos = (sim.vessel.east_m, sim.vessel.north_m)
+    path = list(path_en) if path_en else []
+    if goal_en is not None and (not path or math.dist(path[-1], goal_en) > 1e-6):
+        path = (path or [pos]) + [tuple(goal_en)]
+    if path:
+        sim.set_path(path)
+        sim.vessel.speed_mps = settings.speed_mps  # under way at the start, as in Table III
+    end_ns = int(round(duration_s * 1e9))
+    while sim.t_ns <= end_ns:
+        yield from sim.step()

@@ -1,0 +1,118 @@
+"""Error models of the simulated GPS, IMU and compass. Pure: truth and a random stream in,
+a measurement out (as the numbers of the message, without stamp/source).
+
+GPS: position = truth + white noise + a wandering bias (first-order Gauss-Markov, exact
+discretisation: b_k+1 = phi b_k + sqrt(1 - phi^2) sigma w, phi = exp(-dt / tau)) + whatever the
+active degradation adds. Reported accuracy (1-sigma per axis) = sqrt(noise^2 + bias^2), plus any
+extra error an episode marked ``report`` admits.
+IMU: body FRD specific force of the kinematic hull (surge acceleration; centripetal u*r to
+starboard; +g on z as the schema states) and yaw rate, plus a per-run constant bias and white
+noise per sample.
+Compass: true heading + constant bias + white noise (+ disturbance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.sensors.sim.degradation import Effects
+
+G_MPS2 = 9.80665
+
+
+@dataclass
+class GpsParams:
+    noise_m: float = 1.5
+    bias_m: float = 1.0
+    bias_tau_s: float = 120.0
+    speed_noise_mps: float = 0.05
+    num_sats: int = 10
+
+
+class GpsModel:
+    def __init__(self, p: GpsParams, rng: np.random.Generator) -> None:
+        self.p, self.rng = p, rng
+        self.bias = rng.standard_normal(2) * p.bias_m  # start in the stationary distribution
+        self.multipath = np.zeros(2)  # unit-variance coloured process, scaled by the episode
+        self._t: float | None = None
+
+    def _advance(self, t_s: float, fx: Effects) -> None:
+        dt = 0.0 if self._t is None else t_s - self._t
+        self._t = t_s
+        if dt <= 0:
+            return
+        phi = math.exp(-dt / self.p.bias_tau_s)
+        self.bias = phi * self.bias + math.sqrt(1 - phi * phi) * self.p.bias_m * \
+            self.rng.standard_normal(2)
+        phi_m = math.exp(-dt / fx.multipath_tau_s)
+        self.multipath = phi_m * self.multipath + math.sqrt(1 - phi_m * phi_m) * \
+            self.rng.standard_normal(2)
+
+    def measure(self, t_s: float, east_m: float, north_m: float, vel_en: tuple[float, float],
+                fx: Effects) -> dict | None:
+        """Measured east/north, speed/course and reported quality; None during an outage."""
+        self._advance(t_s, fx)
+        white = self.rng.standard_normal(2) * self.p.noise_m
+        vel_noise = self.rng.standard_normal(2) * self.p.speed_noise_mps
+        if fx.gps_out:
+            return None
+        err = white + self.bias + fx.multipath_sigma_m * self.multipath
+        ve, vn = vel_en[0] + vel_noise[0], vel_en[1] + vel_noise[1]
+        sog = math.hypot(ve, vn)
+        accuracy = math.sqrt(self.p.noise_m ** 2 + self.p.bias_m ** 2 + fx.reported_extra_m ** 2)
+        return {
+            "east_m": east_m + err[0] + fx.gps_offset_en_m[0],
+            "north_m": north_m + err[1] + fx.gps_offset_en_m[1],
+            "speed_mps": sog,
+            "course_deg": (math.degrees(math.atan2(ve, vn)) % 360.0) if sog > 0.1 else None,
+            "accuracy_m": max(accuracy, 0.01),
+            # HDOP as a receiver would derive it from a user range error of about 1.5 m
+            "hdop": round(max(accuracy, 0.01) / 1.5, 2),
+            "num_sats": self.p.num_sats,
+        }
+
+
+@dataclass
+class ImuParams:
+    accel_noise: float = 0.05
+    accel_bias: float = 0.02
+    gyro_noise: float = 0.002
+    gyro_bias: float = 0.0005
+
+
+class ImuModel:
+    def __init__(self, p: ImuParams, rng: np.random.Generator) -> None:
+        self.p, self.rng = p, rng
+        self.accel_bias = rng.standard_normal(3) * p.accel_bias
+        self.gyro_bias = rng.standard_normal(3) * p.gyro_bias
+
+    def measure(self, surge_accel: float, speed: float, yaw_rate: float) -> tuple[list, list]:
+        f = np.array([surge_accel, speed * yaw_rate, G_MPS2])  # FRD specific force
+        w = np.array([0.0, 0.0, yaw_rate])
+        a = f + self.accel_bias + self.rng.standard_normal(3) * self.p.accel_noise
+        g = w + self.gyro_bias + self.rng.standard_normal(3) * self.p.gyro_noise
+        return a.tolist(), g.tolist()
+
+
+@dataclass
+class CompassParams:
+    noise_deg: float = 1.0
+    bias_deg: float = 0.0
+
+
+class CompassModel:
+    def __init__(self, p: CompassParams, rng: np.random.Generator) -> None:
+        self.p, self.rng = p, rng
+
+    def measure(self, heading_deg: float, fx: Effects) -> tuple[float, float]:
+        """(heading in [0, 360), reported 1-sigma)."""
+        n = self.rng.standard_normal(2)
+        h = heading_deg + self.p.bias_deg + n[0] * self.p.noise_deg + fx.compass_offset_deg + \
+            n[1] * fx.compass_noise_deg
+        h = h % 360.0
+        if h >= 360.0:  # -1e-17 % 360 == 360.0
+            h = 0.0
+        return h, max(self.p.noise_deg, 0.01)
