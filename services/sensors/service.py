@@ -1,18 +1,71 @@
 """Sensors service: GPS, IMU and compass on usv/sensors/* (a simulated vessel by default; NMEA 0183
 and gpsd drivers by configuration).
+
+Writes usv/sensors/gps, usv/sensors/imu, usv/sensors/compass, and usv/sim/truth when simulated;
+the simulated vessel reads usv/plan/path. The ``driver`` setting picks where data come from
+(services/sensors/drivers/registry.py); this module only wires a driver to Zenoh.
 """
 
 from __future__ import annotations
 
+import logging
+
+from schemas.registry import Topic
+from services.sensors.drivers import registry
+from services.sensors.drivers.base import Driver, DriverContext, backoff
 from services.sensors.settings import SensorsSettings
+from usv.bus import Publisher
+from usv.codec import MessageError
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
 
 NAME = "sensors"
+log = logging.getLogger(__name__)
 
 
 def main(settings: SensorsSettings, zs: ZenohSettings) -> int:
+    try:
+        driver_cls = registry.resolve(settings.driver)
+    except (ValueError, ImportError) as exc:
+        log.error("%s", exc)
+        return 2
     with ServiceRuntime(NAME, zs) as rt:
+        pubs: dict[str, Publisher] = {}
+
+        def emit(topic: Topic, msg: dict) -> bool:
+            pub = pubs.get(topic.name)
+            if pub is None:
+                pub = pubs[topic.name] = rt.bus.publisher(topic)
+            try:
+                pub.put(msg)
+            except MessageError as exc:  # a driver bug: count it, keep going
+                rt.bus.stats.reject(f"{topic.schema}: invalid from driver", exc.reason)
+                return False
+            rt.sim_time_ns = max(rt.sim_time_ns, int(msg["stamp_ns"]))
+            return True
+
+        def on_state(state: str) -> None:
+            rt.state = state
+
+        ctx = DriverContext(settings, rt.stop, emit, rt.bus.stats.reject, rt.bus.subscribe,
+                            on_state)
+        try:
+            driver: Driver = driver_cls(ctx)
+        except (ValueError, OSError) as exc:  # bad chart, start cell, scenario, source...
+            log.error("driver %s: %s", settings.driver, exc)
+            return 2
+        rt.details = lambda: {"driver": settings.driver, **ctx.status, **driver.details()}
+        crashes = 0
+        while not rt.stop.is_set():
+            try:
+                driver.run()
+                break  # input ended (file replayed, duration reached): stay up, idle
+            except Exception as exc:  # the service never dies of its input
+                log.exception("driver %s failed", settings.driver)
+                wait = backoff(crashes, settings.retry_max_s)
+                ctx.set_status("degraded", error=f"driver failed: {exc!r}", retry_in_s=wait)
+                crashes += 1
+                rt.wait(wait)
         while not rt.wait(0.5):
             pass
     return 0

@@ -1,0 +1,92 @@
+"""The driver interface of the sensors service, and the context the service hands a driver.
+
+A driver is a class taking a ``DriverContext``; the service calls ``run()`` once on its main
+thread and publishes whatever the driver passes to ``ctx.emit``. A user driver:
+
+    from services.sensors.drivers.base import Driver
+    from schemas.registry import COMPASS
+
+    class MyCompass(Driver):
+        def run(self) -> None:
+            port = open_my_port(self.ctx.settings.driver_options["port"], timeout=0.2)
+            while not self.ctx.stop.is_set():           # check often: SIGTERM must stop us
+                raw = port.read_frame()                  # never block longer than ~0.5 s
+                if raw is None:
+                    continue
+                try:
+                    heading = decode(raw)
+                except ValueError as exc:
+                    self.ctx.reject("mycompass: bad frame", str(exc))   # counted, skipped
+                    continue
+                self.ctx.emit(COMPASS, {"stamp_ns": ..., "source": "mycompass",
+                                        "heading_deg": heading, "reference": "magnetic"})
+
+Chosen with ``driver = "mypkg.mycompass:MyCompass"`` or an entry point (docs/sensors.md).
+"""
+
+from __future__ import annotations
+
+import threading
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Any
+
+from schemas.registry import Topic
+from services.sensors.settings import SensorsSettings
+
+Emit = Callable[[Topic, dict], bool]
+
+
+class DriverContext:
+    """What a driver may use: its settings, a stop event, emit/reject, status, subscriptions.
+
+    ``emit`` validates against the topic's schema and publishes; an invalid message is counted
+    as a rejection (never raised), so a driver bug in one message does not stop the service.
+    """
+
+    def __init__(self, settings: SensorsSettings, stop: threading.Event, emit: Emit,
+                 reject: Callable[[str, str], None],
+                 subscribe: Callable[[Topic, Callable[[Topic, dict], None]], None],
+                 on_state: Callable[[str], None] | None = None) -> None:
+        self.settings = settings
+        self._on_state = on_state
+        self.stop = stop
+        self.emit = emit
+        self.reject = reject
+        self.subscribe = subscribe
+        self.state = "running"  # "running" or "degraded": goes to the health message
+        self.status: dict[str, Any] = {}  # shown under details on the health message
+
+    def set_status(self, state: str, **status: Any) -> None:
+        """Report "running" or "degraded" (e.g. device lost, retrying) with details."""
+        if state not in ("running", "degraded"):
+            raise ValueError(f"driver state must be running or degraded, not {state!r}")
+        self.state = state
+        self.status = dict(status)
+        if self._on_state is not None:
+            self._on_state(state)
+
+    def wait(self, seconds: float) -> bool:
+        """Sleep up to ``seconds`` of wall time; True if the service is stopping."""
+        return self.stop.wait(seconds)
+
+
+class Driver(ABC):
+    """Base class of every driver. Subclasses implement ``run``; ``details`` is optional."""
+
+    def __init__(self, ctx: DriverContext) -> None:
+        self.ctx = ctx
+
+    @abstractmethod
+    def run(self) -> None:
+        """Produce messages until ``ctx.stop`` is set or the input ends. Must not block for
+        more than about half a second without checking ``ctx.stop``."""
+
+    def details(self) -> dict[str, Any]:
+        """Driver-specific counters for the health message (units in the names)."""
+        return {}
+
+
+def backoff(attempt: int, max_s: float) -> float:
+    """Wait before reconnect attempt ``attempt`` (0-based): 0.5 s doubling up to ``max_s``."""
+    return min(max_s, 0.5 * 2 ** min(attempt, 10))

@@ -1,0 +1,139 @@
+"""gpsd JSON reports → gps_fix and compass_heading messages. Pure: lines in, messages out.
+
+TPV (mode 2 or 3) → a fix stamped with its ``time``. Accuracy: gpsd's epx/epy are 95%
+estimates, so accuracy_m = rms(epx, epy) / 1.96; with only eph (2-D, 95%), eph / 2.45.
+ATT (or TPV in gpsd versions that carry it) ``heading`` → a true heading; ``mheading`` → a
+magnetic one. An ATT without ``time`` is stamped like an untimed NMEA sentence: the latest
+TPV time plus the receive time since it (docs/sensors.md, "Stamping").
+Other classes (VERSION, DEVICES, WATCH, SKY, ...) are ignored; bad JSON is rejected.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+from collections import Counter
+from collections.abc import Callable
+
+from schemas.registry import COMPASS, GPS, Topic
+
+Reject = Callable[[str, str], None]
+# gpsd TPV "status" → GGA fix quality of the gps_fix schema
+_QUALITY = {2: 2, 3: 4, 4: 5, 5: 6, 6: 8}
+
+
+def parse_time_ns(s: str) -> int:
+    """ISO 8601 UTC ("2018-08-20T09:47:37.000Z") → integer ns since the Unix epoch."""
+    t = dt.datetime.fromisoformat(s.replace("Z", "+00:00"))
+    if t.tzinfo is None:
+        t = t.replace(tzinfo=dt.UTC)
+    return (int(t.timestamp()) * 10**9) + t.microsecond * 1000
+
+
+def _num(d: dict, k: str) -> float | None:
+    v = d.get(k)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return None
+    return float(v)
+
+
+class GpsdDecoder:
+    def __init__(self, source: str = "gpsd", reject: Reject | None = None) -> None:
+        self.source = source
+        self._reject = reject or (lambda what, why: None)
+        self._time_ref: tuple[int, float] | None = None
+        self._last: dict[str, int] = {}
+        self.classes: Counter[str] = Counter()
+
+    def feed(self, line: str, recv_s: float) -> list[tuple[Topic, dict]]:
+        line = line.strip()
+        if not line:
+            return []
+        try:
+            rep = json.loads(line)
+        except ValueError as exc:
+            self._reject("gpsd: bad json", f"{line[:40]!r}: {exc}")
+            return []
+        if not isinstance(rep, dict) or not isinstance(rep.get("class"), str):
+            self._reject("gpsd: not a report", repr(line[:40]))
+            return []
+        cls = rep["class"]
+        self.classes[cls] += 1
+        try:
+            if cls == "TPV":
+                return self._tpv(rep, recv_s)
+            if cls == "ATT":
+                return self._heading(rep, recv_s)
+        except (ValueError, TypeError, OverflowError) as exc:
+            self._reject(f"gpsd: bad {cls}", str(exc))
+        return []
+
+    def _increasing(self, topic: Topic, ns: int) -> bool:
+        if ns <= self._last.get(topic.name, -1):
+            self._reject(f"{topic.schema}: time went backwards", f"gpsd {topic.name} at {ns}")
+            return False
+        self._last[topic.name] = ns
+        return True
+
+    def _tpv(self, r: dict, recv_s: float) -> list[tuple[Topic, dict]]:
+        out: list[tuple[Topic, dict]] = []
+        if not isinstance(r.get("time"), str):
+            self._reject("gpsd: TPV without time", f"mode {r.get('mode')}")
+            return out
+        ns = parse_time_ns(r["time"])
+        if ns < 0:
+            raise ValueError(f"time before 1970: {r['time']}")
+        self._time_ref = (ns, recv_s)
+        if "heading" in r or "mheading" in r:
+            out += self._heading(r, recv_s)
+        mode = r.get("mode")
+        lat, lon = _num(r, "lat"), _num(r, "lon")
+        if not isinstance(mode, int) or mode < 2:
+            self._reject("gpsd: no fix", f"TPV mode {mode}")
+            return out
+        if lat is None or lon is None or not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            self._reject("gpsd: no fix", "TPV without a valid lat/lon")
+            return out
+        epx, epy, eph = _num(r, "epx"), _num(r, "epy"), _num(r, "eph")
+        if epx and epy:
+            acc: float | None = math.sqrt((epx * epx + epy * epy) / 2) / 1.96
+        elif eph:
+            acc = eph / 2.45
+        else:
+            acc = None
+        speed, track = _num(r, "speed"), _num(r, "track")
+        alt = _num(r, "altMSL")
+        if alt is None:
+            alt = _num(r, "alt")
+        status = r.get("status")
+        if not self._increasing(GPS, ns):
+            return out
+        out.append((GPS, {
+            "stamp_ns": ns, "source": self.source, "lat_deg": lat, "lon_deg": lon,
+            "alt_m": alt, "fix_quality": _QUALITY.get(status, 1) if isinstance(status, int) else 1,
+            "num_sats": None, "hdop": None, "accuracy_m": acc if acc and acc > 0 else None,
+            "speed_mps": speed if speed is not None and speed >= 0 else None,
+            "course_deg": (track % 360.0) if track is not None else None}))
+        return out
+
+    def _heading(self, r: dict, recv_s: float) -> list[tuple[Topic, dict]]:
+        h, ref = _num(r, "heading"), "true"
+        if h is None:
+            h, ref = _num(r, "mheading"), "magnetic"
+        if h is None:
+            return []
+        if isinstance(r.get("time"), str):
+            ns = parse_time_ns(r["time"])
+        elif self._time_ref is not None:
+            ns = self._time_ref[0] + int(round(max(0.0, recv_s - self._time_ref[1]) * 1e9))
+        else:
+            self._reject("gpsd: heading before any time", "ATT without time")
+            return []
+        if not self._increasing(COMPASS, ns):
+            return []
+        h = h % 360.0
+        return [(COMPASS, {"stamp_ns": ns, "source": self.source,
+                           "heading_deg": 0.0 if h >= 360.0 else h, "reference": ref,
+                           "variation_deg": _num(r, "magvar") if ref == "true" else None,
+                           "accuracy_deg": None})]

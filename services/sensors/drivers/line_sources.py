@@ -1,0 +1,235 @@
+"""Where NMEA lines come from: a serial port (pyserial), UDP, TCP, or a recorded file.
+
+Each source yields ``(receive_s, line)`` pairs, ``receive_s`` on the source's clock: the host's
+monotonic clock for live sources; for a file, the recording's own time (below). Reads time out
+after ``timeout`` wall seconds so the caller can check its stop event. A lost device or
+connection raises ``OSError`` (the driver retries); the end of a file raises ``EOFError``.
+
+File replay: a log has no receive times, so they are rebuilt from the sentences' own UTC time
+of day: the first sentence of each new second is an anchor at that time, and the lines between
+two anchors are spread evenly between them (a log with no timed sentence at all: 10 lines per
+second). ``speed`` 1 replays at the recorded pace, 10 ten times faster, 0 at once; the stamps
+are the same at every speed.
+
+Source strings: ``serial:/dev/ttyUSB0``, ``udp:HOST:PORT`` (bind and listen), ``tcp:HOST:PORT``
+(connect), ``file:PATH``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+from abc import ABC, abstractmethod
+from pathlib import Path
+
+import serial
+
+from services.sensors.drivers.nmea_decode import time_of_day_s
+
+Lines = list[tuple[float, str]]
+MAX_LINE = 4096  # longer than any NMEA sentence (82 chars) by far: garbage, dropped
+
+
+class LineSource(ABC):
+    describe = ""
+
+    @abstractmethod
+    def open(self) -> None: ...
+
+    @abstractmethod
+    def read(self, timeout: float) -> Lines: ...
+
+    def close(self) -> None:  # noqa: B027 - optional
+        pass
+
+
+class _Splitter:
+    """Bytes → complete lines; a partial line waits for its end."""
+
+    def __init__(self) -> None:
+        self.buf = b""
+
+    def feed(self, data: bytes, recv_s: float) -> Lines:
+        self.buf += data
+        *lines, self.buf = self.buf.replace(b"\r", b"\n").split(b"\n")
+        if len(self.buf) > MAX_LINE:
+            self.buf = b""
+        return [(recv_s, ln.decode("ascii", "replace")) for ln in lines if ln.strip()]
+
+
+class SerialSource(LineSource):
+    def __init__(self, device: str, baud: int) -> None:
+        self.device, self.baud = device, baud
+        self.describe = f"serial:{device}@{baud}"
+        self._port: serial.Serial | None = None
+        self._split = _Splitter()
+
+    def open(self) -> None:
+        self._port = serial.Serial(self.device, self.baud, timeout=0.2)
+        self._split = _Splitter()
+
+    def read(self, timeout: float) -> Lines:
+        assert self._port is not None
+        self._port.timeout = timeout
+        data = self._port.read(max(1, self._port.in_waiting))  # SerialException is an OSError
+        return self._split.feed(data, time.monotonic()) if data else []
+
+    def close(self) -> None:
+        if self._port is not None:
+            with contextlib.suppress(Exception):
+                self._port.close()
+            self._port = None
+
+
+def _host_port(spec: str, what: str) -> tuple[str, int]:
+    host, _, port = spec.rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"{what}: expected HOST:PORT, got {spec!r}")
+    return host, int(port)
+
+
+class UdpSource(LineSource):
+    def __init__(self, spec: str) -> None:
+        self.addr = _host_port(spec, "udp source")
+        self.describe = f"udp:{spec}"
+        self._sock: socket.socket | None = None
+
+    def open(self) -> None:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(self.addr)
+        self._sock = s
+
+    @property
+    def port(self) -> int:
+        assert self._sock is not None
+        return int(self._sock.getsockname()[1])
+
+    def read(self, timeout: float) -> Lines:
+        assert self._sock is not None
+        self._sock.settimeout(timeout)
+        try:
+            data = self._sock.recv(65536)
+        except TimeoutError:
+            return []
+        split = _Splitter()  # a datagram holds whole sentences
+        return split.feed(data + b"\n", time.monotonic())
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+
+class TcpSource(LineSource):
+    def __init__(self, spec: str) -> None:
+        self.addr = _host_port(spec, "tcp source")
+        self.describe = f"tcp:{spec}"
+        self._sock: socket.socket | None = None
+        self._split = _Splitter()
+
+    def open(self) -> None:
+        self._sock = socket.create_connection(self.addr, timeout=2.0)
+        self._split = _Splitter()
+
+    def read(self, timeout: float) -> Lines:
+        assert self._sock is not None
+        self._sock.settimeout(timeout)
+        try:
+            data = self._sock.recv(65536)
+        except TimeoutError:
+            return []
+        if not data:
+            raise ConnectionError(f"{self.describe}: closed by the other end")
+        return self._split.feed(data, time.monotonic())
+
+    def send(self, data: bytes) -> None:
+        assert self._sock is not None
+        self._sock.sendall(data)
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+
+def replay_times(lines: list[str]) -> list[float]:
+    """Receive times (s) for the lines of a log, rebuilt from their UTC times of day."""
+    anchors: list[tuple[int, float]] = []
+    offset, last = 0.0, None
+    for i, ln in enumerate(lines):
+        t = time_of_day_s(ln)
+        if t is None:
+            continue
+        if last is not None and t + offset < last - 43200:
+            offset += 86400.0  # past midnight
+        t += offset
+        if last is None or t > last:  # spliced logs go back in time: not an anchor
+            anchors.append((i, t))
+            last = t
+    if not anchors:
+        return [0.1 * i for i in range(len(lines))]
+    out = [anchors[0][1]] * anchors[0][0]
+    for (i0, t0), (i1, t1) in zip(anchors, anchors[1:], strict=False):
+        out += [t0 + (t1 - t0) * (k - i0) / (i1 - i0) for k in range(i0, i1)]
+    i_last, t_last = anchors[-1]
+    out += [t_last + 0.01 * (k - i_last) for k in range(i_last, len(lines))]
+    return out
+
+
+class FileSource(LineSource):
+    def __init__(self, path: str, speed: float, stop: threading.Event | None = None) -> None:
+        self.path, self.speed = Path(path), speed
+        self.describe = f"file:{path}"
+        self._stop = stop or threading.Event()
+        self._lines: list[str] = []
+        self._times: list[float] = []
+        self._i = 0
+        self._wall0 = 0.0
+
+    def open(self) -> None:
+        text = self.path.read_text(encoding="ascii", errors="replace")
+        self._lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+        self._times = replay_times(self._lines)
+        self._i = 0
+        self._wall0 = time.monotonic()
+
+    @property
+    def done(self) -> int:
+        return self._i
+
+    def read(self, timeout: float) -> Lines:
+        if self._i >= len(self._lines):
+            raise EOFError(self.describe)
+        t0 = self._times[0]
+        if self.speed <= 0:  # as fast as possible, in batches so stop is checked often
+            j = min(len(self._lines), self._i + 200)
+        else:
+            now_rec = t0 + (time.monotonic() - self._wall0) * self.speed
+            j = self._i
+            while j < len(self._lines) and self._times[j] <= now_rec:
+                j += 1
+            if j == self._i:  # nothing due yet: sleep until the next line (or the timeout)
+                wait = (self._times[self._i] - now_rec) / self.speed
+                self._stop.wait(min(timeout, max(0.0, wait)))
+                return []
+        out = list(zip(self._times[self._i:j], self._lines[self._i:j], strict=True))
+        self._i = j
+        return out
+
+
+def make_source(spec: str, *, baud: int = 4800, replay_speed: float = 1.0,
+                stop: threading.Event | None = None) -> LineSource:
+    kind, _, rest = spec.partition(":")
+    if kind == "serial" and rest:
+        return SerialSource(rest, baud)
+    if kind == "udp":
+        return UdpSource(rest)
+    if kind == "tcp":
+        return TcpSource(rest)
+    if kind == "file" and rest:
+        return FileSource(rest, replay_speed, stop)
+    raise ValueError(f"nmea_source {spec!r}: expected serial:DEVICE, udp:HOST:PORT, "
+                     "tcp:HOST:PORT or file:PATH")

@@ -1,0 +1,89 @@
+"""NMEA 0183 driver: sentences from serial, UDP, TCP or a file → usv/sensors/gps and
+usv/sensors/compass. Decoding and stamping rules: nmea_decode.py; transports: line_sources.py.
+
+A device or connection that fails is reopened with back-off (0.5 s doubling to
+``retry_max_s``); meanwhile the service reports state "degraded" with the error on its health.
+The end of a replayed file ends the driver (the service stays up, idle).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+from typing import Any
+
+from services.sensors.drivers.base import Driver, DriverContext, backoff
+from services.sensors.drivers.line_sources import make_source
+from services.sensors.drivers.nmea_decode import NmeaDecoder
+
+log = logging.getLogger(__name__)
+READ_TIMEOUT_S = 0.2  # longest a read blocks before the stop event is checked
+
+
+class NmeaDriver(Driver):
+    def __init__(self, ctx: DriverContext) -> None:
+        super().__init__(ctx)
+        s = ctx.settings
+        fallback = dt.date.fromisoformat(s.nmea_date) if s.nmea_date else None
+        self.source = make_source(s.nmea_source, baud=s.nmea_baud, replay_speed=s.replay_speed,
+                                  stop=ctx.stop)
+        self.decoder = NmeaDecoder("nmea", ctx.reject, fallback_date=fallback,
+                                   date_wait_s=s.date_wait_s)
+        self.lines = 0
+        self.reconnects = 0
+        self.finished = False
+
+    def details(self) -> dict[str, Any]:
+        d = self.decoder
+        return {"source": self.source.describe, "lines": self.lines, "sentences": d.sentences,
+                "ignored": dict(d.ignored.most_common(10)), "late_sentences": d.late,
+                "headings_clamped": d.clamped, "date_fallback": d.date_is_fallback,
+                "reconnects": self.reconnects, "finished": self.finished}
+
+    def _emit_all(self, out: list) -> None:
+        for topic, msg in out:
+            self.ctx.emit(topic, msg)
+
+    def run(self) -> None:
+        attempt = 0
+        while not self.ctx.stop.is_set():
+            try:
+                self.source.open()
+            except (OSError, ValueError) as exc:
+                wait = backoff(attempt, self.ctx.settings.retry_max_s)
+                self.ctx.set_status("degraded", error=f"{self.source.describe}: {exc}",
+                                    retry_in_s=wait, attempts=attempt + 1)
+                log.warning("%s: cannot open (%s); retry in %.1f s", self.source.describe, exc,
+                            wait)
+                attempt += 1
+                self.ctx.wait(wait)
+                continue
+            if attempt:
+                self.reconnects += 1
+            attempt = 0
+            self.ctx.set_status("running")
+            log.info("reading NMEA from %s", self.source.describe)
+            try:
+                self._read_until_stop()
+                return
+            except EOFError:
+                self._emit_all(self.decoder.flush())
+                self.finished = True
+                log.info("%s: end of file after %d lines", self.source.describe, self.lines)
+                return
+            except OSError as exc:
+                self.ctx.set_status("degraded", error=f"{self.source.describe}: {exc}",
+                                    retry_in_s=0.5, attempts=1)
+                log.warning("%s: lost (%s); reconnecting", self.source.describe, exc)
+                attempt = 1
+                self.ctx.wait(0.5)
+            finally:
+                self.source.close()
+
+    def _read_until_stop(self) -> None:
+        while not self.ctx.stop.is_set():
+            for recv_s, line in self.source.read(READ_TIMEOUT_S):
+                self.lines += 1
+                self._emit_all(self.decoder.feed(line, recv_s))
+                if self.ctx.stop.is_set():
+                    return

@@ -1,0 +1,361 @@
+"""NMEA 0183 sentences → gps_fix and compass_heading messages. Pure: lines and their receive
+times in, messages out; parsing by pynmea2, checksums required.
+
+Position: RMC, GGA, GLL (+ VTG for speed/course, GST for accuracy), any talker id. The sentences
+of one receiver epoch (same UTC time of day) are merged into one fix, published when the
+epoch's last sentence arrives or when a later epoch starts. "Last" is learned: the type of the
+position sentence seen just before the time of day last changed (the cycle ender, as gpsd
+calls it). A sentence of an epoch already published is dropped (counted in ``late``). Where
+sentences of one epoch disagree, the later one wins, as in gpsd. Heading: HDT, THS (true), HDG,
+HDM (magnetic).
+
+Stamping (docs/sensors.md, "Stamping"):
+- a fix is stamped with its own UTC time (time of day of the sentences + the date of the latest
+  RMC/ZDA; rolled over at midnight). No date yet: the fix is skipped until ``date_wait_s`` of
+  NMEA time have passed, then the fallback date is used (``fallback_date``, else the host's
+  UTC date).
+- a sentence that carries no time (HDG, HDM, HDT, THS, VTG) is stamped T + (r - r_T): T the
+  UTC time of the latest timed sentence, r and r_T the receive times (source clock) of this
+  sentence and of that one. Before the first timed sentence with a date it is skipped.
+- stamps on each topic strictly increase: a fix that would go back is rejected; a heading that
+  would (receive-time jitter) is moved to 1 microsecond after the previous one and counted.
+
+Rejected inputs (bus.stats.reject reasons) are reported through the ``reject`` callback.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import pynmea2
+
+from schemas.registry import COMPASS, GPS, Topic
+
+KNOT_MPS = 1852.0 / 3600.0
+_EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
+POSITION_TYPES = ("RMC", "GGA", "GLL")
+HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
+
+Reject = Callable[[str, str], None]
+
+
+class THS(pynmea2.TalkerSentence):
+    """True heading and status (NMEA 0183 v4; dual-antenna receivers), which pynmea2 lacks.
+    Defining the class registers it with pynmea2's parser (its extension mechanism)."""
+
+    fields = (("Heading", "heading", float), ("Mode indicator", "status"))
+
+
+def _f(v: object) -> float | None:
+    """A numeric field, or None when empty."""
+    if v is None or v == "":
+        return None
+    try:
+        return float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+
+
+def _wrap360(a: float) -> float:
+    a = a % 360.0
+    return 0.0 if a >= 360.0 else a
+
+
+def _tod_s(t: dt.time) -> float:
+    return t.hour * 3600 + t.minute * 60 + t.second + t.microsecond / 1e6
+
+
+@dataclass
+class _Epoch:
+    tod_s: float
+    types: set[str] = field(default_factory=set)
+    lat: float | None = None
+    lon: float | None = None
+    alt: float | None = None
+    quality: int | None = None
+    sats: int | None = None
+    hdop: float | None = None
+    speed: float | None = None
+    course: float | None = None
+    accuracy: float | None = None
+    void: str | None = None  # why this epoch has no usable fix
+
+
+class NmeaDecoder:
+    def __init__(self, source: str = "nmea", reject: Reject | None = None, *,
+                 fallback_date: dt.date | None = None, date_wait_s: float = 3.0,
+                 require_checksum: bool = True) -> None:
+        self.source = source
+        self._reject = reject or (lambda what, why: None)
+        self.fallback_date = fallback_date
+        self.date_wait_s = date_wait_s
+        self.require_checksum = require_checksum
+        self.date: dt.date | None = None
+        self.date_is_fallback = False
+        self._first_tod: float | None = None
+        self._last_tod: float | None = None
+        self._epoch: _Epoch | None = None
+        self._closed_tod: float | None = None  # epoch already published (late sentences drop)
+        self._ender: str | None = None  # sentence type that ends a receiver cycle
+        self._cycle_tod: float | None = None  # time of day of the cycle in progress
+        self._last_type: str | None = None  # last position-related sentence type fed
+        self._time_ref: tuple[int, float] | None = None  # (stamp ns, receive s) of last timed
+        self._time_ref_is_host = False  # no timed sentence in the stream: host clock base
+        self._first_recv: float | None = None
+        self._last_stamp: dict[str, int] = {}
+        self.ignored: Counter[str] = Counter()  # valid sentences we have no use for, per type
+        self.clamped = 0  # headings moved forward to keep stamps increasing
+        self.late = 0  # sentences of an epoch already published
+        self.sentences = 0
+
+    # --- entry points ------------------------------------------------------------------------
+    def feed(self, line: str, recv_s: float) -> list[tuple[Topic, dict]]:
+        line = line.strip()
+        if not line:
+            return []
+        if line.startswith("!"):  # AIS and other encapsulated data: not ours
+            self.ignored["!" + line[1:6]] += 1
+            return []
+        if not line.startswith("$"):
+            self._reject("nmea: not a sentence", repr(line[:40]))
+            return []
+        if "*" not in line and not self.require_checksum:
+            check = False
+        else:
+            check = True
+        try:
+            msg = pynmea2.parse(line, check=check)
+        except pynmea2.SentenceTypeError:  # checksum was fine; a type we do not use
+            self.ignored[line[3:6] if len(line) > 6 else line] += 1
+            return []
+        except pynmea2.ChecksumError as exc:
+            self._reject("nmea: bad or missing checksum", f"{line[:40]!r}: {exc.args[0]}")
+            return []
+        except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
+            self._reject("nmea: corrupt sentence", f"{line[:40]!r}: {exc}")
+            return []
+        self.sentences += 1
+        st = getattr(msg, "sentence_type", "")
+        try:
+            if st in POSITION_TYPES or st in ("ZDA", "GST"):
+                return self._timed(st, msg, recv_s)
+            if st == "VTG":
+                return self._vtg(msg)
+            if st in HEADING_TYPES:
+                return self._heading(st, msg, recv_s)
+        except (ValueError, TypeError, AttributeError, IndexError) as exc:
+            self._reject(f"nmea: corrupt {st}", f"{line[:40]!r}: {exc}")
+            return []
+        self.ignored[st or "proprietary"] += 1
+        return []
+
+    def flush(self) -> list[tuple[Topic, dict]]:
+        """End of input: publish the epoch in progress."""
+        return self._close()
+
+    # --- time --------------------------------------------------------------------------------
+    def _stamp_ns(self, tod_s: float) -> int | None:
+        if self.date is None:
+            return None
+        d = dt.datetime.combine(self.date, dt.time(), tzinfo=dt.UTC)
+        return int(round((d - _EPOCH).total_seconds() * 1e9 + tod_s * 1e9))
+
+    def _see_tod(self, tod_s: float) -> None:
+        if self._first_tod is None:
+            self._first_tod = tod_s
+        if self._last_tod is not None and tod_s < self._last_tod - 43200 and self.date:
+            self.date += dt.timedelta(days=1)  # past midnight UTC
+        self._last_tod = tod_s
+        if self.date is None and (tod_s - self._first_tod) % 86400 >= self.date_wait_s:
+            self.date = self.fallback_date or dt.datetime.now(dt.UTC).date()
+            self.date_is_fallback = True
+
+    def _set_date(self, d: dt.date) -> None:
+        self.date, self.date_is_fallback = d, False
+
+    # --- position ----------------------------------------------------------------------------
+    def _timed(self, st: str, m: pynmea2.NMEASentence, recv_s: float) -> list:
+        t = getattr(m, "timestamp", None)
+        if not isinstance(t, dt.time):
+            self._reject(f"nmea: {st} without time", str(m)[:40])
+            return []
+        tod = _tod_s(t)
+        out: list[tuple[Topic, dict]] = []
+        if st != "ZDA" and (self._cycle_tod is None or abs(self._cycle_tod - tod) > 1e-3):
+            self._ender = self._last_type or self._ender  # what came last in the previous cycle
+            self._cycle_tod = tod
+            out += self._close()
+        if st == "ZDA":
+            if m.day and m.month and m.year:
+                year = int(m.year)
+                year += 2000 if year < 100 else 0  # some talkers send a two-digit year
+                if year < 1980:
+                    self._reject("nmea: implausible date", f"ZDA year {m.year}")
+                else:
+                    self._set_date(dt.date(year, int(m.month), int(m.day)))
+        elif st == "RMC" and isinstance(getattr(m, "datestamp", None), dt.date):
+            self._set_date(m.datestamp)
+        self._see_tod(tod)
+        ns = self._stamp_ns(tod)
+        if ns is not None:
+            if self._time_ref_is_host:  # a real time base replaces the host clock's
+                self._last_stamp.pop(COMPASS.name, None)
+                self._time_ref_is_host = False
+            self._time_ref = (ns, recv_s)
+        if st == "ZDA":
+            return out
+        self._last_type = st
+        if self._closed_tod is not None and abs(self._closed_tod - tod) < 1e-3:
+            self.late += 1
+            return out  # straggler of an epoch already published
+        if self._epoch is None:
+            self._epoch = _Epoch(tod)
+        ep = self._epoch
+        ep.types.add(st)
+        if st == "GST":
+            slat, slon = _f(m.std_dev_latitude), _f(m.std_dev_longitude)
+            if slat and slon and slat > 0 and slon > 0:
+                ep.accuracy = ((slat * slat + slon * slon) / 2) ** 0.5
+        else:
+            self._position(st, m, ep)
+        if st == self._ender and ep.lat is not None:
+            out += self._close()
+        return out
+
+    def _position(self, st: str, m: pynmea2.NMEASentence, ep: _Epoch) -> None:
+        if st == "RMC" and m.status != "A":
+            ep.void = ep.void or "RMC status void"
+            return
+        if st == "GLL" and getattr(m, "status", "A") != "A":
+            ep.void = ep.void or "GLL status void"
+            return
+        if st == "GGA":
+            q = int(m.gps_qual) if str(m.gps_qual).strip() not in ("", "None") else 0
+            if q == 0:
+                ep.void = ep.void or "GGA quality 0"
+                return
+            ep.quality = q
+            ep.sats = int(m.num_sats) if str(m.num_sats or "").strip() else None
+            ep.hdop = _f(m.horizontal_dil)
+            ep.alt = _f(m.altitude)
+        if not (m.lat and m.lat_dir and m.lon and m.lon_dir):
+            ep.void = ep.void or f"{st} without position"
+            return
+        lat, lon = float(m.latitude), float(m.longitude)
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            ep.void = ep.void or f"{st} position out of range"
+            return
+        ep.lat, ep.lon = lat, lon
+        if st == "RMC":
+            sog, cog = _f(m.spd_over_grnd), _f(m.true_course)
+            if sog is not None:
+                ep.speed = sog * KNOT_MPS
+            if cog is not None:
+                ep.course = cog % 360.0
+
+    def _vtg(self, m: pynmea2.NMEASentence) -> list[tuple[Topic, dict]]:
+        self._last_type = "VTG"
+        ep = self._epoch
+        if ep is None:
+            self.late += 1
+            return []
+        ep.types.add("VTG")
+        kn, kmh = _f(m.spd_over_grnd_kts), _f(m.spd_over_grnd_kmph)
+        if kn is not None:
+            ep.speed = kn * KNOT_MPS
+        elif kmh is not None:
+            ep.speed = kmh / 3.6
+        if _f(m.true_track) is not None:
+            ep.course = float(m.true_track) % 360.0
+        return self._close() if self._ender == "VTG" and ep.lat is not None else []
+
+    def _close(self) -> list[tuple[Topic, dict]]:
+        ep, self._epoch = self._epoch, None
+        if ep is None:
+            return []
+        self._closed_tod = ep.tod_s
+        if ep.lat is None or ep.lon is None:
+            if ep.types & set(POSITION_TYPES):
+                self._reject("nmea: no fix", ep.void or "empty position fields")
+            return []
+        ns = self._stamp_ns(ep.tod_s)
+        if ns is None:
+            self._reject("nmea: no date yet", f"fix at {ep.tod_s:.0f} s of day skipped")
+            return []
+        if ns <= self._last_stamp.get(GPS.name, -1):
+            self._reject("gps_fix: time went backwards", f"fix at {ep.tod_s:.3f} s of day")
+            return []
+        self._last_stamp[GPS.name] = ns
+        speed = ep.speed if ep.speed is not None and ep.speed >= 0 else None
+        msg = {"stamp_ns": ns, "source": self.source, "lat_deg": ep.lat, "lon_deg": ep.lon,
+               "alt_m": ep.alt, "fix_quality": ep.quality if ep.quality in range(1, 9) else 1,
+               "num_sats": ep.sats, "hdop": ep.hdop if ep.hdop is None or ep.hdop >= 0 else None,
+               "accuracy_m": ep.accuracy, "speed_mps": speed,
+               "course_deg": ep.course if ep.course is None or ep.course < 360 else 0.0}
+        return [(GPS, msg)]
+
+    # --- heading -----------------------------------------------------------------------------
+    def _heading(self, st: str, m: pynmea2.NMEASentence, recv_s: float) -> list:
+        h = _f(m.heading)
+        if h is None:
+            self._reject("nmea: empty heading", f"{st} without a value")
+            return []
+        variation: float | None = None
+        if st == "HDG":
+            dev = _f(m.deviation)
+            if dev is not None:
+                h += dev if (m.dev_dir or "E") == "E" else -dev
+            var = _f(m.variation)
+            if var is not None:
+                variation = var if (m.var_dir or "E") == "E" else -var
+            reference = "magnetic"
+        elif st == "HDM":
+            reference = "magnetic"
+        else:
+            if st == "THS" and getattr(m, "status", "A") not in ("A", "E"):
+                self._reject("nmea: heading not valid", f"THS status {m.status}")
+                return []
+            reference = "true"
+        if self._time_ref is None:
+            if self._first_recv is None:
+                self._first_recv = recv_s
+            if recv_s - self._first_recv < self.date_wait_s:
+                self._reject("nmea: heading before any time", f"{st} skipped")
+                return []
+            # a heading-only stream: its time base is the fallback date's midnight, else the
+            # host's UTC clock, at this sentence
+            if self.fallback_date is not None:
+                base = dt.datetime.combine(self.fallback_date, dt.time(), tzinfo=dt.UTC)
+            else:
+                base = dt.datetime.now(dt.UTC)
+            self._time_ref = (int((base - _EPOCH).total_seconds() * 1e9), recv_s)
+            self._time_ref_is_host = True
+        t_ns, t_recv = self._time_ref
+        ns = t_ns + int(round(max(0.0, recv_s - t_recv) * 1e9))
+        last = self._last_stamp.get(COMPASS.name, -1)
+        if ns <= last:
+            ns = last + 1000
+            self.clamped += 1
+        self._last_stamp[COMPASS.name] = ns
+        return [(COMPASS, {"stamp_ns": ns, "source": self.source, "heading_deg": _wrap360(h),
+                           "reference": reference, "variation_deg": variation,
+                           "accuracy_deg": None})]
+
+
+def time_of_day_s(line: str) -> float | None:
+    """UTC seconds of day a sentence carries (GGA, RMC, GLL, ZDA, GST), else None. Used to
+    give the lines of a recorded log their receive times; no checksum or validity checks."""
+    try:
+        m = pynmea2.parse(line.strip(), check=False)
+    except (pynmea2.ParseError, ValueError, TypeError, AttributeError):
+        return None
+    if getattr(m, "sentence_type", "") not in POSITION_TYPES + ("ZDA", "GST"):
+        return None
+    try:
+        t = m.timestamp
+    except (ValueError, TypeError, AttributeError):
+        return None
+    return _tod_s(t) if isinstance(t, dt.time) else None
