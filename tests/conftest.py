@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -11,7 +12,9 @@ import pytest
 from usv import procs
 from usv.session import ZenohSettings, open_session
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+# ../shared beside the repository; USV_SHARED_DIR overrides (e.g. from a git worktree elsewhere)
+SHARED = Path(os.environ.get("USV_SHARED_DIR") or
+              Path(__file__).resolve().parents[1].parent / "shared")
 
 
 @pytest.fixture

@@ -349,7 +349,7 @@ def time_of_day_s(line: str) -> float | None:
     """UTC seconds of day a sentence carries (GGA, RMC, GLL, ZDA, GST), else None. Used to
     give the lines of a recorded log their receive times; no checksum or validity checks."""
     try:
-        m = pynmea2.parse(line.strip(), check=False)
+        m = pynmea2.parse(line.strip().split("*")[0], check=False)
     except (pynmea2.ParseError, ValueError, TypeError, AttributeError):
         return None
     if getattr(m, "sentence_type", "") not in POSITION_TYPES + ("ZDA", "GST"):
