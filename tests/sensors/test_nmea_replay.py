@@ -10,7 +10,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import pytest
-from conftest import Running
+from driver_harness import Running
 
 from services.sensors.drivers.line_sources import replay_times
 from services.sensors.drivers.nmea import NmeaDriver

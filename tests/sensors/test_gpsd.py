@@ -1,0 +1,109 @@
+"""The gpsd driver against a small gpsd-speaking server on loopback: the handshake (VERSION,
+then ?WATCH), TPV → fixes, ATT → headings, junk counted, reconnection."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+
+import pytest
+from driver_harness import Running, wait_until
+
+from services.sensors.drivers.gpsd import GpsdDriver
+from services.sensors.drivers.gpsd_decode import parse_time_ns
+from services.sensors.settings import SensorsSettings
+
+REPORTS = [
+    {"class": "DEVICES", "devices": [{"class": "DEVICE", "path": "/dev/ttyUSB0"}]},
+    {"class": "TPV", "device": "/dev/ttyUSB0", "mode": 1, "time": "2024-05-01T10:00:00.000Z"},
+    {"class": "TPV", "device": "/dev/ttyUSB0", "mode": 3, "status": 2,
+     "time": "2024-05-01T10:00:01.000Z", "lat": 50.3574, "lon": -4.1521, "altMSL": 3.5,
+     "epx": 3.92, "epy": 3.92, "speed": 1.5, "track": 60.0},
+    {"class": "SKY", "hdop": 0.9},
+    {"class": "ATT", "device": "/dev/ttyUSB0", "time": "2024-05-01T10:00:01.100Z",
+     "heading": 61.5},
+    {"class": "TPV", "mode": 2, "time": "2024-05-01T10:00:02.000Z", "lat": 50.3575,
+     "lon": -4.1520, "eph": 4.9},
+    {"class": "ATT", "device": "/dev/ttyUSB0", "mheading": 59.0},  # no time: latest TPV's + dt
+    {"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.500Z", "lat": 50.0, "lon": -4.0},
+]
+
+
+class FakeGpsd:
+    """Speaks gpsd's side of the protocol: VERSION on connect, reports after ?WATCH."""
+
+    def __init__(self) -> None:
+        self.srv = socket.create_server(("127.0.0.1", 0))
+        self.port = self.srv.getsockname()[1]
+        self.watch: list[str] = []
+        self.connections = 0
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                conn, _ = self.srv.accept()
+            except OSError:
+                return
+            self.connections += 1
+            with conn:
+                conn.sendall(b'{"class":"VERSION","release":"3.25","proto_major":3,'
+                             b'"proto_minor":15}\n')
+                conn.settimeout(5.0)
+                self.watch.append(conn.recv(4096).decode())
+                body = "".join(json.dumps(r) + "\n" for r in REPORTS) + "{not json\n"
+                conn.sendall(body.encode())
+                if self.connections == 1:
+                    continue  # hang up: the driver must reconnect
+                try:
+                    conn.recv(1)  # keep the second connection open until the client leaves
+                except OSError:
+                    pass
+
+    def close(self) -> None:
+        self.srv.close()
+
+
+def test_gpsd_driver_end_to_end(collect) -> None:
+    gpsd = FakeGpsd()
+    col = collect(SensorsSettings(driver="gpsd", gpsd_host="127.0.0.1", gpsd_port=gpsd.port))
+    drv = GpsdDriver(col.ctx)
+    r = Running(drv, col)
+    try:
+        assert wait_until(lambda: gpsd.connections >= 2 and len(col.of("gps")) >= 2, 10.0)
+        assert wait_until(lambda: col.states[-1] == "running", 5.0)
+    finally:
+        assert r.close() < 0.5
+        gpsd.close()
+    assert gpsd.watch[0].startswith('?WATCH={"enable":true,"json":true}')
+    assert drv.reconnects >= 1 and "degraded" in col.states
+    fixes = col.of("gps")[:2]  # the second connection sends the same reports: all too old
+    assert [f["stamp_ns"] for f in fixes] == [parse_time_ns("2024-05-01T10:00:01Z"),
+                                              parse_time_ns("2024-05-01T10:00:02Z")]
+    f = fixes[0]
+    assert (f["lat_deg"], f["lon_deg"], f["alt_m"]) == (50.3574, -4.1521, 3.5)
+    assert f["fix_quality"] == 2  # gpsd status 2: DGPS
+    assert f["accuracy_m"] == pytest.approx(2.0)  # epx/epy are 95 %: 3.92 / 1.96
+    assert (f["speed_mps"], f["course_deg"]) == (1.5, 60.0)
+    assert fixes[1]["accuracy_m"] == pytest.approx(2.0) and fixes[1]["speed_mps"] is None
+    heads = col.of("compass")[:2]
+    assert [(h["heading_deg"], h["reference"]) for h in heads] == [(61.5, "true"),
+                                                                    (59.0, "magnetic")]
+    t2 = parse_time_ns("2024-05-01T10:00:02Z")
+    assert t2 <= heads[1]["stamp_ns"] < t2 + 500_000_000
+    assert col.rejected["gpsd: no fix"] >= 1  # mode 1
+    assert col.rejected["gpsd: bad json"] >= 1
+    assert col.rejected["gps_fix: time went backwards"] >= 1  # 10:00:01.5 after 10:00:02
+
+
+def test_gpsd_not_running_is_degraded_and_retried(collect) -> None:
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    col = collect(SensorsSettings(driver="gpsd", gpsd_port=port, retry_max_s=0.5))
+    r = Running(GpsdDriver(col.ctx), col)
+    assert wait_until(lambda: col.ctx.status.get("attempts", 0) >= 2, 5.0)
+    assert col.ctx.state == "degraded" and "refused" in col.ctx.status["error"].lower()
+    assert r.close() < 0.6

@@ -1,0 +1,78 @@
+"""NMEA over UDP, TCP and a serial port (a pseudo-terminal: a real tty pyserial opens), on
+loopback only; a device or connection that goes away is retried and reported degraded."""
+
+from __future__ import annotations
+
+import os
+import pty
+import socket
+import threading
+import time
+
+from driver_harness import Running, wait_until
+
+from services.sensors.drivers.nmea import NmeaDriver
+from services.sensors.settings import SensorsSettings
+from usv import procs
+
+RMC = "$GPRMC,094737,A,5251.0093,N,00518.8170,E,5.6,230.5,200818,1.4,E,A*1F"
+RMC2 = "$GPRMC,094738,A,5251.0084,N,00518.8149,E,5.8,235.1,200818,1.4,E,A*13"
+RMC3 = "$GPRMC,094739,A,5251.0073,N,00518.8130,E,5.7,229.9,200818,1.4,E,A*1E"
+HDG = "$SDHDG,229.8,,,1.3,E*36"
+
+
+def test_udp(collect) -> None:
+    port = procs.free_port()
+    col = collect(SensorsSettings(driver="nmea", nmea_source=f"udp:127.0.0.1:{port}"))
+    r = Running(NmeaDriver(col.ctx), col)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        def send() -> bool:
+            for line in (RMC, HDG, "not nmea", RMC2, RMC3):
+                tx.sendto((line + "\r\n").encode(), ("127.0.0.1", port))
+            return len(col.of("gps")) >= 2
+        assert wait_until(send, 5.0, 0.2)
+    assert r.close() < 0.5
+    assert col.rejected["nmea: not a sentence"] >= 1
+    assert col.of("compass")[0]["heading_deg"] == 229.8
+
+
+def test_tcp_reconnects_after_the_server_goes(collect) -> None:
+    srv = socket.create_server(("127.0.0.1", 0))
+    port = srv.getsockname()[1]
+    col = collect(SensorsSettings(driver="nmea", nmea_source=f"tcp:127.0.0.1:{port}"))
+    drv = NmeaDriver(col.ctx)
+    r = Running(drv, col)
+    conn, _ = srv.accept()
+    conn.sendall(f"{RMC}\r\n{HDG}\r\n$GPRMC,09".encode())  # a line split across writes
+    conn.sendall(f"4738,A,5251.0084,N,00518.8149,E,5.8,235.1,200818,1.4,E,A*13\r\n{RMC3}\r\n"
+                 .encode())
+    assert wait_until(lambda: len(col.of("gps")) >= 2, 5.0)
+    conn.close()  # the other end goes away
+    assert wait_until(lambda: "degraded" in col.states, 5.0)
+    conn, _ = srv.accept()  # the driver comes back by itself
+    assert wait_until(lambda: col.states[-1] == "running", 5.0)
+    assert drv.reconnects == 1
+    conn.close()
+    srv.close()
+    assert r.close() < 0.5
+
+
+def test_serial_device_that_disappears_is_retried(collect) -> None:
+    master, slave = pty.openpty()
+    path = os.ttyname(slave)
+    col = collect(SensorsSettings(driver="nmea", nmea_source=f"serial:{path}", nmea_baud=4800,
+                                  retry_max_s=0.5))
+    drv = NmeaDriver(col.ctx)
+    r = Running(drv, col)
+    writer = threading.Thread(target=lambda: [os.write(master, (ln + "\r\n").encode()) or
+                                              time.sleep(0.05) for ln in (RMC, HDG, RMC2, RMC3)],
+                              daemon=True)
+    writer.start()
+    assert wait_until(lambda: len(col.of("gps")) >= 2, 5.0)
+    os.close(slave)
+    os.close(master)  # the device is gone: reads fail, reopening fails
+    assert wait_until(lambda: col.ctx.state == "degraded", 5.0)
+    assert "error" in col.ctx.status and "retry_in_s" in col.ctx.status
+    time.sleep(1.5)
+    assert col.ctx.status.get("attempts", 0) >= 2  # kept trying, with back-off
+    assert r.close() < 0.5  # and still stops promptly

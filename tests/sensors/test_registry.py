@@ -1,0 +1,45 @@
+"""The driver is chosen by configuration alone: built-in names, module:Class, entry points."""
+
+from __future__ import annotations
+
+import pytest
+
+from services.sensors.drivers import registry
+from services.sensors.drivers.gpsd import GpsdDriver
+from services.sensors.drivers.nmea import NmeaDriver
+from services.sensors.settings import SensorsSettings
+from services.sensors.sim.driver import SimDriver
+from usv import settings as settings_mod
+
+
+def test_builtins() -> None:
+    assert registry.resolve("sim") is SimDriver
+    assert registry.resolve("nmea") is NmeaDriver
+    assert registry.resolve("gpsd") is GpsdDriver
+
+
+def test_user_driver_from_settings_file_runs(tmp_path, collect) -> None:
+    f = tmp_path / "boat.toml"
+    f.write_text('[sensors]\ndriver = "user_driver_example:ListCompass"\n'
+                 '[sensors.driver_options]\nheadings = [10, 370.5, "x"]\n')
+    s = settings_mod.load(SensorsSettings, "sensors", file=f, env={})
+    cls = registry.resolve(s.driver)
+    col = collect(s)
+    cls(col.ctx).run()
+    assert [m["heading_deg"] for m in col.of("compass")] == [10.0, 10.5]
+    assert col.rejected == {"listcompass: not a number": 1}
+
+
+def test_driver_from_the_environment() -> None:
+    s = settings_mod.load(SensorsSettings, "sensors", env={"USV_SENSORS_DRIVER": "nmea",
+                                                           "USV_SENSORS_NMEA_SOURCE": "udp:x:1"})
+    assert (s.driver, s.nmea_source) == ("nmea", "udp:x:1")
+
+
+@pytest.mark.parametrize("name, match", [("nosuch", "unknown driver"),
+                                         ("nosuch.module:X", "No module"),
+                                         ("services.sensors.settings:SensorsSettings",
+                                          "not a subclass")])
+def test_bad_driver_names_say_why(name, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        registry.resolve(name)
