@@ -1,0 +1,96 @@
+"""The sensors service as a real process on a real router: the simulated vessel publishes every
+topic faster than real time, follows a PATH to its goal, and stops within 2 s of SIGTERM; a
+serial NMEA device that disappears shows as "degraded" on the service's health."""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import pty
+import time
+
+from driver_harness import wait_until
+
+from schemas.registry import COMPASS, GPS, HEALTH, IMU, PATH, TRUTH, load_schema
+from usv import procs
+from usv.bus import Bus
+from usv.session import ZenohSettings, open_session
+
+
+def test_simulated_vessel_live(router, tmp_path) -> None:
+    session = open_session(ZenohSettings(connect=[router]))
+    bus = Bus(session)
+    seen: dict[str, list[dict]] = {}
+    for topic in (GPS, IMU, COMPASS, TRUTH, HEALTH):
+        bus.subscribe(topic, lambda t, m: seen.setdefault(t.name, []).append(m))
+    log = tmp_path / "sensors.log"
+    p = procs.spawn_service("sensors", router, extra=["--speed-factor", "25", "--seed", "3"],
+                            log=log)
+    try:
+        assert wait_until(lambda: len(seen.get("truth", [])) > 50, 20), log.read_text()
+        first = seen["truth"][-1]
+        assert first["state"] == "holding"
+        # a plan: 40 m east of where the vessel is
+        path = copy.deepcopy(load_schema("plan_path")["examples"][0])
+        e, n = first["east_m"], first["north_m"]
+        path["en_m"] = [[e, n], [e + 40.0, n]]
+        pub = bus.publisher(PATH)
+        pub.put(path)
+        assert wait_until(lambda: seen["truth"][-1]["state"] == "following", 5)
+        assert wait_until(lambda: seen["truth"][-1]["state"] == "arrived", 20), log.read_text()
+        end = seen["truth"][-1]
+        assert math.dist((end["east_m"], end["north_m"]), (e + 40.0, n)) <= 4.0
+        # faster than real time: sim seconds per wall second, from the health heartbeat
+        def health() -> list[dict]:
+            return [m for m in seen.get("health", []) if m["service"] == "sensors"]
+
+        assert wait_until(lambda: len(health()) >= 3, 10)
+        h = health()
+        assert h[-1]["state"] == "running" and h[-1]["details"]["driver"] == "sim"
+        rate = (h[-1]["stamp_ns"] - h[0]["stamp_ns"]) / 1e9 / (h[-1]["uptime_s"] - h[0]["uptime_s"])
+        assert rate > 10.0
+        n_imu, n_gps = len(seen["imu"]), len(seen["gps"])
+        assert 40 < n_imu / n_gps < 60 and len(seen["compass"]) > 5 * n_gps
+        assert all(b["stamp_ns"] > a["stamp_ns"] for a, b in zip(seen["imu"], seen["imu"][1:],
+                                                                  strict=False))
+        elapsed = procs.stop(p, grace=5.0)
+        assert elapsed < 2.0 and p.returncode == 0, log.read_text()
+    finally:
+        procs.stop(p)
+        session.close()
+
+
+def test_serial_loss_reported_on_health(router, tmp_path) -> None:
+    master, slave = pty.openpty()
+    dev = os.ttyname(slave)
+    session = open_session(ZenohSettings(connect=[router]))
+    bus = Bus(session)
+    health: list[dict] = []
+    gps: list[dict] = []
+    bus.subscribe(HEALTH, lambda t, m: health.append(m))
+    bus.subscribe(GPS, lambda t, m: gps.append(m))
+    log = tmp_path / "sensors.log"
+    env = {"USV_SENSORS_DRIVER": "nmea", "USV_SENSORS_NMEA_SOURCE": f"serial:{dev}",
+           "USV_SENSORS_RETRY_MAX_S": "1"}
+    p = procs.spawn_service("sensors", router, env=env, log=log)
+    try:
+        assert wait_until(lambda: any(m["service"] == "sensors" for m in health), 20), \
+            log.read_text()
+        for s in range(10):
+            body = f"GPRMC,0947{s:02d},A,5251.0093,N,00518.8170,E,5.6,230.5,200818,1.4,E,A"
+            x = 0
+            for ch in body:
+                x ^= ord(ch)
+            os.write(master, f"${body}*{x:02X}\r\n".encode())
+            time.sleep(0.02)
+        assert wait_until(lambda: len(gps) >= 8, 10), log.read_text()
+        os.close(slave)
+        os.close(master)
+        assert wait_until(lambda: health[-1]["state"] == "degraded", 10), log.read_text()
+        assert "error" in health[-1]["details"]
+        elapsed = procs.stop(p, grace=5.0)
+        assert elapsed < 2.0 and p.returncode == 0, log.read_text()
+    finally:
+        procs.stop(p)
+        session.close()
