@@ -8,7 +8,7 @@ import socket
 import threading
 
 import pytest
-from driver_harness import Running, wait_until
+from driver_harness import Collected, Running, wait_until
 
 from services.sensors.drivers.gpsd import GpsdDriver
 from services.sensors.drivers.gpsd_decode import parse_time_ns
@@ -66,9 +66,9 @@ class FakeGpsd:
         self.srv.close()
 
 
-def test_gpsd_driver_end_to_end(collect) -> None:
+def test_gpsd_driver_end_to_end() -> None:
     gpsd = FakeGpsd()
-    col = collect(SensorsSettings(driver="gpsd", gpsd_host="127.0.0.1", gpsd_port=gpsd.port))
+    col = Collected(SensorsSettings(driver="gpsd", gpsd_host="127.0.0.1", gpsd_port=gpsd.port))
     drv = GpsdDriver(col.ctx)
     r = Running(drv, col)
     try:
@@ -98,11 +98,11 @@ def test_gpsd_driver_end_to_end(collect) -> None:
     assert col.rejected["gps_fix: time went backwards"] >= 1  # 10:00:01.5 after 10:00:02
 
 
-def test_gpsd_not_running_is_degraded_and_retried(collect) -> None:
+def test_gpsd_not_running_is_degraded_and_retried() -> None:
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    col = collect(SensorsSettings(driver="gpsd", gpsd_port=port, retry_max_s=0.5))
+    col = Collected(SensorsSettings(driver="gpsd", gpsd_port=port, retry_max_s=0.5))
     r = Running(GpsdDriver(col.ctx), col)
     assert wait_until(lambda: col.ctx.status.get("attempts", 0) >= 2, 5.0)
     assert col.ctx.state == "degraded" and "refused" in col.ctx.status["error"].lower()

@@ -10,7 +10,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import pytest
-from driver_harness import Running
+from driver_harness import Collected, Running
 
 from services.sensors.drivers.line_sources import replay_times
 from services.sensors.drivers.nmea import NmeaDriver
@@ -20,8 +20,8 @@ from services.sensors.settings import SensorsSettings
 ZEUS = "data/nmea/bundg_zeus_9.log"
 
 
-def _replay(collect, path: Path, speed: float = 0.0, **kw):
-    col = collect(SensorsSettings(driver="nmea", nmea_source=f"file:{path}",
+def _replay(path: Path, speed: float = 0.0, **kw):
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"file:{path}",
                                   replay_speed=speed, **kw))
     drv = NmeaDriver(col.ctx)
     drv.run()  # a file ends: run returns
@@ -53,8 +53,8 @@ def _gpsd_final_tpv(chk: Path) -> dict[str, dict]:
     return ref
 
 
-def test_zeus_fixes_match_gpsd(collect, shared) -> None:
-    col, _ = _replay(collect, shared / ZEUS)
+def test_zeus_fixes_match_gpsd(shared) -> None:
+    col, _ = _replay(shared / ZEUS)
     fixes = col.of("gps")
     ref = _gpsd_final_tpv(shared / (ZEUS + ".chk"))
     ours = {_iso(f["stamp_ns"]): f for f in fixes}
@@ -82,8 +82,8 @@ def test_zeus_fixes_match_gpsd(collect, shared) -> None:
     assert col.rejected == {"nmea: no date yet": 1, "nmea: heading before any time": 7}
 
 
-def test_zeus_headings_are_the_hdg_sentences(collect, shared) -> None:
-    col, _ = _replay(collect, shared / ZEUS)
+def test_zeus_headings_are_the_hdg_sentences(shared) -> None:
+    col, _ = _replay(shared / ZEUS)
     hdg = [ln.split("*")[0].split(",") for ln in (shared / ZEUS).read_text().splitlines()
            if ln.startswith("$SDHDG")]
     heads = col.of("compass")
@@ -101,8 +101,8 @@ def test_zeus_headings_are_the_hdg_sentences(collect, shared) -> None:
 
 @pytest.mark.parametrize("name", ["gofree-merrimac.log", "gps.log", "n2kd-183-merrimac.log",
                                   "pypilot.log", "rst39.log", "skytraq-PX1172RH_DS.log"])
-def test_every_other_log_goes_through(collect, shared, name) -> None:
-    col, drv = _replay(collect, shared / "data/nmea" / name, nmea_date="2020-01-01",
+def test_every_other_log_goes_through(shared, name) -> None:
+    col, drv = _replay(shared / "data/nmea" / name, nmea_date="2020-01-01",
                        date_wait_s=1.0)
     assert drv.lines > 0
     for topic in ("gps", "compass"):
@@ -165,18 +165,18 @@ def test_replay_times_spread_lines_between_timed_sentences() -> None:
                                                  36001, 36001.01])
 
 
-def test_recorded_speed_replay_paces_and_stamps_like_fast_replay(collect, shared) -> None:
-    fast, _ = _replay(collect, shared / "data/nmea/rst39.log")
+def test_recorded_speed_replay_paces_and_stamps_like_fast_replay(shared) -> None:
+    fast, _ = _replay(shared / "data/nmea/rst39.log")
     t0 = time.monotonic()
-    paced, _ = _replay(collect, shared / "data/nmea/rst39.log", speed=40.0)
+    paced, _ = _replay(shared / "data/nmea/rst39.log", speed=40.0)
     took = time.monotonic() - t0
     assert [m for _, m in paced.msgs] == [m for _, m in fast.msgs]
     span_s = (fast.of("gps")[-1]["stamp_ns"] - fast.of("gps")[0]["stamp_ns"]) / 1e9
     assert took >= 0.8 * span_s / 40.0
 
 
-def test_replay_stops_promptly_mid_file(collect, shared) -> None:
-    col = collect(SensorsSettings(driver="nmea", nmea_source=f"file:{shared / ZEUS}",
+def test_replay_stops_promptly_mid_file(shared) -> None:
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"file:{shared / ZEUS}",
                                   replay_speed=1.0))
     r = Running(NmeaDriver(col.ctx), col)
     time.sleep(0.5)

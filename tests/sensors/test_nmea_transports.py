@@ -9,7 +9,7 @@ import socket
 import threading
 import time
 
-from driver_harness import Running, wait_until
+from driver_harness import Collected, Running, wait_until
 
 from services.sensors.drivers.nmea import NmeaDriver
 from services.sensors.settings import SensorsSettings
@@ -21,9 +21,9 @@ RMC3 = "$GPRMC,094739,A,5251.0073,N,00518.8130,E,5.7,229.9,200818,1.4,E,A*1E"
 HDG = "$SDHDG,229.8,,,1.3,E*36"
 
 
-def test_udp(collect) -> None:
+def test_udp() -> None:
     port = procs.free_port()
-    col = collect(SensorsSettings(driver="nmea", nmea_source=f"udp:127.0.0.1:{port}"))
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"udp:127.0.0.1:{port}"))
     r = Running(NmeaDriver(col.ctx), col)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
         def send() -> bool:
@@ -36,10 +36,10 @@ def test_udp(collect) -> None:
     assert col.of("compass")[0]["heading_deg"] == 229.8
 
 
-def test_tcp_reconnects_after_the_server_goes(collect) -> None:
+def test_tcp_reconnects_after_the_server_goes() -> None:
     srv = socket.create_server(("127.0.0.1", 0))
     port = srv.getsockname()[1]
-    col = collect(SensorsSettings(driver="nmea", nmea_source=f"tcp:127.0.0.1:{port}"))
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"tcp:127.0.0.1:{port}"))
     drv = NmeaDriver(col.ctx)
     r = Running(drv, col)
     conn, _ = srv.accept()
@@ -57,10 +57,10 @@ def test_tcp_reconnects_after_the_server_goes(collect) -> None:
     assert r.close() < 0.5
 
 
-def test_serial_device_that_disappears_is_retried(collect) -> None:
+def test_serial_device_that_disappears_is_retried() -> None:
     master, slave = pty.openpty()
     path = os.ttyname(slave)
-    col = collect(SensorsSettings(driver="nmea", nmea_source=f"serial:{path}", nmea_baud=4800,
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"serial:{path}", nmea_baud=4800,
                                   retry_max_s=0.5))
     drv = NmeaDriver(col.ctx)
     r = Running(drv, col)

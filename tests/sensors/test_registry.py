@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from driver_harness import Collected
 
 from services.sensors.drivers import registry
 from services.sensors.drivers.gpsd import GpsdDriver
@@ -18,13 +19,13 @@ def test_builtins() -> None:
     assert registry.resolve("gpsd") is GpsdDriver
 
 
-def test_user_driver_from_settings_file_runs(tmp_path, collect) -> None:
+def test_user_driver_from_settings_file_runs(tmp_path) -> None:
     f = tmp_path / "boat.toml"
     f.write_text('[sensors]\ndriver = "user_driver_example:ListCompass"\n'
                  '[sensors.driver_options]\nheadings = [10, 370.5, "x"]\n')
     s = settings_mod.load(SensorsSettings, "sensors", file=f, env={})
     cls = registry.resolve(s.driver)
-    col = collect(s)
+    col = Collected(s)
     cls(col.ctx).run()
     assert [m["heading_deg"] for m in col.of("compass")] == [10.0, 10.5]
     assert col.rejected == {"listcompass: not a number": 1}
