@@ -10,6 +10,7 @@ from services.sensors.sim.degradation import Episode, parse
 from services.sensors.sim.engine import Simulation
 from services.sensors.sim.offline import run
 from services.sensors.sim.scenario import episodes
+from usv.codec import validate
 
 QUIET = {"gps_bias_m": 0.0, "gps_noise_m": 1.0, "seed": 11}
 
@@ -104,5 +105,11 @@ def test_bad_episodes_are_refused_with_the_reason() -> None:
 
 
 def test_default_scenario_file_has_the_three_kinds_fusion_needs() -> None:
-    eps = episodes(SensorsSettings(scenario="scenarios/degraded_default.toml"))
-    assert {"multipath", "outage", "jump"} <= {e.kind for e in eps}
+    s = SensorsSettings(scenario="scenarios/degraded_default.toml")
+    assert {"multipath", "outage", "jump"} <= {e.kind for e in episodes(s)}
+    t, err = _gps_errors(s, 400.0)
+    assert not ((t >= 120) & (t < 150)).any()  # the outage
+    jump = (t >= 240) & (t < 270)
+    assert err[jump].mean(axis=0) == pytest.approx([40.0, -30.0], abs=2.0)
+    for topic, msg in run(s, 400.0):  # every message of a degraded run is schema-valid
+        validate(topic.schema, msg)

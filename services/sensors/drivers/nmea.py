@@ -24,6 +24,8 @@ class NmeaDriver(Driver):
     def __init__(self, ctx: DriverContext) -> None:
         super().__init__(ctx)
         s = ctx.settings
+        if s.replay_speed < 0:
+            raise ValueError("replay_speed must be >= 0 (0 = as fast as possible)")
         fallback = dt.date.fromisoformat(s.nmea_date) if s.nmea_date else None
         self.source = make_source(s.nmea_source, baud=s.nmea_baud, replay_speed=s.replay_speed,
                                   stop=ctx.stop)

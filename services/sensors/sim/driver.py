@@ -25,6 +25,8 @@ MAX_LAG_S = 1.0  # further behind the wall clock than this: re-anchor instead of
 class SimDriver(Driver):
     def __init__(self, ctx: DriverContext) -> None:
         super().__init__(ctx)
+        if ctx.settings.speed_factor < 0:
+            raise ValueError("speed_factor must be >= 0 (0 = as fast as possible)")
         self.sim = Simulation(ctx.settings)
         self._paths: queue.SimpleQueue[dict] = queue.SimpleQueue()
         self.lag_resets = 0

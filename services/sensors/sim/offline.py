@@ -1,7 +1,8 @@
 """Offline simulation: the simulated vessel's messages as a Python iterator, no Zenoh, no clock.
 
 For benchmarks and tests (fusion's among them). The same engine as the live service
-(services/sensors/sim/engine.py), so a run here equals a live run given the same path at t = 0.
+(services/sensors/sim/engine.py); a live run differs only in when its paths arrive (here: at
+t = 0) and in starting at rest.
 
     from services.sensors.settings import SensorsSettings
     from services.sensors.sim.offline import run
