@@ -33,7 +33,7 @@ class SensorsSettings:
     max_accel_mps2: float = 0.15  # limit on speed change (start, stop at goal)
     lookahead_m: float = 20.0  # line-of-sight look-ahead distance Delta of the guidance law
     goal_radius_m: float = 4.0  # arrived when the vessel is this close to the path's last point
-    no_plan: str = "hold"  # before any path / after arrival: "hold" (stop) or "loiter"
+    no_plan: str = "hold"  # before any path: "hold" (stop) or "loiter"; at the goal it stops
     loiter_radius_m: float = 20.0  # circle radius about the start when no_plan = "loiter"
     # Simulation speed: 1 = real time, 50 = fifty times faster, 0 = as fast as possible.
     speed_factor: float = 1.0
