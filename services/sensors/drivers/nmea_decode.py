@@ -59,6 +59,11 @@ def _f(v: object) -> float | None:
         return None
 
 
+def _source(base: str, talker: str) -> str:
+    """Sensor id: the driver name and the talker id, e.g. "nmea.GP", "nmea.SD"."""
+    return f"{base}.{talker}" if talker else base
+
+
 def _wrap360(a: float) -> float:
     a = a % 360.0
     return 0.0 if a >= 360.0 else a
@@ -82,6 +87,7 @@ class _Epoch:
     course: float | None = None
     accuracy: float | None = None
     void: str | None = None  # why this epoch has no usable fix
+    talker: str = ""  # talker id of the sentence the position came from
 
 
 class NmeaDecoder:
@@ -248,7 +254,7 @@ class NmeaDecoder:
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             ep.void = ep.void or f"{st} position out of range"
             return
-        ep.lat, ep.lon = lat, lon
+        ep.lat, ep.lon, ep.talker = lat, lon, getattr(m, "talker", "")
         if st == "RMC":
             sog, cog = _f(m.spd_over_grnd), _f(m.true_course)
             if sog is not None:
@@ -290,7 +296,8 @@ class NmeaDecoder:
             return []
         self._last_stamp[GPS.name] = ns
         speed = ep.speed if ep.speed is not None and ep.speed >= 0 else None
-        msg = {"stamp_ns": ns, "source": self.source, "lat_deg": ep.lat, "lon_deg": ep.lon,
+        msg = {"stamp_ns": ns, "source": _source(self.source, ep.talker),
+               "lat_deg": ep.lat, "lon_deg": ep.lon,
                "alt_m": ep.alt, "fix_quality": ep.quality if ep.quality in range(1, 9) else 1,
                "num_sats": ep.sats, "hdop": ep.hdop if ep.hdop is None or ep.hdop >= 0 else None,
                "accuracy_m": ep.accuracy, "speed_mps": speed,
@@ -340,7 +347,8 @@ class NmeaDecoder:
             ns = last + 1000
             self.clamped += 1
         self._last_stamp[COMPASS.name] = ns
-        return [(COMPASS, {"stamp_ns": ns, "source": self.source, "heading_deg": _wrap360(h),
+        return [(COMPASS, {"stamp_ns": ns, "source": _source(self.source, m.talker),
+                           "heading_deg": _wrap360(h),
                            "reference": reference, "variation_deg": variation,
                            "accuracy_deg": None})]
 
