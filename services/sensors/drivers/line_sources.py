@@ -131,7 +131,8 @@ class TcpSource(LineSource):
         self._split = _Splitter()
 
     def open(self) -> None:
-        self._sock = socket.create_connection(self.addr, timeout=2.0)
+        # short: SIGTERM must stop the service within 2 s even mid-connect; retried anyway
+        self._sock = socket.create_connection(self.addr, timeout=1.0)
         self._split = _Splitter()
 
     def read(self, timeout: float) -> Lines:
