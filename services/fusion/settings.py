@@ -1,10 +1,104 @@
-"""Settings of the fusion service; each field's comment is its documentation."""
+"""Settings of the fusion service; each field's comment is its documentation (docs/fusion.md)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 
 @dataclass
 class FusionSettings:
-    pass
+    # Chart whose georeference is the datum of east/north and of grid cells: "default" (the
+    # project's harbour) or a path to a chart image with its .json sidecar.
+    chart: str = "default"
+
+    # --- measurement noise R (METHOD §1) ---
+    # GPS position noise, 1-sigma per axis, metres: R = gps_std_m² I when the fix gives no accuracy
+    # (or use_fix_accuracy is false).
+    gps_std_m: float = 2.5
+    # Take R from each fix's accuracy_m (1-sigma per axis) when the receiver reports it.
+    use_fix_accuracy: bool = True
+    # Reported accuracies below this are raised to it (a receiver claiming millimetres), metres.
+    min_accuracy_m: float = 0.05
+    # Fixes reporting an accuracy above this are rejected (counted), metres.
+    max_accuracy_m: float = 100.0
+
+    # --- process noise Q = sigma_a² B Bᵀ (white acceleration noise through METHOD §1's B) ---
+    # Error of the IMU's horizontal acceleration once rotated, 1-sigma, m/s²: Q when predicting
+    # with IMU input.
+    accel_noise_mps2: float = 0.3
+    # Unmodelled acceleration of the constant-velocity model (no IMU, or IMU unusable), m/s².
+    cv_accel_noise_mps2: float = 0.15
+    # Velocity uncertainty at initialisation (from the first fix), 1-sigma per axis, m/s.
+    init_vel_std_mps: float = 2.0
+
+    # --- innovation gate (robot_localization / ArduPilot style) ---
+    # Mahalanobis distance above which a fix is rejected, sigmas; 0 or negative: gate off.
+    gate_sigma: float = 5.0
+    # After this many consecutive gated fixes the filter is re-anchored on the fix (ArduPilot's
+    # reset to GPS): a real, persistent position jump must not be ignored forever.
+    gate_reset_after: int = 5
+
+    # --- confidence rate (METHOD §2; reconstruction, all configurable) ---
+    # k of eq. (8): RE(i, j) = j * k * s_i.
+    cr_k: float = 1.0
+    # Weights w_i of CR(1..3); normalised to sum 1.
+    cr_weights: list[float] = field(default_factory=lambda: [1 / 3, 1 / 3, 1 / 3])
+    # Fig. 5 bands: CR at RE(i,1) (= min(re_g) of Table III), at RE(i,2), and the flat worst
+    # value (= max(re_f) of Table III), percent.
+    cr_good_min_pct: float = 95.0
+    cr_normal_min_pct: float = 70.0
+    cr_worst_pct: float = 20.0
+    # GPS outage: after this long (sensor time) without a fix, CR is re-published in "outage"
+    # mode, decaying with the predicted covariance (docs/fusion.md), seconds.
+    outage_after_s: float = 1.5
+    # Period of outage-mode CR messages, sensor seconds.
+    outage_cr_period_s: float = 1.0
+
+    # --- time base and bad input ---
+    # Messages up to this much older than the newest processed one are fused in time order by
+    # rewinding to a checkpoint and replaying; older ones are rejected (counted), sensor seconds.
+    reorder_window_s: float = 0.5
+    # This many consecutive too-old messages mean the sensors' clock was reset: the filter is
+    # restarted on the new time base (counted).
+    resync_after: int = 50
+    # A gap in sensor time longer than this (no message at all) restarts the filter from the next
+    # fix instead of predicting across it, seconds.
+    reinit_gap_s: float = 30.0
+    # No IMU sample for this long: predict with the constant-velocity model, sensor seconds.
+    imu_timeout_s: float = 0.5
+    # No compass heading for this long: the heading is stale; the course from the fused velocity
+    # replaces it when fast enough, else IMU samples cannot be rotated (CV model), sensor seconds.
+    compass_timeout_s: float = 2.0
+    # Minimum fused speed for the velocity's course to stand in for a silent compass, m/s.
+    min_course_speed_mps: float = 0.5
+    # Horizontal specific force above this is not a boat's: the IMU sample is rejected, m/s².
+    max_accel_mps2: float = 30.0
+    # Magnetic variation applied to magnetic headings that do not carry their own, degrees east.
+    magnetic_variation_deg: float = 0.0
+
+    # --- output ---
+    # usv/nav/fused rate between fixes (every fix is published at once as well), sensor Hz.
+    fused_rate_hz: float = 10.0
+    # Name put in the "source" field of published messages.
+    source: str = "fusion"
+
+    def __post_init__(self) -> None:
+        if len(self.cr_weights) != 3 or any(not (w >= 0) for w in self.cr_weights) or not (
+                sum(self.cr_weights) > 0):
+            raise ValueError("cr_weights: three non-negative numbers, not all zero")
+        total = sum(self.cr_weights)
+        self.cr_weights = [w / total for w in self.cr_weights]
+        if not 0 <= self.cr_worst_pct <= self.cr_normal_min_pct <= self.cr_good_min_pct <= 100:
+            raise ValueError("need 0 <= cr_worst_pct <= cr_normal_min_pct <= cr_good_min_pct"
+                             " <= 100")
+        for name in ("gps_std_m", "min_accuracy_m", "max_accuracy_m", "accel_noise_mps2",
+                     "cv_accel_noise_mps2", "init_vel_std_mps", "cr_k", "fused_rate_hz",
+                     "outage_cr_period_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        for name in ("reorder_window_s", "imu_timeout_s", "compass_timeout_s", "reinit_gap_s",
+                     "outage_after_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0")

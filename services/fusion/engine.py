@@ -1,0 +1,376 @@
+"""Fusion engine: sensor messages in (as decoded dicts), usv/nav/fused and usv/nav/cr messages out.
+
+Holds the time base and every bad-input rule (docs/fusion.md) around the Kalman filter
+(filter.py) and the confidence rate (confidence.py). Pure: no Zenoh, no wall clock — only the
+messages' stamp_ns — so a run is reproducible and the service, tests and benchmarks share it.
+Reads messages of schemas gps_fix, imu_sample, compass_heading; produces nav_fused and
+confidence_rate.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from bisect import bisect_right
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
+from services.fusion import confidence
+from services.fusion.filter import FixResult, PositionFilter
+from services.fusion.settings import FusionSettings
+from usv.geo import GeoReference
+
+Output = tuple[Topic, dict]
+RejectFn = Callable[[str, str], None]
+NS = 1_000_000_000
+
+
+@dataclass
+class _State:
+    """Everything that changes per message, so a checkpoint can restore it exactly."""
+
+    t_kf: int | None = None  # time of the filter's state, ns
+    t_last: int | None = None  # newest stamp processed, ns
+    heading_deg: float | None = None  # last compass heading, true
+    heading_ns: int | None = None
+    imu_ns: int | None = None  # last usable IMU sample
+    u: tuple[float, float] | None = None  # its east/north acceleration (held to the next sample)
+    imu_active: bool = False
+    fix_ns: int | None = None  # last fused fix
+    fix_seen_ns: int | None = None  # last fix of any verdict (duplicates)
+    r_last: np.ndarray | None = None  # R of the last fix
+    cr_last: float = 100.0  # CR of the last fix
+    gated_run: int = 0  # consecutive gated fixes
+    reinit: bool = False  # restart the filter at the next fix
+    next_fused_ns: int = 0
+    next_outage_ns: int = 0
+    fixes_used: int = 0
+    fixes_rejected: int = 0
+    predicts: int = 0
+
+
+@dataclass
+class _Entry:
+    stamp: int
+    topic: Topic
+    msg: dict
+    state: _State
+    kf: tuple = field(repr=False)
+
+
+class FusionEngine:
+    def __init__(self, settings: FusionSettings, geo: GeoReference,
+                 on_reject: RejectFn | None = None) -> None:
+        self.s = settings
+        self.geo = geo
+        self.kf = PositionFilter()
+        self.st = _State()
+        self.rejected: Counter[str] = Counter()
+        self.events: Counter[str] = Counter()  # non-rejection happenings (replays, resets...)
+        self._on_reject = on_reject
+        self._quiet = False  # replaying: rejections were counted the first time
+        self._history: deque[_Entry] = deque()
+        self._late_run = 0
+        self._bands = confidence.Bands(settings.cr_good_min_pct, settings.cr_normal_min_pct,
+                                       settings.cr_worst_pct)
+        self._window_ns = int(settings.reorder_window_s * NS)
+        self._fused_period_ns = int(NS / settings.fused_rate_hz)
+        self._handlers = {GPS.name: self._gps, IMU.name: self._imu, COMPASS.name: self._compass}
+
+    # ---------------------------------------------------------------- time base
+    def handle(self, topic: Topic, msg: dict) -> list[Output]:
+        """Process one decoded message; returns what to publish, in order."""
+        t = int(msg["stamp_ns"])
+        last = self.st.t_last
+        if last is None or t >= last:
+            self._late_run = 0
+            return self._process(topic, msg, t)
+        if t < last - self._window_ns:
+            self._late_run += 1
+            if self._late_run >= self.s.resync_after:  # the clock went back for good
+                self.events["time_reset"] += 1
+                self._reject("time: reset", f"{self._late_run} messages older than processed "
+                             "time in a row; restarting on the new time base")
+                self._restart()
+                return self._process(topic, msg, t)
+            if topic is GPS:
+                self.st.fixes_rejected += 1
+            self._reject(f"{topic.name}: late", f"stamp {(last - t) / NS:.3f} s before the "
+                         f"newest processed, beyond the {self.s.reorder_window_s} s window")
+            return []
+        self._late_run = 0
+        return self._replay(topic, msg, t)
+
+    def _process(self, topic: Topic, msg: dict, t: int) -> list[Output]:
+        handler = self._handlers.get(topic.name)
+        if handler is None:
+            self._reject(f"{topic.name}: unexpected", "fusion does not read this topic")
+            return []
+        if self._window_ns > 0:
+            self._history.append(_Entry(t, topic, msg, copy.copy(self.st), self.kf.snapshot()))
+            while self._history and self._history[0].stamp < t - self._window_ns:
+                self._history.popleft()
+        st = self.st
+        if st.t_last is not None and t - st.t_last > self.s.reinit_gap_s * NS and (
+                st.fix_ns is not None):
+            self.events["gap_reinit"] += 1
+            self._reject("time: gap", f"{(t - st.t_last) / NS:.1f} s without any message; "
+                         "filter restarts at the next fix")
+            st.reinit = True
+        st.t_last = t if st.t_last is None else max(st.t_last, t)
+        return handler(msg, t)
+
+    def _replay(self, topic: Topic, msg: dict, t: int) -> list[Output]:
+        """A late message inside the window: rewind to the checkpoint before it, fuse it, replay
+        what came after. Only the resulting current state is published."""
+        stamps = [e.stamp for e in self._history]
+        i = bisect_right(stamps, t)
+        if i >= len(self._history):  # cannot happen: t < t_last; be safe
+            return self._process(topic, msg, t)
+        later = list(self._history)[i:]
+        for _ in range(len(self._history) - i):
+            self._history.pop()
+        self.st = copy.copy(later[0].state)
+        self.kf.restore(later[0].kf)
+        self.events["replays"] += 1
+        self._process(topic, msg, t)
+        self._quiet = True
+        try:
+            for e in later:
+                self._process(e.topic, e.msg, e.stamp)
+        finally:
+            self._quiet = False
+        return [self._fused()] if self.kf.initialized else []
+
+    def _restart(self) -> None:
+        self.kf = PositionFilter()
+        self.st = _State()
+        self._history.clear()
+        self._late_run = 0
+
+    def _reject(self, what: str, reason: str) -> None:
+        if self._quiet:
+            return
+        self.rejected[what] += 1
+        if self._on_reject is not None:
+            self._on_reject(what, reason)
+
+    # ---------------------------------------------------------------- prediction
+    def _predict_to(self, t: int, u: tuple[float, float] | None) -> None:
+        st = self.st
+        if st.t_kf is None or t <= st.t_kf:
+            return
+        sigma_a = self.s.accel_noise_mps2 if u is not None else self.s.cv_accel_noise_mps2
+        self.kf.predict(t - st.t_kf, u, sigma_a)
+        st.t_kf = t
+        st.predicts += 1
+
+    def _imu_fresh(self, t: int) -> bool:
+        st = self.st
+        return st.imu_ns is not None and t - st.imu_ns <= self.s.imu_timeout_s * NS
+
+    def _heading(self, t: int) -> float | None:
+        """Compass heading if fresh, else the fused velocity's course if fast enough, else None."""
+        st = self.st
+        if st.heading_ns is not None and t - st.heading_ns <= self.s.compass_timeout_s * NS:
+            return st.heading_deg
+        if self.kf.initialized:
+            ve, vn = float(self.kf.x[2, 0]), float(self.kf.x[3, 0])
+            if math.hypot(ve, vn) >= self.s.min_course_speed_mps:
+                return math.degrees(math.atan2(ve, vn)) % 360.0
+        return None
+
+    def _imu(self, msg: dict, t: int) -> list[Output]:
+        st = self.st
+        ax, ay = float(msg["accel_mps2"][0]), float(msg["accel_mps2"][1])
+        if math.hypot(ax, ay) > self.s.max_accel_mps2:
+            self._reject("imu: impossible", f"horizontal specific force {math.hypot(ax, ay):.1f}"
+                         f" m/s² above {self.s.max_accel_mps2}")
+            return []
+        if not self.kf.initialized or st.reinit:
+            return []  # nothing to predict from until the first fix
+        heading = self._heading(t)
+        if heading is None:
+            self._reject("imu: no heading", "compass silent and too slow for a course; "
+                         "predicting with constant velocity")
+            self._predict_to(t, None)
+            st.u = None
+        else:
+            # body FRD -> east/north with the heading ψ (clockwise from north); roll/pitch ignored
+            sp, cp = math.sin(math.radians(heading)), math.cos(math.radians(heading))
+            u = (ax * sp + ay * cp, ax * cp - ay * sp)
+            # eq. METHOD §1 predict: this sample's acceleration over the interval it ends
+            self._predict_to(t, u)
+            st.u = u
+        if not st.imu_active:
+            st.imu_active = True
+            self.events["imu_started"] += 1
+        st.imu_ns = t
+        return self._after_predict(t)
+
+    def _compass(self, msg: dict, t: int) -> list[Output]:
+        st = self.st
+        h = float(msg["heading_deg"])
+        if msg["reference"] == "magnetic":
+            var = msg.get("variation_deg")
+            h += self.s.magnetic_variation_deg if var is None else float(var)
+        st.heading_deg, st.heading_ns = h % 360.0, t
+        if not self.kf.initialized or st.reinit:
+            return []
+        if self._imu_fresh(t):
+            return []  # IMU samples drive the prediction
+        self._note_imu_stopped()
+        self._predict_to(t, None)  # no IMU: constant velocity, at the compass's rate
+        return self._after_predict(t)
+
+    def _note_imu_stopped(self) -> None:
+        if self.st.imu_active:
+            self.st.imu_active = False
+            self._reject("imu: stopped", f"no sample for {self.s.imu_timeout_s} s; "
+                         "constant-velocity model")
+
+    def _after_predict(self, t: int) -> list[Output]:
+        st = self.st
+        out: list[Output] = []
+        if t >= st.next_fused_ns:
+            out.append(self._fused())
+            st.next_fused_ns = t + self._fused_period_ns
+        if (st.fix_ns is not None and st.r_last is not None
+                and t - st.fix_ns >= self.s.outage_after_s * NS and t >= st.next_outage_ns):
+            out.append(self._outage_cr(t))
+            st.next_outage_ns = t + int(self.s.outage_cr_period_s * NS)
+        return out
+
+    # ---------------------------------------------------------------- GPS
+    def _fix_std(self, msg: dict) -> float | None:
+        acc = msg.get("accuracy_m")
+        if not self.s.use_fix_accuracy or acc is None:
+            return self.s.gps_std_m
+        acc = float(acc)
+        if acc > self.s.max_accuracy_m:
+            return None
+        return max(acc, self.s.min_accuracy_m)
+
+    def _gps(self, msg: dict, t: int) -> list[Output]:
+        st = self.st
+        if msg["fix_quality"] == 6:
+            st.fixes_rejected += 1
+            self._reject("gps: dead reckoning", "fix_quality 6 is the receiver's own estimate")
+            return []
+        if st.fix_seen_ns is not None and t == st.fix_seen_ns:
+            st.fixes_rejected += 1
+            self._reject("gps: duplicate", "a second fix with the same stamp")
+            return []
+        std = self._fix_std(msg)
+        if std is None:
+            st.fixes_rejected += 1
+            self._reject("gps: accuracy", f"accuracy {msg['accuracy_m']} m above "
+                         f"{self.s.max_accuracy_m} m")
+            return []
+        st.fix_seen_ns = t
+        z = np.array(self.geo.latlon_to_en(float(msg["lat_deg"]), float(msg["lon_deg"])))
+        r = np.eye(2) * (std * std)
+        if not self.kf.initialized or st.reinit:
+            self._start(msg, t, z, r)
+            return [self._fused()]
+        fresh = self._imu_fresh(t)
+        if not fresh:
+            self._note_imu_stopped()
+        u = st.u if fresh else None  # hold the last IMU acceleration up to the fix
+        self._predict_to(t, u)
+        res = self.kf.fix(z, r, self.s.gate_sigma)
+        mode = "update"
+        if res.accepted:
+            st.gated_run = 0
+            st.fixes_used += 1
+        else:
+            st.gated_run += 1
+            if st.gated_run >= self.s.gate_reset_after:  # ArduPilot-style reset to GPS
+                self.events["gate_resets"] += 1
+                self.kf.reset_position(z, r)
+                st.gated_run = 0
+                st.fixes_used += 1
+                res = FixResult(res.mu_p, res.cov_p, res.mu_m, res.cov_m, z.copy(), r.copy(),
+                                res.mahalanobis, True)
+            else:
+                st.fixes_rejected += 1
+                mode = "rejected"
+                self._reject("gps: gated", f"innovation {res.mahalanobis:.1f} sigma above the "
+                             f"{self.s.gate_sigma} sigma gate")
+        if res.accepted:
+            st.fix_ns = t
+            st.r_last = r
+            st.next_outage_ns = t + int(self.s.outage_after_s * NS)
+        cr, comps = confidence.confidence(res.mu_p, res.mu_m, res.mu_f, res.cov_p, res.cov_m,
+                                          self.s.cr_weights, self.s.cr_k, self._bands)
+        st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
+        out = [self._fused()]
+        st.next_fused_ns = t + self._fused_period_ns
+        out.append((CR, self._cr_msg(t, cr, mode, [c.as_msg() for c in comps])))
+        return out
+
+    def _start(self, msg: dict, t: int, z: np.ndarray, r: np.ndarray) -> None:
+        st = self.st
+        vel = np.zeros(2)
+        spd, course = msg.get("speed_mps"), msg.get("course_deg")
+        if spd is not None and course is not None:
+            c = math.radians(float(course))
+            vel = np.array([spd * math.sin(c), spd * math.cos(c)])
+        self.kf.init(z, r, vel, self.s.init_vel_std_mps)
+        if st.reinit:
+            self.events["reinits"] += 1
+        st.reinit = False
+        st.t_kf = st.fix_ns = t
+        st.r_last = r
+        st.gated_run = 0
+        st.fixes_used += 1
+        st.next_fused_ns = t + self._fused_period_ns
+        st.next_outage_ns = t + int(self.s.outage_after_s * NS)
+
+    # ---------------------------------------------------------------- outputs
+    def _outage_cr(self, t: int) -> Output:
+        st = self.st
+        assert st.r_last is not None
+        cr, comp = confidence.outage(self.kf.P[:2, :2], st.r_last, st.cr_last, self.s.cr_k,
+                                     self._bands)
+        return CR, self._cr_msg(t, cr, "outage", [comp.as_msg()])
+
+    def _gps_age(self, t: int) -> float | None:
+        fix = self.st.fix_ns
+        return None if fix is None else max(0.0, (t - fix) / NS)
+
+    def _cr_msg(self, t: int, cr: float, mode: str, comps: list[dict]) -> dict:
+        return {"stamp_ns": t, "source": self.s.source, "cr_pct": cr, "mode": mode,
+                "components": comps, "weights": list(self.s.cr_weights),
+                "gps_age_s": self._gps_age(t)}
+
+    def _fused(self) -> Output:
+        st = self.st
+        t = st.t_kf or 0
+        x = self.kf.x[:, 0]
+        e, n, ve, vn = float(x[0]), float(x[1]), float(x[2]), float(x[3])
+        lat, lon = self.geo.en_to_latlon(e, n)
+        cx, cy = self.geo.en_to_cell(e, n)
+        return FUSED, {
+            "stamp_ns": t, "source": self.s.source, "east_m": e, "north_m": n,
+            "lat_deg": lat, "lon_deg": lon, "cell_xy": [cx, cy], "vel_east_mps": ve,
+            "vel_north_mps": vn, "speed_mps": math.hypot(ve, vn), "heading_deg": self._heading(t),
+            "covariance": self.kf.P.ravel().tolist(), "fixes_used": st.fixes_used,
+            "fixes_rejected": st.fixes_rejected, "predicts": st.predicts,
+            "gps_age_s": self._gps_age(t)}
+
+    # ---------------------------------------------------------------- status
+    @property
+    def time_ns(self) -> int:
+        return self.st.t_last or 0
+
+    def details(self) -> dict:
+        st = self.st
+        return {"initialized": self.kf.initialized, "mode": "imu" if st.imu_active else "cv",
+                "fixes_used": st.fixes_used, "fixes_rejected": st.fixes_rejected,
+                "predicts": st.predicts, "cr_last": st.cr_last,
+                "rejected": dict(self.rejected), "events": dict(self.events)}

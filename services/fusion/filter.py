@@ -1,0 +1,131 @@
+"""The position/velocity Kalman filter of METHOD §1 around filterpy's KalmanFilter.
+
+State x = [east, north, v_east, v_north] (metres, m/s, about the chart datum), control
+u = [a_east, a_north] (IMU specific force rotated with the heading), GPS position measurement.
+Q is white acceleration noise through B: Q = σa² B Bᵀ (σa from settings; with u = 0 this is the
+constant-velocity model). No I/O here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+# METHOD §1: H = [[1,0,0,0],[0,1,0,0]]
+H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+_I4 = np.eye(4)
+
+
+def transition(dt: float) -> np.ndarray:
+    # METHOD §1: F = [[1,0,dt,0],[0,1,0,dt],[0,0,1,0],[0,0,0,1]]
+    return np.array([[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+def control(dt: float) -> np.ndarray:
+    # METHOD §1: B = [[dt²/2,0],[0,dt²/2],[dt,0],[0,dt]]
+    h = dt * dt / 2.0
+    return np.array([[h, 0.0], [0.0, h], [dt, 0.0], [0.0, dt]])
+
+
+def process_noise(dt: float, accel_sigma: float) -> np.ndarray:
+    """Q = σa² B Bᵀ: a white acceleration error held over the step (configurable σa)."""
+    b = control(dt)
+    return accel_sigma * accel_sigma * (b @ b.T)
+
+
+@lru_cache(maxsize=256)
+def _models(dt_ns: int, accel_sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """F, B, Q for a step of dt_ns; cached, since sensor periods repeat. Never mutated."""
+    dt = dt_ns * 1e-9
+    out = transition(dt), control(dt), process_noise(dt, accel_sigma)
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True)
+class FixResult:
+    """The three positions of METHOD §2 and the gate's verdict for one GPS fix."""
+
+    mu_p: np.ndarray  # predicted position H x⁻
+    cov_p: np.ndarray  # H P⁻ Hᵀ
+    mu_m: np.ndarray  # measured z
+    cov_m: np.ndarray  # R
+    mu_f: np.ndarray  # fused H x (for a rejected fix: what it would have been)
+    cov_f: np.ndarray  # H P Hᵀ (idem)
+    mahalanobis: float  # sqrt(yᵀ S⁻¹ y), sigmas
+    accepted: bool
+
+
+class PositionFilter:
+    """filterpy KalmanFilter with METHOD §1's models; the caller supplies dt and u."""
+
+    def __init__(self) -> None:
+        self.kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
+        self.kf.H = H.copy()
+        self.initialized = False
+
+    def init(self, z: np.ndarray, r: np.ndarray, vel: np.ndarray, vel_std: float) -> None:
+        """Start at fix ``z`` (covariance ``r``) with velocity ``vel`` (± vel_std)."""
+        self.kf.x = np.array([[z[0]], [z[1]], [vel[0]], [vel[1]]], dtype=float)
+        p = np.zeros((4, 4))
+        p[:2, :2] = r
+        p[2, 2] = p[3, 3] = vel_std * vel_std
+        self.kf.P = p
+        self.initialized = True
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.kf.x
+
+    @property
+    def P(self) -> np.ndarray:  # noqa: N802 - the filter's own name
+        return self.kf.P
+
+    def predict(self, dt_ns: int, u: tuple[float, float] | None, accel_sigma: float) -> None:
+        """x⁻ = F x + B u, P⁻ = F P Fᵀ + Q (METHOD §1); u None: constant velocity."""
+        if dt_ns <= 0:
+            return
+        f, b, q = _models(dt_ns, accel_sigma)
+        if u is None:
+            self.kf.predict(F=f, Q=q)
+        else:
+            self.kf.predict(u=np.array([[u[0]], [u[1]]]), B=b, F=f, Q=q)
+
+    def fix(self, z: np.ndarray, r: np.ndarray, gate_sigma: float) -> FixResult:
+        """Gate and (if accepted) fuse position fix ``z`` with covariance ``r``."""
+        x, p = self.kf.x, self.kf.P
+        mu_p = x[:2, 0].copy()
+        cov_p = p[:2, :2].copy()
+        y = z - mu_p
+        s = cov_p + r
+        d = float(np.sqrt(max(float(y @ np.linalg.solve(s, y)), 0.0)))  # Mahalanobis
+        accepted = not (gate_sigma > 0 and d > gate_sigma)
+        if accepted:
+            # METHOD §1: K = P⁻Hᵀ(HP⁻Hᵀ+R)⁻¹, x = x⁻ + K(z − Hx⁻); P in filterpy's Joseph form
+            self.kf.update(z, R=r)
+            mu_f, cov_f = self.kf.x[:2, 0].copy(), self.kf.P[:2, :2].copy()
+        else:  # what the update would have given, for the CR; the filter is not touched
+            k = p[:, :2] @ np.linalg.inv(s)
+            mu_f = (x[:, 0] + k @ y)[:2]
+            cov_f = ((_I4 - k @ H) @ p)[:2, :2]
+        return FixResult(mu_p, cov_p, z.copy(), r.copy(), mu_f, cov_f, d, accepted)
+
+    def reset_position(self, z: np.ndarray, r: np.ndarray) -> None:
+        """Re-anchor the position on a fix (gate reset); velocity and its covariance are kept,
+        position/velocity correlations dropped."""
+        self.kf.x[0, 0], self.kf.x[1, 0] = z[0], z[1]
+        p = self.kf.P
+        p[:2, :] = 0.0
+        p[:, :2] = 0.0
+        p[:2, :2] = r
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        return self.kf.x.copy(), self.kf.P.copy(), self.initialized
+
+    def restore(self, snap: tuple[np.ndarray, np.ndarray, bool]) -> None:
+        self.kf.x, self.kf.P, self.initialized = snap[0].copy(), snap[1].copy(), snap[2]

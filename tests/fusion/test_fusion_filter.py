@@ -1,0 +1,97 @@
+"""The engine's filter equals a direct filterpy run with METHOD §1's F, B, H on the same inputs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from helpers import GEO, NS, compass, gps, imu
+
+from schemas.registry import COMPASS, GPS, IMU
+from services.fusion.engine import FusionEngine
+from services.fusion.settings import FusionSettings
+
+
+def _inputs(seconds: int = 20) -> list:
+    """IMU at 50 Hz with a varying forward/starboard acceleration, compass at 10 Hz on a slow
+    turn, GPS at 1 Hz with a deterministic wobble."""
+    msgs = []
+    for k in range(seconds * 50 + 1):
+        t = k / 50
+        if k % 5 == 0:
+            msgs.append((COMPASS, compass(t, 30.0 + 2.0 * t)))
+        msgs.append((IMU, imu(t, 0.2 * math.sin(t), 0.05 * math.cos(0.5 * t))))
+        if k % 50 == 0:
+            msgs.append((GPS, gps(t, 3.0 * t + math.sin(3 * t), 1.5 * t + math.cos(2 * t),
+                                  acc=2.0 + 0.5 * math.sin(t))))
+    return msgs
+
+
+def test_engine_equals_direct_filterpy() -> None:
+    s = FusionSettings(accel_noise_mps2=0.4, init_vel_std_mps=1.5, gate_sigma=0.0,
+                       reorder_window_s=0.5)
+    eng = FusionEngine(s, GEO)
+    msgs = _inputs()
+    for topic, m in msgs:
+        eng.handle(topic, m)
+
+    # Direct run: METHOD §1 matrices spelled out here, Q = σa² B Bᵀ, R = accuracy² I.
+    kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
+    kf.H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
+    heading, t_kf, u = None, None, None
+    for topic, m in msgs:
+        t = m["stamp_ns"]
+        if topic is COMPASS:
+            heading = m["heading_deg"]
+            continue
+        if t_kf is None:
+            if topic is GPS:
+                e, n = GEO.latlon_to_en(m["lat_deg"], m["lon_deg"])
+                kf.x = np.array([[e], [n], [0.0], [0.0]])
+                kf.P = np.diag([m["accuracy_m"] ** 2] * 2 + [1.5**2] * 2)
+                t_kf = t
+            continue
+        dt = (t - t_kf) / NS
+        F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+        B = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
+        Q = 0.4**2 * B @ B.T
+        if topic is IMU:
+            ax, ay = m["accel_mps2"][:2]
+            psi = math.radians(heading)
+            u = np.array([[ax * math.sin(psi) + ay * math.cos(psi)],
+                          [ax * math.cos(psi) - ay * math.sin(psi)]])
+        if dt > 0:
+            kf.predict(u=u, B=B, F=F, Q=Q)
+            t_kf = t
+        if topic is GPS:
+            z = np.array(GEO.latlon_to_en(m["lat_deg"], m["lon_deg"]))
+            kf.update(z, R=np.eye(2) * m["accuracy_m"] ** 2)
+    assert eng.st.fixes_used == 21 and eng.st.fixes_rejected == 0
+    np.testing.assert_allclose(eng.kf.x, kf.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(eng.kf.P, kf.P, rtol=0, atol=1e-9)
+
+
+def test_out_of_order_within_window_equals_in_order() -> None:
+    """A fix arriving 0.3 s late (after later IMU samples) is fused by rewind and replay: the
+    result equals processing everything in time order."""
+    s = FusionSettings(reorder_window_s=0.5)
+    msgs = _inputs(8)
+    ordered, shuffled = FusionEngine(s, GEO), FusionEngine(s, GEO)
+    for topic, m in msgs:
+        ordered.handle(topic, m)
+    delayed = []
+    for topic, m in msgs:
+        if topic is GPS and m["stamp_ns"] > 0:
+            delayed.append((m["stamp_ns"] + int(0.3 * NS), topic, m))
+        else:
+            while delayed and delayed[0][0] <= m["stamp_ns"]:
+                _, dt, dm = delayed.pop(0)
+                shuffled.handle(dt, dm)
+            shuffled.handle(topic, m)
+    for _, dt, dm in delayed:
+        shuffled.handle(dt, dm)
+    assert shuffled.events["replays"] == 7 and not shuffled.rejected
+    np.testing.assert_allclose(shuffled.kf.x, ordered.kf.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(shuffled.kf.P, ordered.kf.P, rtol=0, atol=1e-9)
+    assert shuffled.st.fixes_used == ordered.st.fixes_used
