@@ -1,0 +1,112 @@
+"""Does the CR mean anything? Simulated vessel with ground truth, degraded scenario (multipath
+near land, an outage, a position jump, a compass disturbance), through the fusion engine.
+
+Prints Spearman's rho between CR and the true position error of the fused estimate at each CR
+message, and the ROC AUC of (100 - CR) for detecting "true error > 2x nominal GPS error", against
+a naive baseline: confidence from the covariance trace alone (-sigma(P_pos)).
+Goal (issue 4): rho <= -0.6 and AUC >= 0.85.
+
+    python bench/fusion_cr.py [--duration 600] [--seed 0] [--scenario scenarios/degraded_default.toml]
+        [--set fusion_setting=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import mannwhitneyu, spearmanr
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from schemas.registry import CR, TRUTH  # noqa: E402
+from services.fusion import confidence  # noqa: E402
+from services.fusion.engine import FusionEngine  # noqa: E402
+from services.fusion.settings import FusionSettings  # noqa: E402
+from services.sensors.settings import SensorsSettings  # noqa: E402
+from services.sensors.sim.offline import run  # noqa: E402
+from usv import chart as chart_mod  # noqa: E402
+from usv import settings as settings_mod  # noqa: E402
+
+# Waypoints (grid cells of the default chart): along the breakwater, through its gap, past the
+# island — within the scenario's 60 m multipath range of land for much of the run.
+PATH_XY = [(80, 90), (160, 138), (230, 136), (230, 200), (198, 246), (200, 300)]
+
+
+def roc_auc(positive: np.ndarray, score: np.ndarray) -> float:
+    """Area under the ROC curve of ``score`` for ``positive``: the Mann-Whitney U statistic over
+    n_pos * n_neg (ties count one half)."""
+    pos, neg = score[positive], score[~positive]
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    return float(mannwhitneyu(pos, neg).statistic) / (len(pos) * len(neg))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--duration", type=float, default=600.0, help="sim seconds")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenario", default="scenarios/degraded_default.toml")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="a fusion setting, e.g. cr_k=1.5")
+    a = p.parse_args(argv)
+    ss = SensorsSettings(scenario=a.scenario, seed=a.seed)
+    fs = settings_mod.load(FusionSettings, "fusion", env={},
+                           flags=dict(kv.split("=", 1) for kv in a.set))
+    ch = chart_mod.load(ss.chart)
+    path = [ch.geo.cell_to_en(x + 0.5, y + 0.5) for x, y in PATH_XY]
+    eng = FusionEngine(fs, ch.geo)
+
+    truth_t: list[int] = []
+    truth_en: list[tuple[float, float]] = []
+    samples = []  # (stamp, cr, mode, fused e, n, sigma(P_pos))
+    for topic, msg in run(ss, a.duration, path_en=path, chart=ch):
+        if topic is TRUTH:
+            truth_t.append(msg["stamp_ns"])
+            truth_en.append((msg["east_m"], msg["north_m"]))
+            continue
+        for out_topic, out in eng.handle(topic, msg):
+            if out_topic is CR:
+                x = eng.kf.x[:, 0]
+                samples.append((out["stamp_ns"], out["cr_pct"], out["mode"], float(x[0]),
+                                float(x[1]), confidence.sigma(eng.kf.P[:2, :2])))
+
+    def truth_at(t: int) -> tuple[float, float]:
+        i = min(max(bisect.bisect_left(truth_t, t), 1), len(truth_t) - 1)
+        t0, t1 = truth_t[i - 1], truth_t[i]
+        w = 0.0 if t1 == t0 else min(max((t - t0) / (t1 - t0), 0.0), 1.0)
+        (e0, n0), (e1, n1) = truth_en[i - 1], truth_en[i]
+        return e0 + w * (e1 - e0), n0 + w * (n1 - n0)
+
+    err, cr, naive, modes = [], [], [], []
+    for t, c, mode, e, n, sig in samples:
+        te, tn = truth_at(t)
+        err.append(math.hypot(e - te, n - tn))
+        cr.append(c)
+        naive.append(-sig)
+        modes.append(mode)
+    err_a, cr_a, naive_a = np.array(err), np.array(cr), np.array(naive)
+    # nominal GPS error: horizontal RMS of a healthy fix, sqrt(2) x the per-axis 1-sigma
+    nominal = math.sqrt(2.0) * math.hypot(ss.gps_noise_m, ss.gps_bias_m)
+    bad = err_a > 2.0 * nominal
+    print(f"CR messages: {len(cr)} ({', '.join(f'{m} {modes.count(m)}' for m in sorted(set(modes)))})"
+          f"; true error median {np.median(err_a):.2f} m, max {err_a.max():.2f} m; "
+          f"threshold 2 x {nominal:.2f} m: {int(bad.sum())} positives")
+    rho = spearmanr(cr_a, err_a).statistic
+    rho_n = spearmanr(naive_a, err_a).statistic
+    auc, auc_n = roc_auc(bad, -cr_a), roc_auc(bad, -naive_a)
+    print(f"{'':24}{'Spearman rho':>14}{'ROC AUC':>10}")
+    print(f"{'CR (METHOD §2)':24}{rho:>14.3f}{auc:>10.3f}")
+    print(f"{'naive: -sigma(P_pos)':24}{rho_n:>14.3f}{auc_n:>10.3f}")
+    print(f"goal rho <= -0.6: {'met' if rho <= -0.6 else 'NOT met'}; AUC >= 0.85: "
+          f"{'met' if auc >= 0.85 else 'NOT met'}; vs naive: rho {rho / rho_n:.2f}x, "
+          f"AUC {auc / auc_n:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
