@@ -6,8 +6,8 @@ message, and the ROC AUC of (100 - CR) for detecting "true error > 2x nominal GP
 a naive baseline: confidence from the covariance trace alone (-sigma(P_pos)).
 Goal (issue 4): rho <= -0.6 and AUC >= 0.85.
 
-    python bench/fusion_cr.py [--duration 600] [--seed 0] [--scenario scenarios/degraded_default.toml]
-        [--set fusion_setting=value ...]
+    python bench/fusion_cr.py [--duration 600] [--seed 0] [--set fusion_setting=value ...]
+        [--scenario scenarios/degraded_default.toml]
 """
 
 from __future__ import annotations
@@ -93,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     # nominal GPS error: horizontal RMS of a healthy fix, sqrt(2) x the per-axis 1-sigma
     nominal = math.sqrt(2.0) * math.hypot(ss.gps_noise_m, ss.gps_bias_m)
     bad = err_a > 2.0 * nominal
-    print(f"CR messages: {len(cr)} ({', '.join(f'{m} {modes.count(m)}' for m in sorted(set(modes)))})"
+    by_mode = ", ".join(f"{m} {modes.count(m)}" for m in sorted(set(modes)))
+    print(f"CR messages: {len(cr)} ({by_mode})"
           f"; true error median {np.median(err_a):.2f} m, max {err_a.max():.2f} m; "
           f"threshold 2 x {nominal:.2f} m: {int(bad.sum())} positives")
     rho = spearmanr(cr_a, err_a).statistic

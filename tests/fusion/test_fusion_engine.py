@@ -1,0 +1,157 @@
+"""Engine rules: outage CR decay and recovery, the gate, each bad-input rule (counted, no crash)."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import pytest
+from helpers import GEO, NS, compass, gps, imu
+
+from schemas.registry import COMPASS, CR, FUSED, GPS, IMU
+from services.fusion.engine import FusionEngine
+from services.fusion.settings import FusionSettings
+from usv.codec import MessageError, decode
+
+
+def _straight(eng: FusionEngine, t0: float, t1: float, *, gps_on=lambda t: True, imu_on=True,
+              compass_on=True, offset=(0.0, 0.0)) -> list:
+    """Vessel heading 90° (east) at 2 m/s; IMU 50 Hz, compass 10 Hz, GPS 1 Hz."""
+    out = []
+    for k in range(round(t0 * 50), round(t1 * 50) + 1):
+        t = k / 50
+        if compass_on and k % 5 == 0:
+            out += eng.handle(COMPASS, compass(t, 90.0))
+        if imu_on:
+            out += eng.handle(IMU, imu(t))
+        if k % 50 == 0 and gps_on(t):
+            out += eng.handle(GPS, gps(t, 2.0 * t + offset[0], offset[1], speed_mps=2.0,
+                                       course_deg=90.0))
+    return out
+
+
+def _crs(out: list) -> list[dict]:
+    return [m for topic, m in out if topic is CR]
+
+
+def test_outage_lowers_cr_and_fixes_restore_it() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    before = _crs(_straight(eng, 0, 30))
+    during = _crs(_straight(eng, 30.02, 70, gps_on=lambda t: False))
+    after = _crs(_straight(eng, 70.02, 90))
+    assert all(m["mode"] == "update" for m in before)
+    assert {m["mode"] for m in during} == {"outage"}
+    seq = [m["cr_pct"] for m in during]
+    assert all(b <= a for a, b in zip(seq, seq[1:], strict=False))  # never rises in an outage
+    assert seq[-1] < seq[0] and seq[-1] == 20.0
+    assert min(m["cr_pct"] for m in before[5:]) > seq[-1]
+    assert [m["mode"] for m in after if m["mode"] != "outage"][0] == "update"
+    assert after[-1]["mode"] == "update" and after[-1]["cr_pct"] > 80.0
+    assert during[-1]["gps_age_s"] == pytest.approx(39.5, abs=0.6)
+    assert len(during[-1]["components"]) == 1
+
+
+def test_gated_fix_is_counted_and_lowers_cr_then_reset() -> None:
+    eng = FusionEngine(FusionSettings(gate_sigma=5.0, gate_reset_after=3), GEO)
+    good = _crs(_straight(eng, 0, 20))
+    jumped = _crs(_straight(eng, 20.02, 30, offset=(60.0, 0.0)))
+    assert jumped[0]["mode"] == "rejected" and jumped[0]["cr_pct"] < min(
+        m["cr_pct"] for m in good[3:])
+    assert eng.rejected["gps: gated"] == 2 and eng.events["gate_resets"] == 1
+    # after the reset the filter follows the new position
+    assert eng.kf.x[0, 0] == pytest.approx(2.0 * 30 + 60.0, abs=3.0)
+    fused = [m for t, m in _straight(eng, 30.02, 31, offset=(60.0, 0.0))
+             if t is FUSED][-1]
+    assert fused["fixes_rejected"] == 2
+
+
+def test_no_imu_runs_constant_velocity_with_compass() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    out = _straight(eng, 0, 20, imu_on=False)
+    fused = [m for t, m in out if t is FUSED]
+    assert len(fused) > 150  # 10 Hz from compass-driven predictions
+    assert fused[-1]["heading_deg"] == pytest.approx(90.0)
+    assert fused[-1]["vel_east_mps"] == pytest.approx(2.0, abs=0.2)
+    assert eng.details()["mode"] == "cv"
+
+
+def test_imu_that_stops_switches_to_cv_counted() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 10)
+    assert eng.details()["mode"] == "imu"
+    _straight(eng, 10.02, 15, imu_on=False)
+    assert eng.details()["mode"] == "cv" and eng.rejected["imu: stopped"] == 1
+
+
+def test_silent_compass_uses_course_then_counts() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 10)
+    _straight(eng, 10.02, 20, compass_on=False)  # moving at 2 m/s: course stands in
+    assert eng.rejected["imu: no heading"] == 0
+    fused = [m for t, m in _straight(eng, 20.02, 21, compass_on=False) if t is FUSED]
+    assert fused[-1]["heading_deg"] == pytest.approx(90.0, abs=3.0)
+    # at rest and no compass: IMU cannot be rotated -> constant velocity, counted per sample
+    eng2 = FusionEngine(FusionSettings(), GEO)
+    eng2.handle(GPS, gps(0.0, 0.0, 0.0))
+    for k in range(1, 11):
+        eng2.handle(IMU, imu(k / 50, fwd=0.5))
+    assert eng2.rejected["imu: no heading"] == 10
+    assert eng2.kf.x[2, 0] == 0.0  # the unrotatable acceleration was not integrated
+
+
+def test_late_beyond_window_rejected_and_clock_reset_restarts() -> None:
+    eng = FusionEngine(FusionSettings(reorder_window_s=0.5, resync_after=5), GEO)
+    _straight(eng, 0, 10)
+    assert eng.handle(IMU, imu(8.0)) == []
+    assert eng.rejected["imu: late"] == 1
+    assert eng.handle(GPS, gps(5.0, 10.0, 0.0)) == []
+    assert eng.rejected["gps: late"] == 1
+    # the sensors' clock restarts at 0: after resync_after old messages the engine follows
+    for k in range(5):
+        eng.handle(COMPASS, compass(k / 10, 90.0))
+    assert eng.events["time_reset"] == 1
+    out = eng.handle(GPS, gps(1.0, 0.0, 0.0))
+    assert out and out[0][1]["stamp_ns"] == 1 * NS
+
+
+@pytest.mark.parametrize(("field", "value", "reason"), [
+    ("accuracy_m", 500.0, "gps: accuracy"), ("fix_quality", 6, "gps: dead reckoning")])
+def test_bad_fixes_counted(field: str, value, reason: str) -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 3)
+    assert eng.handle(GPS, gps(3.5, 7.0, 0.0, **{field: value})) == []
+    assert eng.rejected[reason] == 1
+
+
+def test_duplicate_fix_and_impossible_imu_counted() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 3)
+    assert eng.handle(GPS, gps(3.0, 6.0, 0.0)) == []
+    assert eng.rejected["gps: duplicate"] == 1
+    assert eng.handle(IMU, imu(3.1, fwd=200.0)) == []
+    assert eng.rejected["imu: impossible"] == 1
+
+
+def test_long_gap_restarts_from_next_fix() -> None:
+    eng = FusionEngine(FusionSettings(reinit_gap_s=30), GEO)
+    _straight(eng, 0, 5)
+    out = eng.handle(GPS, gps(100.0, 500.0, 500.0))
+    assert eng.events["gap_reinit"] == 1 and eng.events["reinits"] == 1
+    assert out[0][1]["east_m"] == pytest.approx(500.0) and len(out) == 1
+
+
+def test_magnetic_heading_corrected_by_variation() -> None:
+    eng = FusionEngine(FusionSettings(magnetic_variation_deg=2.0), GEO)
+    eng.handle(COMPASS, compass(0.0, 358.0, "magnetic", variation=3.0))
+    assert eng.st.heading_deg == pytest.approx(1.0)
+    eng.handle(COMPASS, compass(0.1, 10.0, "magnetic"))
+    assert eng.st.heading_deg == pytest.approx(12.0)
+
+
+def test_nan_and_impossible_values_never_reach_the_engine() -> None:
+    """Left to the codec's schema validation (usv.codec): NaN, latitude > 90, negative accuracy."""
+    base = gps(1.0, 0.0, 0.0)
+    for patch in ({"lat_deg": math.nan}, {"lat_deg": 91.0}, {"accuracy_m": -1.0},
+                  {"accuracy_m": 0.0}):
+        with pytest.raises(MessageError):
+            decode("gps_fix", msgpack.packb({**base, **patch}))
