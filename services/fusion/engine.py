@@ -233,12 +233,18 @@ class FusionEngine:
             self._reject("imu: stopped", f"no sample for {self.s.imu_timeout_s} s; "
                          "constant-velocity model")
 
+    def _next_slot(self, t: int) -> int:
+        """Next usv/nav/fused slot on a fixed grid of sensor time, so inputs at a rate slightly
+        above fused_rate_hz still give fused_rate_hz (not half of it)."""
+        p = self._fused_period_ns
+        return (t // p + 1) * p
+
     def _after_predict(self, t: int) -> list[Output]:
         st = self.st
         out: list[Output] = []
         if t >= st.next_fused_ns:
             out.append(self._fused())
-            st.next_fused_ns = t + self._fused_period_ns
+            st.next_fused_ns = self._next_slot(t)
         if (st.fix_ns is not None and st.r_last is not None
                 and t - st.fix_ns >= self.s.outage_after_s * NS and t >= st.next_outage_ns):
             out.append(self._outage_cr(t))
@@ -309,7 +315,7 @@ class FusionEngine:
                                           self.s.cr_weights, self.s.cr_k, self._bands)
         st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
         out = [self._fused()]
-        st.next_fused_ns = t + self._fused_period_ns
+        st.next_fused_ns = self._next_slot(t)
         out.append((CR, self._cr_msg(t, cr, mode, [c.as_msg() for c in comps])))
         return out
 
@@ -328,7 +334,7 @@ class FusionEngine:
         st.r_last = r
         st.gated_run = 0
         st.fixes_used += 1
-        st.next_fused_ns = t + self._fused_period_ns
+        st.next_fused_ns = self._next_slot(t)
         st.next_outage_ns = t + int(self.s.outage_after_s * NS)
 
     # ---------------------------------------------------------------- outputs
