@@ -1,0 +1,51 @@
+"""The fusion service as a process on a real router: sensor messages in over Zenoh, usv/nav/fused
+and usv/nav/cr out; a late message shows up as a counted rejection in its health."""
+
+from __future__ import annotations
+
+import time
+
+from conftest import wait_until
+from helpers import compass, gps, imu
+
+from schemas.registry import COMPASS, CR, FUSED, GPS, HEALTH, IMU
+from usv import procs
+from usv.bus import Bus
+
+
+def test_service_fuses_messages_over_zenoh(router, client, tmp_path) -> None:
+    log = tmp_path / "fusion.log"
+    bus = Bus(client)
+    fused, crs, health = [], [], {}
+    bus.subscribe(FUSED, lambda _t, m: fused.append(m))
+    bus.subscribe(CR, lambda _t, m: crs.append(m))
+    bus.subscribe(HEALTH, lambda _t, m: health.__setitem__(m["service"], m))
+    pub = {t.name: bus.publisher(t) for t in (GPS, IMU, COMPASS)}
+    p = procs.spawn_service("fusion", router, log=log)
+    try:
+        assert wait_until(lambda: "fusion" in health, 20), log.read_text()
+        time.sleep(0.3)  # let its subscriptions reach the router
+        t = 0.0
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not (len(crs) >= 3 and len(fused) >= 20):
+            for k in range(50):  # one sensor second: IMU 50 Hz, compass 10 Hz, GPS 1 Hz
+                ts = t + k / 50
+                if k % 5 == 0:
+                    pub["compass"].put(compass(ts, 90.0))
+                pub["imu"].put(imu(ts))
+                if k == 0:
+                    pub["gps"].put(gps(ts, 2.0 * ts, 0.0))
+            t += 1.0
+            time.sleep(0.05)
+        assert len(crs) >= 3 and len(fused) >= 20, log.read_text()
+        assert crs[-1]["mode"] == "update" and 0 <= crs[-1]["cr_pct"] <= 100
+        assert len(crs[-1]["components"]) == 3
+        last = fused[-1]
+        assert last["fixes_used"] >= 3 and len(last["covariance"]) == 16
+        assert abs(last["east_m"] - 2.0 * last["stamp_ns"] / 1e9) < 5.0
+        # a message far older than what was processed: rejected, counted, published in health
+        pub["imu"].put(imu(0.0))
+        assert wait_until(lambda: health["fusion"]["rejected"].get("imu: late", 0) >= 1, 5)
+        assert health["fusion"]["details"]["fixes_used"] >= 3
+    finally:
+        procs.stop(p)
