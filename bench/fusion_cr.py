@@ -94,8 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     nominal = math.sqrt(2.0) * math.hypot(ss.gps_noise_m, ss.gps_bias_m)
     bad = err_a > 2.0 * nominal
     by_mode = ", ".join(f"{m} {modes.count(m)}" for m in sorted(set(modes)))
-    print(f"CR messages: {len(cr)} ({by_mode})"
-          f"; true error median {np.median(err_a):.2f} m, max {err_a.max():.2f} m; "
+    print(f"CR messages: {len(cr)} ({by_mode}); fused true error RMS "
+          f"{math.sqrt(float(np.mean(err_a ** 2))):.2f} m, median {np.median(err_a):.2f} m, "
+          f"max {err_a.max():.2f} m; "
           f"threshold 2 x {nominal:.2f} m: {int(bad.sum())} positives")
     rho = spearmanr(cr_a, err_a).statistic
     rho_n = spearmanr(naive_a, err_a).statistic
@@ -103,6 +104,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'':24}{'Spearman rho':>14}{'ROC AUC':>10}")
     print(f"{'CR (METHOD §2)':24}{rho:>14.3f}{auc:>10.3f}")
     print(f"{'naive: -sigma(P_pos)':24}{rho_n:>14.3f}{auc_n:>10.3f}")
+    for m in sorted(set(modes)):
+        sel = np.array(modes) == m
+        print(f"  {m:9} n {int(sel.sum()):4}  mean CR {cr_a[sel].mean():6.1f}  mean error "
+              f"{err_a[sel].mean():6.2f} m  error > threshold {int(bad[sel].sum()):4}  of which "
+              f"CR >= 80: {int((bad & sel & (cr_a >= 80)).sum())}")
     print(f"goal rho <= -0.6: {'met' if rho <= -0.6 else 'NOT met'}; AUC >= 0.85: "
           f"{'met' if auc >= 0.85 else 'NOT met'}; vs naive: rho {rho / rho_n:.2f}x, "
           f"AUC {auc / auc_n:.2f}x")

@@ -99,10 +99,11 @@ def confidence(mu_p: np.ndarray, mu_m: np.ndarray, mu_f: np.ndarray, cov_p: np.n
     return weighted([c.cr_pct for c in comps], weights), comps
 
 
-def outage(cov_p: np.ndarray, cov_m_last: np.ndarray, cr_last: float, k: float = 1.0,
+def outage(cov_p: np.ndarray, cov_ref: np.ndarray, cr_last: float, k: float = 1.0,
            bands: Bands = Bands()) -> tuple[float, Component]:
     """CR between fixes (our rule): the predicted spread σ(Σp) stands for ΔS(1) — the distance a
-    fix is expected to disagree with the prediction — graded against RE(1, j) built from the last
-    fix's σ(Σm); CR = min(last fix's CR, that band's CR), so it only falls until a fix returns."""
-    c = component(sigma(cov_p), sigma(cov_m_last), k, bands)
+    fix is expected to disagree with the prediction — graded against RE(1, j) whose scale is
+    σ(cov_ref) (the last fix's R by default, or its fused covariance); CR = min(last fix's CR,
+    that band's CR), so it only falls until a fix returns."""
+    c = component(sigma(cov_p), sigma(cov_ref), k, bands)
     return min(cr_last, c.cr_pct), c

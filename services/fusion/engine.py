@@ -42,7 +42,7 @@ class _State:
     imu_active: bool = False
     fix_ns: int | None = None  # last fused fix
     fix_seen_ns: int | None = None  # last fix of any verdict (duplicates)
-    r_last: np.ndarray | None = None  # R of the last fix
+    outage_ref: np.ndarray | None = None  # covariance scaling the outage boundaries
     cr_last: float = 100.0  # CR of the last fix
     gated_run: int = 0  # consecutive gated fixes
     reinit: bool = False  # restart the filter at the next fix
@@ -245,7 +245,7 @@ class FusionEngine:
         if t >= st.next_fused_ns:
             out.append(self._fused())
             st.next_fused_ns = self._next_slot(t)
-        if (st.fix_ns is not None and st.r_last is not None
+        if (st.fix_ns is not None and st.outage_ref is not None
                 and t - st.fix_ns >= self.s.outage_after_s * NS and t >= st.next_outage_ns):
             out.append(self._outage_cr(t))
             st.next_outage_ns = t + int(self.s.outage_cr_period_s * NS)
@@ -309,7 +309,7 @@ class FusionEngine:
                              f"{self.s.gate_sigma} sigma gate")
         if res.accepted:
             st.fix_ns = t
-            st.r_last = r
+            st.outage_ref = r if self.s.outage_reference == "measurement" else res.cov_f
             st.next_outage_ns = t + int(self.s.outage_after_s * NS)
         cr, comps = confidence.confidence(res.mu_p, res.mu_m, res.mu_f, res.cov_p, res.cov_m,
                                           self.s.cr_weights, self.s.cr_k, self._bands)
@@ -331,7 +331,7 @@ class FusionEngine:
             self.events["reinits"] += 1
         st.reinit = False
         st.t_kf = st.fix_ns = t
-        st.r_last = r
+        st.outage_ref = r
         st.gated_run = 0
         st.fixes_used += 1
         st.next_fused_ns = self._next_slot(t)
@@ -340,8 +340,8 @@ class FusionEngine:
     # ---------------------------------------------------------------- outputs
     def _outage_cr(self, t: int) -> Output:
         st = self.st
-        assert st.r_last is not None
-        cr, comp = confidence.outage(self.kf.P[:2, :2], st.r_last, st.cr_last, self.s.cr_k,
+        assert st.outage_ref is not None
+        cr, comp = confidence.outage(self.kf.P[:2, :2], st.outage_ref, st.cr_last, self.s.cr_k,
                                      self._bands)
         return CR, self._cr_msg(t, cr, "outage", [comp.as_msg()])
 

@@ -52,6 +52,10 @@ class FusionSettings:
     # GPS outage: after this long (sensor time) without a fix, CR is re-published in "outage"
     # mode, decaying with the predicted covariance (docs/fusion.md), seconds.
     outage_after_s: float = 1.5
+    # Whose spread scales the outage boundaries RE(1, j): "measurement" (σ of the last fix's R)
+    # or "fused" (σ of the fused covariance after the last fix: falls sooner; the default, see
+    # bench/RESULTS.md).
+    outage_reference: str = "fused"
     # Period of outage-mode CR messages, sensor seconds.
     outage_cr_period_s: float = 1.0
 
@@ -92,6 +96,8 @@ class FusionSettings:
         if not 0 <= self.cr_worst_pct <= self.cr_normal_min_pct <= self.cr_good_min_pct <= 100:
             raise ValueError("need 0 <= cr_worst_pct <= cr_normal_min_pct <= cr_good_min_pct"
                              " <= 100")
+        if self.outage_reference not in ("measurement", "fused"):
+            raise ValueError("outage_reference: 'measurement' or 'fused'")
         for name in ("gps_std_m", "min_accuracy_m", "max_accuracy_m", "accel_noise_mps2",
                      "cv_accel_noise_mps2", "init_vel_std_mps", "cr_k", "fused_rate_hz",
                      "outage_cr_period_s"):

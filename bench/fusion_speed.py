@@ -1,0 +1,210 @@
+"""Fusion speed (issue 4): predict steps per second in the service's real per-message work, and
+the latency from a GPS message arriving to usv/nav/fused leaving, through a real router.
+
+(a) throughput, one core, sensor mix of the simulated vessel (IMU 50 Hz, compass 10 Hz, GPS 1 Hz):
+    - baseline: bare filterpy KalmanFilter.predict with METHOD §1's matrices (precomputed)
+    - handler: FusionEngine.handle per message, the service loop's handler
+    - loop: what the service does per message besides the network: decode + validate the
+      payload (usv.codec), handle, encode + validate every output
+    Goal: >= 20,000 predict steps/s per core in the service's loop.
+(b) latency on loopback: router + the fusion service as processes; this process publishes the
+    sensor stream at --speed x real time and times each GPS put until the nav_fused of that stamp
+    comes back (two router hops each way: an upper bound of arrival -> leaving). Baseline: the
+    same measurement against bench/loopback_echo.py, a service of the same shape without the
+    engine. Goal: p99 <= 2 ms.
+
+    python bench/fusion_speed.py [--steps 60000] [--fixes 300] [--speed 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from schemas.registry import COMPASS, FUSED, GPS, IMU  # noqa: E402
+from services.fusion.engine import FusionEngine  # noqa: E402
+from services.fusion.filter import control, process_noise, transition  # noqa: E402
+from services.fusion.settings import FusionSettings  # noqa: E402
+from usv import chart, procs  # noqa: E402
+from usv.bus import Bus  # noqa: E402
+from usv.codec import decode, encode  # noqa: E402
+from usv.session import ZenohSettings, open_session  # noqa: E402
+
+NS = 1_000_000_000
+
+
+def sensor_stream(seconds: float, geo) -> list[tuple]:
+    """A vessel circling at 2 m/s: (topic, message) in time order."""
+    out = []
+    n = int(seconds * 50)
+    for k in range(n):
+        t = k / 50
+        psi = (10.0 * t) % 360.0  # 10 deg/s turn
+        if k % 5 == 0:
+            out.append((COMPASS, {"stamp_ns": k * NS // 50, "source": "b.compass",
+                                  "heading_deg": psi, "reference": "true", "variation_deg": None,
+                                  "accuracy_deg": 1.0}))
+        out.append((IMU, {"stamp_ns": k * NS // 50, "source": "b.imu",
+                          "accel_mps2": [0.0, 2.0 * math.radians(10.0), 9.81],
+                          "gyro_radps": [0.0, 0.0, math.radians(10.0)]}))
+        if k % 50 == 0:
+            r = 2.0 / math.radians(10.0)
+            th = math.radians(psi)
+            lat, lon = geo.en_to_latlon(r * (1 - math.cos(th)), r * math.sin(th))
+            out.append((GPS, {"stamp_ns": k * NS // 50, "source": "b.gps", "lat_deg": lat,
+                              "lon_deg": lon, "alt_m": None, "fix_quality": 1, "num_sats": 9,
+                              "hdop": 1.0, "accuracy_m": 2.0, "speed_mps": None,
+                              "course_deg": None}))
+    return out
+
+
+def bare_filterpy(steps: int) -> float:
+    kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
+    f, b, q = transition(0.02), control(0.02), process_noise(0.02, 0.3)
+    u = np.array([[0.1], [0.0]])
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        kf.predict(u=u, B=b, F=f, Q=q)
+    return steps / (time.perf_counter() - t0)
+
+
+def throughput(msgs: list, geo, with_codec: bool) -> tuple[float, int]:
+    eng = FusionEngine(FusionSettings(), geo)
+    payloads = [(t, encode(t.schema, m)) for t, m in msgs]
+    t0 = time.perf_counter()
+    if with_codec:
+        for topic, payload in payloads:
+            for out_topic, out in eng.handle(topic, decode(topic.schema, payload)):
+                encode(out_topic.schema, out)
+    else:
+        for topic, m in msgs:
+            eng.handle(topic, m)
+    dt = time.perf_counter() - t0
+    return eng.st.predicts / dt, eng.st.predicts
+
+
+def gps_handling(msgs: list, geo) -> list[float]:
+    """In-process seconds per GPS fix for decode + handle + encode of its outputs: the service's
+    own share of the arrival -> leaving latency (the rest is Zenoh and the inbox hand-off)."""
+    eng = FusionEngine(FusionSettings(), geo)
+    times = []
+    for topic, m in msgs:
+        payload = encode(topic.schema, m)
+        t0 = time.perf_counter()
+        for out_topic, out in eng.handle(topic, decode(topic.schema, payload)):
+            encode(out_topic.schema, out)
+        if topic is GPS:
+            times.append(time.perf_counter() - t0)
+    return times[5:]
+
+
+def latency(endpoint: str, service: str, msgs: list, n_fixes: int, speed: float,
+            warmup_fixes: int = 5) -> list[float]:
+    """Seconds from each GPS put to the nav_fused of its stamp arriving back; the stream is
+    played once, in order, at ``speed`` x real time; the first fixes warm up and are not kept."""
+    session = open_session(ZenohSettings(connect=[endpoint]))
+    bus = Bus(session)
+    sent: dict[int, float] = {}
+    lat: list[float] = []
+    done = threading.Event()
+
+    def on_fused(_t, m: dict) -> None:
+        t_sent = sent.pop(m["stamp_ns"], None)
+        if t_sent is not None:
+            lat.append(time.perf_counter() - t_sent)
+            if len(lat) >= n_fixes + warmup_fixes:
+                done.set()
+
+    bus.subscribe(FUSED, on_fused)
+    pubs = {t.name: bus.publisher(t) for t in (GPS, IMU, COMPASS)}
+    try:
+        deadline = time.monotonic() + 20
+        while service not in bus.alive_services(0.5):
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{service} did not come up")
+        time.sleep(0.5)  # its subscriptions reach the router
+        t_wall0 = time.perf_counter()
+        for topic, m in msgs:
+            pause = t_wall0 + m["stamp_ns"] / NS / speed - time.perf_counter()
+            if pause > 0:
+                time.sleep(pause)
+            if topic is GPS:
+                sent[m["stamp_ns"]] = time.perf_counter()
+            pubs[topic.name].put(m)
+            if done.is_set():
+                break
+        done.wait(2.0)
+    finally:
+        bus.close()
+        session.close()
+    return lat[warmup_fixes:]
+
+
+def pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.array(xs), q))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--steps", type=int, default=60_000, help="IMU samples for (a)")
+    p.add_argument("--fixes", type=int, default=300, help="GPS fixes timed for (b)")
+    p.add_argument("--speed", type=float, default=20.0, help="sensor time / wall time in (b)")
+    p.add_argument("--skip-latency", action="store_true")
+    a = p.parse_args(argv)
+    geo = chart.load("default").geo
+
+    msgs = sensor_stream(a.steps / 50, geo)
+    base = bare_filterpy(a.steps)
+    handler, n = throughput(msgs, geo, with_codec=False)
+    loop, _ = throughput(msgs, geo, with_codec=True)
+    print(f"(a) predict steps/s, one core ({n} predicts, {len(msgs)} messages):")
+    print(f"    bare filterpy predict      {base:>10,.0f}  1.00x")
+    print(f"    engine handler             {handler:>10,.0f}  {handler / base:.2f}x")
+    print(f"    decode + handler + encode  {loop:>10,.0f}  {loop / base:.2f}x   "
+          f"goal >= 20,000: {'met' if loop >= 20_000 else 'NOT met'}")
+    g = gps_handling(msgs, geo)
+    print(f"    GPS fix, decode + handle + encode in process: median "
+          f"{statistics.median(g) * 1e3:.3f} ms, p99 {pct(g, 99) * 1e3:.3f} ms ({len(g)} fixes)")
+    if a.skip_latency:
+        return 0
+
+    port = procs.free_port()
+    router = procs.spawn_router(port)
+    results = {}
+    try:
+        procs.wait_for_port(port)
+        ep = procs.loopback_endpoint(port)
+        stream = sensor_stream(a.fixes + 10, geo)
+        for name, args in (("echo", ["-m", "bench.loopback_echo", "--connect", ep]),
+                           ("fusion", ["-m", "services.fusion", "--connect", ep,
+                                       "--log-level", "WARNING"])):
+            proc = procs.spawn(args)
+            try:
+                results[name] = latency(ep, name, stream, a.fixes, a.speed)
+            finally:
+                procs.stop(proc)
+    finally:
+        procs.stop(router)
+    print(f"(b) GPS put -> nav_fused back, loopback through a router, {a.speed:g}x real time:")
+    print(f"    {'':8}{'n':>6}{'median ms':>11}{'p99 ms':>9}{'max ms':>9}")
+    for name, xs in results.items():
+        print(f"    {name:8}{len(xs):>6}{statistics.median(xs) * 1e3:>11.3f}"
+              f"{pct(xs, 99) * 1e3:>9.3f}{max(xs) * 1e3:>9.3f}")
+    f99, e99 = pct(results["fusion"], 99), pct(results["echo"], 99)
+    print(f"    fusion / echo p99: {f99 / e99:.2f}x; fusion p99 goal <= 2 ms: "
+          f"{'met' if f99 <= 2e-3 else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
