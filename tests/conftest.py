@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -12,8 +11,7 @@ import pytest
 from usv import procs
 from usv.session import ZenohSettings, open_session
 
-# ../shared beside the clone (as in CI); USV_SHARED overrides it (e.g. for git worktrees)
-SHARED = Path(os.environ.get("USV_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 
 
 @pytest.fixture
