@@ -126,7 +126,7 @@ class FusionEngine:
 
     def _replay(self, topic: Topic, msg: dict, t: int) -> list[Output]:
         """A late message inside the window: rewind to the checkpoint before it, fuse it, replay
-        what came after. Only the resulting current state is published."""
+        what came after. Published: the late fix's CR, then the resulting current state."""
         stamps = [e.stamp for e in self._history]
         i = bisect_right(stamps, t)
         if i >= len(self._history):  # cannot happen: t < t_last; be safe
@@ -137,14 +137,16 @@ class FusionEngine:
         self.st = copy.copy(later[0].state)
         self.kf.restore(later[0].kf)
         self.events["replays"] += 1
-        self._process(topic, msg, t)
+        # the late message's own CR is published (a late fix still has its say on the CR);
+        # its fused state is stale by now, and what the replay recomputes was published once
+        out = [o for o in self._process(topic, msg, t) if o[0] is CR]
         self._quiet = True
         try:
             for e in later:
                 self._process(e.topic, e.msg, e.stamp)
         finally:
             self._quiet = False
-        return [self._fused()] if self.kf.initialized else []
+        return out + ([self._fused()] if self.kf.initialized else [])
 
     def _restart(self) -> None:
         self.kf = PositionFilter()

@@ -50,8 +50,9 @@ class FusionSettings:
     cr_normal_min_pct: float = 70.0
     cr_worst_pct: float = 20.0
     # GPS outage: after this long (sensor time) without a fix, CR is re-published in "outage"
-    # mode, decaying with the predicted covariance (docs/fusion.md), seconds.
-    outage_after_s: float = 1.5
+    # mode, decaying with the predicted covariance (docs/fusion.md), seconds. Above a 1 Hz
+    # receiver's period plus its latency (fixes arrive up to 0.9 s late on the Zeus² log).
+    outage_after_s: float = 2.5
     # Whose spread scales the outage boundaries RE(1, j): "measurement" (σ of the last fix's R)
     # or "fused" (σ of the fused covariance after the last fix: falls sooner; the default, see
     # bench/RESULTS.md).
@@ -62,7 +63,9 @@ class FusionSettings:
     # --- time base and bad input ---
     # Messages up to this much older than the newest processed one are fused in time order by
     # rewinding to a checkpoint and replaying; older ones are rejected (counted), sensor seconds.
-    reorder_window_s: float = 0.5
+    # An NMEA receiver's fix is complete only when its cycle ends: on the B&G Zeus² log fixes
+    # arrive 0.6-0.9 s after their own time, behind the headings; 1.5 s covers a 1 Hz cycle.
+    reorder_window_s: float = 1.5
     # This many consecutive too-old messages mean the sensors' clock was reset: the filter is
     # restarted on the new time base (counted).
     resync_after: int = 50

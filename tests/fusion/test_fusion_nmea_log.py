@@ -1,15 +1,29 @@
 """A real NMEA-only boat (B&G Zeus² log, 1 Hz GGA, 10 Hz HDG, no IMU) through fusion: the fused
-track follows the fixes and is smoother than them."""
+track follows the fixes and is smoother than them. The log is decoded by the sensors service's
+NMEA decoder, as the live driver would."""
 
 from __future__ import annotations
 
-import numpy as np
-from nmea_log import read
+import datetime as dt
+from pathlib import Path
 
-from schemas.registry import COMPASS, FUSED, GPS
+import numpy as np
+
+from schemas.registry import COMPASS, CR, FUSED, GPS
 from services.fusion.engine import FusionEngine
 from services.fusion.settings import FusionSettings
+from services.sensors.drivers.line_sources import replay_times
+from services.sensors.drivers.nmea_decode import NmeaDecoder
 from usv.geo import GeoReference
+
+
+def read(path: Path) -> list:
+    lines = path.read_text(errors="replace").splitlines()
+    dec = NmeaDecoder("log", fallback_date=dt.date(2018, 8, 20))
+    out = []
+    for line, recv in zip(lines, replay_times(lines), strict=True):
+        out += dec.feed(line, recv)
+    return out + dec.flush()
 
 
 def _second_difference(track: np.ndarray) -> float:
@@ -23,19 +37,28 @@ def test_bundg_zeus_log_fused_track_is_smoother(shared) -> None:
     assert len(fixes) > 100 and sum(t is COMPASS for t, _ in msgs) > 1000
     geo = GeoReference(500, 500, 4.0, fixes[0]["lat_deg"], fixes[0]["lon_deg"])
     eng = FusionEngine(FusionSettings(), geo)
-    fused_at_fix: dict[int, np.ndarray] = {}
-    n_fused = 0
+    track: list[tuple[int, float, float]] = []
+    cr_modes: list[str] = []
     for topic, msg in msgs:
         for out_topic, out in eng.handle(topic, msg):
             if out_topic is FUSED:
-                n_fused += 1
-                if topic is GPS:
-                    fused_at_fix[out["stamp_ns"]] = np.array([out["east_m"], out["north_m"]])
+                track.append((out["stamp_ns"], out["east_m"], out["north_m"]))
+            elif out_topic is CR:
+                cr_modes.append(out["mode"])
     assert not eng.rejected, eng.rejected
     assert eng.details()["mode"] == "cv"
+    # every fix arrives after later headings (the receiver's cycle ends late): fused by replay,
+    # each with its CR
+    assert eng.events["replays"] > 0.9 * len(fixes)
+    assert cr_modes.count("update") == len(fixes) - 1 and "outage" not in cr_modes
+    assert len(track) > 5 * len(fixes)  # output between fixes from compass-driven CV predicts
+    t = np.array([p[0] for p in track], dtype=float)
+    assert np.all(np.diff(t) >= 0)
+    # the published track where the fixes are (fused output is on a 10 Hz grid)
+    ft = np.array([f["stamp_ns"] for f in fixes], dtype=float)
+    fused = np.column_stack([np.interp(ft, t, [p[1] for p in track]),
+                             np.interp(ft, t, [p[2] for p in track])])
     raw = np.array([geo.latlon_to_en(f["lat_deg"], f["lon_deg"]) for f in fixes])
-    fused = np.array([fused_at_fix[f["stamp_ns"]] for f in fixes])
-    assert n_fused > 8 * len(fixes)  # 10 Hz output from the compass-driven CV prediction
     # skip the filter's first seconds (velocity unknown at start)
     raw_sd, fused_sd = _second_difference(raw[10:]), _second_difference(fused[10:])
     rms_gap = float(np.sqrt(np.mean(np.sum((fused[10:] - raw[10:]) ** 2, axis=1))))
