@@ -196,10 +196,10 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         procs.stop(router)
     print(f"(b) GPS put -> nav_fused back, loopback through a router, {a.speed:g}x real time:")
-    print(f"    {'':8}{'n':>6}{'median ms':>11}{'p99 ms':>9}{'max ms':>9}")
+    print(f"    {'':8}{'n':>6}{'median ms':>11}{'p90 ms':>9}{'p99 ms':>9}{'max ms':>9}")
     for name, xs in results.items():
         print(f"    {name:8}{len(xs):>6}{statistics.median(xs) * 1e3:>11.3f}"
-              f"{pct(xs, 99) * 1e3:>9.3f}{max(xs) * 1e3:>9.3f}")
+              f"{pct(xs, 90) * 1e3:>9.3f}{pct(xs, 99) * 1e3:>9.3f}{max(xs) * 1e3:>9.3f}")
     f99, e99 = pct(results["fusion"], 99), pct(results["echo"], 99)
     print(f"    fusion / echo p99: {f99 / e99:.2f}x; fusion p99 goal <= 2 ms: "
           f"{'met' if f99 <= 2e-3 else 'NOT met'}")

@@ -1,6 +1,7 @@
 """Baseline for bench/fusion_speed.py: a service of the same shape as fusion (ServiceRuntime,
-one Inbox, decode, publish) that answers each GPS fix with a nav_fused message of the same stamp
-and no computation, so the difference to fusion is the fusion engine alone.
+one Inbox, the same three subscriptions decoded and validated, publish) that answers each GPS fix
+with a nav_fused message of the same stamp and no computation, so the difference to fusion is
+the fusion engine alone.
 
     python -m bench.loopback_echo --connect tcp/127.0.0.1:7447
 """
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-from schemas.registry import FUSED, GPS
+from schemas.registry import COMPASS, FUSED, GPS, IMU
 from usv.bus import Inbox
 from usv.runtime import ServiceRuntime
 from usv.session import add_zenoh_args, zenoh_settings_from_args
@@ -30,10 +31,11 @@ def main(argv: list[str] | None = None) -> int:
     inbox = Inbox()
     with ServiceRuntime("echo", zs) as rt:
         pub = rt.bus.publisher(FUSED)
-        rt.bus.subscribe(GPS, inbox.put)
+        for topic in (GPS, IMU, COMPASS):
+            rt.bus.subscribe(topic, inbox.put)
         while not rt.stop.is_set():
             item = inbox.get(timeout=0.2)
-            if item is not None:
+            if item is not None and item[0] is GPS:
                 pub.put(reply(item[1]))
     return 0
 

@@ -9,6 +9,7 @@ Thin adapter: every message goes through one inbox to one thread running FusionE
 from __future__ import annotations
 
 import logging
+import sys
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU
 from services.fusion.engine import FusionEngine
@@ -24,6 +25,9 @@ log = logging.getLogger(__name__)
 
 
 def main(settings: FusionSettings, zs: ZenohSettings) -> int:
+    # Zenoh's thread that delivers a fix needs the GIL while this loop works through a burst of
+    # IMU samples; Python's default 5 ms switch interval would be the latency tail.
+    sys.setswitchinterval(settings.switch_interval_s)
     geo = chart.load(settings.chart).geo
     inbox = Inbox()
     with ServiceRuntime(NAME, zs) as rt:

@@ -89,6 +89,9 @@ class FusionSettings:
     fused_rate_hz: float = 10.0
     # Name put in the "source" field of published messages.
     source: str = "fusion"
+    # Python's GIL switch interval in the service process (sys.setswitchinterval), wall seconds:
+    # bounds how long a fix waits for the GIL behind the loop (Python's default is 0.005).
+    switch_interval_s: float = 0.0005
 
     def __post_init__(self) -> None:
         if len(self.cr_weights) != 3 or any(not (w >= 0) for w in self.cr_weights) or not (
@@ -103,7 +106,7 @@ class FusionSettings:
             raise ValueError("outage_reference: 'measurement' or 'fused'")
         for name in ("gps_std_m", "min_accuracy_m", "max_accuracy_m", "accel_noise_mps2",
                      "cv_accel_noise_mps2", "init_vel_std_mps", "cr_k", "fused_rate_hz",
-                     "outage_cr_period_s"):
+                     "outage_cr_period_s", "switch_interval_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
