@@ -29,6 +29,12 @@ RejectFn = Callable[[str, str], None]
 NS = 1_000_000_000
 
 
+def wrap360(deg: float) -> float:
+    """Degrees in [0, 360): ``-1e-17 % 360`` is 360.0 in floating point, which no schema takes."""
+    a = deg % 360.0
+    return 0.0 if a >= 360.0 else a
+
+
 @dataclass
 class _State:
     """Everything that changes per message, so a checkpoint can restore it exactly."""
@@ -183,7 +189,7 @@ class FusionEngine:
         if self.kf.initialized:
             ve, vn = float(self.kf.x[2, 0]), float(self.kf.x[3, 0])
             if math.hypot(ve, vn) >= self.s.min_course_speed_mps:
-                return math.degrees(math.atan2(ve, vn)) % 360.0
+                return wrap360(math.degrees(math.atan2(ve, vn)))
         return None
 
     def _imu(self, msg: dict, t: int) -> list[Output]:
@@ -220,7 +226,7 @@ class FusionEngine:
         if msg["reference"] == "magnetic":
             var = msg.get("variation_deg")
             h += self.s.magnetic_variation_deg if var is None else float(var)
-        st.heading_deg, st.heading_ns = h % 360.0, t
+        st.heading_deg, st.heading_ns = wrap360(h), t
         if not self.kf.initialized or st.reinit:
             return []
         if self._imu_fresh(t):

@@ -9,7 +9,7 @@ import pytest
 from helpers import GEO, NS, compass, gps, imu
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU
-from services.fusion.engine import FusionEngine
+from services.fusion.engine import FusionEngine, wrap360
 from services.fusion.settings import FusionSettings
 from usv.codec import MessageError, decode
 
@@ -155,3 +155,10 @@ def test_nan_and_impossible_values_never_reach_the_engine() -> None:
                   {"accuracy_m": 0.0}):
         with pytest.raises(MessageError):
             decode("gps_fix", msgpack.packb({**base, **patch}))
+
+
+def test_heading_wraps_into_schema_range() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    eng.handle(COMPASS, compass(0.0, 1.0, "magnetic", variation=-1.0 - 1e-15))
+    assert 0.0 <= eng.st.heading_deg < 360.0
+    assert wrap360(-1e-17) == 0.0 and wrap360(-90.0) == 270.0
