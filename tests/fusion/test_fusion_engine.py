@@ -6,7 +6,7 @@ import math
 
 import msgpack
 import pytest
-from helpers import GEO, NS, compass, gps, imu
+from fusion_msgs import GEO, NS, compass, gps, imu
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU
 from services.fusion.engine import FusionEngine, wrap360

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
-from helpers import GEO, NS, compass, gps, imu
+from fusion_msgs import GEO, NS, compass, gps, imu
 
 from schemas.registry import COMPASS, GPS, IMU
 from services.fusion.engine import FusionEngine

@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 
 from conftest import wait_until
-from helpers import compass, gps, imu
+from fusion_msgs import compass, gps, imu
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, HEALTH, IMU
 from usv import procs
