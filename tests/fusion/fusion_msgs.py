@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from usv.codec import validate
 from usv.geo import GeoReference
 
@@ -27,3 +29,14 @@ def compass(t_s: float, heading: float, reference: str = "true",
     return validate("compass_heading", {"stamp_ns": round(t_s * NS), "source": "test.compass",
                                         "heading_deg": heading % 360.0, "reference": reference,
                                         "variation_deg": variation, "accuracy_deg": 1.0})
+
+
+def wait_until(pred, timeout: float = 10.0, step: float = 0.05) -> bool:
+    """Poll ``pred`` (tests/conftest.py has the same; a conftest.py in another tests/ subfolder
+    can shadow the module name ``conftest`` when the whole suite runs)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step)
+    return bool(pred())

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import time
 
-from conftest import wait_until
-from fusion_msgs import compass, gps, imu
+from fusion_msgs import compass, gps, imu, wait_until
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, HEALTH, IMU
 from usv import procs
