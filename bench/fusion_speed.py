@@ -11,7 +11,8 @@ the latency from a GPS message arriving to usv/nav/fused leaving, through a real
     sensor stream at --speed x real time and times each GPS put until the nav_fused of that stamp
     comes back (two router hops each way: an upper bound of arrival -> leaving). Baseline: the
     same measurement against bench/loopback_echo.py, a service of the same shape without the
-    engine. Goal: p99 <= 2 ms.
+    engine; and fusion with dispatch = "inbox" (main-thread queue) beside the default "callback".
+    Goal: p99 <= 2 ms.
 
     python bench/fusion_speed.py [--steps 60000] [--fixes 300] [--speed 20]
 """
@@ -119,6 +120,8 @@ def latency(endpoint: str, service: str, msgs: list, n_fixes: int, speed: float,
     done = threading.Event()
 
     def on_fused(_t, m: dict) -> None:
+        if m["gps_age_s"] != 0.0:  # a fused from an IMU sample at the same stamp: not the fix's
+            return
         t_sent = sent.pop(m["stamp_ns"], None)
         if t_sent is not None:
             lat.append(time.perf_counter() - t_sent)
@@ -185,12 +188,14 @@ def main(argv: list[str] | None = None) -> int:
         procs.wait_for_port(port)
         ep = procs.loopback_endpoint(port)
         stream = sensor_stream(a.fixes + 10, geo)
-        for name, args in (("echo", ["-m", "bench.loopback_echo", "--connect", ep]),
-                           ("fusion", ["-m", "services.fusion", "--connect", ep,
-                                       "--log-level", "WARNING"])):
+        fusion = ["-m", "services.fusion", "--connect", ep, "--log-level", "WARNING"]
+        for name, service, args in (
+                ("echo", "echo", ["-m", "bench.loopback_echo", "--connect", ep]),
+                ("fusion", "fusion", fusion),
+                ("f.inbox", "fusion", [*fusion, "--dispatch", "inbox"])):
             proc = procs.spawn(args)
             try:
-                results[name] = latency(ep, name, stream, a.fixes, a.speed)
+                results[name] = latency(ep, service, stream, a.fixes, a.speed)
             finally:
                 procs.stop(proc)
     finally:

@@ -2,20 +2,23 @@
 confidence rate on usv/nav/cr.
 
 Reads usv/sensors/gps, usv/sensors/imu, usv/sensors/compass; writes usv/nav/fused, usv/nav/cr.
-Thin adapter: every message goes through one inbox to one thread running FusionEngine
-(engine.py), whose rejections are counted in the bus's stats (published in health).
+Thin adapter around FusionEngine (engine.py), whose rejections are counted in the bus's stats
+(published in health). Messages are handled one at a time under a lock, either directly on
+Zenoh's delivering thread (``dispatch = "callback"``: no thread hand-off on the GPS -> fused
+path) or through one inbox drained by the main thread (``"inbox"``).
 """
 
 from __future__ import annotations
 
 import logging
 import sys
+import threading
 
-from schemas.registry import COMPASS, CR, FUSED, GPS, IMU
+from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
 from services.fusion.engine import FusionEngine
 from services.fusion.settings import FusionSettings
 from usv import chart
-from usv.bus import Inbox
+from usv.bus import Bus, Inbox
 from usv.codec import MessageError
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
@@ -24,32 +27,46 @@ NAME = "fusion"
 log = logging.getLogger(__name__)
 
 
+class _Handler:
+    """One message in, outputs published; serialised by a lock (Zenoh may call from several
+    threads), never raising."""
+
+    def __init__(self, engine: FusionEngine, bus: Bus, rt: ServiceRuntime) -> None:
+        self.engine, self.bus, self.rt = engine, bus, rt
+        self.pubs = {FUSED.name: bus.publisher(FUSED), CR.name: bus.publisher(CR)}
+        self.lock = threading.Lock()
+
+    def __call__(self, topic: Topic, msg: dict) -> None:
+        with self.lock:
+            try:
+                outputs = self.engine.handle(topic, msg)
+            except Exception:  # a bug on one message must not stop navigation
+                log.exception("fusion failed on a %s message", topic.name)
+                self.bus.stats.reject(f"{topic.name}: engine error", "see traceback")
+                return
+            for out_topic, out in outputs:
+                try:
+                    self.pubs[out_topic.name].put(out)
+                except MessageError as exc:  # e.g. a diverged filter far off the globe
+                    self.bus.stats.reject(f"{out_topic.name}: invalid output", exc.reason)
+            self.rt.sim_time_ns = self.engine.time_ns
+
+
 def main(settings: FusionSettings, zs: ZenohSettings) -> int:
-    # Zenoh's thread that delivers a fix needs the GIL while this loop works through a burst of
+    # Zenoh's thread that delivers a fix needs the GIL while another works through a burst of
     # IMU samples; Python's default 5 ms switch interval would be the latency tail.
     sys.setswitchinterval(settings.switch_interval_s)
     geo = chart.load(settings.chart).geo
     inbox = Inbox()
     with ServiceRuntime(NAME, zs) as rt:
         engine = FusionEngine(settings, geo, on_reject=rt.bus.stats.reject)
-        pubs = {FUSED.name: rt.bus.publisher(FUSED), CR.name: rt.bus.publisher(CR)}
+        handle = _Handler(engine, rt.bus, rt)
         rt.details = lambda: {**engine.details(), "inbox_dropped": inbox.dropped}
+        sink = handle if settings.dispatch == "callback" else inbox.put
         for topic in (GPS, IMU, COMPASS):
-            rt.bus.subscribe(topic, inbox.put)
+            rt.bus.subscribe(topic, sink)
         while not rt.stop.is_set():
             item = inbox.get(timeout=0.2)
-            if item is None:
-                continue
-            try:
-                outputs = engine.handle(*item)
-            except Exception:  # a bug on one message must not stop navigation
-                log.exception("fusion failed on a %s message", item[0].name)
-                rt.bus.stats.reject(f"{item[0].name}: engine error", "see traceback")
-                continue
-            for topic, msg in outputs:
-                try:
-                    pubs[topic.name].put(msg)
-                except MessageError as exc:  # e.g. a diverged filter far off the globe
-                    rt.bus.stats.reject(f"{topic.name}: invalid output", exc.reason)
-            rt.sim_time_ns = engine.time_ns
+            if item is not None:
+                handle(*item)
     return 0

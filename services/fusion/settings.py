@@ -89,6 +89,9 @@ class FusionSettings:
     fused_rate_hz: float = 10.0
     # Name put in the "source" field of published messages.
     source: str = "fusion"
+    # Where messages are handled: "callback" (on Zenoh's delivering thread, under a lock: the
+    # lowest latency) or "inbox" (queued to the service's main thread).
+    dispatch: str = "callback"
     # Python's GIL switch interval in the service process (sys.setswitchinterval), wall seconds:
     # bounds how long a fix waits for the GIL behind the loop (Python's default is 0.005).
     switch_interval_s: float = 0.0005
@@ -102,6 +105,8 @@ class FusionSettings:
         if not 0 <= self.cr_worst_pct <= self.cr_normal_min_pct <= self.cr_good_min_pct <= 100:
             raise ValueError("need 0 <= cr_worst_pct <= cr_normal_min_pct <= cr_good_min_pct"
                              " <= 100")
+        if self.dispatch not in ("callback", "inbox"):
+            raise ValueError("dispatch: 'callback' or 'inbox'")
         if self.outage_reference not in ("measurement", "fused"):
             raise ValueError("outage_reference: 'measurement' or 'fused'")
         for name in ("gps_std_m", "min_accuracy_m", "max_accuracy_m", "accel_noise_mps2",
