@@ -23,7 +23,7 @@ from scipy.stats import mannwhitneyu, spearmanr
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from schemas.registry import CR, TRUTH  # noqa: E402
+from schemas.registry import CR, GPS, TRUTH  # noqa: E402
 from services.fusion import confidence  # noqa: E402
 from services.fusion.engine import FusionEngine  # noqa: E402
 from services.fusion.settings import FusionSettings  # noqa: E402
@@ -64,11 +64,14 @@ def main(argv: list[str] | None = None) -> int:
     truth_t: list[int] = []
     truth_en: list[tuple[float, float]] = []
     samples = []  # (stamp, cr, mode, fused e, n, sigma(P_pos))
+    fixes: list[tuple[int, float, float]] = []  # raw GPS fixes, east/north
     for topic, msg in run(ss, a.duration, path_en=path, chart=ch):
         if topic is TRUTH:
             truth_t.append(msg["stamp_ns"])
             truth_en.append((msg["east_m"], msg["north_m"]))
             continue
+        if topic is GPS:
+            fixes.append((msg["stamp_ns"], *ch.geo.latlon_to_en(msg["lat_deg"], msg["lon_deg"])))
         for out_topic, out in eng.handle(topic, msg):
             if out_topic is CR:
                 x = eng.kf.x[:, 0]
@@ -90,6 +93,13 @@ def main(argv: list[str] | None = None) -> int:
         naive.append(-sig)
         modes.append(mode)
     err_a, cr_a, naive_a = np.array(err), np.array(cr), np.array(naive)
+    raw = np.array([math.hypot(e - truth_at(t)[0], n - truth_at(t)[1]) for t, e, n in fixes])
+    upd = np.array([t for t, _, mode, *_ in samples if mode == "update"])
+    fused_upd = err_a[np.array(modes) == "update"]
+    print(f"filter sanity: raw fix error RMS / median {math.sqrt(float(np.mean(raw ** 2))):.2f}"
+          f" / {np.median(raw):.2f} m over {len(raw)} fixes; fused error at the {len(upd)} "
+          f"fused fixes {math.sqrt(float(np.mean(fused_upd ** 2))):.2f} / "
+          f"{np.median(fused_upd):.2f} m")
     # nominal GPS error: horizontal RMS of a healthy fix, sqrt(2) x the per-axis 1-sigma
     nominal = math.sqrt(2.0) * math.hypot(ss.gps_noise_m, ss.gps_bias_m)
     bad = err_a > 2.0 * nominal

@@ -120,9 +120,12 @@ def latency(endpoint: str, service: str, msgs: list, n_fixes: int, speed: float,
     done = threading.Event()
 
     def on_fused(_t, m: dict) -> None:
-        if m["gps_age_s"] != 0.0:  # a fused from an IMU sample at the same stamp: not the fix's
+        # the fix a fused state last took in: its own stamp (gps_age 0), or an earlier one when
+        # the fix came after a later IMU sample and was fused by replay; a fused of an IMU
+        # sample at the fix's stamp points to the previous fix, already answered
+        if m["gps_age_s"] is None:
             return
-        t_sent = sent.pop(m["stamp_ns"], None)
+        t_sent = sent.pop(m["stamp_ns"] - round(m["gps_age_s"] * NS), None)
         if t_sent is not None:
             lat.append(time.perf_counter() - t_sent)
             if len(lat) >= n_fixes + warmup_fixes:
