@@ -11,7 +11,7 @@ the latency from a GPS message arriving to usv/nav/fused leaving, through a real
     sensor stream at --speed x real time and times each GPS put until the nav_fused of that stamp
     comes back (two router hops each way: an upper bound of arrival -> leaving). Baseline: the
     same measurement against bench/loopback_echo.py, a service of the same shape without the
-    engine; and fusion with dispatch = "inbox" (main-thread queue) beside the default "callback".
+    engine; and fusion with dispatch = "callback" (on Zenoh's thread) beside the default "inbox".
     Goal: p99 <= 2 ms.
 
     python bench/fusion_speed.py [--steps 60000] [--fixes 300] [--speed 20]
@@ -195,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, service, args in (
                 ("echo", "echo", ["-m", "bench.loopback_echo", "--connect", ep]),
                 ("fusion", "fusion", fusion),
-                ("f.inbox", "fusion", [*fusion, "--dispatch", "inbox"])):
+                ("f.callbk", "fusion", [*fusion, "--dispatch", "callback"])):
             proc = procs.spawn(args)
             try:
                 results[name] = latency(ep, service, stream, a.fixes, a.speed)

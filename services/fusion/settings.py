@@ -89,9 +89,10 @@ class FusionSettings:
     fused_rate_hz: float = 10.0
     # Name put in the "source" field of published messages.
     source: str = "fusion"
-    # Where messages are handled: "callback" (on Zenoh's delivering thread, under a lock: the
-    # lowest latency) or "inbox" (queued to the service's main thread).
-    dispatch: str = "callback"
+    # Where messages are handled: "inbox" (queued to the service's main thread, the foundation's
+    # pattern) or "callback" (on Zenoh's delivering thread, under a lock: no hand-off, but work
+    # on Zenoh's thread; no better in bench/RESULTS.md's runs).
+    dispatch: str = "inbox"
     # Python's GIL switch interval in the service process (sys.setswitchinterval), wall seconds:
     # bounds how long a fix waits for the GIL behind the loop (Python's default is 0.005).
     switch_interval_s: float = 0.0005
