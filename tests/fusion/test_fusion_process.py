@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from fusion_msgs import compass, gps, imu, wait_until
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, HEALTH, IMU
@@ -12,7 +13,8 @@ from usv import procs
 from usv.bus import Bus
 
 
-def test_service_fuses_messages_over_zenoh(router, client, tmp_path) -> None:
+@pytest.mark.parametrize("dispatch", ["inbox", "callback"])
+def test_service_fuses_messages_over_zenoh(router, client, tmp_path, dispatch) -> None:
     log = tmp_path / "fusion.log"
     bus = Bus(client)
     fused, crs, health = [], [], {}
@@ -20,7 +22,7 @@ def test_service_fuses_messages_over_zenoh(router, client, tmp_path) -> None:
     bus.subscribe(CR, lambda _t, m: crs.append(m))
     bus.subscribe(HEALTH, lambda _t, m: health.__setitem__(m["service"], m))
     pub = {t.name: bus.publisher(t) for t in (GPS, IMU, COMPASS)}
-    p = procs.spawn_service("fusion", router, log=log)
+    p = procs.spawn_service("fusion", router, extra=["--dispatch", dispatch], log=log)
     try:
         assert wait_until(lambda: "fusion" in health, 20), log.read_text()
         time.sleep(0.3)  # let its subscriptions reach the router
