@@ -1,7 +1,9 @@
 """Fusion speed (issue 4): predict steps per second in the service's real per-message work, and
 the latency from a GPS message arriving to usv/nav/fused leaving, through a real router.
 
-(a) throughput, one core, sensor mix of the simulated vessel (IMU 50 Hz, compass 10 Hz, GPS 1 Hz):
+(a) throughput per CPU second of this process (process_time: "per core", and robust to other
+    processes sharing the machine), sensor mix of the simulated vessel (IMU 50 Hz, compass
+    10 Hz, GPS 1 Hz):
     - baseline: bare filterpy KalmanFilter.predict with METHOD §1's matrices (precomputed)
     - handler: FusionEngine.handle per message, the service loop's handler
     - loop: what the service does per message besides the network: decode + validate the
@@ -73,16 +75,16 @@ def bare_filterpy(steps: int) -> float:
     kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
     f, b, q = transition(0.02), control(0.02), process_noise(0.02, 0.3)
     u = np.array([[0.1], [0.0]])
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for _ in range(steps):
         kf.predict(u=u, B=b, F=f, Q=q)
-    return steps / (time.perf_counter() - t0)
+    return steps / (time.process_time() - t0)
 
 
 def throughput(msgs: list, geo, with_codec: bool) -> tuple[float, int]:
     eng = FusionEngine(FusionSettings(), geo)
     payloads = [(t, encode(t.schema, m)) for t, m in msgs]
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     if with_codec:
         for topic, payload in payloads:
             for out_topic, out in eng.handle(topic, decode(topic.schema, payload)):
@@ -90,7 +92,7 @@ def throughput(msgs: list, geo, with_codec: bool) -> tuple[float, int]:
     else:
         for topic, m in msgs:
             eng.handle(topic, m)
-    dt = time.perf_counter() - t0
+    dt = time.process_time() - t0
     return eng.st.predicts / dt, eng.st.predicts
 
 
@@ -173,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     base = bare_filterpy(a.steps)
     handler, n = throughput(msgs, geo, with_codec=False)
     loop, _ = throughput(msgs, geo, with_codec=True)
-    print(f"(a) predict steps/s, one core ({n} predicts, {len(msgs)} messages):")
+    print(f"(a) predict steps per CPU second ({n} predicts, {len(msgs)} messages):")
     print(f"    bare filterpy predict      {base:>10,.0f}  1.00x")
     print(f"    engine handler             {handler:>10,.0f}  {handler / base:.2f}x")
     print(f"    decode + handler + encode  {loop:>10,.0f}  {loop / base:.2f}x   "

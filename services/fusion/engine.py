@@ -9,12 +9,12 @@ confidence_rate.
 
 from __future__ import annotations
 
-import copy
 import math
 from bisect import bisect_right
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -58,14 +58,21 @@ class _State:
     fixes_rejected: int = 0
     predicts: int = 0
 
+    def clone(self) -> _State:
+        """A shallow copy (its arrays are replaced, never mutated); faster than copy.copy."""
+        new = _State.__new__(_State)
+        new.__dict__.update(self.__dict__)
+        return new
 
-@dataclass
-class _Entry:
+
+class _Entry(NamedTuple):
+    """A processed message and the checkpoint taken just before it."""
+
     stamp: int
     topic: Topic
     msg: dict
     state: _State
-    kf: tuple = field(repr=False)
+    kf: tuple
 
 
 class FusionEngine:
@@ -117,7 +124,7 @@ class FusionEngine:
             self._reject(f"{topic.name}: unexpected", "fusion does not read this topic")
             return []
         if self._window_ns > 0:
-            self._history.append(_Entry(t, topic, msg, copy.copy(self.st), self.kf.snapshot()))
+            self._history.append(_Entry(t, topic, msg, self.st.clone(), self.kf.snapshot()))
             while self._history and self._history[0].stamp < t - self._window_ns:
                 self._history.popleft()
         st = self.st
@@ -140,7 +147,7 @@ class FusionEngine:
         later = list(self._history)[i:]
         for _ in range(len(self._history) - i):
             self._history.pop()
-        self.st = copy.copy(later[0].state)
+        self.st = later[0].state.clone()
         self.kf.restore(later[0].kf)
         self.events["replays"] += 1
         # the late message's own CR is published (a late fix still has its say on the CR);
