@@ -150,9 +150,10 @@ class FusionEngine:
         self.st = later[0].state.clone()
         self.kf.restore(later[0].kf)
         self.events["replays"] += 1
-        # the late message's own CR is published (a late fix still has its say on the CR);
-        # its fused state is stale by now, and what the replay recomputes was published once
-        out = [o for o in self._process(topic, msg, t) if o[0] is CR]
+        # a late fix's own CR is published (it still has its say on the CR; its stamp is the
+        # fix's); its fused state is stale by now, and what the replay recomputes was published
+        # once already
+        out = [o for o in self._process(topic, msg, t) if o[0] is CR and topic is GPS]
         self._quiet = True
         try:
             for e in later:
