@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import sys
 import threading
+import time
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
 from services.fusion.engine import FusionEngine
@@ -35,8 +36,15 @@ class _Handler:
         self.engine, self.bus, self.rt = engine, bus, rt
         self.pubs = {FUSED.name: bus.publisher(FUSED), CR.name: bus.publisher(CR)}
         self.lock = threading.Lock()
+        self.last_input: float | None = None  # wall (monotonic) time of the last message
+
+    def silent_s(self) -> float | None:
+        """Wall seconds since the last sensor message (operational: if every sensor stops, no
+        sensor time passes and nothing is published; health says so)."""
+        return None if self.last_input is None else time.monotonic() - self.last_input
 
     def __call__(self, topic: Topic, msg: dict) -> None:
+        self.last_input = time.monotonic()
         with self.lock:
             try:
                 outputs = self.engine.handle(topic, msg)
@@ -61,7 +69,8 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
     with ServiceRuntime(NAME, zs) as rt:
         engine = FusionEngine(settings, geo, on_reject=rt.bus.stats.reject)
         handle = _Handler(engine, rt.bus, rt)
-        rt.details = lambda: {**engine.details(), "inbox_dropped": inbox.dropped}
+        rt.details = lambda: {**engine.details(), "inbox_dropped": inbox.dropped,
+                              "input_silent_s": handle.silent_s()}
         sink = handle if settings.dispatch == "callback" else inbox.put
         for topic in (GPS, IMU, COMPASS):
             rt.bus.subscribe(topic, sink)
