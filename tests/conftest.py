@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -11,7 +12,8 @@ import pytest
 from usv import procs
 from usv.session import ZenohSettings, open_session
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+# ../shared beside the clone (CI); USV_SHARED overrides it, e.g. from a git worktree elsewhere
+SHARED = Path(os.environ.get("USV_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
 
 
 @pytest.fixture

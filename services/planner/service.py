@@ -1,18 +1,271 @@
 """Planner service: risk-assessed constrained FM* on a chart; publishes usv/plan/path and answers
 plan queries on it.
+
+Reads ``usv/nav/fused`` (the vessel's cell) and ``usv/nav/cr`` (confidence rate). Publishes
+``usv/plan/path`` (plan_path), ``usv/plan/risk`` (risk_assessment) with every plan, and
+``usv/plan/map`` (constrained_map) when alpha changes. Plans: an initial one at the first fused
+position, then every ``replan_interval_s`` of simulation time (message stamps) and at once when
+the risk grade changes. The queryable on ``usv/plan/path``: no payload → the latest path (or
+plan_error no_plan); a plan_request payload → a new path or a plan_error reply. Queries are
+queued to a worker thread with its own marching workspace, so they never block the replan loop.
 """
 
 from __future__ import annotations
 
+import logging
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from schemas.registry import CR, FUSED, MAP, PATH, PLAN_ERROR, PLAN_REQUEST, RISK
+from services.planner import messages, planning, risk
+from services.planner.planning import PlanError, Planner
 from services.planner.settings import PlannerSettings
+from usv import chart as chart_mod
+from usv.bus import Bus, Inbox
+from usv.codec import MessageError, decode, encode
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
 
 NAME = "planner"
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Vessel:
+    """The latest inputs, shared by the loop and the query worker (under ``State.lock``)."""
+
+    stamp_ns: int = -1
+    cell: tuple[float, float] | None = None
+    cr_pct: float | None = None
+    cr_stamp_ns: int = -1
+
+
+class State:
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.vessel = Vessel()
+        self.latest_path: dict | None = None
+        self.risk: risk.Risk | None = None
+        self.plan_id = 0
+        self.plans = 0
+        self.queries = 0
+        self.query_errors: dict[str, int] = {}
+        self.last_compute_ms = 0.0
+
+    def next_id(self) -> int:
+        with self.lock:
+            self.plan_id += 1
+            return self.plan_id
+
+
+class PlannerService:
+    def __init__(self, s: PlannerSettings, bus: Bus) -> None:
+        self.s = s
+        self.bus = bus
+        self.chart = chart_mod.load(s.chart)
+        self.goal = messages.default_goal(self.chart, s.goal_cell, s.goal_lat_deg, s.goal_lon_deg)
+        if not 0.0 <= s.heuristic_lambda <= 1.0:
+            raise ValueError("heuristic_lambda must be in [0, 1]")
+        self.params = risk.RiskParams(s.a_pct, s.to_obs, s.to_cr, s.alpha_small, s.alpha_large)
+        self.planner = self._new_planner()
+        self.planner.cell_of(self.goal, "goal")  # a goal on land is a configuration error
+        self.state = State()
+        self.inbox = Inbox(10_000)
+        self.queries: queue.Queue[zenoh.Query] = queue.Queue(max(1, s.query_queue))
+        self._map_alpha: float | None = None
+        self._last_plan_ns: int | None = None
+        self._pub_path = bus.publisher(PATH)
+        self._pub_risk = bus.publisher(RISK)
+        self._pub_map = bus.publisher(MAP)
+
+    def _new_planner(self) -> Planner:
+        return Planner(self.chart, self.s.normalisation, self.s.ref_distance_m,
+                       self.s.simplify_tol_cells, self.s.descent_step_cells)
+
+    # -- inputs (Zenoh threads) -------------------------------------------------------------
+    def start(self) -> None:
+        self.bus.subscribe(FUSED, self.inbox.put)
+        self.bus.subscribe(CR, self.inbox.put)
+        self.bus.declare_queryable(PATH, self._on_query)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        try:
+            self.queries.put_nowait(query)
+        except queue.Full:
+            self._reply_error(query, PlanError("internal", "planner busy: query queue full"))
+
+    # -- the replan loop (main thread) -------------------------------------------------------
+    def handle(self, topic: Any, msg: dict) -> None:
+        v = self.state.vessel
+        if topic is FUSED:
+            if msg["stamp_ns"] < v.stamp_ns:
+                self.bus.stats.reject("nav_fused: out of order", f"{msg['stamp_ns']} < "
+                                      f"{v.stamp_ns}")
+                return
+            x, y = msg["cell_xy"]
+            with self.state.lock:
+                v.stamp_ns, v.cell = int(msg["stamp_ns"]), (float(x), float(y))
+        elif topic is CR:
+            if msg["stamp_ns"] < v.cr_stamp_ns:
+                self.bus.stats.reject("confidence_rate: out of order",
+                                      f"{msg['stamp_ns']} < {v.cr_stamp_ns}")
+                return
+            with self.state.lock:
+                v.cr_pct, v.cr_stamp_ns = float(msg["cr_pct"]), int(msg["stamp_ns"])
+
+    def assess(self, cell: tuple[float, float]) -> risk.Risk:
+        """Risk at the vessel's cell (min_dObs from the distance map, METHOD §3)."""
+        d_goal = math.hypot(cell[0] - self.goal[0], cell[1] - self.goal[1])
+        d_safe, near = risk.d_safe_in_force(d_goal, self.s.d_safe_far_cells,
+                                            self.s.d_safe_near_cells,
+                                            self.s.near_goal_radius_cells)
+        cr = self.state.vessel.cr_pct
+        return risk.assess(self.s.initial_cr_pct if cr is None else cr,
+                           self.chart.distance_at(*cell), d_safe, self.params, near)
+
+    def tick(self) -> None:
+        """Replan if due: first position, interval of sim time, or risk grade change."""
+        with self.state.lock:
+            stamp, cell = self.state.vessel.stamp_ns, self.state.vessel.cell
+        if cell is None:
+            return
+        r = self.assess(cell)
+        prev = self.state.risk
+        if self._last_plan_ns is None:
+            reason = "initial"
+        elif prev is not None and r.ra != prev.ra:
+            reason = "grade_change"
+        elif stamp - self._last_plan_ns >= self.s.replan_interval_s * 1e9:
+            reason = "interval"
+        else:
+            return
+        self._last_plan_ns = stamp
+        self.state.risk = r
+        self._pub_risk.put(messages.risk_msg(r, stamp))
+        try:
+            plan = self.planner.plan(cell, self.goal, r.alpha, self.s.heuristic_lambda)
+        except PlanError as exc:
+            self.bus.stats.reject(f"replan: {exc.code}", exc.message)
+            return
+        msg = messages.path_msg(plan, r, self.chart.geo, stamp_ns=stamp,
+                                plan_id=self.state.next_id(), map_id=self.chart.map_id,
+                                reason=reason)
+        self._pub_path.put(msg)
+        with self.state.lock:
+            self.state.latest_path = msg
+            self.state.plans += 1
+            self.state.last_compute_ms = plan.compute_ms
+        if self._map_alpha != r.alpha:
+            self._map_alpha = r.alpha
+            self._pub_map.put(messages.map_msg(self.chart, self.planner.distance, r.alpha,
+                                               self.planner.d_ref, stamp, self.s.map_max_side))
+
+    # -- the query worker (its own thread and workspace) --------------------------------------
+    def serve_queries(self, stop: threading.Event) -> None:
+        planner = self._new_planner()
+        while not stop.is_set():
+            try:
+                query = self.queries.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                self._answer(planner, query)
+            except Exception as exc:  # a bug answers "internal", never kills the worker
+                log.exception("query failed")
+                self._reply_error(query, PlanError("internal", repr(exc)))
+            finally:
+                query.drop()
+
+    def _answer(self, planner: Planner, query: zenoh.Query) -> None:
+        with self.state.lock:
+            self.state.queries += 1
+        payload = query.payload
+        if payload is None or len(payload.to_bytes()) == 0:
+            with self.state.lock:
+                latest = self.state.latest_path
+            if latest is None:
+                self._reply_error(query, PlanError("no_plan", "no path planned yet"))
+            else:
+                query.reply(query.key_expr, encode(PATH.schema, latest))
+            return
+        try:
+            req = decode(PLAN_REQUEST.schema, payload.to_bytes())
+        except MessageError as exc:
+            self._reply_error(query, PlanError("malformed_request", exc.reason))
+            return
+        try:
+            msg = self._plan_request(planner, req)
+        except PlanError as exc:
+            self._reply_error(query, exc)
+            return
+        query.reply(query.key_expr, encode(PATH.schema, msg))
+
+    def _plan_request(self, planner: Planner, req: dict) -> dict:
+        geo = self.chart.geo
+        with self.state.lock:
+            cell, stamp = self.state.vessel.cell, max(self.state.vessel.stamp_ns, 0)
+        if "start" in req:
+            start = messages.position_cell(geo, req["start"], "start")
+        elif cell is None:
+            raise PlanError("no_position", "no start given and no fused position yet")
+        else:
+            start = cell
+        goal = messages.position_cell(geo, req["goal"], "goal")
+        planner.cell_of(start, "start")  # off_map / start_on_land before the risk lookup
+        r = self.assess(start)
+        alpha = float(req.get("alpha", r.alpha))
+        lam = float(req.get("lambda", self.s.heuristic_lambda))
+        plan = planner.plan(start, goal, alpha, lam)
+        return messages.path_msg(plan, r, geo, stamp_ns=stamp, plan_id=self.state.next_id(),
+                                 map_id=self.chart.map_id, reason="query")
+
+    def _reply_error(self, query: zenoh.Query, err: PlanError) -> None:
+        with self.state.lock:
+            self.state.query_errors[err.code] = self.state.query_errors.get(err.code, 0) + 1
+            stamp = max(self.state.vessel.stamp_ns, 0)
+        try:
+            query.reply_err(encode(PLAN_ERROR.schema, messages.error_msg(err, stamp)))
+        except Exception:  # the querier may be gone
+            log.exception("error reply not sent")
+
+    def details(self) -> dict[str, Any]:
+        with self.state.lock:
+            r = self.state.risk
+            return {"map_id": self.chart.map_id, "plans": self.state.plans,
+                    "queries": self.state.queries, "query_errors": dict(self.state.query_errors),
+                    "last_compute_ms": self.state.last_compute_ms,
+                    "ra": None if r is None else r.ra, "alpha": None if r is None else r.alpha}
 
 
 def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
+    t0 = time.monotonic()
+    planning.warm_up()  # JIT (or numba cache) before joining, so the first plan is fast
+    log.info("planner: kernels ready in %.1f s", time.monotonic() - t0)
     with ServiceRuntime(NAME, zs) as rt:
-        while not rt.wait(0.5):
-            pass
+        svc = PlannerService(settings, rt.bus)
+        rt.details = svc.details
+        worker = threading.Thread(target=svc.serve_queries, args=(rt.stop,),
+                                  name="planner-queries", daemon=True)
+        worker.start()
+        svc.start()
+        log.info("planner: chart %s (%s), goal cell (%.1f, %.1f), d_ref %.1f cells",
+                 svc.chart.name, svc.chart.map_id, *svc.goal, svc.planner.d_ref)
+        while not rt.stop.is_set():
+            item = svc.inbox.get(timeout=0.1)
+            while item is not None:
+                svc.handle(*item)
+                item = svc.inbox.get(timeout=0) if svc.inbox.qsize() else None
+            rt.sim_time_ns = max(svc.state.vessel.stamp_ns, 0)
+            try:
+                svc.tick()
+            except Exception:  # a bug in one replan must not stop the service
+                log.exception("replan failed")
+                rt.bus.stats.reject("replan: internal", "see traceback")
+        worker.join(timeout=1.0)
     return 0

@@ -2,9 +2,32 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass
 class PlannerSettings:
-    pass
+    # Chart: "default" (the generated harbour) or an image path with a .json sidecar beside it.
+    chart: str = "default"
+    # Goal as grid cell (x, y); empty: lat/lon below, else the sidecar's default/paper goal.
+    goal_cell: list[float] = field(default_factory=list)
+    goal_lat_deg: float | None = None  # goal latitude, degrees (with goal_lon_deg)
+    goal_lon_deg: float | None = None  # goal longitude, degrees
+    heuristic_lambda: float = 1.0  # FM* heuristic weight lambda in [0, 1] (METHOD §5)
+    a_pct: float = 75.0  # tolerant value A of the CR, percent (Table III)
+    d_safe_far_cells: float = 40.0  # d_safe far from the goal, cells (Table III)
+    d_safe_near_cells: float = 10.0  # d_safe near the goal, cells (Table III)
+    near_goal_radius_cells: float = 50.0  # within this of the goal the near d_safe applies (ours)
+    to_obs: float = 0.5  # threshold To_Obs on w(Obs) (Table III)
+    to_cr: float = 0.5  # threshold To_CR on w(CR) (Table III)
+    alpha_small: float = 0.5  # alpha of risk grade II (Table III)
+    alpha_large: float = 0.8  # alpha of risk grade III (Table III)
+    # D̂ = D / d_ref: "max" (d_ref = max(D), as FM² does) or "fixed_m" (d_ref = ref_distance_m).
+    normalisation: str = "max"
+    ref_distance_m: float = 0.0  # the fixed reference distance of "fixed_m", metres
+    replan_interval_s: float = 5.0  # replan every this many seconds of SIMULATION time
+    initial_cr_pct: float = 100.0  # CR assumed until the first usv/nav/cr message, percent
+    simplify_tol_cells: float = 1.0  # waypoints stay within this of the descent path, cells
+    descent_step_cells: float = 0.5  # gradient-descent step, cells
+    map_max_side: int = 512  # usv/plan/map image is block-downsampled to at most this side
+    query_queue: int = 32  # queries waiting for the query worker; more get an "internal" busy

@@ -1,0 +1,86 @@
+"""Between the planner's numbers and its messages: goal and request positions to grid cells, and
+plan_path / risk_assessment / constrained_map / plan_error bodies. Pure (no I/O); frames via
+usv/geo.py, so a cell means the same thing as in fusion.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+
+import cv2
+import numpy as np
+
+from services.planner import constrained_map
+from services.planner.planning import Plan, PlanError
+from services.planner.risk import Risk
+from usv.chart import Chart
+from usv.geo import GeoReference
+
+NAME = "planner"
+
+
+def position_cell(geo: GeoReference, pos: dict, what: str) -> tuple[float, float]:
+    """A plan_request position ({"cell": [x, y]} or {"lat_deg", "lon_deg"}) → continuous cells.
+    A bare cell index (integers) means that cell's centre."""
+    if "cell" in pos:
+        x, y = (float(v) for v in pos["cell"])
+        if float(pos["cell"][0]).is_integer() and float(pos["cell"][1]).is_integer():
+            x, y = x + 0.5, y + 0.5
+    else:
+        x, y = geo.latlon_to_cell(float(pos["lat_deg"]), float(pos["lon_deg"]))
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise PlanError("malformed_request", f"{what} is not a finite position")
+    return x, y
+
+
+def default_goal(chart: Chart, goal_cell: list[float], lat: float | None,
+                 lon: float | None) -> tuple[float, float]:
+    """The mission goal (continuous cells): settings' cell, else lat/lon, else the sidecar's."""
+    if goal_cell:
+        if len(goal_cell) != 2:
+            raise ValueError("goal_cell needs two numbers: x, y")
+        return position_cell(chart.geo, {"cell": goal_cell}, "goal")
+    if (lat is None) != (lon is None):
+        raise ValueError("give both goal_lat_deg and goal_lon_deg")
+    if lat is not None and lon is not None:
+        return chart.geo.latlon_to_cell(lat, lon)
+    for key in ("default_goal_xy", "paper_goal_xy"):
+        if key in chart.sidecar:
+            return position_cell(chart.geo, {"cell": chart.sidecar[key]}, "goal")
+    raise ValueError(f"chart {chart.name} has no default goal: set goal_cell or goal_lat/lon")
+
+
+def risk_msg(risk: Risk, stamp_ns: int) -> dict:
+    return {"stamp_ns": int(stamp_ns), "source": NAME, **risk.as_msg()}
+
+
+def path_msg(plan: Plan, risk: Risk, geo: GeoReference, *, stamp_ns: int, plan_id: int,
+             map_id: str, reason: str) -> dict:
+    cells = [[round(float(x), 3), round(float(y), 3)] for x, y in plan.waypoints]
+    en = [list(geo.cell_to_en(x, y)) for x, y in cells]
+    ll = [list(geo.en_to_latlon(e, n)) for e, n in en]
+    return {
+        "stamp_ns": int(stamp_ns), "source": NAME, "plan_id": int(plan_id), "map_id": map_id,
+        "reason": reason, "start_cell": list(plan.start_cell), "goal_cell": list(plan.goal_cell),
+        "cells": cells, "en_m": en, "latlon_deg": ll,
+        "length_m": plan.length_cells * geo.cell_m, "lambda": float(plan.lam),
+        "risk": {**risk.as_msg(), "alpha": float(plan.alpha)},
+        "cells_visited": int(plan.cells_visited), "compute_ms": float(plan.compute_ms),
+    }
+
+
+def error_msg(err: PlanError, stamp_ns: int) -> dict:
+    return {"stamp_ns": int(stamp_ns), "source": NAME, "code": err.code, "message": err.message}
+
+
+def map_msg(chart: Chart, distance: np.ndarray, alpha: float, d_ref: float, stamp_ns: int,
+            max_side: int) -> dict:
+    img, k = constrained_map.preview(distance, alpha, d_ref, max_side)
+    ok, png = cv2.imencode(".png", img)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return {"stamp_ns": int(stamp_ns), "source": NAME, "map_id": chart.map_id,
+            "alpha": float(alpha), "width": int(img.shape[1]), "height": int(img.shape[0]),
+            "cell_m": chart.geo.cell_m * k, "center_lat": chart.geo.center_lat,
+            "center_lon": chart.geo.center_lon, "png_b64": base64.b64encode(png).decode()}

@@ -1,0 +1,73 @@
+"""Risk assessment (METHOD §3): eq. (12), (13), Table II grades and the paper's Table IV."""
+
+from __future__ import annotations
+
+import pytest
+
+from services.planner import risk
+
+P = risk.RiskParams()  # A = 75 %, To_Obs = To_CR = 0.5, alpha 0.5 / 0.8 (Table III)
+
+# step, CR %, min_dObs px, d_safe, w(CR), w(Obs), RA, alpha as printed (Table IV)
+TABLE_IV = [
+    (11, 63.52, 36.470, 40, 0.1531, 0.0883, 1, 0.077),
+    (16, 53.58, 28.660, 40, 0.2856, 0.2835, 1, 0.140),
+    (21, 85.30, 38.630, 40, -0.137, 0.0343, 1, 0.017),
+    (25, 56.50, 9.179, 10, 0.2467, 0.0821, 1, 0.120),
+]
+
+
+@pytest.mark.parametrize("step,cr,dobs,dsafe,wcr,wobs,ra,alpha", TABLE_IV)
+def test_table_iv(step, cr, dobs, dsafe, wcr, wobs, ra, alpha) -> None:
+    r = risk.assess(cr, dobs, dsafe, P, near_goal=dsafe == 10)
+    # w(CR), w(Obs) to the printed precision, half a unit of the last digit (step 21's w(CR) is
+    # METHOD's −0.137: the paper itself prints "20.00" there, a misprint — slip one)
+    half = 5e-5 + 1e-12
+    assert r.w_cr == pytest.approx(wcr, abs=10 * half if step == 21 else half)
+    assert r.w_obs == pytest.approx(wobs, abs=half)
+    assert r.ra == ra
+    # alpha: the paper has only 2 significant figures — slip two: rows 16 (0.1428 printed
+    # "0.140") and 25 (0.1233 printed "0.120") look like 3 figures but are not; the others agree
+    # to half a unit of the printed last digit
+    tol = 5e-3 + 1e-12 if step in (16, 25) else 5e-4 + 1e-12
+    assert r.alpha == pytest.approx(alpha, abs=tol)
+    assert r.alpha == pytest.approx(max(r.w_cr, r.w_obs) / 2)
+
+
+def test_exact_alphas_of_table_iv() -> None:
+    exact = [0.0765, 0.1428, 0.0171, 0.1233]  # METHOD §3's "α exact" column
+    for (_, cr, dobs, dsafe, *_), a in zip(TABLE_IV, exact, strict=True):
+        assert risk.assess(cr, dobs, dsafe, P).alpha == pytest.approx(a, abs=5e-5)
+
+
+def test_equations() -> None:
+    assert risk.w_obs(40, 30) == pytest.approx(0.25)  # eq. (12)
+    assert risk.w_cr(75, 60) == pytest.approx(0.2)  # eq. (13)
+
+
+def test_grades() -> None:
+    # RA 0: no collision risk, whatever the CR
+    r0 = risk.assess(10.0, 40.0, 40.0, P)
+    assert (r0.ra, r0.alpha) == (0, 0.0)
+    # II: one weight above its threshold → alpha_small
+    assert risk.assess(30.0, 35.0, 40.0, P).ra == 2  # w(CR) 0.6, w(Obs) 0.125
+    assert risk.assess(90.0, 5.0, 40.0, P).alpha == 0.5  # w(Obs) 0.875, w(CR) < 0
+    # III: both above → alpha_large
+    r3 = risk.assess(20.0, 5.0, 40.0, P)
+    assert (r3.ra, r3.alpha) == (3, 0.8)
+    # thresholds are "below" for grade I: exactly 0.5 is not below
+    assert risk.assess(37.5, 39.0, 40.0, P).ra == 2
+
+
+def test_d_safe_switch_near_goal() -> None:
+    assert risk.d_safe_in_force(100.0, 40, 10, 50) == (40, False)
+    assert risk.d_safe_in_force(50.0, 40, 10, 50) == (10, True)
+
+
+def test_bad_inputs() -> None:
+    with pytest.raises(ValueError):
+        risk.assess(float("nan"), 1.0, 40, P)
+    with pytest.raises(ValueError):
+        risk.assess(50.0, 1.0, 0.0, P)
+    with pytest.raises(ValueError):
+        risk.RiskParams(a_pct=0)
