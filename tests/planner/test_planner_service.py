@@ -1,0 +1,173 @@
+"""The planner as a real process on a real router: fused/CR in, paths out, the queryable."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import cv2
+import numpy as np
+import zenoh
+
+from schemas.registry import CR, FUSED, MAP, PATH, PLAN_ERROR, RISK
+from tests.conftest import wait_until
+from usv import chart as chart_mod
+from usv import procs
+from usv.bus import Bus
+from usv.codec import decode, encode
+from usv.session import ZenohSettings, open_session
+
+
+def lagoon_chart(path) -> chart_mod.Chart:
+    """A 200 x 200 chart: open water, an island in the middle, a lagoon walled off by land."""
+    img = np.full((200, 200), 60, dtype=np.uint8)  # water: dark
+    img[90:111, 90:111] = 210  # the island
+    img[145:176, 15:46] = 210  # the lagoon's wall ...
+    img[150:171, 20:41] = 60  # ... and its water, cut off from the sea
+    cv2.imwrite(str(path), img)
+    sidecar = {"width": 200, "height": 200, "cell_m": 4.0, "center_lat": 50.1,
+               "center_lon": -4.5, "default_start_xy": [20, 20], "default_goal_xy": [180, 180]}
+    path.with_suffix(".json").write_text(json.dumps(sidecar))
+    return chart_mod.load(path)
+
+
+def fused(geo, stamp_s: float, cell: tuple[float, float]) -> dict:
+    e, n = geo.cell_to_en(*cell)
+    lat, lon = geo.en_to_latlon(e, n)
+    return {"stamp_ns": int(stamp_s * 1e9), "source": "test", "east_m": e, "north_m": n,
+            "lat_deg": lat, "lon_deg": lon, "cell_xy": list(cell), "vel_east_mps": 0.0,
+            "vel_north_mps": 0.0, "speed_mps": 0.0, "heading_deg": None,
+            "covariance": [0.0] * 16, "fixes_used": 1, "fixes_rejected": 0, "predicts": 1,
+            "gps_age_s": 0.0}
+
+
+def cr(stamp_s: float, pct: float) -> dict:
+    return {"stamp_ns": int(stamp_s * 1e9), "source": "test", "cr_pct": pct, "mode": "outage",
+            "components": [], "weights": [1 / 3, 1 / 3, 1 / 3], "gps_age_s": 1.0}
+
+
+def query(session: zenoh.Session, payload: bytes | None) -> tuple[str, dict]:
+    kw = {} if payload is None else {"payload": payload}
+    replies = list(session.get(PATH.key, timeout=10.0, **kw))
+    assert len(replies) == 1, replies
+    r = replies[0]
+    if r.ok is not None:
+        return "ok", decode(PATH.schema, r.ok.payload.to_bytes())
+    return "err", decode(PLAN_ERROR.schema, r.err.payload.to_bytes())
+
+
+def request(goal: dict, start: dict | None = None, **extra) -> bytes:
+    msg = {"stamp_ns": 0, "source": "test", "goal": goal, **extra}
+    if start is not None:
+        msg["start"] = start
+    return encode("plan_request", msg)
+
+
+def test_planner_process(router, tmp_path) -> None:
+    session = open_session(ZenohSettings(connect=[router]))
+    bus = Bus(session)
+    got: dict[str, list[dict]] = {"path": [], "risk": [], "map": []}
+    for t in (PATH, RISK, MAP):
+        bus.subscribe(t, lambda topic, m: got[topic.name].append(m))
+    pub_f, pub_c = bus.publisher(FUSED), bus.publisher(CR)
+    chart = lagoon_chart(tmp_path / "lagoon.png")
+    geo = chart.geo
+    log = tmp_path / "planner.log"
+    p = procs.spawn_service("planner", router, log=log,
+                            extra=["--chart", str(tmp_path / "lagoon.png"),
+                                   "--replan-interval-s", "2", "--near-goal-radius-cells", "20"])
+    try:
+        assert wait_until(lambda: "planner" in bus.alive_services(0.5), 60), log.read_text()
+        # before any position: latest → no_plan, a request without start → no_position
+        assert query(session, None)[0] == "err"
+        assert query(session, None)[1]["code"] == "no_plan"
+        kind, e = query(session, request({"cell": [180, 180]}))
+        assert (kind, e["code"]) == ("err", "no_position")
+
+        # the initial plan at the first fused position, CR good
+        pub_c.put(cr(0.5, 95.0))
+        time.sleep(0.3)
+        pub_f.put(fused(geo, 1.0, (20.5, 20.5)))
+        assert wait_until(lambda: got["path"], 20), log.read_text()
+        first = got["path"][0]
+        assert first["reason"] == "initial" and first["plan_id"] == 1
+        assert first["map_id"] == chart.map_id
+        assert first["cells"][0] == [20.5, 20.5] and first["goal_cell"] == [180.5, 180.5]
+        assert len(first["en_m"]) == len(first["cells"]) == len(first["latlon_deg"])
+        # (20, 20) is 20 cells from the map edge but the edge is not land: no obstacle within
+        # d_safe = 40 of it → RA 0, the plain grid; the path avoids the island
+        assert first["risk"]["ra"] == 0 and first["risk"]["alpha"] == 0.0
+        assert all(chart.is_free(x, y) for x, y in first["cells"])
+        assert first["length_m"] > 160 * 2 ** 0.5 * 4.0
+        assert wait_until(lambda: got["risk"] and got["map"], 5)
+
+        # interval of SIMULATION time: 1 s later nothing, 2 s later a replan
+        n = len(got["path"])
+        pub_f.put(fused(geo, 2.0, (22.5, 22.5)))
+        time.sleep(0.5)
+        assert len(got["path"]) == n
+        pub_f.put(fused(geo, 3.1, (24.5, 24.5)))
+        assert wait_until(lambda: len(got["path"]) > n, 10)
+        assert got["path"][-1]["reason"] == "interval"
+
+        # a drop in CR changes the risk grade: immediate replan, map republished (alpha changed)
+        n, nmap = len(got["path"]), len(got["map"])
+        pub_c.put(cr(3.2, 10.0))
+        pub_f.put(fused(geo, 3.3, (85.5, 85.5)))  # now 5 cells off the island
+        assert wait_until(lambda: len(got["path"]) > n, 10)
+        last = got["path"][-1]
+        assert last["reason"] == "grade_change" and last["risk"]["ra"] == 3, last["risk"]
+        assert last["risk"]["alpha"] == 0.8
+        assert wait_until(lambda: len(got["map"]) > nmap, 5)
+        assert got["map"][-1]["alpha"] == last["risk"]["alpha"]
+
+        # out-of-order fused message: rejected, no crash
+        pub_f.put(fused(geo, 0.1, (100.5, 150.5)))
+
+        # the queryable: latest
+        kind, latest = query(session, None)
+        assert kind == "ok" and latest["plan_id"] == got["path"][-1]["plan_id"]
+        # a new plan by lat/lon goal, from the vessel, with λ and α given
+        lat, lon = geo.cell_to_latlon(150.5, 150.5)
+        kind, q = query(session, request({"lat_deg": lat, "lon_deg": lon}, alpha=0.2,
+                                         **{"lambda": 0.5}))
+        assert kind == "ok" and q["reason"] == "query", q
+        assert q["lambda"] == 0.5 and q["risk"]["alpha"] == 0.2
+        assert abs(q["goal_cell"][0] - 150.5) < 1e-6 and abs(q["goal_cell"][1] - 150.5) < 1e-6
+        # from a given start cell
+        kind, q2 = query(session, request({"cell": [180, 180]}, {"cell": [20, 20]}))
+        assert kind == "ok" and q2["start_cell"] == [20.5, 20.5]
+        # every error code that a request can trigger
+        cases = {
+            "off_map": request({"cell": [900, 10]}),
+            "goal_on_land": request({"cell": [100, 100]}),  # the island
+            "start_on_land": request({"cell": [180, 180]}, {"cell": [100, 100]}),
+            "unreachable": request({"cell": [30, 160]}),  # inside the lagoon
+            "malformed_request": b"\x93not a request",
+        }
+        wrong_schema = encode("plan_request", {"stamp_ns": 0, "source": "t",
+                                               "goal": {"cell": [1, 2]}})[:-3]
+        for code, payload in cases.items():
+            kind, e = query(session, payload)
+            assert (kind, e["code"]) == ("err", code), (code, e)
+        kind, e = query(session, wrong_schema)
+        assert (kind, e["code"]) == ("err", "malformed_request")
+        kind, e = query(session, encode("compass_heading", _compass()))
+        assert (kind, e["code"]) == ("err", "malformed_request")
+
+        # still alive and planning after all that
+        n = len(got["path"])
+        pub_f.put(fused(geo, 6.0, (30.5, 30.5)))
+        assert wait_until(lambda: len(got["path"]) > n, 10)
+        assert p.poll() is None
+        assert query(session, None)[0] == "ok"
+    finally:
+        elapsed = procs.stop(p)
+        session.close()
+    assert p.returncode == 0 and elapsed < 2.0, log.read_text()
+
+
+def _compass() -> dict:
+    from schemas.registry import load_schema
+
+    return load_schema("compass_heading")["examples"][0]
