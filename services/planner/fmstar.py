@@ -128,11 +128,6 @@ def _pop(heap_cell, heap_key, pos, size):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _known(T, pos, c):  # pragma: no cover - compiled
-    return T[c] if pos[c] != FAR else np.inf
-
-
-@nb.njit(cache=True, nogil=True, inline="always")
 def _upwind_trial(T, pos, width, height, c):  # pragma: no cover - compiled
     """A trial 4-neighbour of c with a smaller time than c's, or -1."""
     t = T[c]
@@ -224,16 +219,16 @@ def _march(dist, height, width, g, goal, start, lam, T, pos, heap_cell, heap_key
                 continue
             nx = nbr % width
             ny = nbr // width
-            ax = np.inf  # least known neighbour time along x
+            ax = np.inf  # least neighbour time along x (inf: never reached; trial times count)
             if nx > 0:
-                ax = _known(T, pos, nbr - 1)
+                ax = T[nbr - 1]
             if nx < width - 1:
-                ax = min(ax, _known(T, pos, nbr + 1))
+                ax = min(ax, T[nbr + 1])
             ay = np.inf
             if ny > 0:
-                ay = _known(T, pos, nbr - width)
+                ay = T[nbr - width]
             if ny < height - 1:
-                ay = min(ay, _known(T, pos, nbr + width))
+                ay = min(ay, T[nbr + width])
             a1 = min(ax, ay)
             a2 = max(ax, ay)
             p = 1.0 / f  # P = h / F with h = 1 cell
