@@ -36,7 +36,6 @@ def main() -> None:
         s, g = pc.routes(chart)[a.route]
         pl = planning.Planner(chart)
         n = a.repeat or {500: 7, 1500: 5}.get(size, 3)
-        gain = cm.gain(a.alpha, pl.d_ref)
         speed = cm.speed_map(pl.distance, a.alpha, pl.d_ref)
         sk = []
         for _ in range(n):

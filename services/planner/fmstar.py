@@ -155,7 +155,7 @@ def _upwind_trial(T, pos, width, height, c):  # pragma: no cover - compiled
     return best
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def _march(dist, height, width, g, goal, start, lam, T, pos, heap_cell, heap_key,
            touched):  # pragma: no cover - compiled
     """Returns (status, n_touched, n_frozen). ``start`` < 0: march the whole field."""
@@ -193,32 +193,30 @@ def _march(dist, height, width, g, goal, start, lam, T, pos, heap_cell, heap_key
         n_frozen += 1
         if c == start:
             return REACHED, n_touched, n_frozen
-        cx = c % width
-        cy = c // width
+        cy = c // width  # one integer division per pop, none per neighbour (they are slow)
+        cx = c - cy * width
         for k in range(4):
             if k == 0:
                 if cx == 0:
                     continue
-                nbr = c - 1
+                nbr, nx, ny = c - 1, cx - 1, cy
             elif k == 1:
                 if cx == width - 1:
                     continue
-                nbr = c + 1
+                nbr, nx, ny = c + 1, cx + 1, cy
             elif k == 2:
                 if cy == 0:
                     continue
-                nbr = c - width
+                nbr, nx, ny = c - width, cx, cy - 1
             else:
                 if cy == height - 1:
                     continue
-                nbr = c + width
+                nbr, nx, ny = c + width, cx, cy + 1
             if pos[nbr] == FROZEN:
                 continue
             f = _speed(dist, nbr, g)
             if f <= 0.0:
                 continue
-            nx = nbr % width
-            ny = nbr // width
             ax = np.inf  # least neighbour time along x (inf: never reached; trial times count)
             if nx > 0:
                 ax = T[nbr - 1]
