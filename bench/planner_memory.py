@@ -111,7 +111,7 @@ def main() -> None:
     ours, ours_base = run_child("ours", a.size)
     sk, sk_base = run_child("skfmm", a.size)
     print(f"\nplymouth_{a.size}: peak resident memory (VmHWM), MB\n")
-    print("| process | peak MB | of which after loading the chart |")
+    print("| process | peak MB | peak while loading the chart |")
     print("|---|---|---|")
     print(f"| planner service (2 workspaces, Zenoh, after plans and queries) | {svc:.0f} | – |")
     print(f"| our pipeline alone (1 workspace, λ = 1 plan + full field) | {ours:.0f} | "

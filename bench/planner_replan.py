@@ -18,7 +18,8 @@ import argparse
 import time
 
 from bench import planner_common as pc
-from services.planner import fmstar, planning, risk
+from services.planner import constrained_map as cm
+from services.planner import descent, fmstar, planning, risk
 
 
 def main() -> None:
@@ -44,17 +45,16 @@ def main() -> None:
             if size == 500 and route == "scaled":
                 continue  # identical to "paper" on plymouth_500
             start, goal = pc.centre(s), pc.centre(g)
-            r = risk.assess(a.cr, chart.distance_at(*start), 40.0, params)
-            alpha = r.alpha if a.alpha is None else a.alpha
-            alpha = alpha or 0.14  # RA 0 at this spot: time a constrained map anyway
             march, full = [], []
             for _ in range(n):
                 t0 = time.perf_counter()
-                rr = risk.assess(a.cr, chart.distance_at(*start), 40.0, params)  # risk, §3
-                p = pl.plan(start, goal, alpha if a.alpha or not rr.alpha else rr.alpha, 1.0)
+                r = risk.assess(a.cr, chart.distance_at(*start), 40.0, params)  # risk, §3
+                # --alpha forces α; RA 0 at this spot: time the α = 0.14 map anyway
+                alpha = a.alpha if a.alpha is not None else (r.alpha or 0.14)
+                p = pl.plan(start, goal, alpha, 1.0)  # constrained map gain, FM*, descent
                 full.append((time.perf_counter() - t0) * 1e3)
                 march.append(p.march_ms)
-            field = [fmstar.march(pl.ws, pl.distance, 1.0 / (alpha * pl.d_ref), g, None,
+            field = [fmstar.march(pl.ws, pl.distance, cm.gain(alpha, pl.d_ref), g, None,
                                   0.0).compute_ms for _ in range(max(1, n // 3))]
             sk, sk2, sk_tt = [], [], []
             for _ in range(nb):
@@ -63,8 +63,6 @@ def main() -> None:
                 sk_tt.append(t["travel_time"])
             _, t2 = pc.skfmm_pipeline(pl.free, alpha, s, g, order=2)
             sk2.append(t2["total"])
-            from services.planner import descent
-
             print(f"| {size}² | {route} | {alpha:.3f} | {pc.median(march):.2f} | "
                   f"{pc.median(full):.2f} | {pc.median(sk):.1f} | "
                   f"{pc.median(sk) / pc.median(full):.1f}× | {pc.median(sk2):.1f} | "

@@ -51,14 +51,23 @@ def slow_band_cells(alpha: float, d_ref_cells: float) -> float:
     return alpha * d_ref_cells
 
 
-def preview(distance: np.ndarray, alpha: float, d_ref_cells: float,
-            max_side: int = 512) -> tuple[np.ndarray, int]:
-    """An 8-bit image of F (0 obstacle, 255 full speed), block-downsampled by an integer
-    factor so that its larger side is at most ``max_side``; (image, factor). A block is as
-    slow as its slowest cell, so land never disappears from the picture."""
+def pool_min(distance: np.ndarray, max_side: int = 512) -> tuple[np.ndarray, int]:
+    """D block-downsampled by the integer factor k that makes its larger side at most
+    ``max_side``, each block keeping its smallest distance (so a block with land is land);
+    (pooled, k). Once per chart: previews for any alpha are then cheap."""
     h, w = distance.shape
     k = max(1, math.ceil(max(h, w) / max_side))
+    if k == 1:
+        return distance, 1
     hk, wk = math.ceil(h / k), math.ceil(w / k)
     pad = np.pad(distance, ((0, hk * k - h), (0, wk * k - w)), mode="edge")
-    dmin = pad.reshape(hk, k, wk, k).min(axis=(1, 3))  # distances stay in full-map cells
+    return pad.reshape(hk, k, wk, k).min(axis=(1, 3)), k  # distances stay in full-map cells
+
+
+def preview(distance: np.ndarray, alpha: float, d_ref_cells: float,
+            max_side: int = 512, pooled: tuple[np.ndarray, int] | None = None
+            ) -> tuple[np.ndarray, int]:
+    """An 8-bit image of F (0 obstacle, 255 full speed), downsampled as ``pool_min`` (or from
+    its precomputed result ``pooled``); (image, factor)."""
+    dmin, k = pooled or pool_min(distance, max_side)
     return np.round(speed_map(dmin, alpha, d_ref_cells) * 255).astype(np.uint8), k

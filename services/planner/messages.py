@@ -75,8 +75,8 @@ def error_msg(err: PlanError, stamp_ns: int) -> dict:
 
 
 def map_msg(chart: Chart, distance: np.ndarray, alpha: float, d_ref: float, stamp_ns: int,
-            max_side: int) -> dict:
-    img, k = constrained_map.preview(distance, alpha, d_ref, max_side)
+            max_side: int, pooled: tuple[np.ndarray, int] | None = None) -> dict:
+    img, k = constrained_map.preview(distance, alpha, d_ref, max_side, pooled)
     ok, png = cv2.imencode(".png", img)
     if not ok:
         raise RuntimeError("PNG encoding failed")

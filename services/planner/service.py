@@ -7,7 +7,8 @@ Reads ``usv/nav/fused`` (the vessel's cell) and ``usv/nav/cr`` (confidence rate)
 position, then every ``replan_interval_s`` of simulation time (message stamps) and at once when
 the risk grade changes. The queryable on ``usv/plan/path``: no payload → the latest path (or
 plan_error no_plan); a plan_request payload → a new path or a plan_error reply. Queries are
-queued to a worker thread with its own marching workspace, so they never block the replan loop.
+queued to a worker thread with its own marching workspace (made at the first plan request),
+so they never block the replan loop.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from typing import Any
 import zenoh
 
 from schemas.registry import CR, FUSED, MAP, PATH, PLAN_ERROR, PLAN_REQUEST, RISK
-from services.planner import messages, planning, risk
+from services.planner import constrained_map, messages, planning, risk
 from services.planner.planning import PlanError, Planner
 from services.planner.settings import PlannerSettings
 from usv import chart as chart_mod
@@ -79,6 +80,7 @@ class PlannerService:
         self.inbox = Inbox(10_000)
         self.queries: queue.Queue[zenoh.Query] = queue.Queue(max(1, s.query_queue))
         self._map_alpha: float | None = None
+        self._pooled = constrained_map.pool_min(self.planner.distance, s.map_max_side)
         self._last_plan_ns: int | None = None
         self._pub_path = bus.publisher(PATH)
         self._pub_risk = bus.publisher(RISK)
@@ -164,11 +166,12 @@ class PlannerService:
         if self._map_alpha != r.alpha:
             self._map_alpha = r.alpha
             self._pub_map.put(messages.map_msg(self.chart, self.planner.distance, r.alpha,
-                                               self.planner.d_ref, stamp, self.s.map_max_side))
+                                               self.planner.d_ref, stamp, self.s.map_max_side,
+                                               self._pooled))
 
     # -- the query worker (its own thread and workspace) --------------------------------------
     def serve_queries(self, stop: threading.Event) -> None:
-        planner = self._new_planner()
+        planner: list[Planner] = []  # its workspace is made at the first plan request
         while not stop.is_set():
             try:
                 query = self.queries.get(timeout=0.2)
@@ -182,7 +185,7 @@ class PlannerService:
             finally:
                 query.drop()
 
-    def _answer(self, planner: Planner, query: zenoh.Query) -> None:
+    def _answer(self, planner: list[Planner], query: zenoh.Query) -> None:
         with self.state.lock:
             self.state.queries += 1
         payload = query.payload
@@ -199,8 +202,10 @@ class PlannerService:
         except MessageError as exc:
             self._reply_error(query, PlanError("malformed_request", exc.reason))
             return
+        if not planner:
+            planner.append(self._new_planner())
         try:
-            msg = self._plan_request(planner, req)
+            msg = self._plan_request(planner[0], req)
         except PlanError as exc:
             self._reply_error(query, exc)
             return
