@@ -41,3 +41,12 @@ def test_preview_keeps_land_when_downsampled(plymouth_500) -> None:
     assert (img[land_blocks] == 0).all() and (img[~land_blocks] > 0).all()
     full, k1 = cm.preview(D, 0.14, D.max(), max_side=512)
     assert k1 == 1 and np.array_equal(full > 0, plymouth_500.free > 0)
+
+
+def test_pooled_preview_is_the_same(plymouth_500) -> None:
+    D = plymouth_500.distance
+    pooled = cm.pool_min(D, 128)
+    for alpha in (0.0, 0.14, 0.8):
+        a, k = cm.preview(D, alpha, D.max(), 128)
+        b, kb = cm.preview(D, alpha, D.max(), 128, pooled)
+        assert k == kb and np.array_equal(a, b)

@@ -78,6 +78,8 @@ def test_planner_process(router, tmp_path) -> None:
                                    "--replan-interval-s", "2", "--near-goal-radius-cells", "20"])
     try:
         assert wait_until(lambda: "planner" in bus.alive_services(0.5), 60), log.read_text()
+        # the liveliness token comes before the chart is loaded and the queryable declared
+        assert wait_until(lambda: list(session.get(PATH.key, timeout=1.0)), 30), log.read_text()
         # before any position: latest → no_plan, a request without start → no_position
         assert query(session, None)[0] == "err"
         assert query(session, None)[1]["code"] == "no_plan"
@@ -110,16 +112,17 @@ def test_planner_process(router, tmp_path) -> None:
         assert wait_until(lambda: len(got["path"]) > n, 10)
         assert got["path"][-1]["reason"] == "interval"
 
-        # a drop in CR changes the risk grade: immediate replan, map republished (alpha changed)
-        n, nmap = len(got["path"]), len(got["map"])
+        # a drop in CR near the island changes the risk grade: immediate replans (the two keys
+        # may arrive in either order: RA 2 on the way is fine), map republished (alpha changed)
+        n = len(got["path"])
         pub_c.put(cr(3.2, 10.0))
         pub_f.put(fused(geo, 3.3, (85.5, 85.5)))  # now 5 cells off the island
-        assert wait_until(lambda: len(got["path"]) > n, 10)
-        last = got["path"][-1]
-        assert last["reason"] == "grade_change" and last["risk"]["ra"] == 3, last["risk"]
-        assert last["risk"]["alpha"] == 0.8
-        assert wait_until(lambda: len(got["map"]) > nmap, 5)
-        assert got["map"][-1]["alpha"] == last["risk"]["alpha"]
+        assert wait_until(lambda: any(m["risk"]["ra"] == 3 for m in got["path"][n:]), 10)
+        new = got["path"][n:]
+        assert all(m["reason"] == "grade_change" for m in new), new
+        last = new[-1]
+        assert last["risk"]["ra"] == 3 and last["risk"]["alpha"] == 0.8
+        assert wait_until(lambda: got["map"][-1]["alpha"] == 0.8, 5)
 
         # out-of-order fused message: rejected, no crash
         pub_f.put(fused(geo, 0.1, (100.5, 150.5)))

@@ -1,0 +1,50 @@
+"""Positions of requests and settings → cells, and message bodies that validate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.planner import messages, risk
+from services.planner.planning import PlanError, Planner
+from usv.codec import validate
+
+
+def test_positions(default_chart) -> None:
+    geo = default_chart.geo
+    assert messages.position_cell(geo, {"cell": [10, 20]}, "goal") == (10.5, 20.5)
+    assert messages.position_cell(geo, {"cell": [10.25, 20.75]}, "goal") == (10.25, 20.75)
+    lat, lon = geo.cell_to_latlon(100.5, 200.5)
+    x, y = messages.position_cell(geo, {"lat_deg": lat, "lon_deg": lon}, "goal")
+    assert (x, y) == pytest.approx((100.5, 200.5), abs=1e-6)
+    with pytest.raises(PlanError):
+        messages.position_cell(geo, {"cell": [float("nan"), 1.0]}, "goal")
+
+
+def test_default_goal(default_chart) -> None:
+    assert messages.default_goal(default_chart, [], None, None) == (420.5, 440.5)  # sidecar
+    assert messages.default_goal(default_chart, [5, 6], None, None) == (5.5, 6.5)
+    lat, lon = default_chart.geo.cell_to_latlon(300.0, 300.0)
+    assert messages.default_goal(default_chart, [], lat, lon) == pytest.approx((300, 300))
+    with pytest.raises(ValueError):
+        messages.default_goal(default_chart, [], lat, None)
+
+
+def test_bodies_validate(default_chart) -> None:
+    pl = Planner(default_chart)
+    plan = pl.plan((80.5, 90.5), (420.5, 440.5), 0.14, 1.0)
+    r = risk.assess(60.0, default_chart.distance_at(80.5, 90.5), 40.0, risk.RiskParams())
+    msg = validate("plan_path", messages.path_msg(plan, r, default_chart.geo, stamp_ns=5,
+                                                  plan_id=1, map_id="m", reason="initial"))
+    # en_m and lat/lon are the same points as the cells (usv/geo.py)
+    for (x, y), (e, n), (la, lo) in zip(msg["cells"], msg["en_m"], msg["latlon_deg"],
+                                        strict=True):
+        assert default_chart.geo.cell_to_en(x, y) == pytest.approx((e, n))
+        assert default_chart.geo.latlon_to_cell(la, lo) == pytest.approx((x, y), abs=1e-6)
+    assert msg["length_m"] == pytest.approx(plan.length_cells * 4.0)
+    validate("risk_assessment", messages.risk_msg(r, 5))
+    m = validate("constrained_map", messages.map_msg(default_chart, pl.distance, 0.14,
+                                                     pl.d_ref, 5, 128))
+    assert (m["width"], m["height"], m["cell_m"]) == (125, 125, 16.0)
+    validate("plan_error", messages.error_msg(PlanError("unreachable", "x"), 5))
+    assert np.isfinite(plan.length_cells)
