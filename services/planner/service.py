@@ -248,12 +248,34 @@ class PlannerService:
                     "ra": None if r is None else r.ra, "alpha": None if r is None else r.alpha}
 
 
+def _prepare(settings: PlannerSettings, bus: Bus, out: list, ready: threading.Event) -> None:
+    """Compile the kernels and load the chart (seconds on a cold numba cache or a 4000² chart)
+    off the main thread, so SIGTERM during start-up still exits at once."""
+    try:
+        t0 = time.monotonic()
+        planning.warm_up()  # JIT (or numba's disk cache) before the first plan
+        svc = PlannerService(settings, bus)
+        log.info("planner: kernels and chart ready in %.1f s", time.monotonic() - t0)
+        out.append(svc)
+    except Exception as exc:
+        out.append(exc)
+    finally:
+        ready.set()
+
+
 def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
-    t0 = time.monotonic()
-    planning.warm_up()  # JIT (or numba cache) before joining, so the first plan is fast
-    log.info("planner: kernels ready in %.1f s", time.monotonic() - t0)
     with ServiceRuntime(NAME, zs) as rt:
-        svc = PlannerService(settings, rt.bus)
+        out: list = []
+        ready = threading.Event()
+        threading.Thread(target=_prepare, args=(settings, rt.bus, out, ready),
+                         name="planner-prepare", daemon=True).start()
+        while not ready.wait(0.1):
+            if rt.stop.is_set():
+                return 0
+        if isinstance(out[0], Exception):
+            log.error("planner: cannot start: %s", out[0])
+            return 1
+        svc: PlannerService = out[0]
         rt.details = svc.details
         worker = threading.Thread(target=svc.serve_queries, args=(rt.stop,),
                                   name="planner-queries", daemon=True)
