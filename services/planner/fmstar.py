@@ -90,7 +90,7 @@ def _speed(dist, c, g):  # pragma: no cover - compiled
 def _sift_up(heap_cell, heap_key, pos, i):  # pragma: no cover - compiled
     c, k = heap_cell[i], heap_key[i]
     while i > 0:
-        p = (i - 1) >> 1
+        p = (i - 1) >> 2  # 4-ary heap: half the depth of a binary one
         if heap_key[p] <= k:
             break
         heap_cell[i] = heap_cell[p]
@@ -110,15 +110,19 @@ def _pop(heap_cell, heap_key, pos, size):  # pragma: no cover - compiled
         c, k = heap_cell[size], heap_key[size]
         i = 0
         while True:
-            l = 2 * i + 1  # noqa: E741
-            if l >= size:
+            first = 4 * i + 1
+            if first >= size:
                 break
-            r = l + 1
-            m = r if (r < size and heap_key[r] < heap_key[l]) else l
-            if heap_key[m] >= k:
+            m = first
+            mk = heap_key[first]
+            last = min(first + 4, size)
+            for j in range(first + 1, last):
+                if heap_key[j] < mk:
+                    m, mk = j, heap_key[j]
+            if mk >= k:
                 break
             heap_cell[i] = heap_cell[m]
-            heap_key[i] = heap_key[m]
+            heap_key[i] = mk
             pos[heap_cell[i]] = i
             i = m
         heap_cell[i] = c
