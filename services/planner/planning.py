@@ -70,6 +70,28 @@ class Planner:
             raise PlanError(f"{what}_on_land", f"{what} cell ({cx}, {cy}) is land")
         return cx, cy
 
+    def nearest_free(self, xy: tuple[float, float], radius_cells: float) -> tuple[float, float]:
+        """``xy`` if its cell is water, else the centre of the nearest water cell within
+        ``radius_cells`` (a fix a few metres onto a quay must not stop the replanning); else
+        ``xy`` unchanged (the plan then fails with start_on_land / off_map)."""
+        x, y = float(xy[0]), float(xy[1])
+        if not (math.isfinite(x) and math.isfinite(y)) or self.chart.is_free(x, y):
+            return x, y
+        h, w = self.free.shape
+        r = int(math.ceil(radius_cells))
+        x0, x1 = max(0, int(math.floor(x)) - r), min(w, int(math.floor(x)) + r + 1)
+        y0, y1 = max(0, int(math.floor(y)) - r), min(h, int(math.floor(y)) + r + 1)
+        if x0 >= x1 or y0 >= y1:
+            return x, y
+        yy, xx = np.nonzero(self.free[y0:y1, x0:x1])
+        if len(xx) == 0:
+            return x, y
+        d2 = (xx + x0 + 0.5 - x) ** 2 + (yy + y0 + 0.5 - y) ** 2
+        i = int(np.argmin(d2))
+        if d2[i] > radius_cells**2:
+            return x, y
+        return float(xx[i] + x0 + 0.5), float(yy[i] + y0 + 0.5)
+
     def plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], alpha: float,
              lam: float) -> Plan:
         """A path from ``start_xy`` to ``goal_xy`` (continuous cells) at safety factor

@@ -151,7 +151,8 @@ class PlannerService:
         self.state.risk = r
         self._pub_risk.put(messages.risk_msg(r, stamp))
         try:
-            plan = self.planner.plan(cell, self.goal, r.alpha, self.s.heuristic_lambda)
+            start = self.planner.nearest_free(cell, self.s.start_snap_cells)
+            plan = self.planner.plan(start, self.goal, r.alpha, self.s.heuristic_lambda)
         except PlanError as exc:
             self.bus.stats.reject(f"replan: {exc.code}", exc.message)
             return

@@ -27,6 +27,9 @@ class PlannerSettings:
     ref_distance_m: float = 0.0  # the fixed reference distance of "fixed_m", metres
     replan_interval_s: float = 5.0  # replan every this many seconds of SIMULATION time
     initial_cr_pct: float = 100.0  # CR assumed until the first usv/nav/cr message, percent
+    # A vessel cell on land (a fix a few metres onto a quay) replans from the nearest water cell
+    # within this distance, cells; queries with an explicit start get start_on_land instead.
+    start_snap_cells: float = 3.0
     simplify_tol_cells: float = 1.0  # waypoints stay within this of the descent path, cells
     descent_step_cells: float = 0.5  # gradient-descent step, cells
     map_max_side: int = 512  # usv/plan/map image is block-downsampled to at most this side

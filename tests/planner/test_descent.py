@@ -74,3 +74,15 @@ def test_planner_errors(default_chart) -> None:
         assert e.value.code == code
     trivial = pl.plan(water, (80.9, 90.1), 0.0, 1.0)
     assert len(trivial.waypoints) == 2
+
+
+def test_nearest_free(default_chart) -> None:
+    pl = Planner(default_chart)
+    assert pl.nearest_free((80.3, 90.7), 3) == (80.3, 90.7)  # water: unchanged
+    # the island's edge: a land cell next to water snaps to that water cell's centre
+    free = default_chart.free
+    ys, xs = np.nonzero(free[:, :-1].astype(int) - free[:, 1:] == -1)  # land, water east
+    x, y = int(xs[len(xs) // 2]), int(ys[len(ys) // 2])
+    sx, sy = pl.nearest_free((x + 0.5, y + 0.5), 3)
+    assert free[int(sy), int(sx)] and abs(sx - x - 0.5) + abs(sy - y - 0.5) <= 3
+    assert pl.nearest_free((250.5, 265.5), 3) == (250.5, 265.5)  # mid-island: too far
