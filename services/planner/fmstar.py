@@ -133,29 +133,22 @@ def _pop(heap_cell, heap_key, pos, size):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, nogil=True, inline="always")
 def _upwind_trial(T, pos, width, height, c):  # pragma: no cover - compiled
-    """A trial 4-neighbour of c with a smaller time than c's, or -1."""
+    """A trial cell of c's 3x3 neighbourhood with a smaller time than c's, or -1 (the least)."""
     t = T[c]
-    cx = c % width
+    cy = c // width
+    cx = c - cy * width
     best, bt = -1, t
-    for k in range(4):
-        if k == 0:
-            if cx == 0:
+    for dy in range(-1, 2):
+        y = cy + dy
+        if y < 0 or y >= height:
+            continue
+        for dx in range(-1, 2):
+            x = cx + dx
+            if x < 0 or x >= width or (dx == 0 and dy == 0):
                 continue
-            nbr = c - 1
-        elif k == 1:
-            if cx == width - 1:
-                continue
-            nbr = c + 1
-        elif k == 2:
-            if c < width:
-                continue
-            nbr = c - width
-        else:
-            if c >= (height - 1) * width:
-                continue
-            nbr = c + width
-        if pos[nbr] >= 0 and T[nbr] < bt:
-            best, bt = nbr, T[nbr]
+            nbr = y * width + x
+            if pos[nbr] >= 0 and T[nbr] < bt:
+                best, bt = nbr, T[nbr]
     return best
 
 
@@ -179,9 +172,10 @@ def _march(dist, height, width, g, goal, start, lam, T, pos, heap_cell, heap_key
     while size > 0:
         c = heap_cell[0]
         if lam_eff > 0.0:
-            # Causality repair: the heuristic order may reach c before a trial neighbour with a
-            # smaller T (upwind of c). Freeze that neighbour first (give it c's priority), so
-            # c's time is updated from both axes as plain FM would; λ = 0 never needs this.
+            # Causality repair: the heuristic order may reach c before a trial cell of its 3x3
+            # neighbourhood with a smaller T (upwind of c). Freeze that one first (give it c's
+            # priority): an upwind diagonal cell, once frozen, gives c's missing axis neighbour a
+            # time, so c is updated from both axes as plain FM would. λ = 0 never needs this.
             up = _upwind_trial(T, pos, width, height, c)
             if up >= 0:
                 heap_key[pos[up]] = heap_key[0]
