@@ -3,6 +3,8 @@
     usv up [--settings FILE]     router + all four services on loopback, with a live status line
     usv router                   a Zenoh router
     usv sensors|fusion|planner|monitor [flags]   one service
+    usv shore-keys DIR           keys and configs of the shore endpoint (docs/shore.md)
+    usv plan|watch|status        shore tools
     usv <command> --help         its flags
 """
 
@@ -20,6 +22,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fusion": ("services.fusion.__main__", "run the fusion service"),
     "planner": ("services.planner.__main__", "run the planner service"),
     "monitor": ("services.monitor.__main__", "run the monitor service"),
+    "shore-keys": ("usv.shore.keys", "make the shore link's CA, certificate, passwords, configs"),
+    "plan": ("usv.shore.plan", "ask the vessel's planner for a path (shore tool)"),
+    "watch": ("usv.shore.watch", "live view of position, CR, risk grade, alerts (shore tool)"),
+    "status": ("usv.shore.status", "which services are alive, their rates and rejections"),
 }
 
 

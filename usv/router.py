@@ -1,6 +1,10 @@
 """A Zenoh router run by zenoh-python itself, so a local vessel needs nothing but this package.
 
-    usv router --listen tcp/127.0.0.1:7447 [--zenoh-config FILE]
+    usv router --listen tcp/127.0.0.1:7447 [--zenoh-config FILE] [--shore-config FILE]
+
+``--shore-config`` (a file from ``usv shore-keys``) adds the shore endpoint: a gateway router
+with TLS, user/password and access control, linked to this router (usv/shore/gateway.py). Without
+it the router is the plain local one.
 """
 
 from __future__ import annotations
@@ -8,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import threading
 from collections.abc import Sequence
@@ -35,6 +40,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("-l", "--listen", action="append", metavar="ENDPOINT",
                    help=f"endpoint to listen on (repeatable; default {DEFAULT_ROUTER})")
     p.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 configuration file")
+    p.add_argument("--shore-config", metavar="FILE",
+                   help="also serve the shore endpoint (TLS, user/password, ACL) from this "
+                        "file, written by `usv shore-keys` (env USV_SHORE_ROUTER_CONFIG)")
     p.add_argument("--log-level", default="INFO")
     args = p.parse_args(argv)
     setup_logging(args.log_level)
@@ -46,11 +54,27 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    session = zenoh.open(router_config(listen, args.zenoh_config))
+    conf = router_config(listen, args.zenoh_config)
+    session = zenoh.open(conf)
     log.info("router listening on %s", ", ".join(listen) or "(from config)")
+    gateway = None
+    shore_config = args.shore_config or os.environ.get("USV_SHORE_ROUTER_CONFIG")
     try:
+        if shore_config:
+            from usv.shore.gateway import open_gateway  # only a shore-enabled router needs it
+
+            vessel_listen = json.loads(conf.get_json("listen/endpoints") or "[]")
+            if isinstance(vessel_listen, dict):  # Zenoh's per-mode form
+                vessel_listen = vessel_listen.get("router") or []
+            try:
+                gateway = open_gateway(shore_config, session, vessel_listen)
+            except (ValueError, zenoh.ZError) as exc:
+                log.error("shore endpoint not started: %s", exc)
+                return 2
         stop.wait()
     finally:
+        if gateway is not None:
+            gateway.close()
         session.close()
     log.info("router stopped")
     return 0

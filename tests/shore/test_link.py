@@ -1,0 +1,230 @@
+"""The shore endpoint against a real router process: who gets in, what they may do, and that
+the vessel's own endpoint keeps full rights."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from conftest import wait_until
+
+from schemas.registry import FUSED, GPS, HEALTH, PATH, load_schema
+from usv import procs
+from usv.bus import Bus
+from usv.codec import decode, encode
+from usv.session import ZenohSettings, open_session
+from usv.shore import connect, pki
+
+from .conftest import ShoreRouter, start_shore_router
+
+
+def example(schema: str) -> dict:
+    return dict(load_schema(schema)["examples"][0])
+
+
+def refused(s: connect.ShoreSettings) -> bool:
+    try:
+        connect.open_session(s).close()
+    except ConnectionError:
+        return True
+    return False
+
+
+def test_authorised_client_connects(shore_router: ShoreRouter) -> None:
+    connect.open_session(shore_router.shore_settings()).close()
+    # the same credentials given as flags instead of the file
+    connect.open_session(connect.ShoreSettings(
+        connect=shore_router.shore, ca=str(shore_router.keydir / "ca.pem"),
+        user=shore_router.user, password=shore_router.password)).close()
+
+
+def test_without_credentials_refused(shore_router: ShoreRouter) -> None:
+    assert refused(connect.ShoreSettings(connect=shore_router.shore,
+                                         ca=str(shore_router.keydir / "ca.pem")))
+
+
+def test_wrong_password_refused(shore_router: ShoreRouter) -> None:
+    assert refused(shore_router.shore_settings(password="not-" + shore_router.password))
+    assert refused(shore_router.shore_settings(user="intruder"))
+
+
+def test_plain_tcp_to_shore_endpoint_refused(shore_router: ShoreRouter) -> None:
+    assert refused(shore_router.shore_settings(
+        connect=f"tcp/127.0.0.1:{shore_router.shore_port}"))
+
+
+def test_untrusted_server_certificate_refused(shore_router: ShoreRouter, tmp_path) -> None:
+    other_ca = tmp_path / "other-ca.pem"
+    other_ca.write_bytes(pki.make_ca("someone else").cert_pem)
+    assert refused(shore_router.shore_settings(ca=str(other_ca)))
+
+
+def test_internal_endpoint_needs_no_credentials(shore_router: ShoreRouter, vessel) -> None:
+    """The vessel's services connect as before; publish, subscribe, query all work there."""
+    other = open_session(ZenohSettings(connect=[shore_router.internal]))
+    try:
+        got: list[bytes] = []
+        other.declare_subscriber(GPS.key, lambda s: got.append(s.payload.to_bytes()))
+        q = other.declare_queryable(PATH.key, lambda q: q.reply(PATH.key, b"ok"))
+        time.sleep(0.3)
+        vessel.put(GPS.key, b"fix")
+        assert wait_until(lambda: got == [b"fix"], 5)
+        replies = [r.ok.payload.to_bytes() for r in vessel.get(PATH.key, timeout=3) if r.ok]
+        assert replies == [b"ok"]
+        q.undeclare()
+    finally:
+        other.close()
+
+
+def test_shore_subscribes_and_queries(shore_router: ShoreRouter, vessel) -> None:
+    """Vessel data reaches a shore subscriber; a shore query reaches a vessel queryable and
+    its reply comes back; liveliness of vessel services is visible."""
+    vbus = Bus(vessel)
+    pub = vbus.publisher(FUSED)
+    asked: list[dict] = []
+
+    def answer(q) -> None:
+        asked.append(decode("plan_request", q.payload.to_bytes()))
+        q.reply(q.key_expr, encode("plan_path", example("plan_path")))
+
+    vbus.declare_queryable(PATH, answer)
+    vbus.liveliness_token("fusion")
+    shore = connect.open_session(shore_router.shore_settings())
+    try:
+        sbus = Bus(shore)
+        got: list[dict] = []
+        sbus.subscribe(FUSED, lambda _t, m: got.append(m))
+        time.sleep(0.5)
+        pub.put(example("nav_fused"))
+        assert wait_until(lambda: len(got) == 1, 5)
+        req = example("plan_request")
+        replies = [decode("plan_path", r.ok.payload.to_bytes())
+                   for r in shore.get(PATH.key, payload=encode("plan_request", req), timeout=5)
+                   if r.ok]
+        assert [r["plan_id"] for r in replies] == [1]
+        assert asked == [req]
+        assert sbus.alive_services() == ["fusion"]
+    finally:
+        shore.close()
+        vbus.close()
+
+
+WRITE_KEYS = ["usv/sensors/gps", "usv/sensors/imu", "usv/sensors/compass", "usv/nav/fused",
+              "usv/nav/cr", "usv/plan/path", "usv/plan/risk", "usv/plan/map",
+              "usv/monitor/alerts", "usv/health/fusion", "usv/sim/truth"]
+
+
+def test_shore_puts_never_reach_the_vessel(shore_router: ShoreRouter, vessel) -> None:
+    """A put (or delete) from shore is dropped at the gateway; the same put from inside arrives
+    (the control that shows the subscriber would have seen it)."""
+    got: dict[str, list[bytes]] = {k: [] for k in WRITE_KEYS}
+    for k in WRITE_KEYS:
+        vessel.declare_subscriber(k, lambda s, k=k: got[k].append(s.payload.to_bytes()))
+    shore = connect.open_session(shore_router.shore_settings())
+    inside = open_session(ZenohSettings(connect=[shore_router.internal]))
+    try:
+        time.sleep(0.5)
+        for k in WRITE_KEYS:
+            for _ in range(3):
+                shore.put(k, b"from shore")
+                shore.delete(k)
+        time.sleep(0.3)
+        for k in WRITE_KEYS:
+            inside.put(k, b"from inside")
+        assert wait_until(lambda: all(b"from inside" in v for v in got.values()), 5), got
+        time.sleep(0.3)
+        assert got == {k: [b"from inside"] for k in WRITE_KEYS}
+    finally:
+        inside.close()
+        shore.close()
+
+
+def test_shore_cannot_answer_vessel_queries(shore_router: ShoreRouter, vessel) -> None:
+    """A shore queryable on usv/plan/path would let shore feed paths to the vessel: refused."""
+    shore = connect.open_session(shore_router.shore_settings())
+    try:
+        shore.declare_queryable(PATH.key, lambda q: q.reply(PATH.key, b"forged path"))
+        time.sleep(0.5)
+        assert [r.ok.payload.to_bytes() for r in vessel.get(PATH.key, timeout=1.5) if r.ok] == []
+    finally:
+        shore.close()
+
+
+def test_shore_cannot_read_sensors_or_admin_space(shore_router: ShoreRouter, vessel) -> None:
+    shore = connect.open_session(shore_router.shore_settings())
+    try:
+        got: list[bytes] = []
+        shore.declare_subscriber(GPS.key, lambda s: got.append(s.payload.to_bytes()))
+        shore.declare_subscriber("usv/**", lambda s: got.append(s.payload.to_bytes()))
+        time.sleep(0.5)
+        vessel.put(GPS.key, b"fix")
+        vessel.put("usv/sim/truth", b"truth")
+        # the router's admin space (its config, links, peers) is not readable from shore
+        admin = [str(r.ok.key_expr) for r in shore.get("@/**", timeout=1.5) if r.ok]
+        own = str(shore.info.zid())
+        assert [k for k in admin if not k.startswith(f"@/{own}/")] == []
+        time.sleep(0.3)
+        assert got == []
+    finally:
+        shore.close()
+
+
+def test_namespaced_vessel(tmp_path) -> None:
+    """Keys generated for namespace boat1 cover boat1/usv/...: readable, not writable."""
+    r, proc = start_shore_router(tmp_path, namespaces=["boat1"])
+    try:
+        vessel = open_session(ZenohSettings(connect=[r.internal]))
+        shore = connect.open_session(r.shore_settings())
+        try:
+            got_shore: list[bytes] = []
+            got_vessel: list[bytes] = []
+            shore.declare_subscriber("boat1/usv/nav/fused",
+                                     lambda s: got_shore.append(s.payload.to_bytes()))
+            vessel.declare_subscriber("boat1/usv/sensors/gps",
+                                      lambda s: got_vessel.append(s.payload.to_bytes()))
+            time.sleep(0.5)
+            shore.put("boat1/usv/sensors/gps", b"forged")
+            vessel.put("boat1/usv/nav/fused", b"pos")
+            vessel.put("boat1/usv/sensors/gps", b"real")
+            assert wait_until(lambda: got_shore == [b"pos"] and got_vessel == [b"real"], 5)
+            time.sleep(0.3)
+            assert got_vessel == [b"real"]
+        finally:
+            shore.close()
+            vessel.close()
+    finally:
+        procs.stop(proc)
+
+
+def _health(endpoint: str):
+    s = open_session(ZenohSettings(connect=[endpoint]))
+    bus = Bus(s)
+    seen: dict[str, dict] = {}
+    bus.subscribe(HEALTH, lambda _t, m: seen.__setitem__(m["service"], m))
+    return s, seen
+
+
+def test_shore_gps_never_reaches_fusion(shore_router: ShoreRouter, tmp_path) -> None:
+    """The real fusion process, on the internal endpoint, counts the fixes it receives: those a
+    shore client puts never arrive, those from inside do."""
+    fusion = procs.spawn_service("fusion", shore_router.internal, log=tmp_path / "fusion.log")
+    session, seen = _health(shore_router.internal)
+    shore = connect.open_session(shore_router.shore_settings())
+    try:
+        assert wait_until(lambda: "fusion" in seen, 20), (tmp_path / "fusion.log").read_text()
+        gps = example("gps_fix")
+        for i in range(5):
+            shore.put(GPS.key, encode("gps_fix", {**gps, "stamp_ns": (i + 1) * 10**9}))
+            time.sleep(0.05)
+        time.sleep(1.5)  # at least one heartbeat after the shore fixes
+        assert seen["fusion"]["received"].get("gps_fix", 0) == 0
+        assert sum(seen["fusion"]["rejected"].values()) == 0
+        inside = Bus(session).publisher(GPS)
+        inside.put({**gps, "stamp_ns": 10 * 10**9})
+        if not wait_until(lambda: seen["fusion"]["received"].get("gps_fix", 0) >= 1, 4):
+            pytest.skip("this fusion does not subscribe to usv/sensors/gps yet (skeleton): the "
+                        "shore fixes' absence proves nothing without the control")
+    finally:
+        shore.close()
+        session.close()
+        procs.stop(fusion)

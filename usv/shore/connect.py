@@ -1,0 +1,100 @@
+"""How a shore tool reaches a vessel: a Zenoh client config file, or endpoint and credentials
+as flags or environment. Flags override the environment, which overrides the file.
+
+    --zenoh-config FILE   USV_SHORE_CONFIG     a client config from ``usv shore-keys``
+    -e/--connect EP       USV_SHORE_CONNECT    e.g. tls/usv1.example.org:7448
+    --ca FILE             USV_SHORE_CA         the vessel's CA certificate (ca.pem)
+    --user NAME           USV_SHORE_USER
+    --password-file FILE  USV_SHORE_PASSWORD   (the variable holds the password itself)
+    --namespace NS        USV_NAMESPACE        the vessel's key prefix
+
+Without a file or credentials the tool connects plainly (on the vessel itself:
+``-e tcp/127.0.0.1:7447``). The password is never taken as a flag: it would show in ``ps``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from usv.session import DEFAULT_ROUTER
+
+
+@dataclass
+class ShoreSettings:
+    config_file: str | None = None  # Zenoh client config (TLS, credentials, endpoint)
+    connect: str | None = None  # endpoint; None: the file's, else DEFAULT_ROUTER
+    ca: str | None = None  # CA certificate that signed the vessel's server certificate
+    user: str | None = None
+    password: str | None = None
+    namespace: str = ""  # vessel key prefix
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("connection (flags override USV_SHORE_* environment)")
+    g.add_argument("--zenoh-config", metavar="FILE", help="Zenoh client config (usv shore-keys)")
+    g.add_argument("-e", "--connect", metavar="ENDPOINT",
+                   help=f"vessel endpoint, e.g. tls/HOST:7448 (default {DEFAULT_ROUTER})")
+    g.add_argument("--ca", metavar="FILE", help="CA certificate of the vessel (ca.pem)")
+    g.add_argument("--user", metavar="NAME", help="shore user name")
+    g.add_argument("--password-file", metavar="FILE", help="file holding the password")
+    g.add_argument("--namespace", metavar="NS", help="the vessel's key prefix")
+
+
+def from_args(args: argparse.Namespace, env: Mapping[str, str] | None = None) -> ShoreSettings:
+    env = os.environ if env is None else env
+    s = ShoreSettings(config_file=env.get("USV_SHORE_CONFIG") or None,
+                      connect=env.get("USV_SHORE_CONNECT") or None,
+                      ca=env.get("USV_SHORE_CA") or None, user=env.get("USV_SHORE_USER") or None,
+                      password=env.get("USV_SHORE_PASSWORD") or None,
+                      namespace=env.get("USV_NAMESPACE", ""))
+    for name in ("zenoh_config", "connect", "ca", "user", "namespace"):
+        val = getattr(args, name, None)
+        if val is not None:
+            setattr(s, "config_file" if name == "zenoh_config" else name, val)
+    if getattr(args, "password_file", None):
+        s.password = Path(args.password_file).read_text().strip()
+    s.namespace = s.namespace.strip("/")
+    return s
+
+
+def config_dict(s: ShoreSettings) -> dict:
+    """The overrides applied on top of the file (or of Zenoh's defaults): pure, for tests."""
+    out: dict = {"mode": "client", "scouting/multicast/enabled": False,
+                 "scouting/gossip/enabled": False}
+    if s.connect or not s.config_file:
+        out["connect/endpoints"] = [s.connect or DEFAULT_ROUTER]
+    if s.ca:
+        out["transport/link/tls/root_ca_certificate"] = s.ca
+    if not s.config_file and bool(s.user) != bool(s.password):
+        raise ValueError("a user needs a password and a password a user")
+    if s.user:
+        out["transport/auth/usrpwd/user"] = s.user
+    if s.password:  # on top of a file: replaces the file's
+        out["transport/auth/usrpwd/password"] = s.password
+    return out
+
+
+def zenoh_config(s: ShoreSettings) -> zenoh.Config:
+    conf = zenoh.Config.from_file(s.config_file) if s.config_file else zenoh.Config()
+    for key, val in config_dict(s).items():
+        conf.insert_json5(key, json.dumps(val))
+    return conf
+
+
+def open_session(s: ShoreSettings) -> zenoh.Session:
+    """A client session, or ``ConnectionError`` with the reason a person can act on."""
+    try:
+        return zenoh.open(zenoh_config(s))
+    except zenoh.ZError as exc:
+        where = s.connect or (f"the endpoint in {s.config_file}" if s.config_file
+                              else DEFAULT_ROUTER)
+        raise ConnectionError(
+            f"cannot connect to {where}: refused or unreachable (wrong endpoint, credentials, "
+            f"CA or protocol?) [{str(exc).split(' at ')[0]}]") from None

@@ -1,0 +1,96 @@
+"""``usv plan --to LAT,LON [--from LAT,LON] [--lambda L]``: ask the vessel's planner for a path.
+
+Sends a plan_request as the payload of a query on usv/plan/path (namespaced), prints the
+plan_path it replies with, and optionally writes it as GeoJSON or GPX. A plan_error reply is
+printed plainly and the exit status is 3; no answer within --timeout: 4; cannot connect: 5.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from schemas.registry import PATH
+from usv.bus import Bus
+from usv.codec import MessageError, decode, encode
+from usv.shore import connect, planfmt
+
+EXIT_PLAN_ERROR, EXIT_NO_ANSWER, EXIT_NO_CONNECTION = 3, 4, 5
+
+
+def _latlon(text: str) -> tuple[float, float]:
+    try:
+        return planfmt.parse_latlon(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def query_plan(bus: Bus, request: dict, timeout_s: float) -> tuple[dict | None, str | None]:
+    """(plan_path, None), (None, why it failed), or (None, None) when nobody answered."""
+    replies = bus.session.get(bus.key(PATH), payload=encode("plan_request", request),
+                              timeout=timeout_s)
+    for reply in replies:
+        if reply.ok is not None:
+            try:
+                return decode("plan_path", reply.ok.payload.to_bytes()), None
+            except MessageError as exc:
+                return None, f"the planner's reply is not a valid plan_path: {exc.reason}"
+        raw = reply.err.payload.to_bytes()
+        try:
+            return None, planfmt.format_plan_error(decode("plan_error", raw))
+        except MessageError:
+            return None, f"query failed: {raw.decode(errors='replace') or 'no reason given'}"
+    return None, None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="usv plan", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--to", required=True, type=_latlon, metavar="LAT,LON", help="goal, degrees")
+    p.add_argument("--from", dest="start", type=_latlon, metavar="LAT,LON",
+                   help="start, degrees (default: the vessel's fused position)")
+    p.add_argument("--lambda", dest="lam", type=float, metavar="L",
+                   help="FM* heuristic weight in [0, 1] (default: the planner's)")
+    p.add_argument("--geojson", type=Path, metavar="FILE", help="also write the path as GeoJSON")
+    p.add_argument("--gpx", type=Path, metavar="FILE", help="also write the path as a GPX route")
+    p.add_argument("--json", action="store_true", help="print the plan_path message as JSON")
+    p.add_argument("--no-waypoints", action="store_true", help="print the summary only")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the planner (default 10)")
+    connect.add_args(p)
+    a = p.parse_args(argv)
+    if a.lam is not None and not 0.0 <= a.lam <= 1.0:
+        p.error("--lambda must be within [0, 1]")
+    request = planfmt.plan_request(a.to, a.start, a.lam)
+    try:
+        settings = connect.from_args(a)
+        session = connect.open_session(settings)
+    except (ConnectionError, ValueError, OSError) as exc:
+        sys.stderr.write(f"usv plan: {exc}\n")
+        return EXIT_NO_CONNECTION
+    try:
+        path, error = query_plan(Bus(session, settings.namespace), request, a.timeout)
+    finally:
+        session.close()
+    if path is None:
+        if error is None:
+            sys.stderr.write(f"usv plan: no planner answered on {PATH.key} within "
+                             f"{a.timeout:g} s (is the planner running? namespace "
+                             f"{settings.namespace or 'none'})\n")
+            return EXIT_NO_ANSWER
+        sys.stderr.write(f"usv plan: {error}\n")
+        return EXIT_PLAN_ERROR
+    sys.stdout.write((json.dumps(path, indent=2) if a.json
+                      else planfmt.format_path(path, waypoints=not a.no_waypoints)) + "\n")
+    if a.geojson:
+        a.geojson.write_text(json.dumps(planfmt.path_geojson(path), indent=2) + "\n")
+    if a.gpx:
+        a.gpx.write_text(planfmt.path_gpx(path))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

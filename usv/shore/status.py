@@ -1,0 +1,64 @@
+"""``usv status``: which services are alive (liveliness tokens on usv/alive/*), and from their
+heartbeats on usv/health/* their state, message rates and rejection counts. Listens for
+--wait seconds (two heartbeats give a rate), prints a table; exit status 0 when some service is
+alive and every live one is running, 1 otherwise, 5 when it cannot connect.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+
+from schemas.registry import HEALTH, Topic
+from usv.bus import Bus
+from usv.shore import connect
+from usv.shore.views import details_of, format_status, status_exit_code, status_rows
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="usv status", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--wait", type=float, default=2.5, metavar="S",
+                   help="seconds to listen for heartbeats (default 2.5: two of them at 1 Hz)")
+    p.add_argument("--json", action="store_true", help="print rows and details as JSON")
+    connect.add_args(p)
+    a = p.parse_args(argv)
+    try:
+        settings = connect.from_args(a)
+        session = connect.open_session(settings)
+    except (ConnectionError, ValueError, OSError) as exc:
+        sys.stderr.write(f"usv status: {exc}\n")
+        return 5
+    health: dict[str, list[dict]] = defaultdict(list)
+    lock = threading.Lock()
+
+    def on_health(_topic: Topic, msg: dict) -> None:
+        with lock:
+            health[msg["service"]] = [*health[msg["service"]], msg][-2:]
+
+    bus = Bus(session, settings.namespace, "status")
+    try:
+        bus.subscribe(HEALTH, on_health)
+        time.sleep(max(0.0, a.wait))
+        alive = bus.alive_services(timeout=2.0)
+    finally:
+        bus.close()
+        session.close()
+    with lock:
+        rows = status_rows(alive, health)
+        details = details_of(health)
+    if a.json:
+        out = [{**vars(r), "details": details.get(r.service, {})} for r in rows]
+        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+    else:
+        sys.stdout.write(format_status(rows) + "\n")
+    return status_exit_code(rows)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

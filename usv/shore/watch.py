@@ -1,0 +1,77 @@
+"""``usv watch``: a live terminal view of the vessel: position (usv/nav/fused), CR (usv/nav/cr),
+risk grade (usv/plan/risk), the plan (usv/plan/path) and the monitor's alerts
+(usv/monitor/alerts). Redraws in place on a terminal, prints a block per refresh otherwise.
+Ctrl-C (or --duration) stops it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+from schemas.registry import ALERTS, CR, FUSED, PATH, RISK, Topic
+from usv.bus import Bus
+from usv.shore import connect
+from usv.shore.views import WatchState, render_watch
+
+TOPICS = (FUSED, CR, RISK, PATH, ALERTS)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="usv watch", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--period", type=float, default=0.5, metavar="S", help="refresh period")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--alerts", type=int, default=5, metavar="N", help="alerts shown")
+    connect.add_args(p)
+    a = p.parse_args(argv)
+    stop = threading.Event()
+
+    def on_signal(_signum: int, _frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        settings = connect.from_args(a)
+        session = connect.open_session(settings)
+    except (ConnectionError, ValueError, OSError) as exc:
+        sys.stderr.write(f"usv watch: {exc}\n")
+        return 5
+    state, lock = WatchState(max_alerts=a.alerts), threading.Lock()
+
+    def on(topic: Topic, msg: dict) -> None:
+        with lock:
+            state.on(topic.name, msg)
+
+    bus = Bus(session, settings.namespace, "watch")
+    tty = sys.stdout.isatty()
+    try:
+        for t in TOPICS:
+            bus.subscribe(t, on, key=bus.key(t))
+        waited = 0.0
+        while not stop.wait(a.period):
+            waited += a.period
+            with lock:
+                lines = render_watch(state)
+            rejected = bus.stats.snapshot()["rejected"]
+            if rejected:
+                lines.append(f"rejected     {sum(rejected.values())} malformed messages")
+            sys.stdout.write(("\x1b[H\x1b[J" if tty else "") + "\n".join(lines) + "\n"
+                             + ("" if tty else "\n"))
+            sys.stdout.flush()
+            if a.duration is not None and waited >= a.duration:
+                break
+    finally:
+        bus.close()
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
