@@ -11,7 +11,8 @@ import gpxpy.gpx
 
 from usv.codec import validate
 
-RA_TEXT = {0: "no collision risk", 1: "low", 2: "medium", 3: "high"}  # Table II grades
+# Risk grades as the paper names them (METHOD section 3): 0 is "no collision risk".
+RA_TEXT = {0: "no collision risk", 1: "grade I", 2: "grade II", 3: "grade III"}
 
 
 def parse_latlon(text: str) -> tuple[float, float]:

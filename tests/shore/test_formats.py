@@ -1,0 +1,123 @@
+"""The shore tools' pure parts: the plan request, the printed plan, GeoJSON/GPX, the plan error,
+the watch screen and the status table."""
+
+from __future__ import annotations
+
+import json
+
+import gpxpy
+import pytest
+
+from schemas.registry import load_schema
+from usv.codec import MessageError, validate
+from usv.shore import planfmt, views
+
+
+def example(schema: str) -> dict:
+    return json.loads(json.dumps(load_schema(schema)["examples"][0]))
+
+
+def test_parse_latlon() -> None:
+    assert planfmt.parse_latlon("50.3488,-4.1498") == (50.3488, -4.1498)
+    assert planfmt.parse_latlon(" 50.3 , -4.1 ") == (50.3, -4.1)
+    for bad in ("50.3", "50.3,-4.1,2", "north,west", "91,0", "0,181", "nan,0"):
+        with pytest.raises(ValueError):
+            planfmt.parse_latlon(bad)
+
+
+def test_plan_request_is_schema_valid() -> None:
+    req = planfmt.plan_request((50.3488, -4.1498), (50.361, -4.1538), 0.5)
+    assert req == {"stamp_ns": 0, "source": "shore",
+                   "goal": {"lat_deg": 50.3488, "lon_deg": -4.1498},
+                   "start": {"lat_deg": 50.361, "lon_deg": -4.1538}, "lambda": 0.5}
+    assert "start" not in planfmt.plan_request((50.0, -4.0))
+    with pytest.raises(MessageError):
+        planfmt.plan_request((50.0, -4.0), lam=1.5)
+
+
+def test_format_path_shows_metadata_and_waypoints() -> None:
+    text = planfmt.format_path(example("plan_path"))
+    assert "plan #1 (initial) on map plymouth_500-1a2b3c4d" in text
+    assert "1389 m, 2 waypoints" in text
+    assert "RA 0 (no collision risk), alpha 0.000, CR 90.0% (A 75%)" in text
+    assert text.splitlines()[-2].split() == ["0", "50.361000", "-4.153800", "-434.0", "546.0"]
+    assert "lat_deg" not in planfmt.format_path(example("plan_path"), waypoints=False)
+
+
+def test_plan_error_shown_plainly() -> None:
+    err = validate("plan_error", example("plan_error"))
+    assert planfmt.format_plan_error(err) == (
+        "planner refused the request: goal cell (146, 269) is land [goal_on_land]")
+
+
+def test_geojson_is_lon_lat() -> None:
+    path = example("plan_path")
+    gj = planfmt.path_geojson(path)
+    line, start, goal = gj["features"]
+    assert line["geometry"] == {"type": "LineString",
+                                "coordinates": [[-4.1538, 50.361], [-4.1498, 50.3488]]}
+    assert line["properties"]["length_m"] == 1389.0 and line["properties"]["risk"]["ra"] == 0
+    assert start["geometry"]["coordinates"] == [-4.1538, 50.361]
+    assert goal["properties"]["name"] == "goal"
+    json.dumps(gj)  # serialisable
+
+
+def test_gpx_route_round_trips() -> None:
+    path = example("plan_path")
+    gpx = gpxpy.parse(planfmt.path_gpx(path))
+    (route,) = gpx.routes
+    assert [(p.latitude, p.longitude) for p in route.points] == [(50.361, -4.1538),
+                                                                 (50.3488, -4.1498)]
+    assert route.name == "plan 1" and "1389 m" in route.description
+
+
+def test_watch_screen() -> None:
+    s = views.WatchState(max_alerts=2)
+    assert views.render_watch(s)[0].startswith("position     waiting")
+    s.on("fused", example("nav_fused"))
+    s.on("cr", example("confidence_rate"))
+    s.on("risk", example("risk_assessment"))
+    s.on("path", {**example("plan_path"), "stamp_ns": 0})
+    for i in range(3):
+        s.on("alerts", {**example("monitor_alert"), "reason": f"alert {i}"})
+    lines = views.render_watch(s)
+    assert "position 50.357400,-4.152100" in lines[0] and "heading 60 deg" in lines[0]
+    assert lines[1] == "CR            97.5 %  (update)"
+    assert lines[2].startswith("risk grade   RA 1 (grade I)  alpha 0.076")
+    assert lines[3] == "plan         #1 (initial) 1389 m 1 s old"
+    assert [ln.split(": ")[-1] for ln in lines[5:]] == ["alert 2", "alert 1"]
+
+
+def _beat(uptime: float, received: int, published: int, rejected: dict | None = None,
+          state: str = "running") -> dict:
+    return validate("service_health", {
+        "stamp_ns": 0, "source": "fusion", "service": "fusion", "state": state,
+        "uptime_s": uptime, "received": {"gps_fix": received},
+        "published": {"nav_fused": published}, "rejected": rejected or {}, "details": {}})
+
+
+def test_status_rates_from_two_heartbeats() -> None:
+    beats = [_beat(10.0, 10, 100), _beat(11.0, 11, 110, {"gps_fix: stale": 2, "imu: nan": 5})]
+    (row,) = views.status_rows(["fusion"], {"fusion": beats})
+    assert (row.alive, row.state, row.in_rate, row.out_rate, row.rejected) == (
+        True, "running", 1.0, 10.0, 7)
+    assert row.reasons == [("imu: nan", 5), ("gps_fix: stale", 2)]
+    (one,) = views.status_rows([], {"fusion": beats[:1]})
+    assert one.in_rate == 1.0 and one.out_rate == 10.0 and not one.alive  # average since start
+
+
+def test_status_table_and_exit_code() -> None:
+    rows = views.status_rows(["fusion", "planner"],
+                             {"fusion": [_beat(4.0, 0, 4)], "monitor": [_beat(9.0, 0, 9)]})
+    text = views.format_status(rows)
+    lines = text.splitlines()
+    assert lines[0].split() == ["service", "alive", "state", "up", "s", "in/s", "out/s",
+                                "rejected", "top", "reasons"]
+    assert lines[1].split() == ["fusion", "yes", "running", "4", "0.0", "1.0", "0", "-"]
+    assert lines[2].split() == ["monitor", "NO", "running", "9", "0.0", "1.0", "0", "-"]
+    assert lines[3].split() == ["planner", "yes", "-", "-", "-", "-", "0", "-"]
+    assert views.status_exit_code(rows) == 1  # planner alive but no heartbeat yet
+    ok = views.status_rows(["fusion"], {"fusion": [_beat(4.0, 0, 4)]})
+    assert views.status_exit_code(ok) == 0
+    assert views.status_exit_code(views.status_rows([], {})) == 1
+    assert views.format_status([]) == "no service is alive and no health was received"

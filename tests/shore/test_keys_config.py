@@ -1,0 +1,182 @@
+"""Keys and Zenoh configs of the shore link: certificates chain to the CA, secrets are private
+and never overwritten by accident, and every generated config is accepted by Zenoh itself."""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import stat
+
+import pytest
+import zenoh
+from cryptography import x509
+
+from usv.shore import connect, gateway, keys, pki, zconfig
+
+
+def test_server_certificate_chains_to_ca_with_names() -> None:
+    ca = pki.make_ca()
+    srv = pki.make_server(ca, ["usv1.example.org", "10.0.0.5"])
+    ca_cert = x509.load_pem_x509_certificate(ca.cert_pem)
+    cert = x509.load_pem_x509_certificate(srv.cert_pem)
+    cert.verify_directly_issued_by(ca_cert)  # raises if not signed by this CA
+    san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert san.get_values_for_type(x509.DNSName) == ["usv1.example.org"]
+    assert san.get_values_for_type(x509.IPAddress) == [ipaddress.ip_address("10.0.0.5")]
+    cn = cert.subject.get_attributes_for_oid(x509.oid.NameOID.COMMON_NAME)[0].value
+    assert cn == "usv1.example.org"
+    assert not cert.extensions.get_extension_for_class(x509.BasicConstraints).value.ca
+    with pytest.raises(ValueError):
+        pki.make_server(ca, [])
+
+
+def test_other_ca_does_not_verify() -> None:
+    srv = pki.make_server(pki.make_ca(), ["localhost"])
+    other = x509.load_pem_x509_certificate(pki.make_ca().cert_pem)
+    with pytest.raises(Exception):  # noqa: B017 - cryptography raises InvalidSignature
+        x509.load_pem_x509_certificate(srv.cert_pem).verify_directly_issued_by(other)
+
+
+def test_passwords_random_and_dictionary_format() -> None:
+    a, b = pki.new_password(), pki.new_password()
+    assert a != b and len(a) >= 32 and ":" not in a
+    assert pki.dictionary_text({"alice": "x1", "bob": "y2"}) == "alice:x1\nbob:y2\n"
+    with pytest.raises(ValueError):
+        pki.dictionary_text({"a:b": "x"})
+
+
+def _gen(tmp_path, **kw):
+    args = dict(hosts=["localhost"], users=["alice", "bob"], listen="tls/127.0.0.1:7448",
+                connect="tls/localhost:7448", namespaces=[""], router_dir="/keys",
+                client_dir=str(tmp_path / "k"))
+    args.update(kw)
+    return keys.generate(tmp_path / "k", **args)
+
+
+def test_generate_writes_private_files_and_refuses_overwrite(tmp_path) -> None:
+    files = _gen(tmp_path)
+    d = tmp_path / "k"
+    assert {f.name for f in files} >= {"ca.pem", "ca.key", "server.pem", "server.key",
+                                       "shore-users.txt", "router-shore.json5",
+                                       "shore-alice.json5", "shore-bob.json5", ".gitignore"}
+    for f in files:
+        if f.name != ".gitignore":
+            assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
+    assert (d / ".gitignore").read_text().splitlines()[-1] == "*"
+    users = dict(ln.split(":", 1) for ln in (d / "shore-users.txt").read_text().splitlines())
+    assert set(users) == {"alice", "bob"}
+    client = zenoh.Config.from_file(str(d / "shore-alice.json5"))
+    assert json.loads(client.get_json("transport/auth/usrpwd/password")) == users["alice"]
+    router = zenoh.Config.from_file(str(d / "router-shore.json5"))
+    assert json.loads(router.get_json("transport/link/tls/listen_certificate")) == \
+        "/keys/server.pem"
+    before = (d / "ca.key").read_bytes()
+    with pytest.raises(FileExistsError):
+        _gen(tmp_path)
+    assert (d / "ca.key").read_bytes() == before
+    _gen(tmp_path, force=True)
+    assert (d / "ca.key").read_bytes() != before
+
+
+def test_cli_writes_keys(tmp_path, capsys) -> None:
+    assert keys.main([str(tmp_path / "k"), "--user", "ops"]) == 0
+    assert "shore-ops.json5" in capsys.readouterr().out
+    conf = zenoh.Config.from_file(str(tmp_path / "k" / "shore-ops.json5"))
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tls/localhost:7448"]
+    assert keys.main([str(tmp_path / "k")]) == 2  # exists: refused
+
+
+def test_namespaced_keys() -> None:
+    assert zconfig.namespaced(["usv/nav/**"], [""]) == ["usv/nav/**"]
+    assert zconfig.namespaced(["usv/nav/**"], ["boat1", "/boat2/"]) == [
+        "boat1/usv/nav/**", "boat2/usv/nav/**"]
+    assert zconfig.namespaced(["usv/nav/**"], ["*"]) == ["**/usv/nav/**"]
+
+
+def test_acl_grants_only_reads() -> None:
+    acl = zconfig.access_control(["alice"])
+    assert acl["default_permission"] == "deny"
+    shore_ids = next(p for p in acl["policies"] if p["id"] == "shore")["rules"]
+    rules = {r["id"]: r for r in acl["rules"]}
+    for rid in shore_ids:
+        r = rules[rid]
+        if r["permission"] == "allow" and "ingress" in r["flows"]:
+            assert set(r["messages"]) <= {"declare_subscriber", "query", "liveliness_query",
+                                          "declare_liveliness_subscriber"}, r
+    deny = rules["shore-no-writes"]
+    assert deny["key_exprs"] == ["**"] and "put" in deny["messages"]
+    query = rules["shore-query"]["key_exprs"]
+    assert query == ["usv/plan/**"]
+    subs = rules["shore-subscribe"]["key_exprs"]
+    assert not any(k.startswith("usv/sensors") or k.startswith("usv/sim") for k in subs)
+    subject = next(s for s in acl["subjects"] if s["id"] == zconfig.SHORE_SUBJECT)
+    assert subject == {"id": zconfig.SHORE_SUBJECT, "link_protocols": ["tls"],
+                       "usernames": ["alice"]}
+    with pytest.raises(ValueError):
+        zconfig.access_control([])
+
+
+def test_generated_configs_are_valid_zenoh_configs() -> None:
+    gw = zconfig.gateway_config(listen=["tls/0.0.0.0:7448"], cert="/k/s.pem", key="/k/s.key",
+                                dictionary="/k/u.txt", users=["a"], namespaces=["", "b1"])
+    conf = zenoh.Config.from_json5(json.dumps(gw))  # Zenoh rejects unknown keys and values
+    assert json.loads(conf.get_json("access_control/enabled")) is True
+    cc = zconfig.client_config(endpoint="tls/h:7448", ca="/k/ca.pem", user="a", password="p")
+    zenoh.Config.from_json5(json.dumps(cc))
+    with pytest.raises(ValueError):
+        zconfig.gateway_config(listen=["tcp/0.0.0.0:7448"], cert="c", key="k", dictionary="d",
+                               users=["a"])
+    with pytest.raises(ValueError):
+        zconfig.client_config(endpoint="tcp/h:7448", ca="c", user="a", password="p")
+
+
+def test_gateway_config_completes_and_checks_file(tmp_path) -> None:
+    _gen(tmp_path)
+    f = str(tmp_path / "k" / "router-shore.json5")
+    conf = gateway.gateway_config(f, "abcdef0123456789", ["tcp/127.0.0.1:7447"])
+    subjects = json.loads(conf.get_json("access_control/subjects"))
+    vessel = next(s for s in subjects if s["id"] == zconfig.VESSEL_SUBJECT)
+    assert vessel["zids"] == ["abcdef0123456789"] and vessel["link_protocols"] == ["tcp"]
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+    raw = (tmp_path / "k" / "router-shore.json5").read_text()
+    body = json.loads(raw[raw.index("{"):])
+    for broken in ({**body, "listen": {"endpoints": ["tcp/0.0.0.0:7448"]}},
+                   {**body, "access_control": {**body["access_control"], "enabled": False}},
+                   {**body, "transport": {"link": body["transport"]["link"]}}):
+        bad = tmp_path / "bad.json5"
+        bad.write_text(json.dumps(broken))
+        with pytest.raises(ValueError):
+            gateway.gateway_config(str(bad), "abcdef0123456789", ["tcp/127.0.0.1:7447"])
+
+
+def test_local_endpoints() -> None:
+    assert gateway.local_endpoints(["tcp/0.0.0.0:7447", "tcp/[::]:7449", "tcp/10.0.0.2:7450",
+                                    "udp/0.0.0.0:7451"]) == [
+        "tcp/127.0.0.1:7447", "tcp/127.0.0.1:7449", "tcp/10.0.0.2:7450"]
+
+
+def test_connection_settings_precedence(tmp_path) -> None:
+    import argparse
+
+    p = argparse.ArgumentParser()
+    connect.add_args(p)
+    pw = tmp_path / "pw"
+    pw.write_text("s3cret\n")
+    env = {"USV_SHORE_CONNECT": "tls/env:1", "USV_SHORE_USER": "envuser",
+           "USV_SHORE_PASSWORD": "envpw", "USV_NAMESPACE": "/boat/"}
+    s = connect.from_args(p.parse_args([]), env)
+    assert (s.connect, s.user, s.password, s.namespace) == ("tls/env:1", "envuser", "envpw",
+                                                             "boat")
+    s = connect.from_args(p.parse_args(["-e", "tls/flag:2", "--user", "u", "--password-file",
+                                        str(pw)]), env)
+    assert (s.connect, s.user, s.password) == ("tls/flag:2", "u", "s3cret")
+    d = connect.config_dict(s)
+    assert d["connect/endpoints"] == ["tls/flag:2"]
+    assert d["transport/auth/usrpwd/password"] == "s3cret"
+    assert connect.config_dict(connect.ShoreSettings())["connect/endpoints"] == [
+        "tcp/127.0.0.1:7447"]
+    with pytest.raises(ValueError):
+        connect.config_dict(connect.ShoreSettings(user="u"))
+    # on top of a file, overriding the password alone is fine and the file's endpoint is kept
+    d = connect.config_dict(connect.ShoreSettings(config_file="f.json5", password="p"))
+    assert "connect/endpoints" not in d and d["transport/auth/usrpwd/password"] == "p"
