@@ -1,0 +1,130 @@
+"""The shore tools as a shore user runs them (``python -m usv plan|status|watch`` with the client
+config from ``usv shore-keys``), through the shore endpoint, against the real planner and fusion
+processes on the vessel's internal endpoint."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import cv2
+import gpxpy
+import numpy as np
+from conftest import wait_until
+
+from schemas.registry import CR, FUSED
+from usv import chart as chart_mod
+from usv import procs
+from usv.bus import Bus
+
+from .conftest import ShoreRouter
+
+
+def island_chart(path) -> chart_mod.Chart:
+    """A 120 x 120 chart of 5 m cells: open water with a square island in the middle."""
+    img = np.full((120, 120), 60, dtype=np.uint8)  # water: dark
+    img[50:71, 50:71] = 210  # land: bright
+    cv2.imwrite(str(path), img)
+    path.with_suffix(".json").write_text(json.dumps({
+        "width": 120, "height": 120, "cell_m": 5.0, "center_lat": 50.35, "center_lon": -4.15,
+        "default_start_xy": [10, 10], "default_goal_xy": [110, 110]}))
+    return chart_mod.load(path)
+
+
+def usv(r: ShoreRouter, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(procs.ROOT), "USV_SHORE_CONFIG": str(r.client_file)}
+    return subprocess.run([sys.executable, "-m", "usv", *args], env=env, capture_output=True,
+                          text=True, timeout=timeout, cwd=procs.ROOT)
+
+
+def fused(geo, stamp_s: float, cell: tuple[float, float]) -> dict:
+    e, n = geo.cell_to_en(*cell)
+    lat, lon = geo.en_to_latlon(e, n)
+    return {"stamp_ns": int(stamp_s * 1e9), "source": "test", "east_m": e, "north_m": n,
+            "lat_deg": lat, "lon_deg": lon, "cell_xy": list(cell), "vel_east_mps": 0.0,
+            "vel_north_mps": 0.0, "speed_mps": 0.0, "heading_deg": None,
+            "covariance": [0.0] * 16, "fixes_used": 1, "fixes_rejected": 0, "predicts": 1,
+            "gps_age_s": 0.0}
+
+
+def test_shore_tools_against_real_planner(shore_router: ShoreRouter, vessel, tmp_path) -> None:
+    chart = island_chart(tmp_path / "island.png")
+    geo = chart.geo
+    logs = {n: tmp_path / f"{n}.log" for n in ("planner", "fusion")}
+    planner = procs.spawn_service("planner", shore_router.internal, log=logs["planner"],
+                                  extra=["--chart", str(tmp_path / "island.png")])
+    fusion = procs.spawn_service("fusion", shore_router.internal, log=logs["fusion"])
+    vbus = Bus(vessel)
+    try:
+        assert wait_until(lambda: {"planner", "fusion"} <= set(vbus.alive_services(0.5)), 90), (
+            logs["planner"].read_text())
+
+        # usv status, over the shore endpoint: both services alive and running
+        st = usv(shore_router, "status", "--wait", "2.5")
+        rows = {ln.split()[0]: ln.split() for ln in st.stdout.splitlines()[1:]}
+        assert {"planner", "fusion"} <= set(rows), st.stdout + st.stderr
+        assert rows["planner"][1:3] == ["yes", "running"] and rows["fusion"][1:3] == [
+            "yes", "running"]
+        assert st.returncode == 0, st.stdout + st.stderr
+
+        # usv plan: a path from a given start around the island, with GeoJSON and GPX
+        start, goal = geo.cell_to_latlon(10.5, 10.5), geo.cell_to_latlon(110.5, 110.5)
+        gj, gpx = tmp_path / "p.geojson", tmp_path / "p.gpx"
+        res = usv(shore_router, "plan", "--from", f"{start[0]},{start[1]}",
+                  "--to", f"{goal[0]},{goal[1]}", "--lambda", "0.5",
+                  "--geojson", str(gj), "--gpx", str(gpx))
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert "(query) on map" in res.stdout and "lambda      0.5" in res.stdout
+        line = json.loads(gj.read_text())["features"][0]
+        coords = line["geometry"]["coordinates"]
+        assert abs(coords[0][0] - start[1]) < 1e-4 and abs(coords[0][1] - start[0]) < 1e-4
+        assert abs(coords[-1][0] - goal[1]) < 1e-4 and abs(coords[-1][1] - goal[0]) < 1e-4
+        for lon, lat in coords:  # every waypoint is on water
+            assert chart.is_free(*geo.latlon_to_cell(lat, lon))
+        (route,) = gpxpy.parse(gpx.read_text()).routes
+        assert len(route.points) == len(coords)
+
+        # the planner's errors, shown plainly, non-zero exit
+        land = geo.cell_to_latlon(60.5, 60.5)
+        res = usv(shore_router, "plan", "--from", f"{start[0]},{start[1]}",
+                  "--to", f"{land[0]},{land[1]}")
+        assert res.returncode == 3, res.stdout + res.stderr
+        assert "planner refused the request:" in res.stderr and "[goal_on_land]" in res.stderr
+        res = usv(shore_router, "plan", "--to", f"{goal[0]},{goal[1]}")  # no fused position yet
+        assert res.returncode == 3 and "[no_position]" in res.stderr, res.stderr
+
+        # usv watch: the vessel's position and the planner's initial plan reach the shore view
+        watch = subprocess.Popen(
+            [sys.executable, "-m", "usv", "watch", "--duration", "6", "--period", "0.5"],
+            env={**os.environ, "PYTHONPATH": str(procs.ROOT),
+                 "USV_SHORE_CONFIG": str(shore_router.client_file)},
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=procs.ROOT)
+        time.sleep(2.0)
+        vbus.publisher(CR).put({"stamp_ns": 500_000_000, "source": "test", "cr_pct": 95.0,
+                                "mode": "update", "components": [],
+                                "weights": [1 / 3, 1 / 3, 1 / 3], "gps_age_s": 0.0})
+        vbus.publisher(FUSED).put(fused(geo, 1.0, (10.5, 10.5)))
+        out, err = watch.communicate(timeout=30)
+        assert watch.returncode == 0, err
+        last = out.strip().split("\n\n")[-1]
+        assert "position 50.35" in last and "95.0 %  (update)" in last, out
+        assert "plan         #" in last and "(initial)" in last, out
+        assert "risk grade   RA" in last, out
+    finally:
+        procs.stop(planner)
+        procs.stop(fusion)
+        vbus.close()
+
+
+def test_tools_fail_plainly_without_access(shore_router: ShoreRouter, tmp_path) -> None:
+    bad = tmp_path / "pw"
+    bad.write_text("wrong\n")
+    for tool in (["status"], ["plan", "--to", "50.35,-4.15"], ["watch", "--duration", "1"]):
+        res = usv(shore_router, *tool, "--password-file", str(bad))
+        assert res.returncode == 5, (tool, res.stderr)
+        assert "cannot connect to" in res.stderr and "Traceback" not in res.stderr
+    res = usv(shore_router, "plan", "--to", "north,west")
+    assert res.returncode == 2 and "LAT and LON must be numbers" in res.stderr
