@@ -3,6 +3,7 @@ the vessel's own endpoint keeps full rights."""
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -228,3 +229,31 @@ def test_shore_gps_never_reaches_fusion(shore_router: ShoreRouter, tmp_path) -> 
         shore.close()
         session.close()
         procs.stop(fusion)
+
+
+def test_router_with_shore_endpoint_stops_within_2s(tmp_path) -> None:
+    r, proc = start_shore_router(tmp_path)
+    shore = connect.open_session(r.shore_settings())
+    try:
+        assert procs.stop(proc) < 2.0, r.log.read_text()
+        assert proc.returncode == 0
+    finally:
+        shore.close()
+
+
+def test_router_refuses_a_shore_config_without_tls_or_acl(tmp_path) -> None:
+    from .conftest import make_keys
+
+    make_keys(tmp_path / "k", procs.free_port())
+    raw = (tmp_path / "k" / "router-shore.json5").read_text()
+    body = json.loads(raw[raw.index("{"):])
+    body["listen"]["endpoints"] = [f"tcp/127.0.0.1:{procs.free_port()}"]
+    bad = tmp_path / "bad.json5"
+    bad.write_text(json.dumps(body))
+    port = procs.free_port()
+    proc = procs.spawn_router(port, extra=["--shore-config", str(bad)], log=tmp_path / "r.log")
+    try:
+        assert proc.wait(timeout=20) == 2
+        assert "must be TLS only" in (tmp_path / "r.log").read_text()
+    finally:
+        procs.stop(proc)
