@@ -7,9 +7,9 @@ import json
 import time
 
 import pytest
-from conftest import wait_until
 
 from schemas.registry import FUSED, GPS, HEALTH, PATH, load_schema
+from tests.conftest import wait_until
 from usv import procs
 from usv.bus import Bus
 from usv.codec import decode, encode

@@ -13,9 +13,9 @@ import time
 import cv2
 import gpxpy
 import numpy as np
-from conftest import wait_until
 
 from schemas.registry import CR, FUSED
+from tests.conftest import wait_until
 from usv import chart as chart_mod
 from usv import procs
 from usv.bus import Bus
