@@ -7,6 +7,7 @@ import json
 import time
 
 import pytest
+import zenoh
 
 from schemas.registry import FUSED, GPS, HEALTH, PATH, load_schema
 from tests.conftest import wait_until
@@ -115,14 +116,24 @@ WRITE_KEYS = ["usv/sensors/gps", "usv/sensors/imu", "usv/sensors/compass", "usv/
               "usv/monitor/alerts", "usv/health/fusion", "usv/sim/truth"]
 
 
-def test_shore_puts_never_reach_the_vessel(shore_router: ShoreRouter, vessel) -> None:
-    """A put (or delete) from shore is dropped at the gateway; the same put from inside arrives
-    (the control that shows the subscriber would have seen it)."""
+def _session_in_mode(s: connect.ShoreSettings, mode: str):
+    conf = connect.zenoh_config(s)
+    conf.insert_json5("mode", json.dumps(mode))
+    return zenoh.open(conf)
+
+
+@pytest.mark.parametrize("mode", ["client", "peer", "router"])
+def test_shore_puts_never_reach_the_vessel(shore_router: ShoreRouter, vessel, mode) -> None:
+    """A put (or delete) from shore is dropped at the gateway, whatever Zenoh mode the shore
+    side claims; the same put from inside arrives (the control that shows the subscriber would
+    have seen it)."""
     got: dict[str, list[bytes]] = {k: [] for k in WRITE_KEYS}
     for k in WRITE_KEYS:
         vessel.declare_subscriber(k, lambda s, k=k: got[k].append(s.payload.to_bytes()))
-    shore = connect.open_session(shore_router.shore_settings())
+    shore = _session_in_mode(shore_router.shore_settings(), mode)
     inside = open_session(ZenohSettings(connect=[shore_router.internal]))
+    heard: list[bytes] = []  # proof that this shore session is connected through the gateway
+    shore.declare_subscriber("usv/nav/cr", lambda s: heard.append(s.payload.to_bytes()))
     try:
         time.sleep(0.5)
         for k in WRITE_KEYS:
@@ -135,6 +146,7 @@ def test_shore_puts_never_reach_the_vessel(shore_router: ShoreRouter, vessel) ->
         assert wait_until(lambda: all(b"from inside" in v for v in got.values()), 5), got
         time.sleep(0.3)
         assert got == {k: [b"from inside"] for k in WRITE_KEYS}
+        assert b"from inside" in heard
     finally:
         inside.close()
         shore.close()
