@@ -46,11 +46,15 @@ def make_keys(keydir: Path, port: int, namespaces: list[str] | None = None) -> t
     return user, password
 
 
-def start_shore_router(tmp_path: Path, namespaces: list[str] | None = None
-                       ) -> tuple[ShoreRouter, object]:
+def start_shore_router(tmp_path: Path, namespaces: list[str] | None = None,
+                       unlisted: dict[str, str] | None = None) -> tuple[ShoreRouter, object]:
+    """``unlisted``: users added to the password dictionary but not to the ACL."""
     port, shore_port = procs.free_port(), procs.free_port()
     keydir = tmp_path / "keys"
     user, password = make_keys(keydir, shore_port, namespaces)
+    if unlisted:
+        with open(keydir / "shore-users.txt", "a") as f:
+            f.write("".join(f"{u}:{p}\n" for u, p in unlisted.items()))
     log = tmp_path / "router.log"
     proc = procs.spawn_router(port, extra=["--shore-config", str(keydir / "router-shore.json5")],
                               log=log)

@@ -269,3 +269,29 @@ def test_router_refuses_a_shore_config_without_tls_or_acl(tmp_path) -> None:
         assert "must be TLS only" in (tmp_path / "r.log").read_text()
     finally:
         procs.stop(proc)
+
+
+def test_user_missing_from_the_acl_gets_nothing(tmp_path) -> None:
+    """A password in the dictionary authenticates, but only the ACL's users get any rights."""
+    r, proc = start_shore_router(tmp_path, unlisted={"eve": "evepassword"})
+    try:
+        vessel = open_session(ZenohSettings(connect=[r.internal]))
+        eve = connect.open_session(r.shore_settings(user="eve", password="evepassword"))
+        try:
+            vbus = Bus(vessel)
+            vbus.declare_queryable(PATH, lambda q: q.reply(q.key_expr, b"path"))
+            got: list[bytes] = []
+            eve.declare_subscriber(FUSED.key, lambda s: got.append(s.payload.to_bytes()))
+            vessel.declare_subscriber(GPS.key, lambda s: got.append(s.payload.to_bytes()))
+            time.sleep(0.5)
+            eve.put(GPS.key, b"forged")
+            vessel.put(FUSED.key, b"pos")
+            replies = [r.ok for r in eve.get(PATH.key, timeout=1.5) if r.ok]
+            time.sleep(0.3)
+            assert got == [] and replies == []
+            vbus.close()
+        finally:
+            eve.close()
+            vessel.close()
+    finally:
+        procs.stop(proc)

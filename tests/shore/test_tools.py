@@ -113,6 +113,11 @@ def test_shore_tools_against_real_planner(shore_router: ShoreRouter, vessel, tmp
         assert "position 50.35" in last and "95.0 %  (update)" in last, out
         assert "plan         #" in last and "(initial)" in last, out
         assert "risk grade   RA" in last, out
+
+        # now that the vessel has a position, a plan without --from starts there
+        res = usv(shore_router, "plan", "--to", f"{goal[0]},{goal[1]}", "--no-waypoints")
+        assert res.returncode == 0, res.stderr
+        assert "cell (10.5, 10.5)" in res.stdout and "lat_deg" not in res.stdout
     finally:
         procs.stop(planner)
         procs.stop(fusion)
