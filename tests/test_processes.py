@@ -6,9 +6,9 @@ import signal
 import time
 
 import pytest
-from conftest import wait_until
 
 from schemas.registry import HEALTH
+from tests.conftest import wait_until
 from usv import procs
 from usv.bus import Bus
 from usv.session import ZenohSettings, open_session
