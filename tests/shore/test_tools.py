@@ -1,6 +1,6 @@
 """The shore tools as a shore user runs them (``python -m usv plan|status|watch`` with the client
-config from ``usv shore-keys``), through the shore endpoint, against the real planner and fusion
-processes on the vessel's internal endpoint."""
+config from ``usv shore-keys``), through the shore endpoint, against the real planner, fusion and
+monitor processes on the vessel's internal endpoint."""
 
 from __future__ import annotations
 
@@ -53,21 +53,24 @@ def fused(geo, stamp_s: float, cell: tuple[float, float]) -> dict:
 def test_shore_tools_against_real_planner(shore_router: ShoreRouter, vessel, tmp_path) -> None:
     chart = island_chart(tmp_path / "island.png")
     geo = chart.geo
-    logs = {n: tmp_path / f"{n}.log" for n in ("planner", "fusion")}
+    logs = {n: tmp_path / f"{n}.log" for n in ("planner", "fusion", "monitor")}
     planner = procs.spawn_service("planner", shore_router.internal, log=logs["planner"],
                                   extra=["--chart", str(tmp_path / "island.png")])
     fusion = procs.spawn_service("fusion", shore_router.internal, log=logs["fusion"])
+    monitor = procs.spawn_service("monitor", shore_router.internal, log=logs["monitor"],
+                                  env={"USV_MONITOR_LOG_DIR": str(tmp_path / "rec")})
     vbus = Bus(vessel)
     try:
-        assert wait_until(lambda: {"planner", "fusion"} <= set(vbus.alive_services(0.5)), 90), (
-            logs["planner"].read_text())
+        services = {"planner", "fusion", "monitor"}
+        assert wait_until(lambda: services <= set(vbus.alive_services(0.5)), 90), (
+            logs["planner"].read_text() + logs["monitor"].read_text())
 
         # usv status, over the shore endpoint: both services alive and running
         st = usv(shore_router, "status", "--wait", "2.5")
         rows = {ln.split()[0]: ln.split() for ln in st.stdout.splitlines()[1:]}
-        assert {"planner", "fusion"} <= set(rows), st.stdout + st.stderr
-        assert rows["planner"][1:3] == ["yes", "running"] and rows["fusion"][1:3] == [
-            "yes", "running"]
+        assert services <= set(rows), st.stdout + st.stderr
+        for name in services:
+            assert rows[name][1:3] == ["yes", "running"], st.stdout
         assert st.returncode == 0, st.stdout + st.stderr
 
         # usv plan: a path from a given start around the island, with GeoJSON and GPX
@@ -96,21 +99,23 @@ def test_shore_tools_against_real_planner(shore_router: ShoreRouter, vessel, tmp
         res = usv(shore_router, "plan", "--to", f"{goal[0]},{goal[1]}")  # no fused position yet
         assert res.returncode == 3 and "[no_position]" in res.stderr, res.stderr
 
-        # usv watch: the vessel's position and the planner's initial plan reach the shore view
+        # usv watch: the vessel's position, the planner's initial plan and the monitor's alert
+        # on a CR below A reach the shore view
         watch = subprocess.Popen(
             [sys.executable, "-m", "usv", "watch", "--duration", "6", "--period", "0.5"],
             env={**os.environ, "PYTHONPATH": str(procs.ROOT),
                  "USV_SHORE_CONFIG": str(shore_router.client_file)},
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=procs.ROOT)
         time.sleep(2.0)
-        vbus.publisher(CR).put({"stamp_ns": 500_000_000, "source": "test", "cr_pct": 95.0,
+        vbus.publisher(CR).put({"stamp_ns": 500_000_000, "source": "test", "cr_pct": 50.0,
                                 "mode": "update", "components": [],
                                 "weights": [1 / 3, 1 / 3, 1 / 3], "gps_age_s": 0.0})
         vbus.publisher(FUSED).put(fused(geo, 1.0, (10.5, 10.5)))
         out, err = watch.communicate(timeout=30)
         assert watch.returncode == 0, err
         last = out.strip().split("\n\n")[-1]
-        assert "position 50.35" in last and "95.0 %  (update)" in last, out
+        assert "position 50.35" in last and "50.0 %  (update)" in last, out
+        assert "warning  low_cr: CR 50.0% below A = 75%" in last, out
         assert "plan         #" in last and "(initial)" in last, out
         assert "risk grade   RA" in last, out
 
@@ -119,8 +124,8 @@ def test_shore_tools_against_real_planner(shore_router: ShoreRouter, vessel, tmp
         assert res.returncode == 0, res.stderr
         assert "cell (10.5, 10.5)" in res.stdout and "lat_deg" not in res.stdout
     finally:
-        procs.stop(planner)
-        procs.stop(fusion)
+        for proc in (planner, fusion, monitor):
+            procs.stop(proc)
         vbus.close()
 
 
