@@ -152,13 +152,17 @@ def test_shore_puts_never_reach_the_vessel(shore_router: ShoreRouter, vessel, mo
         shore.close()
 
 
-def test_shore_cannot_answer_vessel_queries(shore_router: ShoreRouter, vessel) -> None:
-    """A shore queryable on usv/plan/path would let shore feed paths to the vessel: refused."""
+def test_shore_cannot_answer_queries_or_fake_liveliness(shore_router: ShoreRouter,
+                                                        vessel) -> None:
+    """A shore queryable on usv/plan/path would let shore feed paths to the vessel, a shore
+    liveliness token would fake a running service: both refused."""
     shore = connect.open_session(shore_router.shore_settings())
     try:
         shore.declare_queryable(PATH.key, lambda q: q.reply(PATH.key, b"forged path"))
+        shore.liveliness().declare_token("usv/alive/fusion")
         time.sleep(0.5)
         assert [r.ok.payload.to_bytes() for r in vessel.get(PATH.key, timeout=1.5) if r.ok] == []
+        assert Bus(vessel).alive_services() == []
     finally:
         shore.close()
 
