@@ -83,3 +83,8 @@ def load_schema(name: str) -> dict:
     if not path.is_file():
         raise KeyError(f"no schema named {name!r}")
     return json.loads(path.read_text())
+
+
+def example(name: str) -> dict:
+    """A fresh copy of message ``name``'s golden example (its schema's ``examples[0]``)."""
+    return json.loads(json.dumps(load_schema(name)["examples"][0]))

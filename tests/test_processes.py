@@ -75,3 +75,27 @@ def test_router_exits_within_2s(tmp_path) -> None:
     p = procs.spawn_router(port, log=tmp_path / "r.log")
     procs.wait_for_port(port)
     assert procs.stop(p, grace=5.0) < 2.0 and p.returncode == 0
+
+
+def test_group_subscription_keeps_order_across_keys(router) -> None:
+    from schemas.registry import COMPASS, GPS, IMU, example
+    from usv.codec import encode
+
+    pub = open_session(ZenohSettings(connect=[router]))
+    sub = open_session(ZenohSettings(connect=[router]))
+    got: list[tuple[str, int]] = []
+    Bus(sub).subscribe_group((GPS, IMU, COMPASS), lambda t, m: got.append((t.name, m["stamp_ns"])))
+    time.sleep(0.5)
+    sent = []
+    pubs = {t.name: pub.declare_publisher(t.key) for t in (GPS, IMU, COMPASS)}
+    for i in range(3000):
+        topic = (GPS, IMU, COMPASS)[i % 3 if i % 7 else 0]
+        pubs[topic.name].put(encode(topic.schema, {**example(topic.schema), "stamp_ns": i}))
+        sent.append((topic.name, i))
+    pub.put("usv/sensors/other", b"ignored")
+    try:
+        assert wait_until(lambda: len(got) >= len(sent), 20)
+        assert got == sent
+    finally:
+        pub.close()
+        sub.close()

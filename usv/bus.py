@@ -134,6 +134,39 @@ class Bus:
         sub = self.session.declare_subscriber(key or self.pattern(topic), on_sample)
         self._keep.append(sub)
 
+    def subscribe_group(self, topics: tuple[Topic, ...], handler: Handler) -> None:
+        """Like ``subscribe`` for several topics, through ONE subscriber on their common prefix.
+
+        zenoh-python runs each subscriber's callbacks on its own thread, so separate
+        subscriptions lose the order between keys; one subscriber keeps the publisher's order
+        (e.g. a GPS fix stays between the IMU samples around it). Other keys under the prefix
+        are ignored.
+        """
+        chunks = [t.pattern.split("/") for t in topics]
+        common = []
+        for parts in zip(*chunks, strict=False):
+            if len(set(parts)) != 1 or "*" in parts[0]:
+                break
+            common.append(parts[0])
+        exact = {self.key(t): t for t in topics if "*" not in t.pattern}
+        wild = [(zenoh.KeyExpr(self.pattern(t)), t) for t in topics if "*" in t.pattern]
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            topic = exact.get(key) or next((t for ke, t in wild if ke.includes(key)), None)
+            if topic is None:
+                return
+            msg = self.decode(topic, sample.payload.to_bytes())
+            if msg is not None:
+                try:
+                    handler(topic, msg)
+                except Exception:
+                    log.exception("handler for %s failed", topic.key)
+                    self.stats.reject(f"{topic.schema}: handler error", "see traceback")
+
+        prefix = self.key("/".join([*common, "**"]))
+        self._keep.append(self.session.declare_subscriber(prefix, on_sample))
+
     def declare_queryable(self, key_topic: Topic, handler: Callable[[zenoh.Query], None]) -> None:
         self._keep.append(self.session.declare_queryable(self.key(key_topic), handler))
 

@@ -72,8 +72,7 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
         rt.details = lambda: {**engine.details(), "inbox_dropped": inbox.dropped,
                               "input_silent_s": handle.silent_s()}
         sink = handle if settings.dispatch == "callback" else inbox.put
-        for topic in (GPS, IMU, COMPASS):
-            rt.bus.subscribe(topic, sink)
+        rt.bus.subscribe_group((GPS, IMU, COMPASS), sink)  # one subscriber: keeps sensor order
         while not rt.stop.is_set():
             item = inbox.get(timeout=0.2)
             if item is not None:

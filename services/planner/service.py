@@ -92,8 +92,7 @@ class PlannerService:
 
     # -- inputs (Zenoh threads) -------------------------------------------------------------
     def start(self) -> None:
-        self.bus.subscribe(FUSED, self.inbox.put)
-        self.bus.subscribe(CR, self.inbox.put)
+        self.bus.subscribe_group((FUSED, CR), self.inbox.put)  # one subscriber: keeps order
         self.bus.declare_queryable(PATH, self._on_query)
 
     def _on_query(self, query: zenoh.Query) -> None:
