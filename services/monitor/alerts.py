@@ -41,7 +41,7 @@ class Alert:
 class AlertConfig:
     cr_tolerant_pct: float = 75.0  # A, percent (Table III)
     cr_hysteresis_pct: float = 2.0  # CR must reach A + this to clear low_cr
-    stale_fused_s: float = 2.0  # sensor-time limit without nav/fused
+    stale_fused_s: float = 5.0  # sensor-time limit without nav/fused
     stale_plan_s: float = 60.0  # sensor-time limit without plan/path
     silence_s: float = 5.0  # wall-time limit without any sensor message
     rejection_alert_interval_s: float = 10.0  # wall time between rejection alerts per service
@@ -114,7 +114,8 @@ class AlertRules:
     def _on_stream(self, name: str, stamp_ns: int) -> list[Alert]:
         st = self._streams[name]
         out: list[Alert] = []
-        if st.stale:
+        caught_up = self.sensor_ns is None or (self.sensor_ns - stamp_ns) / NS < st.limit_s / 2
+        if st.stale and caught_up:  # hysteresis: a lagging stream doesn't flap stale/back
             st.stale = False
             out.append(Alert("info", "stale", f"{st.what} back", {"stream": name},
                              max(stamp_ns, self.now_ns)))

@@ -45,7 +45,7 @@ class MonitorSettings:
     # CR must climb back to A + this before low_cr is cleared, percent (stops chatter).
     cr_hysteresis_pct: float = 2.0
     # No nav/fused for this long in sensor time (newest sensor stamp - newest fused stamp): stale.
-    stale_fused_s: float = 2.0
+    stale_fused_s: float = 5.0
     # No plan/path for this long in sensor time: stale.
     stale_plan_s: float = 60.0
     # No sensor message at all for this many wall-clock seconds: stale (total silence).

@@ -63,6 +63,14 @@ def test_stale_fused_in_sensor_time_not_wall_time() -> None:
     assert [(a.kind, a.level) for a in back] == [("stale", "info")]
 
 
+def test_a_lagging_stream_is_not_back_until_it_catches_up() -> None:
+    r = rules(stale_fused_s=2.0, stale_plan_s=1000.0)
+    r.on_fused(0)
+    assert [a.kind for a in r.on_sensor(3 * S, wall_s=0.0)] == ["stale"]
+    assert r.on_fused(int(1.5 * S)) == []  # still 1.5 s behind: more than half the limit
+    assert [(a.kind, a.level) for a in r.on_fused(int(2.5 * S))] == [("stale", "info")]
+
+
 def test_plan_never_seen_is_stale_from_first_sensor_stamp() -> None:
     r = rules(stale_plan_s=5.0, stale_fused_s=1000.0)
     out = []
