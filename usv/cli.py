@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fusion": ("services.fusion.__main__", "run the fusion service"),
     "planner": ("services.planner.__main__", "run the planner service"),
     "monitor": ("services.monitor.__main__", "run the monitor service"),
+    "report": ("usv.report.cli", "write an HTML report of a recorded run (MCAP)"),
     "log": ("services.monitor.logtool", "summary, replay and recovery of MCAP recordings"),
     "shore-keys": ("usv.shore.keys", "make the shore link's CA, certificate, passwords, configs"),
     "plan": ("usv.shore.plan", "ask the vessel's planner for a path (shore tool)"),

@@ -1,0 +1,55 @@
+"""``usv report LOG.mcap [--chart CHART] [-o report.html]``: write the run's HTML report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+from schemas.registry import PUBLISHED
+from usv import chart as chart_mod
+from usv.report.page import build
+from usv.report.series import Run
+
+log = logging.getLogger(__name__)
+_BY_KEY = {t.key: t.name for t in PUBLISHED}
+
+
+def _name_of(topic: str) -> str | None:
+    """Registry name of a recorded channel (our own JSON channels; namespaced keys too)."""
+    for key, name in _BY_KEY.items():
+        if topic == key or topic.endswith("/" + key):
+            return name
+    return None
+
+
+def read_messages(paths: Sequence[Path]) -> Iterator[tuple[str, dict]]:
+    for path in paths:
+        with open(path, "rb") as f:
+            for _schema, channel, message in make_reader(f).iter_messages():
+                name = _name_of(channel.topic)
+                if name and channel.message_encoding == "json":
+                    yield name, json.loads(message.data)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="usv report", description=__doc__)
+    p.add_argument("logs", nargs="+", type=Path, help="MCAP file(s) of one run, in order")
+    p.add_argument("--chart", default=None,
+                   help="chart the run used (image with .json sidecar, or 'default'); "
+                        "default: found from the plans' map id")
+    p.add_argument("-o", "--output", type=Path, default=None, help="HTML file to write")
+    args = p.parse_args(argv)
+    run = Run.from_messages(read_messages(args.logs))
+    chart = chart_mod.load(args.chart or "default")
+    if run.paths and run.paths[0]["map_id"] != chart.map_id:
+        p.error(f"the run planned on map {run.paths[0]['map_id']}, not {chart.map_id}: "
+                "give the chart with --chart")
+    out = args.output or args.logs[0].with_suffix(".html")
+    out.write_text(build(run, chart, f"USV run {args.logs[0].name}"))
+    print(f"wrote {out}")
+    return 0
