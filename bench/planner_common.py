@@ -25,7 +25,7 @@ from services.planner import descent
 from usv import chart as chart_mod
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("USV_SHARED") or ROOT.parent / "shared")
+SHARED = Path(os.environ.get("USV_SHARED_DIR") or ROOT.parent / "shared")
 PLYMOUTH = SHARED / "data" / "plymouth"
 SIZES = (500, 1500, 4000)
 PAPER_START, PAPER_GOAL = (141, 113), (212, 453)
