@@ -72,6 +72,15 @@ PUBLISHED: tuple[Topic, ...] = (GPS, IMU, COMPASS, TRUTH, FUSED, CR, PATH, RISK,
                                 HEALTH)
 
 
+def family(key: str, depth: int = 2) -> str:
+    """The wildcard over the keys that share ``key``'s first ``depth`` chunks:
+    ``family(FUSED.key) == "usv/nav/**"``, ``family(GPS.key, 1) == "usv/**"``."""
+    return "/".join([*key.split("/")[:depth], "**"])
+
+
+ALL_KEYS = family(GPS.key, 1)  # every key of the system
+
+
 def schema_names() -> list[str]:
     return sorted(p.stem for p in _DIR.glob("*.json"))
 

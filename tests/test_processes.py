@@ -99,3 +99,71 @@ def test_group_subscription_keeps_order_across_keys(router) -> None:
     finally:
         pub.close()
         sub.close()
+
+
+def test_sensor_data_flows_to_fusion_and_bad_payloads_are_counted(router, tmp_path) -> None:
+    """sensors -> fusion over the router; garbage on a key fusion reads is counted, not fatal."""
+    import math
+
+    import msgpack
+
+    from schemas.registry import FUSED, GPS, example
+
+    session = open_session(ZenohSettings(connect=[router]))
+    bus = Bus(session)
+    fused: list[dict] = []
+    health: dict[str, dict] = {}
+    bus.subscribe(FUSED, lambda _t, m: fused.append(m))
+    bus.subscribe(HEALTH, lambda _t, m: health.__setitem__(m["service"], m))
+    services = [procs.spawn_service(n, router, log=tmp_path / f"{n}.log",
+                                    extra=["--speed-factor", "10"] if n == "sensors" else [])
+                for n in ("fusion", "sensors")]
+    try:
+        assert wait_until(lambda: len(fused) >= 5, 30), (tmp_path / "fusion.log").read_text()
+        gps_key = bus.key(GPS)
+        bad = [b"\xc1not msgpack", msgpack.packb({"lat_deg": 1.0}),
+               msgpack.packb({**example("gps_fix"), "lat_deg": math.nan})]
+        for payload in bad:
+            session.put(gps_key, payload)
+        rejected = lambda: sum(v for k, v in health.get("fusion", {}).get("rejected", {}).items()  # noqa: E731
+                               if k.startswith("gps_fix"))
+        assert wait_until(lambda: rejected() >= len(bad), 10), health.get("fusion")
+        n = len(fused)
+        assert wait_until(lambda: len(fused) > n + 5, 10)  # still fusing
+        assert all(p.poll() is None for p in services)
+    finally:
+        for p in services:
+            procs.stop(p)
+        session.close()
+
+
+def test_usv_up_stops_every_process_on_sigint(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    port = procs.free_port()
+    up = subprocess.Popen([sys.executable, "-m", "usv", "up", "--port", str(port), "--quiet",
+                           "--log-dir", str(tmp_path)], cwd=procs.ROOT, start_new_session=True,
+                          env=procs._env(None), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    session = None
+    try:
+        procs.wait_for_port(port, 30)
+        session = open_session(ZenohSettings(connect=[procs.loopback_endpoint(port)]))
+        bus = Bus(session)
+        assert wait_until(lambda: set(bus.alive_services()) >= set(procs.SERVICE_MODULES), 60)
+        session.close()
+        session = None
+        pids = [int(line.split()[0]) for line in subprocess.run(
+            ["ps", "-o", "pid=,ppid=", "-A"], capture_output=True, text=True).stdout.splitlines()
+            if int(line.split()[1]) == up.pid]
+        assert len(pids) == 5  # router + four services, each in its own process group
+        t0 = time.monotonic()
+        up.send_signal(signal.SIGINT)
+        up.wait(timeout=10)
+        assert up.returncode == 0
+        assert wait_until(lambda: not any(procs.group_alive(p) for p in pids), 5)
+        assert time.monotonic() - t0 < 2.5
+    finally:
+        if session is not None:
+            session.close()
+        procs.stop(up)

@@ -28,11 +28,25 @@ def test_golden_example_round_trips(name: str) -> None:
     assert decode(name, encode(name, example)) == example
 
 
+def _fields(schema: dict, path: str):
+    """Every property of ``schema``, nested objects, array items and definitions included."""
+    for field, spec in schema.get("properties", {}).items():
+        yield f"{path}.{field}", spec
+        yield from _fields(spec, f"{path}.{field}")
+        if isinstance(spec.get("items"), dict):
+            yield from _fields(spec["items"], f"{path}.{field}[]")
+    for name, spec in schema.get("definitions", {}).items():
+        yield from _fields(spec, f"{path}#{name}")
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_every_field_states_its_unit_or_meaning(name: str) -> None:
     schema = load_schema(name)
-    for field, spec in schema["properties"].items():
-        assert spec.get("description") or "$ref" in spec, f"{name}.{field} has no description"
+    for field, spec in _fields(schema, name):
+        assert spec.get("description") or "$ref" in spec, f"{field} has no description"
+    for ref in (s for _, s in _fields(schema, name) if "$ref" in s):
+        target = schema["definitions"][ref["$ref"].rsplit("/", 1)[-1]]
+        assert target.get("description"), f"{name}: {ref['$ref']} has no description"
     assert schema["required"][:2] == ["stamp_ns", "source"]
 
 

@@ -93,6 +93,21 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, grace: float = 3.0) 
     return time.monotonic() - t0
 
 
+def stop_all(procs: Sequence[subprocess.Popen], sig: int = signal.SIGTERM,
+             grace: float = 3.0) -> float:
+    """Signal every process group at once, then wait for each (SIGKILL after ``grace``)."""
+    t0 = time.monotonic()
+    for proc in procs:
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                pass
+    for proc in procs:
+        stop(proc, sig, max(0.1, grace - (time.monotonic() - t0)))
+    return time.monotonic() - t0
+
+
 def group_alive(pgid: int) -> bool:
     """True if any process of group ``pgid`` is left (an orphan)."""
     try:

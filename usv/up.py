@@ -18,7 +18,7 @@ from typing import Any
 
 import zenoh
 
-from schemas.registry import CR, FUSED, PATH, RISK
+from schemas.registry import ALL_KEYS, CR, FUSED, PATH, RISK
 from usv import procs
 from usv.bus import Bus
 from usv.entry import setup_logging
@@ -110,7 +110,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         status = Status()
         for topic in (FUSED, CR, RISK, PATH):
             bus.subscribe(topic, status.on)
-        counter = session.declare_subscriber(bus.key("usv/**"), status.count)
+        counter = session.declare_subscriber(bus.key(ALL_KEYS), status.count)
         print(f"vessel up: router {endpoint}, logs in {log_dir}; Ctrl-C stops", flush=True)
         t_end = time.monotonic() + args.duration if args.duration else float("inf")
         last_n, last_t = 0, time.monotonic()
@@ -132,7 +132,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if session is not None:
             session.close()
-        for _name, pr in reversed(children):
-            procs.stop(pr)
+        procs.stop_all([pr for _name, pr in children])
         print("\nvessel stopped", flush=True)
     return 0

@@ -23,14 +23,16 @@ import json
 from collections.abc import Sequence
 from typing import Any
 
+from schemas.registry import ALERTS, ALIVE, FUSED, HEALTH, PATH, family
+
 SHORE_SUBJECT = "shore-users"
 VESSEL_SUBJECT = "vessel-router"  # the gateway's own link to the vessel router; zid filled at start
 
 # Key families (relative to the vessel namespace) a shore user may read. health is not in the
 # issue's list: ``usv status`` needs it, and it carries counters only.
-SUBSCRIBE_KEYS = ("usv/nav/**", "usv/plan/**", "usv/monitor/**", "usv/health/**")
-QUERY_KEYS = ("usv/plan/**",)
-ALIVE_KEYS = ("usv/alive/**",)
+SUBSCRIBE_KEYS = tuple(family(t.key) for t in (FUSED, PATH, ALERTS, HEALTH))
+QUERY_KEYS = (family(PATH.key),)
+ALIVE_KEYS = (family(ALIVE),)
 WRITE_MESSAGES = ("put", "delete", "declare_queryable", "liveliness_token", "reply")
 ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
