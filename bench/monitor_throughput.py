@@ -80,7 +80,7 @@ def publish(session: zenoh.Session, data: list[bytes]) -> float:
 def run_baseline(endpoint: str, session: zenoh.Session, data: list[bytes]) -> float:
     child = subprocess.Popen([sys.executable, __file__, "--bare-subscriber", endpoint,
                               str(len(data))], stdout=subprocess.PIPE, text=True,
-                             env=procs._env(None))
+                             env=procs.child_env(None))
     assert child.stdout is not None
     assert child.stdout.readline().strip() == "ready"
     publish(session, data)

@@ -144,7 +144,8 @@ def test_usv_up_stops_every_process_on_sigint(tmp_path) -> None:
     port = procs.free_port()
     up = subprocess.Popen([sys.executable, "-m", "usv", "up", "--port", str(port), "--quiet",
                            "--log-dir", str(tmp_path)], cwd=procs.ROOT, start_new_session=True,
-                          env=procs._env(None), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+                          env=procs.child_env(None), stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT)
     session = None
     try:
         procs.wait_for_port(port, 30)

@@ -32,7 +32,7 @@ def loopback_endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
-def _env(extra: dict[str, str] | None) -> dict[str, str]:
+def child_env(extra: dict[str, str] | None) -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
     env.setdefault("PYTHONUNBUFFERED", "1")
@@ -45,7 +45,7 @@ def spawn(args: Sequence[str], *, env: dict[str, str] | None = None, log: Path |
     """Start ``python args...`` in a new process group, output to ``log`` (or inherited)."""
     out = open(log, "ab") if log else None  # noqa: SIM115 - closed by the child's exit
     try:
-        return subprocess.Popen([sys.executable, *args], env=_env(env), cwd=cwd or ROOT,
+        return subprocess.Popen([sys.executable, *args], env=child_env(env), cwd=cwd or ROOT,
                                 stdout=out, stderr=subprocess.STDOUT if out else None,
                                 stdin=subprocess.DEVNULL, start_new_session=True)
     finally:

@@ -18,7 +18,7 @@ from typing import Any
 
 import zenoh
 
-from schemas.registry import ALL_KEYS, CR, FUSED, PATH, RISK
+from schemas.registry import ALL_KEYS, CR, FUSED, PATH, RISK, TRUTH
 from usv import procs
 from usv.bus import Bus
 from usv.entry import setup_logging
@@ -36,6 +36,7 @@ class Status:
         self.cr: dict | None = None
         self.risk: dict | None = None
         self.path: dict | None = None
+        self.truth: dict | None = None
         self.samples = 0
 
     def on(self, topic: Any, msg: dict) -> None:
@@ -77,6 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--log-dir", default="logs", help="service output and recordings")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop by itself after S wall seconds")
+    p.add_argument("--stop-at-goal", action="store_true",
+                   help="stop when the simulated vessel has arrived (headless runs)")
     p.add_argument("--only", default=",".join(SERVICES), help="services to start, comma-separated")
     p.add_argument("--quiet", action="store_true", help="no status line")
     args = p.parse_args(argv)
@@ -108,7 +111,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         session = open_session(ZenohSettings(connect=[endpoint], namespace=args.namespace))
         bus = Bus(session, args.namespace, "up")
         status = Status()
-        for topic in (FUSED, CR, RISK, PATH):
+        for topic in (FUSED, CR, RISK, PATH, TRUTH):
             bus.subscribe(topic, status.on)
         counter = session.declare_subscriber(bus.key(ALL_KEYS), status.count)
         print(f"vessel up: router {endpoint}, logs in {log_dir}; Ctrl-C stops", flush=True)
@@ -116,6 +119,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         last_n, last_t = 0, time.monotonic()
         tty = sys.stdout.isatty()
         while not stop.wait(1.0) and time.monotonic() < t_end:
+            if args.stop_at_goal and status.truth and status.truth["state"] == "arrived":
+                print(f"\narrived at t={status.truth['stamp_ns'] / 1e9:.1f} s", flush=True)
+                break
             dead = [n for n, pr in children if pr.poll() is not None]
             if dead:
                 print(f"\nexited: {', '.join(dead)} (see {log_dir})", flush=True)

@@ -1,4 +1,5 @@
-"""End to end: a scenario through router + all four services as real processes, then the report.
+"""End to end: ``usv up --scenario FILE --stop-at-goal`` (router + all four services as real
+processes), watched by a client on its router, then ``usv report`` on the recording.
 
 The Plymouth scenario is the paper's experiment (Table III); the harbour scenario the same on the
 project's own generated chart. Each runs at 20x until the simulated vessel arrives.
@@ -6,13 +7,14 @@ project's own generated chart. Each runs at 20x until the simulated vessel arriv
 
 from __future__ import annotations
 
+import math
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
-import pytest
-
 from schemas.registry import RISK, TRUTH
-from tests.conftest import wait_until
+from tests.conftest import SHARED
 from usv import chart as chart_mod
 from usv import procs
 from usv.bus import Bus
@@ -20,16 +22,18 @@ from usv.report import cli as report_cli
 from usv.session import ZenohSettings, open_session
 
 ROOT = Path(__file__).resolve().parents[2]
-SERVICES = ("monitor", "planner", "fusion", "sensors")
 
 
-def _run(scenario: str, chart: str, tmp: Path, timeout_s: float = 240.0) -> dict:
+def _run(scenario: str, tmp: Path, chart: str | None = None, timeout_s: float = 300.0) -> dict:
     port = procs.free_port()
-    router = procs.spawn_router(port, log=tmp / "router.log")
-    procs.wait_for_port(port)
-    endpoint = procs.loopback_endpoint(port)
-    env = {"USV_VESSEL_CHART": chart, "USV_SENSORS_SPEED_FACTOR": "20",
-           "USV_PLANNER_REPLAN_INTERVAL_S": "20", "USV_MONITOR_LOG_DIR": str(tmp / "rec")}
+    env = {"USV_SENSORS_SPEED_FACTOR": "20", "USV_PLANNER_REPLAN_INTERVAL_S": "20"}
+    if chart:
+        env["USV_VESSEL_CHART"] = chart
+    with open(tmp / "up.log", "wb") as out:
+        up = subprocess.Popen([sys.executable, "-m", "usv", "up", "--port", str(port), "--quiet",
+                               "--scenario", scenario, "--stop-at-goal", "--log-dir", str(tmp)],
+                              cwd=ROOT, env=procs.child_env(env), start_new_session=True,
+                              stdout=out, stderr=subprocess.STDOUT)
     lock = threading.Lock()
     seen: dict[str, list[dict]] = {"truth": [], "risk": []}
 
@@ -37,32 +41,34 @@ def _run(scenario: str, chart: str, tmp: Path, timeout_s: float = 240.0) -> dict
         with lock:
             seen[topic.name].append(msg)
 
-    session = open_session(ZenohSettings(connect=[endpoint]))
-    bus = Bus(session)
-    bus.subscribe(TRUTH, keep)
-    bus.subscribe(RISK, keep)
-    children = [procs.spawn_service(n, endpoint, extra=["--settings", str(ROOT / scenario)],
-                                    env=env, log=tmp / f"{n}.log") for n in SERVICES]
+    session = None
     try:
-        arrived = wait_until(lambda: bool(seen["truth"]) and
-                             seen["truth"][-1]["state"] == "arrived", timeout_s, step=0.5)
+        procs.wait_for_port(port, 30)
+        session = open_session(ZenohSettings(connect=[procs.loopback_endpoint(port)]))
+        bus = Bus(session)
+        bus.subscribe(TRUTH, keep)
+        bus.subscribe(RISK, keep)
+        up.wait(timeout=timeout_s)
     finally:
-        for p in children:
-            procs.stop(p)
-        bus.close()
-        session.close()
-        procs.stop(router)
-    logs = {n: (tmp / f"{n}.log").read_text()[-3000:] for n in SERVICES}
-    assert arrived, f"vessel did not arrive in {timeout_s} s wall; logs: {logs}"
-    assert all(p.returncode == 0 for p in children), logs
-    rec = sorted((tmp / "rec").glob("*.mcap"))
-    return {"truth": seen["truth"], "risk": seen["risk"], "rec": rec}
+        procs.stop(up)
+        if session is not None:
+            session.close()
+    names = ("up", "sensors", "fusion", "planner", "monitor")
+    logs = {n: (tmp / f"{n}.log").read_text()[-2000:] for n in names if (tmp / f"{n}.log").exists()}
+    assert up.returncode == 0, logs
+    assert seen["truth"] and seen["truth"][-1]["state"] == "arrived", logs
+    return {**seen, "rec": sorted(tmp.glob("*.mcap"))}
 
 
 def _never_on_land(truth: list[dict], chart: chart_mod.Chart) -> None:
     on_land = [m for m in truth
                if not chart.is_free(*chart.geo.en_to_cell(m["east_m"], m["north_m"]))]
     assert not on_land, f"{len(on_land)} true positions on land, first {on_land[0]}"
+
+
+def _ends_at(truth: list[dict], chart: chart_mod.Chart, goal_xy: tuple[int, int]) -> None:
+    x, y = chart.geo.en_to_cell(truth[-1]["east_m"], truth[-1]["north_m"])
+    assert math.hypot(x - goal_xy[0] - 0.5, y - goal_xy[1] - 0.5) < 3.0, (x, y)
 
 
 def _alpha_grows_as_cr_falls(risk: list[dict]) -> int:
@@ -81,30 +87,44 @@ def _alpha_grows_as_cr_falls(risk: list[dict]) -> int:
     return strict
 
 
-def _report(rec: list[Path], chart_path: str, tmp: Path) -> str:
+def _cr_moves_as_in_table_iv(risk: list[dict]) -> None:
+    """The degradation episodes make the CR move as in the paper's Table IV: below A = 75 %
+    at some replans, and plans in risk grade 1 made with a CR between 50 % and 90 %."""
+    assert min(m["cr_pct"] for m in risk) < 75.0
+    assert max(m["cr_pct"] for m in risk) > 85.0
+    assert any(m["ra"] == 1 and 50.0 <= m["cr_pct"] <= 90.0 for m in risk)
+
+
+def _report(rec: list[Path], chart_path: str | None, tmp: Path) -> str:
     assert rec, "the monitor wrote no recording"
     out = tmp / "report.html"
-    assert report_cli.main([*map(str, rec), "--chart", chart_path, "-o", str(out)]) == 0
+    chart_args = ["--chart", chart_path] if chart_path else []
+    assert report_cli.main([*map(str, rec), *chart_args, "-o", str(out)]) == 0
     page = out.read_text()
     assert page.count("data:image/png;base64,") >= 3
+    assert "goal reached: <b>yes</b>" in page and "true track points on land: <b>0</b>" in page
     return page
 
 
 def test_plymouth_scenario_end_to_end(shared, tmp_path) -> None:
     chart_path = str(shared / "data/plymouth/plymouth_500.png")
-    run = _run("scenarios/plymouth.toml", chart_path, tmp_path)
-    _never_on_land(run["truth"], chart_mod.load(chart_path))
+    beside = SHARED.resolve() == (ROOT.parent / "shared").resolve()
+    # the scenario names ../shared/... itself; only a relocated shared/ needs telling
+    run = _run("scenarios/plymouth.toml", tmp_path, chart=None if beside else chart_path)
+    chart = chart_mod.load(chart_path)
+    _never_on_land(run["truth"], chart)
+    _ends_at(run["truth"], chart, (212, 453))  # Table III's goal
     risk = run["risk"]
     assert any(m["ra"] >= 1 for m in risk), "never any collision risk near Drake's Island"
+    _cr_moves_as_in_table_iv(risk)
     assert _alpha_grows_as_cr_falls(risk) >= 1, "no two plans at equal distance and unequal CR"
-    page = _report(run["rec"], chart_path, tmp_path)
-    assert "goal reached: <b>yes</b>" in page and "points on land: <b>0</b>" in page
+    _report(run["rec"], chart_path, tmp_path)
 
 
-@pytest.mark.parametrize("scenario", ["scenarios/harbour.toml"])
-def test_default_harbour_scenario_end_to_end(scenario, tmp_path) -> None:
-    run = _run(scenario, "default", tmp_path)
-    _never_on_land(run["truth"], chart_mod.load("default"))
+def test_default_harbour_scenario_end_to_end(tmp_path) -> None:
+    run = _run("scenarios/harbour.toml", tmp_path)
+    chart = chart_mod.load("default")
+    _never_on_land(run["truth"], chart)
+    _ends_at(run["truth"], chart, (420, 440))
     assert any(m["ra"] >= 1 for m in run["risk"])
-    page = _report(run["rec"], "default", tmp_path)
-    assert "goal reached: <b>yes</b>" in page
+    _report(run["rec"], None, tmp_path)  # the default chart is found from the plans' map id

@@ -59,7 +59,7 @@ class Collector:
 
 def usv(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "usv", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=procs.ROOT, env=procs._env(None))
+                          timeout=timeout, cwd=procs.ROOT, env=procs.child_env(None))
 
 
 def test_summary_and_replay_reproduce_every_message_in_order(router, tmp_path) -> None:

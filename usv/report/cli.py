@@ -40,16 +40,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="usv report", description=__doc__)
     p.add_argument("logs", nargs="+", type=Path, help="MCAP file(s) of one run, in order")
     p.add_argument("--chart", default=None,
-                   help="chart the run used (image with .json sidecar, or 'default'); "
-                        "default: found from the plans' map id")
+                   help="chart the run used (image with .json sidecar, or 'default'); may be "
+                        "left out for runs on the default chart (the plans' map id says which)")
+    p.add_argument("--map-times", default="", metavar="S1,S2,...",
+                   help="simulation seconds at which to show the constrained map in force "
+                        "(default: up to 6 spread over the run)")
     p.add_argument("-o", "--output", type=Path, default=None, help="HTML file to write")
     args = p.parse_args(argv)
     run = Run.from_messages(read_messages(args.logs))
-    chart = chart_mod.load(args.chart or "default")
-    if run.paths and run.paths[0]["map_id"] != chart.map_id:
-        p.error(f"the run planned on map {run.paths[0]['map_id']}, not {chart.map_id}: "
-                "give the chart with --chart")
+    map_id = run.paths[0]["map_id"] if run.paths else None
+    if args.chart is None and map_id and not map_id.startswith(chart_mod.DEFAULT + "-"):
+        p.error(f"the run planned on map {map_id}: give its chart with --chart")
+    chart = chart_mod.load(args.chart or chart_mod.DEFAULT)
+    if map_id and map_id != chart.map_id:
+        p.error(f"the run planned on map {map_id}, not {chart.map_id}: give the chart with "
+                "--chart")
+    try:
+        times = [float(s) for s in args.map_times.split(",") if s.strip()]
+    except ValueError:
+        p.error(f"--map-times: not a list of seconds: {args.map_times!r}")
     out = args.output or args.logs[0].with_suffix(".html")
-    out.write_text(build(run, chart, f"USV run {args.logs[0].name}"))
+    out.write_text(build(run, chart, f"USV run {args.logs[0].name}", map_times_s=times))
     print(f"wrote {out}")
     return 0

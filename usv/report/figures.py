@@ -13,7 +13,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from usv.chart import Chart  # noqa: E402
-from usv.report.series import Run, cr_vs_error, seconds, track_cells  # noqa: E402
+from usv.report.series import (  # noqa: E402
+    Run,
+    cr_vs_error,
+    maps_at,
+    seconds,
+    track_cells,
+    true_cells,
+)
 
 
 def png(fig: plt.Figure) -> bytes:
@@ -39,7 +46,7 @@ def paths_on_chart(run: Run, chart: Chart) -> bytes:
     if len(track):
         ax.plot(track[:, 0], track[:, 1], color="deepskyblue", lw=1.5, label="fused track")
     if run.truth:
-        tc = np.array([chart.geo.en_to_cell(m["east_m"], m["north_m"]) for m in run.truth])
+        tc = true_cells(run.truth, chart.geo)
         ax.plot(tc[:, 0], tc[:, 1], color="green", lw=0.8, ls="--", label="true track")
     if run.paths:
         ax.plot(*run.paths[0]["start_cell"], "o", color="magenta", ms=9, label="start")
@@ -51,17 +58,23 @@ def paths_on_chart(run: Run, chart: Chart) -> bytes:
     return png(fig)
 
 
-def constrained_maps(run: Run, limit: int = 6) -> list[tuple[str, bytes]]:
-    """The constrained speed maps the planner published (as Fig. 10 (b), (d), ...)."""
+def constrained_maps(run: Run, limit: int = 6,
+                     times_s: list[float] | None = None) -> list[tuple[str, bytes]]:
+    """The constrained speed maps the planner published (as Fig. 10 (b), (d), ...): those in
+    force at ``times_s`` (simulation seconds), else up to ``limit`` spread over the run."""
     out = []
-    picks = run.maps if len(run.maps) <= limit else [
-        run.maps[int(i)] for i in np.linspace(0, len(run.maps) - 1, limit)]
+    if times_s:
+        picks = maps_at(run.maps, times_s, run.t0_ns)
+    else:
+        picks = run.maps if len(run.maps) <= limit else [
+            run.maps[int(i)] for i in np.linspace(0, len(run.maps) - 1, limit)]
     for m in picks:
         img = cv2.imdecode(np.frombuffer(base64.b64decode(m["png_b64"]), np.uint8),
                            cv2.IMREAD_GRAYSCALE)
         fig, ax = plt.subplots(figsize=(3.2, 3.2))
         ax.imshow(img, cmap="gray", vmin=0, vmax=255)
-        ax.set_title(f"t={m['stamp_ns'] / 1e9:.0f}s  alpha={m['alpha']:.3f}", fontsize=8)
+        t_s = (m["stamp_ns"] - run.t0_ns) / 1e9
+        ax.set_title(f"t={t_s:.0f}s  alpha={m['alpha']:.3f}", fontsize=8)
         ax.axis("off")
         out.append((f"alpha {m['alpha']:.3f}", png(fig)))
     return out

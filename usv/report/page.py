@@ -7,7 +7,7 @@ import html
 
 from usv.chart import Chart
 from usv.report import figures
-from usv.report.series import Run, cr_vs_error, points_on_land, table_iv, track_cells
+from usv.report.series import Run, cr_vs_error, points_on_land, table_iv, track_cells, true_cells
 
 
 def _img(data: bytes, alt: str) -> str:
@@ -23,10 +23,13 @@ def _fmt(v: object, nd: int = 3) -> str:
     return html.escape(str(v))
 
 
-def build(run: Run, chart: Chart, title: str) -> str:
+def build(run: Run, chart: Chart, title: str, map_times_s: list[float] | None = None) -> str:
     rows = table_iv(run.paths)
     cr, err = cr_vs_error(run)
-    on_land = points_on_land(track_cells(run.fused), chart.free)
+    # the true track when the run was simulated, else the fused one
+    track, which = ((true_cells(run.truth, chart.geo), "true") if run.truth
+                    else (track_cells(run.fused), "fused"))
+    on_land = points_on_land(track, chart.free)
     arrived = bool(run.truth) and run.truth[-1].get("state") == "arrived"
     parts = [f"<!doctype html><meta charset=utf-8><title>{html.escape(title)}</title>",
              "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}"
@@ -35,11 +38,11 @@ def build(run: Run, chart: Chart, title: str) -> str:
              f"<h1>{html.escape(title)}</h1>",
              f"<p>map <code>{html.escape(chart.map_id)}</code>; {len(run.paths)} plans, "
              f"{len(run.fused)} fused states, {len(run.cr)} CR values, {len(run.alerts)} alerts; "
-             f"goal reached: <b>{'yes' if arrived else 'no'}</b>; fused track points on land: "
+             f"goal reached: <b>{'yes' if arrived else 'no'}</b>; {which} track points on land: "
              f"<b>{on_land}</b>.</p>",
              "<h2>Paths and track (as the paper's Fig. 10)</h2>",
              _img(figures.paths_on_chart(run, chart), "paths")]
-    maps = figures.constrained_maps(run)
+    maps = figures.constrained_maps(run, times_s=map_times_s)
     if maps:
         parts.append("<h2>Constrained maps</h2><p>" + "".join(_img(b, a) for a, b in maps) + "</p>")
     parts += ["<h2>Risk timelines</h2>", _img(figures.timelines(run), "timelines"),

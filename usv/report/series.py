@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from usv.geo import GeoReference
+
 
 @dataclass
 class Run:
@@ -44,6 +46,20 @@ def seconds(msgs: list[dict], t0_ns: int) -> np.ndarray:
 
 def track_cells(fused: list[dict]) -> np.ndarray:
     return np.array([m["cell_xy"] for m in fused]).reshape(-1, 2)
+
+
+def true_cells(truth: list[dict], geo: GeoReference) -> np.ndarray:
+    return np.array([geo.en_to_cell(m["east_m"], m["north_m"]) for m in truth]).reshape(-1, 2)
+
+
+def maps_at(maps: list[dict], times_s: list[float], t0_ns: int) -> list[dict]:
+    """The constrained map in force at each time (the latest published at or before it)."""
+    out = []
+    for t in times_s:
+        before = [m for m in maps if (m["stamp_ns"] - t0_ns) / 1e9 <= t]
+        if before and before[-1] not in out:
+            out.append(before[-1])
+    return out
 
 
 def position_error_m(fused: list[dict], truth: list[dict]) -> tuple[np.ndarray, np.ndarray]:

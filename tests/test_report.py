@@ -1,0 +1,82 @@
+"""The report's pure parts on a small synthetic run, and the page it builds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from schemas.registry import example
+from usv import chart as chart_mod
+from usv.report.page import build
+from usv.report.series import (
+    Run,
+    cr_vs_error,
+    maps_at,
+    points_on_land,
+    position_error_m,
+    table_iv,
+    true_cells,
+)
+
+S = 1_000_000_000
+
+
+def _msg(name: str, t_s: float, **kw) -> dict:
+    return {**example(name), "stamp_ns": int(t_s * S), **kw}
+
+
+@pytest.fixture
+def run() -> Run:
+    msgs = []
+    for i in range(11):  # truth moves 1 m/s east; fused is 3 m north of it
+        msgs.append(("truth", _msg("sim_truth", i, east_m=float(i), north_m=0.0,
+                                   state="arrived" if i == 10 else "following")))
+        msgs.append(("fused", _msg("nav_fused", i + 0.5, east_m=i + 0.5, north_m=3.0)))
+        msgs.append(("cr", _msg("confidence_rate", i + 0.5, cr_pct=90.0 - i)))
+    risk = {**example("plan_path")["risk"], "ra": 1, "alpha": 0.1, "w_cr": 0.2, "w_obs": 0.1}
+    msgs.append(("path", _msg("plan_path", 2, risk=risk)))
+    msgs.append(("path", _msg("plan_path", 1)))  # out of order on purpose
+    msgs.append(("map", _msg("constrained_map", 1.5, alpha=0.1)))
+    msgs.append(("map", _msg("constrained_map", 6, alpha=0.2)))
+    msgs.append(("alerts", _msg("monitor_alert", 3)))
+    return Run.from_messages(msgs)
+
+
+def test_messages_are_sorted_by_stamp_into_their_series(run) -> None:
+    assert [p["stamp_ns"] for p in run.paths] == [1 * S, 2 * S]
+    assert len(run.truth) == len(run.fused) == len(run.cr) == 11 and len(run.alerts) == 1
+    assert run.t0_ns == 0
+
+
+def test_position_error_interpolates_the_truth(run) -> None:
+    t, err = position_error_m(run.fused, run.truth)
+    assert len(t) == 10  # the last fused state is after the last truth: left out
+    assert np.allclose(err, 3.0)
+    cr, e = cr_vs_error(run)
+    assert len(cr) == len(e) == 10 and np.allclose(e, 3.0) and cr[0] == 90.0
+
+
+def test_table_iv_rows_say_na_without_risk(run) -> None:
+    first, second = table_iv(run.paths)
+    assert first["ra"] == 0 and first["w_cr"] is None and first["w_obs"] is None
+    assert second["ra"] == 1 and second["w_cr"] == 0.2 and second["alpha"] == 0.1
+
+
+def test_maps_in_force_at_times(run) -> None:
+    assert [m["alpha"] for m in maps_at(run.maps, [0.5, 2.0, 3.0, 7.0], run.t0_ns)] == [0.1, 0.2]
+
+
+def test_points_on_land_and_off_map() -> None:
+    free = np.ones((4, 4), np.uint8)
+    free[1, 2] = 0
+    track = np.array([[0.5, 0.5], [2.5, 1.5], [5.0, 1.0], [-0.1, 0.0]])
+    assert points_on_land(track, free) == 3
+
+
+def test_page_is_self_contained(run) -> None:
+    chart = chart_mod.load("default")
+    page = build(run, chart, "t", map_times_s=[2.0])
+    assert "goal reached: <b>yes</b>" in page
+    assert page.count("data:image/png;base64,") >= 4  # chart, one map, timelines, scatter
+    assert "http" not in page.replace(chart.map_id, "")  # nothing fetched when opened
+    assert len(true_cells(run.truth, chart.geo)) == 11
