@@ -37,21 +37,24 @@ class ShoreRouter:
         return s
 
 
-def make_keys(keydir: Path, port: int, namespaces: list[str] | None = None) -> tuple[str, str]:
+def make_keys(keydir: Path, port: int, namespaces: list[str] | None = None,
+              strict_acl: bool = False) -> tuple[str, str]:
     keys.generate(keydir, hosts=["localhost", "127.0.0.1"], users=["skipper"],
                   listen=f"tls/127.0.0.1:{port}", connect=f"tls/localhost:{port}",
                   namespaces=namespaces or [""], router_dir=str(keydir),
-                  client_dir=str(keydir))
+                  client_dir=str(keydir), strict_acl=strict_acl)
     user, password = (keydir / "shore-users.txt").read_text().strip().split(":", 1)
     return user, password
 
 
 def start_shore_router(tmp_path: Path, namespaces: list[str] | None = None,
-                       unlisted: dict[str, str] | None = None) -> tuple[ShoreRouter, object]:
-    """``unlisted``: users added to the password dictionary but not to the ACL."""
+                       unlisted: dict[str, str] | None = None,
+                       strict_acl: bool = False) -> tuple[ShoreRouter, object]:
+    """``unlisted``: users added to the password dictionary but not to the ACL; ``strict_acl``:
+    keys made with ``usv shore-keys --strict-acl``."""
     port, shore_port = procs.free_port(), procs.free_port()
     keydir = tmp_path / "keys"
-    user, password = make_keys(keydir, shore_port, namespaces)
+    user, password = make_keys(keydir, shore_port, namespaces, strict_acl)
     if unlisted:
         with open(keydir / "shore-users.txt", "a") as f:
             f.write("".join(f"{u}:{p}\n" for u, p in unlisted.items()))

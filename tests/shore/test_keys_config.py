@@ -11,6 +11,7 @@ import pytest
 import zenoh
 from cryptography import x509
 
+from schemas.registry import ALERTS, ALIVE, FUSED, HEALTH, PATH, family
 from usv.shore import connect, gateway, keys, pki, zconfig
 
 
@@ -87,10 +88,10 @@ def test_cli_writes_keys(tmp_path, capsys) -> None:
 
 
 def test_namespaced_keys() -> None:
-    assert zconfig.namespaced(["usv/nav/**"], [""]) == ["usv/nav/**"]
-    assert zconfig.namespaced(["usv/nav/**"], ["boat1", "/boat2/"]) == [
-        "boat1/usv/nav/**", "boat2/usv/nav/**"]
-    assert zconfig.namespaced(["usv/nav/**"], ["*"]) == ["**/usv/nav/**"]
+    nav = family(FUSED.key)
+    assert zconfig.namespaced([nav], [""]) == [nav]
+    assert zconfig.namespaced([nav], ["boat1", "/boat2/"]) == [f"boat1/{nav}", f"boat2/{nav}"]
+    assert zconfig.namespaced([nav], ["*"]) == [f"**/{nav}"]
 
 
 def test_acl_grants_only_reads() -> None:
@@ -105,15 +106,43 @@ def test_acl_grants_only_reads() -> None:
                                           "declare_liveliness_subscriber"}, r
     deny = rules["shore-no-writes"]
     assert deny["key_exprs"] == ["**"] and "put" in deny["messages"]
-    query = rules["shore-query"]["key_exprs"]
-    assert query == ["usv/plan/**"]
-    subs = rules["shore-subscribe"]["key_exprs"]
-    assert not any(k.startswith("usv/sensors") or k.startswith("usv/sim") for k in subs)
+    assert rules["shore-query"]["key_exprs"] == [family(PATH.key)]
+    # the issue's list, plus health (for usv status): never sensors or sim truth
+    assert rules["shore-subscribe"]["key_exprs"] == [family(t.key)
+                                                     for t in (FUSED, PATH, ALERTS, HEALTH)]
+    assert rules["shore-alive"]["key_exprs"] == [family(ALIVE)]
     subject = next(s for s in acl["subjects"] if s["id"] == zconfig.SHORE_SUBJECT)
     assert subject == {"id": zconfig.SHORE_SUBJECT, "link_protocols": ["tls"],
                        "usernames": ["alice"]}
     with pytest.raises(ValueError):
         zconfig.access_control([])
+
+
+def _subscribable(acl: dict) -> set[str]:
+    """Every key a shore user may subscribe to or hear liveliness on, under ``acl``."""
+    rules = {r["id"]: r for r in acl["rules"]}
+    shore = next(p for p in acl["policies"] if p["id"] == "shore")["rules"]
+    return {k for rid in shore for k in rules[rid]["key_exprs"]
+            if rules[rid]["permission"] == "allow" and
+            {"declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"}
+            & set(rules[rid]["messages"])}
+
+
+def test_strict_acl_is_the_issue_list(tmp_path) -> None:
+    """``--strict-acl``: subscribe nav, plan, monitor; query plan; nothing else, writes denied."""
+    strict = zconfig.access_control(["alice"], ["", "boat1"], strict=True)
+    nav, plan, mon = (family(t.key) for t in (FUSED, PATH, ALERTS))
+    assert _subscribable(strict) == {nav, plan, mon, f"boat1/{nav}", f"boat1/{plan}",
+                                     f"boat1/{mon}"}
+    rules = {r["id"]: r for r in strict["rules"]}
+    assert rules["shore-query"]["key_exprs"] == [plan, f"boat1/{plan}"]
+    assert "put" in rules["shore-no-writes"]["messages"]
+    assert _subscribable(zconfig.access_control(["alice"])) == {nav, plan, mon,
+                                                                 family(HEALTH.key),
+                                                                 family(ALIVE)}
+    assert keys.main([str(tmp_path / "k"), "--strict-acl"]) == 0
+    conf = zenoh.Config.from_file(str(tmp_path / "k" / "router-shore.json5"))
+    assert _subscribable(json.loads(conf.get_json("access_control"))) == {nav, plan, mon}
 
 
 def test_generated_configs_are_valid_zenoh_configs() -> None:

@@ -9,15 +9,29 @@ import time
 import pytest
 import zenoh
 
-from schemas.registry import FUSED, GPS, HEALTH, PATH, load_schema
+from schemas.registry import (
+    ALIVE,
+    ALL_KEYS,
+    CR,
+    FUSED,
+    GPS,
+    HEALTH,
+    PATH,
+    PUBLISHED,
+    TRUTH,
+    load_schema,
+)
 from tests.conftest import wait_until
 from usv import procs
 from usv.bus import Bus
 from usv.codec import decode, encode
 from usv.session import ZenohSettings, open_session
 from usv.shore import connect, pki
+from usv.shore import status as status_tool
 
 from .conftest import ShoreRouter, start_shore_router
+
+ADMIN_SPACE = "@/**"  # Zenoh's own admin space (router config, links), not a key of the system
 
 
 def example(schema: str) -> dict:
@@ -111,9 +125,8 @@ def test_shore_subscribes_and_queries(shore_router: ShoreRouter, vessel) -> None
         vbus.close()
 
 
-WRITE_KEYS = ["usv/sensors/gps", "usv/sensors/imu", "usv/sensors/compass", "usv/nav/fused",
-              "usv/nav/cr", "usv/plan/path", "usv/plan/risk", "usv/plan/map",
-              "usv/monitor/alerts", "usv/health/fusion", "usv/sim/truth"]
+# Every published key of the registry (sensors, sim truth, nav, plan, monitor, health).
+WRITE_KEYS = [t.key_for(service="fusion") for t in PUBLISHED]
 
 
 def _session_in_mode(s: connect.ShoreSettings, mode: str):
@@ -133,7 +146,7 @@ def test_shore_puts_never_reach_the_vessel(shore_router: ShoreRouter, vessel, mo
     shore = _session_in_mode(shore_router.shore_settings(), mode)
     inside = open_session(ZenohSettings(connect=[shore_router.internal]))
     heard: list[bytes] = []  # proof that this shore session is connected through the gateway
-    shore.declare_subscriber("usv/nav/cr", lambda s: heard.append(s.payload.to_bytes()))
+    shore.declare_subscriber(CR.key, lambda s: heard.append(s.payload.to_bytes()))
     try:
         time.sleep(0.5)
         for k in WRITE_KEYS:
@@ -159,7 +172,7 @@ def test_shore_cannot_answer_queries_or_fake_liveliness(shore_router: ShoreRoute
     shore = connect.open_session(shore_router.shore_settings())
     try:
         shore.declare_queryable(PATH.key, lambda q: q.reply(PATH.key, b"forged path"))
-        shore.liveliness().declare_token("usv/alive/fusion")
+        shore.liveliness().declare_token(ALIVE.format(service="fusion"))
         time.sleep(0.5)
         assert [r.ok.payload.to_bytes() for r in vessel.get(PATH.key, timeout=1.5) if r.ok] == []
         assert Bus(vessel).alive_services() == []
@@ -172,12 +185,12 @@ def test_shore_cannot_read_sensors_or_admin_space(shore_router: ShoreRouter, ves
     try:
         got: list[bytes] = []
         shore.declare_subscriber(GPS.key, lambda s: got.append(s.payload.to_bytes()))
-        shore.declare_subscriber("usv/**", lambda s: got.append(s.payload.to_bytes()))
+        shore.declare_subscriber(ALL_KEYS, lambda s: got.append(s.payload.to_bytes()))
         time.sleep(0.5)
         vessel.put(GPS.key, b"fix")
-        vessel.put("usv/sim/truth", b"truth")
+        vessel.put(TRUTH.key, b"truth")
         # the router's admin space (its config, links, peers) is not readable from shore
-        admin = [str(r.ok.key_expr) for r in shore.get("@/**", timeout=1.5) if r.ok]
+        admin = [str(r.ok.key_expr) for r in shore.get(ADMIN_SPACE, timeout=1.5) if r.ok]
         own = str(shore.info.zid())
         assert [k for k in admin if not k.startswith(f"@/{own}/")] == []
         time.sleep(0.3)
@@ -192,17 +205,18 @@ def test_namespaced_vessel(tmp_path) -> None:
     try:
         vessel = open_session(ZenohSettings(connect=[r.internal]))
         shore = connect.open_session(r.shore_settings())
+        ns = Bus(vessel, "boat1")  # its key() is the namespacing every service uses
         try:
             got_shore: list[bytes] = []
             got_vessel: list[bytes] = []
-            shore.declare_subscriber("boat1/usv/nav/fused",
+            shore.declare_subscriber(ns.key(FUSED),
                                      lambda s: got_shore.append(s.payload.to_bytes()))
-            vessel.declare_subscriber("boat1/usv/sensors/gps",
+            vessel.declare_subscriber(ns.key(GPS),
                                       lambda s: got_vessel.append(s.payload.to_bytes()))
             time.sleep(0.5)
-            shore.put("boat1/usv/sensors/gps", b"forged")
-            vessel.put("boat1/usv/nav/fused", b"pos")
-            vessel.put("boat1/usv/sensors/gps", b"real")
+            shore.put(ns.key(GPS), b"forged")
+            vessel.put(ns.key(FUSED), b"pos")
+            vessel.put(ns.key(GPS), b"real")
             assert wait_until(lambda: got_shore == [b"pos"] and got_vessel == [b"real"], 5)
             time.sleep(0.3)
             assert got_vessel == [b"real"]
@@ -222,29 +236,69 @@ def _health(endpoint: str):
 
 
 def test_shore_gps_never_reaches_fusion(shore_router: ShoreRouter, tmp_path) -> None:
-    """The real fusion process, on the internal endpoint, counts the fixes it receives: those a
-    shore client puts never arrive, those from inside do."""
+    """The real fusion process, on the internal endpoint, counts the fixes it receives (one
+    group subscriber on usv/sensors/**): the fixes a shore client puts never arrive, the same
+    put from inside does."""
     fusion = procs.spawn_service("fusion", shore_router.internal, log=tmp_path / "fusion.log")
     session, seen = _health(shore_router.internal)
     shore = connect.open_session(shore_router.shore_settings())
+    shore_seen: dict[str, dict] = {}
+    Bus(shore).subscribe(HEALTH, lambda _t, m: shore_seen.__setitem__(m["service"], m))
+
+    def fixes() -> int:
+        return seen["fusion"]["received"].get("gps_fix", 0)
+
     try:
-        assert wait_until(lambda: "fusion" in seen, 20), (tmp_path / "fusion.log").read_text()
-        gps = example("gps_fix")
-        for i in range(5):
-            shore.put(GPS.key, encode("gps_fix", {**gps, "stamp_ns": (i + 1) * 10**9}))
+        # fusion's heartbeat reaches the shore client: its session is routed to the vessel
+        assert wait_until(lambda: "fusion" in seen and "fusion" in shore_seen, 20), (
+            (tmp_path / "fusion.log").read_text())
+        fix = encode("gps_fix", {**example("gps_fix"), "stamp_ns": 10**9})
+        for _ in range(5):
+            shore.put(GPS.key, fix)
             time.sleep(0.05)
         time.sleep(1.5)  # at least one heartbeat after the shore fixes
-        assert seen["fusion"]["received"].get("gps_fix", 0) == 0
+        assert fixes() == 0
         assert sum(seen["fusion"]["rejected"].values()) == 0
-        inside = Bus(session).publisher(GPS)
-        inside.put({**gps, "stamp_ns": 10 * 10**9})
-        if not wait_until(lambda: seen["fusion"]["received"].get("gps_fix", 0) >= 1, 4):
-            pytest.skip("this fusion does not subscribe to usv/sensors/gps yet (skeleton): the "
-                        "shore fixes' absence proves nothing without the control")
+        session.put(GPS.key, fix)  # the control: the same put from inside the vessel
+        assert wait_until(lambda: fixes() >= 1, 4), seen["fusion"]
+        time.sleep(1.2)  # one more heartbeat: still that one fix, no shore fix came late
+        assert fixes() == 1, seen["fusion"]
     finally:
         shore.close()
         session.close()
         procs.stop(fusion)
+
+
+def test_strict_acl_hides_health_and_liveliness(tmp_path, capsys) -> None:
+    """Keys made with ``--strict-acl`` give the issue's list only: navigation data still
+    reaches shore (the control), health and liveliness do not, so ``usv status`` sees nothing."""
+    r, proc = start_shore_router(tmp_path, strict_acl=True)
+    try:
+        vessel = open_session(ZenohSettings(connect=[r.internal]))
+        shore = connect.open_session(r.shore_settings())
+        vbus, sbus = Bus(vessel), Bus(shore)
+        try:
+            vbus.liveliness_token("fusion")
+            got: dict[str, list[dict]] = {"health": [], "fused": []}
+            sbus.subscribe(HEALTH, lambda _t, m: got["health"].append(m))
+            sbus.subscribe(FUSED, lambda _t, m: got["fused"].append(m))
+            time.sleep(0.5)
+            vbus.publisher(HEALTH, service="fusion").put(example("service_health"))
+            vbus.publisher(FUSED).put(example("nav_fused"))
+            assert wait_until(lambda: len(got["fused"]) == 1, 5)
+            time.sleep(0.3)
+            assert got["health"] == []
+            # (a set: a session querying its own token gets it twice, locally and via the router)
+            assert set(vbus.alive_services()) == {"fusion"} and sbus.alive_services() == []
+            assert status_tool.main(["--wait", "0.5", "--zenoh-config", str(r.client_file)]) == 1
+            assert "no service is alive and no health was received" in capsys.readouterr().out
+        finally:
+            sbus.close()
+            vbus.close()
+            shore.close()
+            vessel.close()
+    finally:
+        procs.stop(proc)
 
 
 def test_router_with_shore_endpoint_stops_within_2s(tmp_path) -> None:

@@ -11,6 +11,9 @@ writes into DIR (files 0600, and a ``.gitignore`` of ``*`` so nothing here is ev
     router-shore.json5          ``usv router --shore-config`` file: TLS + usrpwd + ACL
     shore-<user>.json5          each user's client config: ``usv plan --zenoh-config ...``
 
+``--strict-acl`` writes the issue's access list only (no usv/health/**, no usv/alive/**: then
+``usv status`` sees nothing from shore); the default adds them for ``usv status``.
+
 Paths inside the configs are where the router / the shore user will find the files
 (``--router-dir``, ``--client-dir``; default DIR's absolute path), e.g. ``/keys`` when DIR is
 mounted there in a container.
@@ -33,8 +36,9 @@ FILES = ("ca.pem", "ca.key", "server.pem", "server.key", "shore-users.txt", "rou
 
 def generate(out: Path, *, hosts: Sequence[str], users: Sequence[str], listen: str,
              connect: str, namespaces: Sequence[str], router_dir: str, client_dir: str,
-             force: bool = False) -> list[Path]:
-    """Write every file; returns their paths. Refuses to overwrite unless ``force``."""
+             force: bool = False, strict_acl: bool = False) -> list[Path]:
+    """Write every file; returns their paths. Refuses to overwrite unless ``force``.
+    ``strict_acl``: the gateway's ACL without health and liveliness (``zconfig.shore_rules``)."""
     if len(set(users)) != len(users):
         raise ValueError("user names must be distinct")
     targets = [out / f for f in FILES] + [out / f"shore-{u}.json5" for u in users]
@@ -54,11 +58,13 @@ def generate(out: Path, *, hosts: Sequence[str], users: Sequence[str], listen: s
     r = router_dir.rstrip("/")
     gw = zconfig.gateway_config(listen=[listen], cert=f"{r}/server.pem", key=f"{r}/server.key",
                                 dictionary=f"{r}/shore-users.txt", users=list(users),
-                                namespaces=namespaces)
+                                namespaces=namespaces, strict=strict_acl)
+    acl = ("strict: the issue's list, no health or liveliness" if strict_acl
+           else "with health and liveliness for usv status")
     pki.write_secret(out / "router-shore.json5", zconfig.to_json5(gw, (
         "Shore gateway of the vessel router (usv shore-keys). Run with:\n"
         f"  usv router --listen tcp/127.0.0.1:7447 --shore-config {r}/router-shore.json5\n"
-        "Shore users: TLS + user/password, read-only ACL (docs/shore.md).")))
+        f"Shore users: TLS + user/password, read-only ACL ({acl}; docs/shore.md).")))
     c = client_dir.rstrip("/")
     for u, pw in creds.items():
         cc = zconfig.client_config(endpoint=connect, ca=f"{c}/ca.pem", user=u, password=pw)
@@ -86,6 +92,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "default none)")
     p.add_argument("--router-dir", metavar="PATH", help="DIR as the router sees it (e.g. /keys)")
     p.add_argument("--client-dir", metavar="PATH", help="DIR as shore users see it")
+    p.add_argument("--strict-acl", action="store_true",
+                   help="shore users get the issue's list only: no usv/health/** and no "
+                        "usv/alive/** (usv status then shows nothing from shore)")
     p.add_argument("--force", action="store_true", help="replace existing files")
     a = p.parse_args(argv)
     hosts = a.host or list(DEFAULT_HOSTS)
@@ -97,7 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         files = generate(a.dir, hosts=hosts, users=a.user or ["shore"], listen=listen,
                          connect=connect, namespaces=a.namespace or [""],
                          router_dir=a.router_dir or absdir, client_dir=a.client_dir or absdir,
-                         force=a.force)
+                         force=a.force, strict_acl=a.strict_acl)
     except (ValueError, FileExistsError) as exc:
         sys.stderr.write(f"usv shore-keys: {exc}\n")
         return 2

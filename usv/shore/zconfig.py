@@ -15,6 +15,9 @@ explicitly as well):
     query, get replies  {ns}usv/plan/**
     liveliness query    {ns}usv/alive/**     (``usv status``)
     publish, delete, declare a queryable or a liveliness token, reply: nowhere
+
+``strict=True`` (``usv shore-keys --strict-acl``) drops usv/health/** and usv/alive/**: exactly
+the issue's list, at the price of ``usv status`` seeing nothing from shore.
 """
 
 from __future__ import annotations
@@ -28,9 +31,11 @@ from schemas.registry import ALERTS, ALIVE, FUSED, HEALTH, PATH, family
 SHORE_SUBJECT = "shore-users"
 VESSEL_SUBJECT = "vessel-router"  # the gateway's own link to the vessel router; zid filled at start
 
-# Key families (relative to the vessel namespace) a shore user may read. health is not in the
-# issue's list: ``usv status`` needs it, and it carries counters only.
-SUBSCRIBE_KEYS = tuple(family(t.key) for t in (FUSED, PATH, ALERTS, HEALTH))
+# Key families (relative to the vessel namespace) a shore user may read. STRICT_*: the issue's
+# list. The default adds health and liveliness, beyond that list on purpose: ``usv status``
+# needs them, and they carry service names, states and counters only (docs/shore.md).
+STRICT_SUBSCRIBE_KEYS = tuple(family(t.key) for t in (FUSED, PATH, ALERTS))
+SUBSCRIBE_KEYS = (*STRICT_SUBSCRIBE_KEYS, family(HEALTH.key))
 QUERY_KEYS = (family(PATH.key),)
 ALIVE_KEYS = (family(ALIVE),)
 WRITE_MESSAGES = ("put", "delete", "declare_queryable", "liveliness_token", "reply")
@@ -49,12 +54,20 @@ def namespaced(keys: Sequence[str], namespaces: Sequence[str]) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def shore_rules(namespaces: Sequence[str] = ("",)) -> list[dict[str, Any]]:
+def shore_rules(namespaces: Sequence[str] = ("",), strict: bool = False
+                ) -> list[dict[str, Any]]:
     """ACL rules of the shore role. Flows are seen from the gateway: ``ingress`` is what a shore
-    client sends, ``egress`` what the gateway forwards to it."""
-    sub = namespaced(SUBSCRIBE_KEYS, namespaces)
+    client sends, ``egress`` what the gateway forwards to it. ``strict``: no health, no
+    liveliness (the issue's list only)."""
+    sub = namespaced(STRICT_SUBSCRIBE_KEYS if strict else SUBSCRIBE_KEYS, namespaces)
     query = namespaced(QUERY_KEYS, namespaces)
     alive = namespaced(ALIVE_KEYS, namespaces)
+    alive_rules = [] if strict else [
+        {"id": "shore-alive", "permission": "allow", "flows": ["ingress"],
+         "messages": ["liveliness_query", "declare_liveliness_subscriber"], "key_exprs": alive},
+        {"id": "shore-alive-replies", "permission": "allow", "flows": ["egress"],
+         "messages": ["reply", "liveliness_token"], "key_exprs": alive},
+    ]
     return [
         {"id": "shore-subscribe", "permission": "allow", "flows": ["ingress"],
          "messages": ["declare_subscriber"], "key_exprs": sub},
@@ -64,26 +77,25 @@ def shore_rules(namespaces: Sequence[str] = ("",)) -> list[dict[str, Any]]:
          "messages": ["query"], "key_exprs": query},
         {"id": "shore-replies", "permission": "allow", "flows": ["egress"],
          "messages": ["reply"], "key_exprs": query},
-        {"id": "shore-alive", "permission": "allow", "flows": ["ingress"],
-         "messages": ["liveliness_query", "declare_liveliness_subscriber"], "key_exprs": alive},
-        {"id": "shore-alive-replies", "permission": "allow", "flows": ["egress"],
-         "messages": ["reply", "liveliness_token"], "key_exprs": alive},
+        *alive_rules,
         # Explicit deny wins over any allow: a later edit to the allow lists cannot open writes.
         {"id": "shore-no-writes", "permission": "deny", "flows": ["ingress"],
          "messages": list(WRITE_MESSAGES), "key_exprs": ["**"]},
     ]
 
 
-def access_control(users: Sequence[str], namespaces: Sequence[str] = ("",)) -> dict[str, Any]:
+def access_control(users: Sequence[str], namespaces: Sequence[str] = ("",),
+                   strict: bool = False) -> dict[str, Any]:
     """The gateway's ``access_control``: deny by default; shore users (authenticated by
     user/password, over TLS only) get ``shore_rules``; the gateway's TCP link to the vessel
     router carries everything (its subject gets the vessel router's zid at start)."""
     if not users:
         raise ValueError("at least one shore user")
+    shore = shore_rules(namespaces, strict)
     return {
         "enabled": True,
         "default_permission": "deny",
-        "rules": [*shore_rules(namespaces),
+        "rules": [*shore,
                   {"id": "vessel-all", "permission": "allow", "flows": ["ingress", "egress"],
                    "messages": list(ALL_MESSAGES), "key_exprs": ["**"]}],
         "subjects": [
@@ -91,7 +103,7 @@ def access_control(users: Sequence[str], namespaces: Sequence[str] = ("",)) -> d
             {"id": VESSEL_SUBJECT, "link_protocols": ["tcp"]},
         ],
         "policies": [
-            {"id": "shore", "rules": [r["id"] for r in shore_rules(namespaces)],
+            {"id": "shore", "rules": [r["id"] for r in shore],
              "subjects": [SHORE_SUBJECT]},
             {"id": "vessel", "rules": ["vessel-all"], "subjects": [VESSEL_SUBJECT]},
         ],
@@ -99,9 +111,11 @@ def access_control(users: Sequence[str], namespaces: Sequence[str] = ("",)) -> d
 
 
 def gateway_config(*, listen: Sequence[str], cert: str, key: str, dictionary: str,
-                   users: Sequence[str], namespaces: Sequence[str] = ("",)) -> dict[str, Any]:
+                   users: Sequence[str], namespaces: Sequence[str] = ("",),
+                   strict: bool = False) -> dict[str, Any]:
     """The shore gateway's Zenoh configuration (``--shore-config``). ``connect`` is left out:
-    ``usv router`` connects the gateway to its own vessel endpoint."""
+    ``usv router`` connects the gateway to its own vessel endpoint. ``strict``: the issue-only
+    ACL (see ``shore_rules``)."""
     bad = [e for e in listen if not e.startswith("tls/")]
     if bad or not listen:
         raise ValueError(f"the shore endpoint must be TLS only, got {list(listen) or 'none'}")
@@ -113,7 +127,7 @@ def gateway_config(*, listen: Sequence[str], cert: str, key: str, dictionary: st
             "link": {"tls": {"listen_certificate": cert, "listen_private_key": key}},
             "auth": {"usrpwd": {"dictionary_file": dictionary}},
         },
-        "access_control": access_control(users, namespaces),
+        "access_control": access_control(users, namespaces, strict),
     }
 
 
