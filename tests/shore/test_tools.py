@@ -14,7 +14,7 @@ import cv2
 import gpxpy
 import numpy as np
 
-from schemas.registry import CR, FUSED
+from schemas.registry import CR, FUSED, GPS
 from tests.conftest import wait_until
 from usv import chart as chart_mod
 from usv import procs
@@ -65,12 +65,27 @@ def test_shore_tools_against_real_planner(shore_router: ShoreRouter, vessel, tmp
         assert wait_until(lambda: services <= set(vbus.alive_services(0.5)), 90), (
             logs["planner"].read_text() + logs["monitor"].read_text())
 
-        # usv status, over the shore endpoint: both services alive and running
+        # a rejection to count: malformed payloads on a sensor key, from inside the vessel
+        for _ in range(3):
+            vessel.put(GPS.key, b"not msgpack")
+        # usv status, over the shore endpoint: every service alive and running, with its rates
+        # (from two heartbeats) and its rejections
         st = usv(shore_router, "status", "--wait", "2.5")
-        rows = {ln.split()[0]: ln.split() for ln in st.stdout.splitlines()[1:]}
+        head, *lines = st.stdout.splitlines()
+        assert head.split()[3:7] == ["up", "s", "in/s", "out/s"], st.stdout
+        rows = {ln.split()[0]: ln.split(maxsplit=7) for ln in lines}
         assert services <= set(rows), st.stdout + st.stderr
         for name in services:
-            assert rows[name][1:3] == ["yes", "running"], st.stdout
+            _, alive, state, _up, in_rate, out_rate, rejected, _reasons = rows[name]
+            assert (alive, state) == ("yes", "running"), st.stdout
+            assert float(in_rate) >= 0.0, st.stdout
+            assert float(out_rate) >= 0.5, st.stdout  # its own 1 Hz heartbeat at least
+            assert int(rejected) >= 0, st.stdout
+        assert float(rows["monitor"][4]) > 0.5, st.stdout  # it records the others' heartbeats
+        # fusion and the monitor (which records every key) both counted exactly those three
+        for name in ("fusion", "monitor"):
+            assert rows[name][6:] == ["3", "gps_fix: malformed x3"], st.stdout
+        assert rows["planner"][6:] == ["0", "-"], st.stdout
         assert st.returncode == 0, st.stdout + st.stderr
 
         # usv plan: a path from a given start around the island, with GeoJSON and GPX
