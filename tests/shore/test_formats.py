@@ -120,4 +120,4 @@ def test_status_table_and_exit_code() -> None:
     ok = views.status_rows(["fusion"], {"fusion": [_beat(4.0, 0, 4)]})
     assert views.status_exit_code(ok) == 0
     assert views.status_exit_code(views.status_rows([], {})) == 1
-    assert views.format_status([]) == "no service is alive and no health was received"
+    assert views.format_status([]).startswith("no service is alive and no health was received")

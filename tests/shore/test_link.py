@@ -291,7 +291,7 @@ def test_strict_acl_hides_health_and_liveliness(tmp_path, capsys) -> None:
             # (a set: a session querying its own token gets it twice, locally and via the router)
             assert set(vbus.alive_services()) == {"fusion"} and sbus.alive_services() == []
             assert status_tool.main(["--wait", "0.5", "--zenoh-config", str(r.client_file)]) == 1
-            assert "no service is alive and no health was received" in capsys.readouterr().out
+            assert capsys.readouterr().out.startswith("no service is alive and no health")
         finally:
             sbus.close()
             vbus.close()

@@ -26,6 +26,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from schemas.registry import ALIVE, HEALTH, family
 from usv.shore import pki, zconfig
 
 DEFAULT_SHORE_PORT = 7448  # beside the vessel router's 7447
@@ -93,8 +94,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--router-dir", metavar="PATH", help="DIR as the router sees it (e.g. /keys)")
     p.add_argument("--client-dir", metavar="PATH", help="DIR as shore users see it")
     p.add_argument("--strict-acl", action="store_true",
-                   help="shore users get the issue's list only: no usv/health/** and no "
-                        "usv/alive/** (usv status then shows nothing from shore)")
+                   help=f"shore users get the issue's list only: no {family(HEALTH.key)} and "
+                        f"no {family(ALIVE)} (usv status then shows nothing from shore)")
     p.add_argument("--force", action="store_true", help="replace existing files")
     a = p.parse_args(argv)
     hosts = a.host or list(DEFAULT_HOSTS)

@@ -109,9 +109,14 @@ def _num(x: float | None, fmt: str) -> str:
     return "-" if x is None else format(x, fmt)
 
 
+# Why a shore user may see nothing: the ACL of ``usv shore-keys --strict-acl`` hides both.
+NOTHING_SEEN = ("no service is alive and no health was received (vessel down, wrong --namespace, "
+                "or a shore ACL made with --strict-acl)")
+
+
 def format_status(rows: Sequence[StatusRow], max_reasons: int = 2) -> str:
     if not rows:
-        return "no service is alive and no health was received"
+        return NOTHING_SEEN
     head = ("service", "alive", "state", "up s", "in/s", "out/s", "rejected", "top reasons")
     table = [head]
     for r in rows:
