@@ -7,6 +7,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from schemas.registry import FUSED
 from usv.shore.planfmt import RA_TEXT
 
 
@@ -38,7 +39,7 @@ def render_watch(s: WatchState) -> list[str]:
                    f"{f['lon_deg']:.6f}  cell ({f['cell_xy'][0]:.0f},{f['cell_xy'][1]:.0f})  "
                    f"{f['speed_mps']:.1f} m/s  heading {hdg}  GPS age {age}")
     else:
-        out.append("position     waiting for usv/nav/fused")
+        out.append(f"position     waiting for {FUSED.key}")
     if cr:
         out.append(f"CR           {cr['cr_pct']:5.1f} %  ({cr['mode']})")
     else:
