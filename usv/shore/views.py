@@ -7,6 +7,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from schemas.registry import FUSED
 from usv.shore.planfmt import RA_TEXT
 
 
@@ -38,7 +39,7 @@ def render_watch(s: WatchState) -> list[str]:
                    f"{f['lon_deg']:.6f}  cell ({f['cell_xy'][0]:.0f},{f['cell_xy'][1]:.0f})  "
                    f"{f['speed_mps']:.1f} m/s  heading {hdg}  GPS age {age}")
     else:
-        out.append("position     waiting for usv/nav/fused")
+        out.append(f"position     waiting for {FUSED.key}")
     if cr:
         out.append(f"CR           {cr['cr_pct']:5.1f} %  ({cr['mode']})")
     else:
@@ -109,9 +110,14 @@ def _num(x: float | None, fmt: str) -> str:
     return "-" if x is None else format(x, fmt)
 
 
+# Why a shore user may see nothing: the ACL of ``usv shore-keys --strict-acl`` hides both.
+NOTHING_SEEN = ("no service is alive and no health was received (vessel down, wrong --namespace, "
+                "or a shore ACL made with --strict-acl)")
+
+
 def format_status(rows: Sequence[StatusRow], max_reasons: int = 2) -> str:
     if not rows:
-        return "no service is alive and no health was received"
+        return NOTHING_SEEN
     head = ("service", "alive", "state", "up s", "in/s", "out/s", "rejected", "top reasons")
     table = [head]
     for r in rows:
