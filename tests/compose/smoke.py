@@ -1,0 +1,360 @@
+"""Compose smoke test: the whole vessel in containers, seen from the host like a shore tool.
+
+    python tests/compose/smoke.py [--offline] [--keep]      (from the repository root)
+
+1. build the image (``--offline``: with docker/compose.offline.yaml, after
+   docker/build-offline-base.sh and docker/download-wheels.sh; docker/ci.sh runs all three);
+2. ``up`` under a project name of its own, the router published on a free 127.0.0.1 port;
+3. a Zenoh client on the host, through that port only, sees every key of
+   schemas/registry.PUBLISHED (health from each of the four services) within a minute,
+   every payload valid against its schema, and the four liveliness tokens;
+4. SIGKILL of the planner container's process (a crash; run as root): the restart policy
+   brings it back (restart count up, a new process), it publishes health again and plans
+   again (a new usv/plan/path); the monitor reports the loss (an alert on usv/monitor/alerts);
+5. ``down``; the MCAP files in the logs volume read back with the mcap reader, with messages on
+   every key seen in 3.
+
+Prints one PASS/FAIL line per check and a closing ``N passed, M failed``; exits 1 on any failure.
+Everything is removed at the end (containers, network, volume) unless ``--keep``. Traffic stays
+on the project's Docker network and on loopback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+import zenoh  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+
+from schemas.registry import ALERTS, HEALTH, PATH, PUBLISHED, Topic  # noqa: E402
+from usv.bus import Bus  # noqa: E402
+from usv.session import ZenohSettings, open_session  # noqa: E402
+
+SERVICES = ("sensors", "fusion", "planner", "monitor")
+FLOW_TIMEOUT_S = 60.0  # the issue: every key flowing within a minute of `up`
+RESTART_TIMEOUT_S = 60.0
+
+
+def compose_command() -> list[str]:
+    """``docker compose`` (v2) if the plugin is there, else the standalone ``docker-compose``."""
+    if subprocess.run(["docker", "compose", "version"], capture_output=True).returncode == 0:
+        return ["docker", "compose"]
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    raise SystemExit("smoke: no Docker Compose (neither `docker compose` nor `docker-compose`)")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def expected_keys() -> list[str]:
+    """Every published key, derived from the registry: health once per service."""
+    keys = []
+    for t in PUBLISHED:
+        if t is HEALTH:
+            keys += [t.key_for(service=s) for s in SERVICES]
+        else:
+            keys.append(t.key)
+    return keys
+
+
+class Checks:
+    def __init__(self) -> None:
+        self.passed = 0
+        self.failed: list[str] = []
+        self.t0 = time.monotonic()
+
+    def check(self, ok: bool, what: str, detail: str = "") -> bool:
+        stamp = f"[{time.monotonic() - self.t0:6.1f}s]"
+        print(f"{stamp} {'PASS' if ok else 'FAIL'} {what}" + (f": {detail}" if detail else ""),
+              flush=True)
+        if ok:
+            self.passed += 1
+        else:
+            self.failed.append(what)
+        return ok
+
+    def note(self, text: str) -> None:
+        print(f"[{time.monotonic() - self.t0:6.1f}s]      {text}", flush=True)
+
+
+class Watcher:
+    """Host-side client: every valid message per key, with its receive time."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.bus = Bus(session, "", "smoke")
+        self.lock = threading.Lock()
+        self.first: dict[str, float] = {}
+        self.count: Counter[str] = Counter()
+        self.last: dict[str, tuple[float, dict]] = {}
+        self.history: dict[str, list[tuple[float, dict]]] = {ALERTS.key: [], PATH.key: []}
+        for topic in PUBLISHED:
+            self.bus.subscribe(topic, self._handler(topic))
+
+    def _handler(self, topic: Topic):
+        def on(_t: Topic, msg: dict) -> None:
+            key = topic.key_for(service=msg["service"]) if topic is HEALTH else topic.key
+            now = time.monotonic()
+            with self.lock:
+                self.first.setdefault(key, now)
+                self.count[key] += 1
+                self.last[key] = (now, msg)
+                if key in self.history:
+                    self.history[key].append((now, msg))
+        return on
+
+    def seen(self) -> set[str]:
+        with self.lock:
+            return set(self.first)
+
+    def since(self, key: str, t: float) -> list[tuple[float, dict]]:
+        """(receive time, message) of every message on ``key`` received after ``t``."""
+        with self.lock:
+            return [(ts, m) for (ts, m) in self.history.get(key, []) if ts > t]
+
+    def latest(self, key: str) -> tuple[float, dict] | None:
+        with self.lock:
+            return self.last.get(key)
+
+
+def wait(pred, timeout: float, step: float = 0.25) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step)
+    return bool(pred())
+
+
+class Compose:
+    def __init__(self, project: str, files: list[str], env: dict[str, str]) -> None:
+        self.base = [*compose_command(), "--project-name", project,
+                     *[a for f in files for a in ("-f", f)]]
+        self.project = project
+        self.env = {**os.environ, **env}
+
+    def run(self, *args: str, check: bool = True, capture: bool = False,
+            timeout: float = 900) -> subprocess.CompletedProcess:
+        return subprocess.run([*self.base, *args], cwd=ROOT, env=self.env, check=check,
+                              text=True, timeout=timeout,
+                              capture_output=capture, stdin=subprocess.DEVNULL)
+
+    def container(self, service: str) -> str:
+        return self.run("ps", "-q", service, capture=True).stdout.strip()
+
+
+def inspect(container: str) -> dict:
+    out = subprocess.run(["docker", "inspect", container], capture_output=True, text=True,
+                         check=True).stdout
+    return json.loads(out)[0]
+
+
+def connect(endpoint: str, timeout: float) -> zenoh.Session:
+    """Open a client session once the router behind the published port answers."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return open_session(ZenohSettings(connect=[endpoint]))
+        except Exception as exc:  # docker-proxy accepts before the router listens
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no Zenoh router at {endpoint}: {exc}") from exc
+            time.sleep(1.0)
+
+
+def read_volume(volume: str, image: str, dest: Path) -> list[Path]:
+    """Copy the logs volume's files to ``dest`` through a stopped container."""
+    cid = subprocess.run(["docker", "create", "-v", f"{volume}:/logs:ro", image],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    try:
+        subprocess.run(["docker", "cp", f"{cid}:/logs/.", str(dest)], check=True,
+                       capture_output=True)
+    finally:
+        subprocess.run(["docker", "rm", cid], capture_output=True)
+    return sorted(dest.rglob("*.mcap"))
+
+
+def mcap_counts(files: list[Path]) -> tuple[Counter[str], list[str]]:
+    counts: Counter[str] = Counter()
+    errors = []
+    for f in files:
+        try:
+            with open(f, "rb") as fh:
+                for _schema, channel, _msg in make_reader(fh).iter_messages():
+                    counts[channel.topic] += 1
+        except Exception as exc:  # a truncated or corrupt file: report which
+            errors.append(f"{f.name}: {exc!r}")
+    return counts, errors
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--offline", action="store_true",
+                   help="build with docker/compose.offline.yaml (local base image and wheels)")
+    p.add_argument("--no-build", action="store_true", help="use the image as it is")
+    p.add_argument("--keep", action="store_true", help="leave containers and volume behind")
+    args = p.parse_args(argv)
+
+    port = free_port()
+    project = f"usvsmoke{os.getpid()}"
+    image = os.environ.get("USV_IMAGE", "usv-ng:latest")
+    files = ["compose.yaml"] + (["docker/compose.offline.yaml"] if args.offline else [])
+    compose = Compose(project, files, {"USV_ROUTER_PUBLISH": f"127.0.0.1:{port}",
+                                       "USV_IMAGE": image})
+    checks = Checks()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    print(f"smoke: {' '.join(compose.base)}; router published on {endpoint}", flush=True)
+    session = None
+    logs = ""
+    try:
+        if not args.no_build:
+            t = time.monotonic()
+            compose.run("build", capture=True)
+            checks.note(f"image built in {time.monotonic() - t:.0f} s")
+
+        # --- up: every key flows to a client on the host within a minute
+        t_up = time.monotonic()
+        compose.run("up", "--detach", capture=True)
+        session = connect(endpoint, FLOW_TIMEOUT_S)
+        watcher = Watcher(session)
+        want = expected_keys()
+        wait(lambda: set(want) <= watcher.seen(), FLOW_TIMEOUT_S - (time.monotonic() - t_up))
+        seen = watcher.seen()
+        for key in want:
+            if key in seen:
+                checks.check(True, f"flowing {key}",
+                             f"first after {watcher.first[key] - t_up:.1f} s of up")
+            elif key != ALERTS.key:  # alerts are events: checked again after the kill
+                checks.check(False, f"flowing {key}", f"nothing within {FLOW_TIMEOUT_S:.0f} s")
+        alive = watcher.bus.alive_services(timeout=2.0)
+        checks.check(set(SERVICES) <= set(alive), "liveliness tokens of the four services",
+                     ", ".join(alive) or "none")
+        for name in ("router", *SERVICES):
+            state = inspect(compose.container(name))["State"]
+            health = state.get("Health", {}).get("Status", "none")
+            if health == "starting":
+                wait(lambda n=name: inspect(compose.container(n))["State"]["Health"]["Status"]
+                     != "starting", 40, 1.0)
+                health = inspect(compose.container(name))["State"]["Health"]["Status"]
+            checks.check(state["Running"] and health == "healthy", f"{name} container healthy",
+                         health)
+        rejected = watcher.bus.stats.snapshot().get("rejected", {})
+        checks.check(not rejected, "every payload valid against its schema", str(rejected or ""))
+
+        # --- the planner is killed and comes back by the restart policy, and plans again
+        # SIGKILL of the container's main process from the host, as the OOM killer or a crash
+        # would end it. (`docker kill` would not do: Docker takes it as a manual stop and
+        # suppresses the restart policy.)
+        cid = compose.container("planner")
+        before = inspect(cid)
+        t_kill = time.monotonic()
+        os.kill(before["State"]["Pid"], signal.SIGKILL)
+        checks.note(f"SIGKILL to the planner's process (pid {before['State']['Pid']} on the "
+                    f"host, container {cid[:12]})")
+
+        def restarted() -> bool:
+            st = inspect(cid)
+            return st["RestartCount"] > before["RestartCount"] and st["State"]["Running"]
+
+        checks.check(wait(restarted, RESTART_TIMEOUT_S), "planner restarted by its policy",
+                     f"restart count {inspect(cid)['RestartCount']}, "
+                     f"pid {before['State']['Pid']} -> {inspect(cid)['State']['Pid']}")
+        health_key = HEALTH.key_for(service="planner")
+
+        def fresh_health() -> bool:
+            last = watcher.latest(health_key)
+            return bool(last and last[0] > t_kill
+                        and last[1]["uptime_s"] < time.monotonic() - t_kill)
+
+        checks.check(wait(fresh_health, RESTART_TIMEOUT_S), "restarted planner publishes health",
+                     "a new process (uptime shorter than the time since the kill)")
+        # A killed process sends nothing: a path received after the kill (plus what was in
+        # flight) comes from the new planner.
+        def new_plans() -> list[tuple[float, dict]]:
+            return watcher.since(PATH.key, t_kill + 0.5)
+
+        ok = wait(lambda: bool(new_plans()), RESTART_TIMEOUT_S)
+        checks.check(ok, "restarted planner plans again (a new usv/plan/path)",
+                     f"plan_id {new_plans()[0][1].get('plan_id')}, "
+                     f"{new_plans()[0][0] - t_kill:.1f} s after the kill" if ok else
+                     f"no path within {RESTART_TIMEOUT_S:.0f} s of the kill")
+
+        def alerts() -> list[dict]:
+            return [m for _ts, m in watcher.since(ALERTS.key, t_kill)]
+
+        wait(lambda: any(a["kind"] == "service_lost" for a in alerts()), 15)
+        kinds = sorted({a["kind"] for a in alerts()})
+        checks.check(any(a["kind"] == "service_lost" for a in alerts()),
+                     "monitor alerts the planner's loss (service_lost)",
+                     ", ".join(kinds) or "no alert after the kill")
+        checks.check(ALERTS.key in watcher.seen(), f"flowing {ALERTS.key}",
+                     f"{watcher.count[ALERTS.key]} alerts")
+        seen = watcher.seen()
+        counts = ", ".join(f"{k.split('/', 1)[1]} {watcher.count[k]}" for k in sorted(seen))
+        checks.note(f"messages seen on the host: {counts}")
+        watcher.bus.close()
+        session.close()
+        session = None
+
+        # --- down; the recordings in the volume read back
+        logs = compose.run("logs", "--no-color", "--tail", "40", capture=True, check=False).stdout
+        t = time.monotonic()
+        compose.run("down", capture=True)
+        checks.note(f"down in {time.monotonic() - t:.1f} s")
+        volumes = subprocess.run(
+            ["docker", "volume", "ls", "-q", "--filter",
+             f"label=com.docker.compose.project={project}"],
+            capture_output=True, text=True, check=True).stdout.split()
+        checks.check(len(volumes) == 1, "logs volume kept by down", " ".join(volumes))
+        if volumes:
+            with tempfile.TemporaryDirectory() as tmp:
+                files_ = read_volume(volumes[0], image, Path(tmp))
+                checks.check(bool(files_), "MCAP file in the logs volume",
+                             ", ".join(f.name for f in files_) or "none")
+                counts_, errors = mcap_counts(files_)
+                checks.check(not errors and sum(counts_.values()) > 0,
+                             "MCAP reads back with the mcap reader",
+                             "; ".join(errors) or f"{sum(counts_.values())} messages")
+                missing = sorted(k for k in seen if counts_[k] == 0)
+                checks.check(not missing, "MCAP holds every key seen on the host",
+                             "missing " + ", ".join(missing) if missing else
+                             f"{len(seen)} keys")
+    except subprocess.CalledProcessError as exc:
+        checks.check(False, "compose step", f"{exc}\n{(exc.stdout or '')[-3000:]}"
+                     f"{(exc.stderr or '')[-3000:]}")
+    except (subprocess.TimeoutExpired, TimeoutError) as exc:
+        checks.check(False, "compose step", str(exc))
+    finally:
+        if session is not None:
+            session.close()
+        if checks.failed:
+            if not logs:
+                logs = compose.run("logs", "--no-color", "--tail", "40", capture=True,
+                                   check=False).stdout
+            print("---- last lines of the containers' logs ----\n" + logs, flush=True)
+        if not args.keep:
+            compose.run("down", "--volumes", "--remove-orphans", check=False, capture=True)
+    print(f"smoke: {checks.passed} passed, {len(checks.failed)} failed", flush=True)
+    return 1 if checks.failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
