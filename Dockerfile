@@ -21,6 +21,9 @@ print('\n'.join(d['project']['dependencies']))" >/tmp/requirements.txt \
 
 # --- the image: base + venv + the project's source, run as an unprivileged user
 FROM ${BASE}
+LABEL org.opencontainers.image.title=usv-ng \
+      org.opencontainers.image.description="USV navigation and guidance: Zenoh router and services" \
+      org.opencontainers.image.licenses=BSD-3-Clause
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONPATH=/app \
     PYTHONUNBUFFERED=1 \

@@ -35,6 +35,11 @@ services:
     command: ["router", "--listen", "tcp/0.0.0.0:7447"]
     restart: unless-stopped
     stop_grace_period: 5s
+    healthcheck:
+      # The services wait for a healthy router; Docker 20.10 runs the first check one interval
+      # after start, so a short interval here starts the vessel sooner (the check costs ~20 ms).
+      interval: 3s
+      start_period: 20s
     ports:
       # host address:port for shore tools; 127.0.0.1 keeps it on this machine. Set e.g.
       # USV_ROUTER_PUBLISH=0.0.0.0:7447 to reach it from the boat's network.
