@@ -50,6 +50,8 @@ services:
     command: ["sensors"]
     environment:
       <<: *env
+      # Passed through when set in the shell: simulation speed, e.g. 10 (default 1 = real time).
+      USV_SENSORS_SPEED_FACTOR:
 
   fusion:
     <<: *service

@@ -11,7 +11,9 @@
 4. SIGKILL of the planner container's process (a crash; run as root): the restart policy
    brings it back (restart count up, a new process), it publishes health again and plans
    again (a new usv/plan/path); the monitor reports the loss (an alert on usv/monitor/alerts);
-5. ``down``; the MCAP files in the logs volume read back with the mcap reader, with messages on
+5. the vessel arrives at its goal on the default map (the simulation at ``--speed-factor``,
+   default 20 times real time; the sensors' health says ``vessel_state: arrived``);
+6. ``down``; the MCAP files in the logs volume read back with the mcap reader, with messages on
    every key seen in 3.
 
 Prints one PASS/FAIL line per check and a closing ``N passed, M failed``; exits 1 on any failure.
@@ -211,6 +213,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="build with docker/compose.offline.yaml (local base image and wheels)")
     p.add_argument("--no-build", action="store_true", help="use the image as it is")
     p.add_argument("--keep", action="store_true", help="leave containers and volume behind")
+    p.add_argument("--speed-factor", type=float, default=20.0,
+                   help="simulation speed (USV_SENSORS_SPEED_FACTOR); default 20")
+    p.add_argument("--goal-timeout", type=float, default=300.0, metavar="S",
+                   help="wall seconds to wait for the vessel to arrive; 0 skips that check")
     args = p.parse_args(argv)
 
     port = free_port()
@@ -218,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     image = os.environ.get("USV_IMAGE", "usv-ng:latest")
     files = ["compose.yaml"] + (["docker/compose.offline.yaml"] if args.offline else [])
     compose = Compose(project, files, {"USV_ROUTER_PUBLISH": f"127.0.0.1:{port}",
-                                       "USV_IMAGE": image})
+                                       "USV_IMAGE": image,
+                                       "USV_SENSORS_SPEED_FACTOR": f"{args.speed_factor:g}"})
     checks = Checks()
     endpoint = f"tcp/127.0.0.1:{port}"
     print(f"smoke: {' '.join(compose.base)}; router published on {endpoint}", flush=True)
@@ -307,6 +314,24 @@ def main(argv: list[str] | None = None) -> int:
                      ", ".join(kinds) or "no alert after the kill")
         checks.check(ALERTS.key in watcher.seen(), f"flowing {ALERTS.key}",
                      f"{watcher.count[ALERTS.key]} alerts")
+        # --- the vessel reaches its goal on the default map (sensors' health: vessel_state)
+        if args.goal_timeout > 0:
+            sensors_key = HEALTH.key_for(service="sensors")
+
+            def sim_details() -> dict:
+                last = watcher.latest(sensors_key)
+                return (last[1].get("details") or {}) if last else {}
+
+            t_goal = time.monotonic()
+            arrived = wait(lambda: sim_details().get("vessel_state") == "arrived",
+                           args.goal_timeout, 1.0)
+            d = sim_details()
+            checks.check(arrived, "vessel arrives at the goal on the default map",
+                         f"vessel_state {d.get('vessel_state')}, "
+                         f"{d.get('goal_distance_m') or 0:.1f} m from the goal at sim time "
+                         f"{d.get('sim_time_s') or 0:.0f} s, after {d.get('plans')} plans; "
+                         f"{time.monotonic() - t_goal:.0f} s waited")
+
         seen = watcher.seen()
         counts = ", ".join(f"{k.split('/', 1)[1]} {watcher.count[k]}" for k in sorted(seen))
         checks.note(f"messages seen on the host: {counts}")
