@@ -12,9 +12,11 @@
    brings it back (restart count up, a new process), it publishes health again and plans
    again (a new usv/plan/path); the monitor reports the loss (an alert on usv/monitor/alerts);
 5. the vessel arrives at its goal on the default map (the simulation at ``--speed-factor``,
-   default 20 times real time; the sensors' health says ``vessel_state: arrived``);
+   default 10 times real time; the sensors' health says ``vessel_state: arrived``);
 6. ``down``; the MCAP files in the logs volume read back with the mcap reader, with messages on
-   every key seen in 3.
+   every key seen in 3;
+7. real sensors swapped in (docker/compose.nmea-udp.yaml): NMEA sentences sent from the host
+   to the published UDP port come out of the router port as valid usv/sensors/gps fixes.
 
 Prints one PASS/FAIL line per check and a closing ``N passed, M failed``; exits 1 on any failure.
 Everything is removed at the end (containers, network, volume) unless ``--keep``. Traffic stays
@@ -43,7 +45,7 @@ sys.path.insert(0, str(ROOT))
 import zenoh  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 
-from schemas.registry import ALERTS, HEALTH, PATH, PUBLISHED, Topic  # noqa: E402
+from schemas.registry import ALERTS, GPS, HEALTH, PATH, PUBLISHED, Topic  # noqa: E402
 from usv.bus import Bus  # noqa: E402
 from usv.session import ZenohSettings, open_session  # noqa: E402
 
@@ -206,6 +208,56 @@ def mcap_counts(files: list[Path]) -> tuple[Counter[str], list[str]]:
     return counts, errors
 
 
+def nmea(body: str) -> bytes:
+    """One NMEA 0183 sentence with its checksum and CRLF."""
+    check = 0
+    for ch in body.encode():
+        check ^= ch
+    return f"${body}*{check:02X}\r\n".encode()
+
+
+def nmea_fix(t: float, lat: float, lon: float) -> bytes:
+    """RMC + GGA for UTC time ``t`` (epoch seconds) at ``lat``, ``lon`` (north, west)."""
+    tm = time.gmtime(t)
+    hms = time.strftime("%H%M%S", tm) + f".{int(t * 100) % 100:02d}"
+    la = f"{int(lat):02d}{(lat % 1) * 60:07.4f}"
+    lo = f"{int(-lon):03d}{(-lon % 1) * 60:07.4f}"
+    return (nmea(f"GPRMC,{hms},A,{la},N,{lo},W,0.5,90.0,{time.strftime('%d%m%y', tm)},,,A")
+            + nmea(f"GPGGA,{hms},{la},N,{lo},W,1,09,0.9,12.0,M,50.0,M,,"))
+
+
+def nmea_phase(checks: Checks, project: str, image: str) -> None:
+    """Real sensors over UDP (docker/compose.nmea-udp.yaml): sentences sent from the host to
+    the published UDP port come out as usv/sensors/gps at the published router port."""
+    port, udp_port = free_port(), free_port()
+    compose = Compose(project, ["compose.yaml", "docker/compose.nmea-udp.yaml"],
+                      {"USV_ROUTER_PUBLISH": f"127.0.0.1:{port}", "USV_IMAGE": image,
+                       "USV_NMEA_UDP_PUBLISH": f"127.0.0.1:{udp_port}"})
+    compose.run("up", "--detach", "router", "sensors", capture=True)
+    session = connect(f"tcp/127.0.0.1:{port}", FLOW_TIMEOUT_S)
+    try:
+        fixes: list[dict] = []
+        bus = Bus(session, "", "smoke")
+        bus.subscribe(GPS, lambda _t, m: fixes.append(m))
+        lat, lon = 50.3601, -4.1425  # Plymouth Sound
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+            t_end = time.monotonic() + FLOW_TIMEOUT_S
+            while time.monotonic() < t_end and len(fixes) < 3:
+                udp.sendto(nmea_fix(time.time(), lat, lon), ("127.0.0.1", udp_port))
+                time.sleep(0.5)
+        ok = bool(fixes) and all(abs(f["lat_deg"] - lat) < 1e-5 and abs(f["lon_deg"] - lon) < 1e-5
+                                 for f in fixes)
+        checks.check(ok, "NMEA over UDP (compose.nmea-udp.yaml) reaches usv/sensors/gps",
+                     f"{len(fixes)} fixes" + (f", first at {fixes[0]['lat_deg']:.5f}, "
+                                              f"{fixes[0]['lon_deg']:.5f}" if fixes else ""))
+        rejected = bus.stats.snapshot().get("rejected", {})
+        checks.check(not rejected, "NMEA fixes valid against the gps_fix schema", str(rejected))
+        bus.close()
+    finally:
+        session.close()
+        compose.run("down", capture=True, check=False)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -213,9 +265,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="build with docker/compose.offline.yaml (local base image and wheels)")
     p.add_argument("--no-build", action="store_true", help="use the image as it is")
     p.add_argument("--keep", action="store_true", help="leave containers and volume behind")
-    p.add_argument("--speed-factor", type=float, default=20.0,
-                   help="simulation speed (USV_SENSORS_SPEED_FACTOR); default 20")
-    p.add_argument("--goal-timeout", type=float, default=300.0, metavar="S",
+    p.add_argument("--no-nmea", action="store_true", help="skip the NMEA-over-UDP check")
+    # 10: at 20 on this 2-core machine fusion falls behind (hundreds of `stale` alerts).
+    p.add_argument("--speed-factor", type=float, default=10.0,
+                   help="simulation speed (USV_SENSORS_SPEED_FACTOR); default 10")
+    p.add_argument("--goal-timeout", type=float, default=400.0, metavar="S",
                    help="wall seconds to wait for the vessel to arrive; 0 skips that check")
     args = p.parse_args(argv)
 
@@ -332,6 +386,9 @@ def main(argv: list[str] | None = None) -> int:
                          f"{d.get('sim_time_s') or 0:.0f} s, after {d.get('plans')} plans; "
                          f"{time.monotonic() - t_goal:.0f} s waited")
 
+        kinds_all = Counter(m["kind"] for _ts, m in watcher.since(ALERTS.key, 0.0))
+        checks.note("alerts by kind: "
+                    + ", ".join(f"{k} {n}" for k, n in sorted(kinds_all.items())))
         seen = watcher.seen()
         counts = ", ".join(f"{k.split('/', 1)[1]} {watcher.count[k]}" for k in sorted(seen))
         checks.note(f"messages seen on the host: {counts}")
@@ -362,6 +419,10 @@ def main(argv: list[str] | None = None) -> int:
                 checks.check(not missing, "MCAP holds every key seen on the host",
                              "missing " + ", ".join(missing) if missing else
                              f"{len(seen)} keys")
+
+        # --- real sensors swapped in: the NMEA driver on a published UDP port
+        if not args.no_nmea:
+            nmea_phase(checks, project, image)
     except subprocess.CalledProcessError as exc:
         checks.check(False, "compose step", f"{exc}\n{(exc.stdout or '')[-3000:]}"
                      f"{(exc.stderr or '')[-3000:]}")
