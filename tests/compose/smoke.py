@@ -13,8 +13,9 @@
    again (a new usv/plan/path); the monitor reports the loss (an alert on usv/monitor/alerts);
 5. the vessel arrives at its goal on the default map (the simulation at ``--speed-factor``,
    default 10 times real time; the sensors' health says ``vessel_state: arrived``);
-6. ``down``; the MCAP files in the logs volume read back with the mcap reader, with messages on
-   every key seen in 3;
+6. ``stop`` (SIGTERM): every container exits 0; ``down``; the MCAP files in the logs volume
+   read back with the mcap reader, finished (with a summary), with messages on every key seen
+   in 3;
 7. real sensors swapped in (docker/compose.nmea-udp.yaml): NMEA sentences sent from the host
    to the published UDP port come out of the router port as valid usv/sensors/gps fixes.
 
@@ -195,17 +196,22 @@ def read_volume(volume: str, image: str, dest: Path) -> list[Path]:
     return sorted(dest.rglob("*.mcap"))
 
 
-def mcap_counts(files: list[Path]) -> tuple[Counter[str], list[str]]:
+def mcap_counts(files: list[Path]) -> tuple[Counter[str], list[str], list[str]]:
+    """Messages per channel topic; files that failed to read; files without a summary (not
+    finished: a SIGTERM must let the monitor write the summary and footer)."""
     counts: Counter[str] = Counter()
-    errors = []
+    errors, unfinished = [], []
     for f in files:
         try:
             with open(f, "rb") as fh:
-                for _schema, channel, _msg in make_reader(fh).iter_messages():
+                reader = make_reader(fh)
+                if reader.get_summary() is None:
+                    unfinished.append(f.name)
+                for _schema, channel, _msg in reader.iter_messages():
                     counts[channel.topic] += 1
         except Exception as exc:  # a truncated or corrupt file: report which
             errors.append(f"{f.name}: {exc!r}")
-    return counts, errors
+    return counts, errors, unfinished
 
 
 def nmea(body: str) -> bytes:
@@ -398,9 +404,15 @@ def main(argv: list[str] | None = None) -> int:
 
         # --- down; the recordings in the volume read back
         logs = compose.run("logs", "--no-color", "--tail", "40", capture=True, check=False).stdout
+        ids = {name: compose.container(name) for name in ("router", *SERVICES)}
         t = time.monotonic()
+        compose.run("stop", capture=True)  # SIGTERM to every container, as `down` sends
+        stop_s = time.monotonic() - t
+        codes = {name: inspect(c)["State"]["ExitCode"] for name, c in ids.items()}
+        checks.check(all(v == 0 for v in codes.values()),
+                     "every container exits 0 on SIGTERM (compose stop)",
+                     f"{', '.join(f'{n} {c}' for n, c in codes.items())}; {stop_s:.1f} s")
         compose.run("down", capture=True)
-        checks.note(f"down in {time.monotonic() - t:.1f} s")
         volumes = subprocess.run(
             ["docker", "volume", "ls", "-q", "--filter",
              f"label=com.docker.compose.project={project}"],
@@ -411,10 +423,13 @@ def main(argv: list[str] | None = None) -> int:
                 files_ = read_volume(volumes[0], image, Path(tmp))
                 checks.check(bool(files_), "MCAP file in the logs volume",
                              ", ".join(f.name for f in files_) or "none")
-                counts_, errors = mcap_counts(files_)
+                counts_, errors, unfinished = mcap_counts(files_)
                 checks.check(not errors and sum(counts_.values()) > 0,
                              "MCAP reads back with the mcap reader",
                              "; ".join(errors) or f"{sum(counts_.values())} messages")
+                checks.check(bool(files_) and not unfinished,
+                             "MCAP files finished (summary written on SIGTERM)",
+                             ", ".join(unfinished) or f"{len(files_)} file(s)")
                 missing = sorted(k for k in seen if counts_[k] == 0)
                 checks.check(not missing, "MCAP holds every key seen on the host",
                              "missing " + ", ".join(missing) if missing else
