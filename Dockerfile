@@ -37,6 +37,7 @@ WORKDIR /app
 COPY schemas schemas
 COPY usv usv
 COPY services services
+COPY scenarios scenarios
 RUN python3 -m compileall -q /app
 USER usv
 # Alive and linked: the router listens, a service holds its connection to the router (/proc only).
