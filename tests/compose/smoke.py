@@ -333,7 +333,10 @@ def main(argv: list[str] | None = None) -> int:
         cid = compose.container("planner")
         before = inspect(cid)
         t_kill = time.monotonic()
-        os.kill(before["State"]["Pid"], signal.SIGKILL)
+        try:
+            os.kill(before["State"]["Pid"], signal.SIGKILL)
+        except PermissionError as exc:
+            raise SystemExit("smoke: killing the planner's process needs root (sudo)") from exc
         checks.note(f"SIGKILL to the planner's process (pid {before['State']['Pid']} on the "
                     f"host, container {cid[:12]})")
 
