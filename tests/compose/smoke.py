@@ -11,6 +11,7 @@
 4. SIGKILL of the planner container's process (a crash; run as root): the restart policy
    brings it back (restart count up, a new process), it publishes health again and plans
    again (a new usv/plan/path); the monitor reports the loss (an alert on usv/monitor/alerts);
+   then the same for the router: it comes back and every service and the host rejoin it;
 5. the vessel arrives at its goal on the default map (the simulation at ``--speed-factor``,
    default 10 times real time; the sensors' health says ``vessel_state: arrived``);
 6. ``stop`` (SIGTERM): every container exits 0; ``down``; the MCAP files in the logs volume
@@ -377,6 +378,27 @@ def main(argv: list[str] | None = None) -> int:
                      ", ".join(kinds) or "no alert after the kill")
         checks.check(ALERTS.key in watcher.seen(), f"flowing {ALERTS.key}",
                      f"{watcher.count[ALERTS.key]} alerts")
+        # --- the router crashes too: it comes back, and every service and the host rejoin it
+        rid = compose.container("router")
+        r_before = inspect(rid)
+        t_rkill = time.monotonic()
+        os.kill(r_before["State"]["Pid"], signal.SIGKILL)
+        checks.note(f"SIGKILL to the router's process (pid {r_before['State']['Pid']})")
+
+        def rejoined() -> list[str]:
+            out = []
+            for name in SERVICES:
+                last = watcher.latest(HEALTH.key_for(service=name))
+                if last and last[0] > t_rkill + 0.5:
+                    out.append(name)
+            return out
+
+        ok = wait(lambda: len(rejoined()) == len(SERVICES), RESTART_TIMEOUT_S)
+        checks.check(ok and inspect(rid)["RestartCount"] > r_before["RestartCount"],
+                     "router restarted; every service and the host client rejoin it",
+                     f"health again from {', '.join(rejoined()) or 'none'} "
+                     f"{time.monotonic() - t_rkill:.1f} s after the kill")
+
         # --- the vessel reaches its goal on the default map (sensors' health: vessel_state)
         if args.goal_timeout > 0:
             sensors_key = HEALTH.key_for(service="sensors")
