@@ -5,7 +5,11 @@ Reads ``usv/nav/fused`` (the vessel's cell) and ``usv/nav/cr`` (confidence rate)
 ``usv/plan/path`` (plan_path), ``usv/plan/risk`` (risk_assessment) with every plan, and
 ``usv/plan/map`` (constrained_map) when alpha changes. Plans: an initial one at the first fused
 position, then every ``replan_interval_s`` of simulation time (message stamps) and at once when
-the risk grade changes. The queryable on ``usv/plan/path``: no payload → the latest path (or
+the risk grade changes, decided per fused message in publication order (fused and CR come
+through one subscriber), so the replans of a run do not depend on how messages were batched.
+A CR older than ``cr_max_age_s`` (sensor time, against the fused stamp) counts as 0 %. Replans
+run on a helper thread that the loop waits for, so SIGTERM ends the service during a
+seconds-long replan. The queryable on ``usv/plan/path``: no payload → the latest path (or
 plan_error no_plan); a plan_request payload → a new path or a plan_error reply. Queries are
 queued to a worker thread with its own marching workspace (made at the first plan request),
 so they never block the replan loop.
@@ -18,6 +22,7 @@ import math
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,6 +50,17 @@ class Vessel:
     cell: tuple[float, float] | None = None
     cr_pct: float | None = None
     cr_stamp_ns: int = -1
+    first_stamp_ns: int = -1  # the first fused stamp: initial_cr_pct's age is measured from it
+
+
+@dataclass(frozen=True)
+class Replan:
+    """A replan decided at one fused message."""
+
+    stamp_ns: int
+    cell: tuple[float, float]
+    risk: risk.Risk
+    reason: str
 
 
 class State:
@@ -58,6 +74,8 @@ class State:
         self.queries = 0
         self.query_errors: dict[str, int] = {}
         self.last_compute_ms = 0.0
+        self.cr_stale = 0  # fused messages assessed with a stale CR (cr_max_age_s)
+        self.cr_is_stale = False
 
     def next_id(self) -> int:
         with self.lock:
@@ -102,41 +120,65 @@ class PlannerService:
             self._reply_error(query, PlanError("internal", "planner busy: query queue full"))
 
     # -- the replan loop (main thread) -------------------------------------------------------
-    def handle(self, topic: Any, msg: dict) -> None:
+    def handle(self, topic: Any, msg: dict) -> bool:
+        """Apply one input in order; True for an accepted fused message (a replan decision
+        point)."""
         v = self.state.vessel
         if topic is FUSED:
             if msg["stamp_ns"] < v.stamp_ns:
                 self.bus.stats.reject("nav_fused: out of order", f"{msg['stamp_ns']} < "
                                       f"{v.stamp_ns}")
-                return
+                return False
             x, y = msg["cell_xy"]
             with self.state.lock:
                 v.stamp_ns, v.cell = int(msg["stamp_ns"]), (float(x), float(y))
-        elif topic is CR:
+                if v.first_stamp_ns < 0:
+                    v.first_stamp_ns = v.stamp_ns
+            return True
+        if topic is CR:
             if msg["stamp_ns"] < v.cr_stamp_ns:
                 self.bus.stats.reject("confidence_rate: out of order",
                                       f"{msg['stamp_ns']} < {v.cr_stamp_ns}")
-                return
+                return False
             with self.state.lock:
                 v.cr_pct, v.cr_stamp_ns = float(msg["cr_pct"]), int(msg["stamp_ns"])
+        return False
 
-    def assess(self, cell: tuple[float, float]) -> risk.Risk:
-        """Risk at the vessel's cell (min_dObs from the distance map, METHOD §3)."""
+    def cr_at(self, stamp_ns: int) -> tuple[float, bool]:
+        """(CR in force at sensor time ``stamp_ns``, stale?). The last CR, or initial_cr_pct
+        before the first; either older than cr_max_age_s counts as 0 % (no confidence)."""
+        with self.state.lock:
+            v = self.state.vessel
+            cr, since = (v.cr_pct, v.cr_stamp_ns) if v.cr_pct is not None else (
+                self.s.initial_cr_pct, v.first_stamp_ns)
+        max_age = self.s.cr_max_age_s
+        if max_age > 0 and since >= 0 and stamp_ns - since > max_age * 1e9:
+            return 0.0, True
+        return cr, False
+
+    def assess(self, cell: tuple[float, float], cr_pct: float) -> risk.Risk:
+        """Risk at ``cell`` (min_dObs from the distance map, METHOD §3)."""
         d_goal = math.hypot(cell[0] - self.goal[0], cell[1] - self.goal[1])
         d_safe, near = risk.d_safe_in_force(d_goal, self.s.d_safe_far_cells,
                                             self.s.d_safe_near_cells,
                                             self.s.near_goal_radius_cells)
-        cr = self.state.vessel.cr_pct
-        return risk.assess(self.s.initial_cr_pct if cr is None else cr,
-                           self.chart.distance_at(*cell), d_safe, self.params, near)
+        return risk.assess(cr_pct, self.chart.distance_at(*cell), d_safe, self.params, near)
 
-    def tick(self) -> None:
-        """Replan if due: first position, interval of sim time, or risk grade change."""
+    def decide(self) -> Replan | None:
+        """At a fused message: the replan due, if any — first position, interval of sim time,
+        or risk grade change. Cheap (a distance-map lookup); the plan itself is ``replan``."""
         with self.state.lock:
             stamp, cell = self.state.vessel.stamp_ns, self.state.vessel.cell
         if cell is None:
-            return
-        r = self.assess(cell)
+            return None
+        cr, stale = self.cr_at(stamp)
+        if stale != self.state.cr_is_stale:
+            log.warning("planner: CR %s at %.3f s", "stale (older than cr_max_age_s): "
+                        "assessed as 0 %" if stale else "fresh again", stamp / 1e9)
+        with self.state.lock:
+            self.state.cr_is_stale = stale
+            self.state.cr_stale += stale
+        r = self.assess(cell, cr)
         prev = self.state.risk
         if self._last_plan_ns is None:
             reason = "initial"
@@ -145,9 +187,19 @@ class PlannerService:
         elif stamp - self._last_plan_ns >= self.s.replan_interval_s * 1e9:
             reason = "interval"
         else:
-            return
+            return None
         self._last_plan_ns = stamp
         self.state.risk = r
+        return Replan(stamp, cell, r, reason)
+
+    def tick(self) -> None:
+        """Decide and, if due, replan (in the calling thread)."""
+        job = self.decide()
+        if job is not None:
+            self.replan(job)
+
+    def replan(self, job: Replan) -> None:
+        stamp, cell, r, reason = job.stamp_ns, job.cell, job.risk, job.reason
         self._pub_risk.put(messages.risk_msg(r, stamp))
         try:
             start = self.planner.nearest_free(cell, self.s.start_snap_cells)
@@ -223,7 +275,7 @@ class PlannerService:
             start = cell
         goal = messages.position_cell(geo, req["goal"], "goal")
         planner.cell_of(start, "start")  # off_map / start_on_land before the risk lookup
-        r = self.assess(start)
+        r = self.assess(start, self.cr_at(stamp)[0])
         alpha = float(req.get("alpha", r.alpha))
         lam = float(req.get("lambda", self.s.heuristic_lambda))
         plan = planner.plan(start, goal, alpha, lam)
@@ -245,7 +297,34 @@ class PlannerService:
             return {"map_id": self.chart.map_id, "plans": self.state.plans,
                     "queries": self.state.queries, "query_errors": dict(self.state.query_errors),
                     "last_compute_ms": self.state.last_compute_ms,
+                    "cr_stale": self.state.cr_stale, "cr_is_stale": self.state.cr_is_stale,
                     "ra": None if r is None else r.ra, "alpha": None if r is None else r.alpha}
+
+
+def run_until_stopped(fn: Callable[[Replan], None], job: Replan, stop: threading.Event,
+                      poll_s: float = 0.05) -> bool:
+    """Run ``fn(job)`` on a daemon thread and wait for it, or for ``stop``: a 4000² replan
+    takes seconds, and the compiled marcher cannot see the stop event. True if it finished
+    (its exception is re-raised here); False if stopped first (the thread is abandoned; it
+    dies with the process)."""
+    done = threading.Event()
+    err: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            fn(job)
+        except BaseException as exc:
+            err.append(exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name="planner-replan", daemon=True).start()
+    while not done.wait(poll_s):
+        if stop.is_set():
+            return False
+    if err:
+        raise err[0]
+    return True
 
 
 def _prepare(settings: PlannerSettings, bus: Bus, out: list, ready: threading.Event) -> None:
@@ -285,12 +364,13 @@ def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
                  svc.chart.name, svc.chart.map_id, *svc.goal, svc.planner.d_ref)
         while not rt.stop.is_set():
             item = svc.inbox.get(timeout=0.1)
-            while item is not None:
-                svc.handle(*item)
-                item = svc.inbox.get(timeout=0) if svc.inbox.qsize() else None
+            if item is None or not svc.handle(*item):
+                continue
             rt.sim_time_ns = max(svc.state.vessel.stamp_ns, 0)
-            try:
-                svc.tick()
+            try:  # one decision per fused message, in order: reproducible whatever the batching
+                job = svc.decide()
+                if job is not None and not run_until_stopped(svc.replan, job, rt.stop):
+                    break  # SIGTERM during a long replan: leave it to its daemon thread
             except Exception:  # a bug in one replan must not stop the service
                 log.exception("replan failed")
                 rt.bus.stats.reject("replan: internal", "see traceback")

@@ -27,6 +27,11 @@ class PlannerSettings:
     ref_distance_m: float = 0.0  # the fixed reference distance of "fixed_m", metres
     replan_interval_s: float = 5.0  # replan every this many seconds of SIMULATION time
     initial_cr_pct: float = 100.0  # CR assumed until the first usv/nav/cr message, percent
+    # A CR (or initial_cr_pct, counted from the first fused stamp) older than this, in sensor
+    # seconds before the fused message being assessed, counts as 0 % (no confidence: the worst
+    # grade the obstacle distance allows). 5 s is twice fusion's longest normal CR gap (its
+    # outage rule starts 2.5 s after the last fix and then sends a CR every 1 s). 0: never stale.
+    cr_max_age_s: float = 5.0
     # A vessel cell on land (a fix a few metres onto a quay) replans from the nearest water cell
     # within this distance, cells; queries with an explicit start get start_on_land instead.
     start_snap_cells: float = 3.0
