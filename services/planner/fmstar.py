@@ -27,12 +27,13 @@ import numpy as np
 FAR = -1  # pos[] value: never reached
 FROZEN = -2  # pos[] value: accepted (T final); pos >= 0: trial, index in the heap
 
-REACHED, UNREACHABLE = 0, 1
+REACHED, UNREACHABLE, ABORTED = 0, 1, 2
+ABORT_CHECK = 1 << 16  # pops between looks at the abort flag (~10 ms of marching)
 
 
 @dataclass(frozen=True)
 class MarchResult:
-    status: int  # REACHED or UNREACHABLE
+    status: int  # REACHED, UNREACHABLE or ABORTED
     touched: int  # cells given a tentative time (trial or frozen): the paper's "cells visited"
     frozen: int  # cells accepted
     compute_ms: float
@@ -41,8 +42,11 @@ class MarchResult:
 class Workspace:
     """Per-map, per-thread arrays of the marcher (28 bytes a cell)."""
 
-    def __init__(self, height: int, width: int) -> None:
+    def __init__(self, height: int, width: int, abort: np.ndarray | None = None) -> None:
         n = height * width
+        # abort[0] != 0 ends a march early (ABORTED): a service stopping on SIGTERM sets it, as
+        # a running compiled march sees no Python event (and holds the process's exit).
+        self.abort = np.zeros(1, dtype=np.uint8) if abort is None else abort
         self.height, self.width = height, width
         self.T = np.full(n, np.inf)  # arrival time, cells / speed unit
         self.pos = np.full(n, FAR, dtype=np.int32)  # heap slot, FAR or FROZEN
@@ -154,7 +158,7 @@ def _upwind_trial(T, pos, width, height, c):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def _march(dist, height, width, g, goal, start, lam, T, pos, heap_cell, heap_key,
-           touched):  # pragma: no cover - compiled
+           touched, abort):  # pragma: no cover - compiled
     """Returns (status, n_touched, n_frozen). ``start`` < 0: march the whole field."""
     sx = start % width if start >= 0 else 0
     sy = start // width if start >= 0 else 0
@@ -189,6 +193,8 @@ def _march(dist, height, width, g, goal, start, lam, T, pos, heap_cell, heap_key
         c, size = _pop(heap_cell, heap_key, pos, size)
         pos[c] = FROZEN
         n_frozen += 1
+        if n_frozen % ABORT_CHECK == 0 and abort[0] != 0:
+            return ABORTED, n_touched, n_frozen
         if c == start:
             return REACHED, n_touched, n_frozen
         cy = c // width  # one integer division per pop, none per neighbour (they are slow)
@@ -268,7 +274,7 @@ def march(ws: Workspace, dist: np.ndarray, g: float, goal_xy: tuple[int, int],
     start = -1 if start_xy is None else start_xy[1] * w + start_xy[0]
     status, n_touched, n_frozen = _march(dist.reshape(-1), h, w, float(g), goal, start,
                                          float(lam), ws.T, ws.pos, ws.heap_cell, ws.heap_key,
-                                         ws.touched)
+                                         ws.touched, ws.abort)
     ws.n_touched = n_touched
     return MarchResult(int(status), int(n_touched), int(n_frozen),
                        (time.perf_counter() - t0) * 1e3)

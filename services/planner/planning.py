@@ -30,6 +30,10 @@ class PlanError(Exception):
         self.message = message
 
 
+class Aborted(Exception):
+    """The march was stopped by the abort flag (the service is shutting down)."""
+
+
 @dataclass(frozen=True)
 class Plan:
     start_cell: tuple[float, float]
@@ -47,7 +51,8 @@ class Plan:
 
 class Planner:
     def __init__(self, chart: Chart, normalisation: str = "max", ref_distance_m: float = 0.0,
-                 simplify_tol_cells: float = 1.0, descent_step_cells: float = 0.5) -> None:
+                 simplify_tol_cells: float = 1.0, descent_step_cells: float = 0.5,
+                 abort: np.ndarray | None = None) -> None:
         self.chart = chart
         self.distance = np.ascontiguousarray(chart.distance, dtype=np.float64)
         self.free = np.ascontiguousarray(chart.free, dtype=np.uint8)
@@ -56,7 +61,7 @@ class Planner:
             self.distance, normalisation, ref_distance_m, chart.geo.cell_m)
         self.simplify_tol = simplify_tol_cells
         self.step = descent_step_cells
-        self.ws = fmstar.Workspace(h, w)
+        self.ws = fmstar.Workspace(h, w, abort)  # abort[0] = 1 ends a running march
         self._path_buf = np.empty((descent.path_capacity(h, w), 2))
 
     def cell_of(self, xy: tuple[float, float], what: str) -> tuple[int, int]:
@@ -107,6 +112,8 @@ class Planner:
             return Plan(start, goal, pts, pts, descent.length(pts), lam, alpha, 1, 1, 0.0,
                         (time.perf_counter() - t0) * 1e3)
         res = fmstar.march(self.ws, self.distance, gain, g, s, lam)
+        if res.status == fmstar.ABORTED:
+            raise Aborted(f"march aborted after {res.frozen} cells")
         if res.status != fmstar.REACHED:
             raise PlanError("unreachable", f"no water route from start cell {s} to goal cell {g}")
         smooth = descent.descend(self.ws.T, self.ws.pos, self.free, start, goal, self.step,

@@ -26,11 +26,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from schemas.registry import CR, FUSED, MAP, PATH, PLAN_ERROR, PLAN_REQUEST, RISK
 from services.planner import constrained_map, messages, planning, risk
-from services.planner.planning import PlanError, Planner
+from services.planner.planning import Aborted, PlanError, Planner
 from services.planner.settings import PlannerSettings
 from usv import chart as chart_mod
 from usv.bus import Bus, Inbox
@@ -92,6 +93,7 @@ class PlannerService:
         if not 0.0 <= s.heuristic_lambda <= 1.0:
             raise ValueError("heuristic_lambda must be in [0, 1]")
         self.params = risk.RiskParams(s.a_pct, s.to_obs, s.to_cr, s.alpha_small, s.alpha_large)
+        self.abort = np.zeros(1, dtype=np.uint8)  # set on shutdown: every planner's march ends
         self.planner = self._new_planner()
         self.planner.cell_of(self.goal, "goal")  # a goal on land is a configuration error
         self.state = State()
@@ -106,7 +108,7 @@ class PlannerService:
 
     def _new_planner(self) -> Planner:
         return Planner(self.chart, self.s.normalisation, self.s.ref_distance_m,
-                       self.s.simplify_tol_cells, self.s.descent_step_cells)
+                       self.s.simplify_tol_cells, self.s.descent_step_cells, self.abort)
 
     # -- inputs (Zenoh threads) -------------------------------------------------------------
     def start(self) -> None:
@@ -207,6 +209,9 @@ class PlannerService:
         except PlanError as exc:
             self.bus.stats.reject(f"replan: {exc.code}", exc.message)
             return
+        except Aborted:
+            log.info("planner: replan at %.3f s abandoned: shutting down", stamp / 1e9)
+            return
         msg = messages.path_msg(plan, r, self.chart.geo, stamp_ns=stamp,
                                 plan_id=self.state.next_id(), map_id=self.chart.map_id,
                                 reason=reason)
@@ -231,6 +236,8 @@ class PlannerService:
                 continue
             try:
                 self._answer(planner, query)
+            except Aborted:
+                self._reply_error(query, PlanError("internal", "planner shutting down"))
             except Exception as exc:  # a bug answers "internal", never kills the worker
                 log.exception("query failed")
                 self._reply_error(query, PlanError("internal", repr(exc)))
@@ -302,11 +309,12 @@ class PlannerService:
 
 
 def run_until_stopped(fn: Callable[[Replan], None], job: Replan, stop: threading.Event,
-                      poll_s: float = 0.05) -> bool:
+                      abort: np.ndarray, poll_s: float = 0.05) -> bool:
     """Run ``fn(job)`` on a daemon thread and wait for it, or for ``stop``: a 4000² replan
     takes seconds, and the compiled marcher cannot see the stop event. True if it finished
-    (its exception is re-raised here); False if stopped first (the thread is abandoned; it
-    dies with the process)."""
+    (its exception is re-raised here); False if stopped first: then ``abort[0] = 1`` ends the
+    march within milliseconds (a daemon thread still inside compiled code holds up the
+    interpreter's exit until it returns) and the thread is joined for at most 1 s."""
     done = threading.Event()
     err: list[BaseException] = []
 
@@ -318,9 +326,12 @@ def run_until_stopped(fn: Callable[[Replan], None], job: Replan, stop: threading
         finally:
             done.set()
 
-    threading.Thread(target=run, name="planner-replan", daemon=True).start()
+    thread = threading.Thread(target=run, name="planner-replan", daemon=True)
+    thread.start()
     while not done.wait(poll_s):
         if stop.is_set():
+            abort[0] = 1
+            thread.join(timeout=1.0)
             return False
     if err:
         raise err[0]
@@ -369,10 +380,12 @@ def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
             rt.sim_time_ns = max(svc.state.vessel.stamp_ns, 0)
             try:  # one decision per fused message, in order: reproducible whatever the batching
                 job = svc.decide()
-                if job is not None and not run_until_stopped(svc.replan, job, rt.stop):
-                    break  # SIGTERM during a long replan: leave it to its daemon thread
+                if job is not None and not run_until_stopped(svc.replan, job, rt.stop,
+                                                            svc.abort):
+                    break  # SIGTERM during a long replan: its march was aborted
             except Exception:  # a bug in one replan must not stop the service
                 log.exception("replan failed")
                 rt.bus.stats.reject("replan: internal", "see traceback")
+        svc.abort[0] = 1  # a plan request being marched ends too
         worker.join(timeout=1.0)
     return 0
