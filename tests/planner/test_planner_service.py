@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import zenoh
 
-from schemas.registry import CR, FUSED, MAP, PATH, PLAN_ERROR, RISK
+from schemas.registry import CR, FUSED, HEALTH, MAP, PATH, PLAN_ERROR, RISK
 from tests.conftest import wait_until
 from usv import chart as chart_mod
 from usv import procs
@@ -46,9 +46,10 @@ def cr(stamp_s: float, pct: float) -> dict:
             "components": [], "weights": [1 / 3, 1 / 3, 1 / 3], "gps_age_s": 1.0}
 
 
-def query(session: zenoh.Session, payload: bytes | None) -> tuple[str, dict]:
+def query(session: zenoh.Session, payload: bytes | None,
+          timeout: float = 10.0) -> tuple[str, dict]:
     kw = {} if payload is None else {"payload": payload}
-    replies = list(session.get(PATH.key, timeout=10.0, **kw))
+    replies = list(session.get(PATH.key, timeout=timeout, **kw))
     assert len(replies) == 1, replies
     r = replies[0]
     if r.ok is not None:
@@ -69,6 +70,8 @@ def test_planner_process(router, tmp_path) -> None:
     got: dict[str, list[dict]] = {"path": [], "risk": [], "map": []}
     for t in (PATH, RISK, MAP):
         bus.subscribe(t, lambda topic, m: got[topic.name].append(m))
+    health: list[dict] = []
+    bus.subscribe(HEALTH, lambda _t, m: health.append(m), key=bus.key(HEALTH, service="planner"))
     pub_f, pub_c = bus.publisher(FUSED), bus.publisher(CR)
     chart = lagoon_chart(tmp_path / "lagoon.png")
     geo = chart.geo
@@ -124,8 +127,12 @@ def test_planner_process(router, tmp_path) -> None:
         assert last["risk"]["ra"] == 3 and last["risk"]["alpha"] == 0.8
         assert wait_until(lambda: got["map"][-1]["alpha"] == 0.8, 5)
 
-        # out-of-order fused message: rejected, no crash
+        # out-of-order fused message: rejected, counted in health, no replan, no crash
+        n = len(got["path"])
         pub_f.put(fused(geo, 0.1, (100.5, 150.5)))
+        assert wait_until(lambda: health and health[-1]["rejected"].get(
+            "nav_fused: out of order") == 1, 5), health[-1:]
+        assert len(got["path"]) == n
 
         # the queryable: latest
         kind, latest = query(session, None)
