@@ -13,6 +13,9 @@ so users need no C++/Rust toolchain.
 Memory: a ``Workspace`` per map holds every per-cell array (T, heap position/state, heap, list of
 touched cells), allocated once; a march resets only the cells the previous march touched, so a
 plan costs no O(grid) allocation or clearing. A workspace is not thread-safe: one per thread.
+
+Abort: a march looks at ``Workspace.abort[0]`` every ``ABORT_CHECK`` frozen cells and returns
+``ABORTED`` if it is set (a service shutting down; compiled code sees no Python event).
 """
 
 from __future__ import annotations

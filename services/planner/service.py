@@ -8,11 +8,11 @@ position, then every ``replan_interval_s`` of simulation time (message stamps) a
 the risk grade changes, decided per fused message in publication order (fused and CR come
 through one subscriber), so the replans of a run do not depend on how messages were batched.
 A CR older than ``cr_max_age_s`` (sensor time, against the fused stamp) counts as 0 %. Replans
-run on a helper thread that the loop waits for, so SIGTERM ends the service during a
-seconds-long replan. The queryable on ``usv/plan/path``: no payload → the latest path (or
-plan_error no_plan); a plan_request payload → a new path or a plan_error reply. Queries are
-queued to a worker thread with its own marching workspace (made at the first plan request),
-so they never block the replan loop.
+run on a helper thread that the loop waits for, and SIGTERM sets the marcher's abort flag, so the
+service exits within 2 s even mid-replan. The queryable on ``usv/plan/path``: no payload →
+the latest path (or plan_error no_plan); a plan_request payload → a new path or a plan_error
+reply. Queries are queued to a worker thread with its own marching workspace (made at the
+first plan request), so they never block the replan loop.
 """
 
 from __future__ import annotations
@@ -193,12 +193,6 @@ class PlannerService:
         self._last_plan_ns = stamp
         self.state.risk = r
         return Replan(stamp, cell, r, reason)
-
-    def tick(self) -> None:
-        """Decide and, if due, replan (in the calling thread)."""
-        job = self.decide()
-        if job is not None:
-            self.replan(job)
 
     def replan(self, job: Replan) -> None:
         stamp, cell, r, reason = job.stamp_ns, job.cell, job.risk, job.reason
