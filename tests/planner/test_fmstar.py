@@ -109,3 +109,16 @@ def test_free_space_times_are_near_euclidean() -> None:
     assert np.allclose(ws.T2[m], r[m], rtol=0.05)
     assert (ws.T2[m] >= r[m] - 1e-9).all()  # first order overestimates: H is admissible
     assert free.all()
+
+
+def test_abort_flag_ends_a_march() -> None:
+    n = 600  # 360 000 cells: more than ABORT_CHECK pops before the far corner
+    D = np.full((n, n), 1e9)
+    abort = np.zeros(1, dtype=np.uint8)
+    ws = fmstar.Workspace(n, n, abort)
+    abort[0] = 1
+    res = fmstar.march(ws, D, np.inf, (0, 0), (n - 1, n - 1), 0.0)
+    assert res.status == fmstar.ABORTED and res.frozen == fmstar.ABORT_CHECK
+    abort[0] = 0  # the same workspace marches normally afterwards
+    res = fmstar.march(ws, D, np.inf, (0, 0), (n - 1, n - 1), 0.0)
+    assert res.status == fmstar.REACHED and res.frozen > fmstar.ABORT_CHECK
