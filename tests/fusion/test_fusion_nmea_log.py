@@ -47,9 +47,9 @@ def test_bundg_zeus_log_fused_track_is_smoother(shared) -> None:
                 cr_modes.append(out["mode"])
     assert not eng.rejected, eng.rejected
     assert eng.details()["mode"] == "cv"
-    # every fix arrives after later headings (the receiver's cycle ends late): fused by replay,
-    # each with its CR
-    assert eng.events["replays"] > 0.9 * len(fixes)
+    # most fixes arrive after later headings: until 09:48:55 the plotter's cycle (gpsd's rule)
+    # ends with its GLL, late in the second; fused by replay, each with its CR
+    assert eng.events["replays"] > 0.6 * len(fixes)
     assert cr_modes.count("update") == len(fixes) - 1 and "outage" not in cr_modes
     assert len(track) > 5 * len(fixes)  # output between fixes from compass-driven CV predicts
     t = np.array([p[0] for p in track], dtype=float)

@@ -5,16 +5,18 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 import time
 from collections import defaultdict
 from pathlib import Path
 
+import pynmea2
 import pytest
 from driver_harness import Collected, Running
 
 from services.sensors.drivers.line_sources import replay_times
 from services.sensors.drivers.nmea import NmeaDriver
-from services.sensors.drivers.nmea_decode import NmeaDecoder
+from services.sensors.drivers.nmea_decode import KNOT_MPS, NmeaDecoder
 from services.sensors.settings import SensorsSettings
 
 ZEUS = "data/nmea/bundg_zeus_9.log"
@@ -53,32 +55,66 @@ def _gpsd_final_tpv(chk: Path) -> dict[str, dict]:
     return ref
 
 
+def _last_positions(log: Path) -> dict[str, tuple[float, float]]:
+    """Per UTC second of the log, the position of the last sentence stamped with it."""
+    out: dict[str, tuple[float, float]] = {}
+    for line in log.read_text().splitlines():
+        if line[3:6] in ("GGA", "GLL", "RMC"):
+            m = pynmea2.parse(line)
+            if m.latitude:
+                t = dt.datetime.combine(dt.date(2018, 8, 20), m.timestamp, tzinfo=dt.UTC)
+                out[_iso(int(t.timestamp()) * 10**9)] = (m.latitude, m.longitude)
+    return out
+
+
+def _metres(a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Distance on the WGS84 ellipsoid over a few metres: the local radii of curvature."""
+    e2, lat = 6.69437999014e-3, math.radians((a[0] + b[0]) / 2)
+    w = math.sqrt(1 - e2 * math.sin(lat) ** 2)
+    north = 6378137.0 * (1 - e2) / w**3 * math.radians(b[0] - a[0])
+    east = 6378137.0 / w * math.cos(lat) * math.radians(b[1] - a[1])
+    return math.hypot(north, east)
+
+
 def test_zeus_fixes_match_gpsd(shared) -> None:
-    col, _ = _replay(shared / ZEUS)
+    col, drv = _replay(shared / ZEUS)
     fixes = col.of("gps")
     ref = _gpsd_final_tpv(shared / (ZEUS + ".chk"))
     ours = {_iso(f["stamp_ns"]): f for f in fixes}
     assert len(ours) == len(fixes)  # one fix per second, never two
-    # Every second gpsd reports, we report. One more: at 09:48:16 the plotter starts stamping
-    # its GLL a second ahead of its GGA, and gpsd's cycle for that second ends without a TPV.
-    assert set(ref) <= set(ours)
-    assert set(ours) - set(ref) == {"2018-08-20T09:48:16.000Z"}
-    exact = estimated = 0
+    # the seconds gpsd reports, no more: at 09:48:16 the plotter starts stamping its GLL a
+    # second ahead of its GGA; that GLL starts a new cycle before the old one's ender came
+    assert set(ours) == set(ref) and len(ref) == 147
+    assert drv.decoder.unreported == 1  # the cycle of 09:48:16, dropped as gpsd drops it
+    hdg = {float(ln.split(",")[1]) for ln in (shared / ZEUS).read_text().splitlines()
+           if ln.startswith("$SDHDG")}
+    last_pos = _last_positions(shared / ZEUS)
+    receiver = estimated = stuck = 0
     for t, r in ref.items():
         f = ours[t]
-        if "track" in r and round(r["track"], 1) == r["track"]:
-            # gpsd used the receiver's own RMC/VTG velocity (0.1 degree track): all must match
-            assert abs(f["lat_deg"] - r["lat"]) <= 1e-6 and abs(f["lon_deg"] - r["lon"]) <= 1e-6
+        assert abs(f["lat_deg"] - r["lat"]) <= 1e-6 and abs(f["lon_deg"] - r["lon"]) <= 1e-6, t
+        if f["speed_mps"] is not None:  # the receiver's own RMC/VTG velocity, as gpsd's
             assert f["speed_mps"] == pytest.approx(r["speed"], abs=1e-3), t
             assert f["course_deg"] == pytest.approx(r["track"], abs=1e-3), t
-            exact += 1
-        else:
-            # gpsd cleared the receiver's velocity at a cycle boundary it drew differently and
-            # reports its own estimate from successive positions; the positions then differ by
-            # the plotter's one-second GLL/GGA disagreement at most
-            assert abs(f["lat_deg"] - r["lat"]) <= 5e-5 and abs(f["lon_deg"] - r["lon"]) <= 5e-5
-            estimated += 1
-    assert exact >= 100 and exact + estimated == len(ref) == 147
+            receiver += 1
+            continue
+        # gpsd has no receiver velocity in this cycle (the GLL that reports it came before the
+        # RMC): it reports its own estimate, which we do not publish (docs/sensors.md): the
+        # distance from the last position stamped a second earlier over 1 s. From 09:48:17 to
+        # 09:48:54 that is the previous GGA, which the GLL repeats: 0-0.4 m/s while the
+        # receiver says 3 m/s. (The 39th is the log's last second, cut after its GLL.)
+        assert f["course_deg"] is None
+        prev = _iso(f["stamp_ns"] - 10**9)
+        here = (f["lat_deg"], f["lon_deg"])
+        assert r["speed"] == pytest.approx(_metres(last_pos[prev], here), abs=2e-3), t
+        stuck += r["speed"] < 0.5
+        # ... and where it has a track, it is the compass: the first $SDHDG magnetic heading
+        # after the report, less gpsd's model variation; a heading, not a course over ground
+        if "track" in r:
+            assert r["magtrack"] in hdg
+            assert min(abs(r["track"] + r["magvar"] - h) for h in hdg) <= 0.051, t
+        estimated += 1
+    assert (receiver, estimated, stuck) == (108, 39, 38)
     assert col.rejected == {"nmea: no date yet": 1, "nmea: heading before any time": 7}
 
 
@@ -127,6 +163,7 @@ def test_bad_input_is_counted_and_skipped() -> None:
         _nmea("$SDHDG,,,,,"),  # empty heading
         good,
         "$GPRMC,094738,A,5251.0084,N,00518.8149,E,5.8,235.1,200818,1.4,E,A*13",
+        _nmea("$GPRMC,094739,A,5251.0075,N,00518.8128,E,5.8,235.1,200818,1.4,E,A"),
     ]
     out = []
     for i, ln in enumerate(lines):
@@ -134,12 +171,119 @@ def test_bad_input_is_counted_and_skipped() -> None:
     out += d.flush()
     assert rejected["nmea: bad or missing checksum"] == 2
     assert rejected["nmea: not a sentence"] == 1
-    assert rejected["nmea: no fix"] == 2  # one per epoch
+    # one per cycle: a void RMC's time is not trusted (as in gpsd: receivers without a fix send
+    # their clock's), so it joins and voids the cycle of the quality-0 GGA before it
+    assert rejected["nmea: no fix"] == 1
     assert rejected["nmea: empty heading"] == 1
     fixes = [m for t, m in out if t.name == "gps"]
     assert [f["stamp_ns"] for f in fixes] == [
         int(dt.datetime(2018, 8, 20, 9, 47, s, tzinfo=dt.UTC).timestamp()) * 10**9
-        for s in (37, 38)]
+        for s in (38, 39)]
+    # 37 is not lost to the bad input: it is the first cycle after the receiver changed its
+    # mix (GGA, then RMC only), while the new cycle ender is learned; dropped, as by gpsd
+    assert d.unreported == 1
+
+
+def _cycles(sentences: list[str], **kw) -> tuple[NmeaDecoder, list[tuple[int, dict]]]:
+    """Feed sentences 0.1 s apart; (index of the sentence that released it, fix) per fix."""
+    d = NmeaDecoder(fallback_date=dt.date(2020, 1, 1), date_wait_s=0.0, **kw)
+    out = []
+    for i, ln in enumerate(sentences):
+        out += [(i, m) for t, m in d.feed(_nmea(ln), 0.1 * i) if t.name == "gps"]
+    out += [(len(sentences), m) for t, m in d.flush() if t.name == "gps"]
+    return d, out
+
+
+def _gga(s: int, lat: str) -> str:
+    return f"$GPGGA,1200{s:02d}.00,{lat},N,00400.0000,W,1,08,1.0,5.0,M,,M,,"
+
+
+def _gll(s: int, lat: str) -> str:
+    return f"$GPGLL,{lat},N,00400.0000,W,1200{s:02d}.00,A,A"
+
+
+def _rmc(s: int, lat: str, kn: float) -> str:
+    return f"$GPRMC,1200{s:02d}.00,A,{lat},N,00400.0000,W,{kn},90.0,010120,,,A"
+
+
+def test_a_vtg_after_the_cycle_ender_belongs_to_the_fix() -> None:
+    # GGA, RMC, VTG each second (as gps.log): RMC ends the cycle (the timed sentence before the
+    # next cycle's GGA), and gpsd's last report of it comes after the VTG, with the VTG's
+    # velocity; the fix is released by that VTG, not a second later
+    lines = []
+    for s in range(4):
+        lat = f"50{s:02d}.0000"
+        lines += [_gga(s, lat), _rmc(s, lat, 2.0), f"$GPVTG,45.0,T,,M,{3.0 + s},N,,K,A"]
+    d, fixes = _cycles(lines)
+    assert [round(f["lat_deg"] - 50, 4) for _, f in fixes] == [0.0, round(1 / 60, 4),
+                                                                  round(2 / 60, 4), 0.05]
+    assert [f["speed_mps"] / KNOT_MPS for _, f in fixes][1:] == pytest.approx([4.0, 5.0, 6.0])
+    assert [f["course_deg"] for _, f in fixes][1:] == [45.0, 45.0, 45.0]
+    assert [i for i, _ in fixes][1:] == [5, 8, 11]  # each at its own VTG
+    assert d.cycle_enders == ["RMC"] and d.unreported == 0
+
+
+def test_a_gga_vtg_receiver_gets_the_vtg_velocity() -> None:
+    lines = []
+    for s in range(3):
+        lines += [_gga(s, f"50{s:02d}.0000"), "$GPVTG,10.0,T,,M,1.0,N,1.9,K"]
+    _, fixes = _cycles(lines)
+    assert len(fixes) == 3
+    assert all(f["speed_mps"] == pytest.approx(KNOT_MPS) and f["course_deg"] == 10.0
+               for _, f in fixes)
+
+
+def test_the_last_of_several_enders_gives_the_fix() -> None:
+    # GGA, GLL, RMC, ZDA each second: GLL and ZDA both end a cycle (gpsd reports at each), so
+    # the fix is the cycle as of the ZDA: the RMC's position and velocity
+    lines = ["$GPGLL,4959.0000,N,00400.0000,W,115959.00,A,A"]  # a GLL-ended cycle first
+    for s in range(4):
+        lines += [_gga(s, f"50{s:02d}.0000"), _gll(s, f"50{s:02d}.0000"),
+                  _rmc(s, f"50{s:02d}.5000", 1.0), f"$GPZDA,1200{s:02d}.00,01,01,2020,00,00"]
+    d, fixes = _cycles(lines)
+    assert d.cycle_enders == ["GLL", "ZDA"]
+    assert [round((f["lat_deg"] - 50) * 60, 4) for _, f in fixes[-3:]] == [1.5, 2.5, 3.5]
+    assert all(f["speed_mps"] == pytest.approx(KNOT_MPS) for _, f in fixes[-3:])
+
+
+def test_a_cycle_whose_ender_is_lost_is_dropped() -> None:
+    # as gpsd: a corrupt GLL (the ender) leaves its cycle unreported; counted, not guessed
+    lines = []
+    for s in range(4):
+        lines += [_gga(s, f"50{s:02d}.0000"), _gll(s, f"50{s:02d}.0000")]
+    d = NmeaDecoder(fallback_date=dt.date(2020, 1, 1), date_wait_s=0.0)
+    fixes = []
+    for i, ln in enumerate(lines):
+        ln = _nmea(ln)
+        if i == 5:
+            ln = ln[:-2] + "00"  # checksum broken: the GLL of 12:00:02
+        fixes += [m for t, m in d.feed(ln, 0.1 * i) if t.name == "gps"]
+    fixes += [m for t, m in d.flush() if t.name == "gps"]
+    assert [round((f["lat_deg"] - 50) * 60) for f in fixes] == [0, 1, 3]
+    assert d.unreported == 1
+
+
+def test_a_void_sentence_voids_its_cycle() -> None:
+    rejected: list[str] = []
+    lines = [_gga(0, "5000.0000"), _rmc(0, "5000.0000", 1.0),
+             _gga(1, "5001.0000"), "$GPRMC,120001.00,V,,,,,,,010120,,,N",
+             _gga(2, "5002.0000"), _rmc(2, "5002.0000", 1.0)]
+    _, fixes = _cycles(lines, reject=lambda what, why: rejected.append(f"{what}: {why}"))
+    assert [round((f["lat_deg"] - 50) * 60) for _, f in fixes] == [0, 2]
+    assert rejected == ["nmea: no fix: RMC status void"]
+
+
+def test_fixes_roll_over_midnight() -> None:
+    def stamps(lines: list[str]) -> list[str]:
+        return [_iso(f["stamp_ns"]) for _, f in _cycles(lines)[1]]
+
+    # with the date in the sentences (RMC), and on the fallback date (GGA alone)
+    assert stamps(["$GPRMC,235959.00,A,5000.0000,N,00400.0000,W,1.0,90.0,311219,,,A",
+                   "$GPRMC,000000.00,A,5000.0000,N,00400.0000,W,1.0,90.0,010120,,,A"]) == [
+        "2019-12-31T23:59:59.000Z", "2020-01-01T00:00:00.000Z"]
+    assert stamps(["$GPGGA,235959.00,5000.0000,N,00400.0000,W,1,08,1.0,5.0,M,,M,,",
+                   "$GPGGA,000000.00,5000.0000,N,00400.0000,W,1,08,1.0,5.0,M,,M,,"]) == [
+        "2020-01-01T23:59:59.000Z", "2020-01-02T00:00:00.000Z"]
 
 
 def test_any_talker_and_each_heading_type() -> None:

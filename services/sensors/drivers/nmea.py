@@ -39,6 +39,7 @@ class NmeaDriver(Driver):
         d = self.decoder
         return {"source": self.source.describe, "lines": self.lines, "sentences": d.sentences,
                 "ignored": dict(d.ignored.most_common(10)), "late_sentences": d.late,
+                "unreported_cycles": d.unreported, "cycle_enders": d.cycle_enders,
                 "headings_clamped": d.clamped, "date_fallback": d.date_is_fallback,
                 "reconnects": self.reconnects, "finished": self.finished}
 

@@ -1,13 +1,16 @@
 """NMEA 0183 sentences → gps_fix and compass_heading messages. Pure: lines and their receive
 times in, messages out; parsing by pynmea2, checksums required.
 
-Position: RMC, GGA, GLL (+ VTG for speed/course, GST for accuracy), any talker id. The sentences
-of one receiver epoch (same UTC time of day) are merged into one fix, published when the
-epoch's last sentence arrives or when a later epoch starts. "Last" is learned: the type of the
-position sentence seen just before the time of day last changed (the cycle ender, as gpsd
-calls it). A sentence of an epoch already published is dropped (counted in ``late``). Where
-sentences of one epoch disagree, the later one wins, as in gpsd. Heading: HDT, THS (true), HDG,
-HDM (magnetic).
+Position: RMC, GGA, GLL (+ VTG for speed/course, GST for accuracy), any talker id, assembled
+into one fix per receiver cycle by gpsd's rule (docs/sensors.md, "One fix per receiver cycle"):
+a cycle starts at a GGA/GLL/RMC/ZDA whose time of day differs from the previous one's (a void
+RMC's time does not count); the timed sentence before that becomes a cycle ender (not when a
+GLL starts the cycle); gpsd reports the cycle at each ender and on each sentence after one up to
+the next timed sentence, and the fix is the cycle as of its last such report. That point is
+learned from the previous cycle; the fix goes out there, or when the cycle closes. A cycle
+with no report is dropped (``unreported``); sentences after the fix is out are ``late``. Within
+a cycle a later sentence's field wins, and a sentence saying "no fix" voids the cycle. Heading:
+HDT, THS (true), HDG, HDM (magnetic).
 
 Stamping (docs/sensors.md, "Stamping"):
 - a fix is stamped with its own UTC time (time of day of the sentences + the date of the latest
@@ -28,7 +31,7 @@ from __future__ import annotations
 import datetime as dt
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import pynmea2
 
@@ -38,6 +41,7 @@ KNOT_MPS = 1852.0 / 3600.0
 _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 POSITION_TYPES = ("RMC", "GGA", "GLL")
 HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
+CYCLE_TOLERANCE_S = 0.01  # times of day closer than this are one cycle (gpsd's 10 ms)
 
 Reject = Callable[[str, str], None]
 
@@ -103,18 +107,25 @@ class NmeaDecoder:
         self.date_is_fallback = False
         self._first_tod: float | None = None
         self._last_tod: float | None = None
-        self._epoch: _Epoch | None = None
-        self._closed_tod: float | None = None  # epoch already published (late sentences drop)
-        self._ender: str | None = None  # sentence type that ends a receiver cycle
+        # the reporting cycle (docs/sensors.md, "One fix per receiver cycle")
         self._cycle_tod: float | None = None  # time of day of the cycle in progress
-        self._last_type: str | None = None  # last position-related sentence type fed
+        self._epoch: _Epoch | None = None  # what the cycle's sentences say so far
+        self._snap: _Epoch | None = None  # the cycle as of gpsd's latest report of it
+        self._published = False  # this cycle's fix is out: later sentences of it are late
+        self._seq: list[tuple[str, bool]] = []  # (type, marks the time) of the cycle's sentences
+        self._counts: Counter[str] = Counter()  # occurrences per type in the cycle
+        self._chain = False  # at or after an ender, before the next timed sentence
+        self._enders: set[str] = set()  # sentence types that end a cycle (learned, as gpsd)
+        self._last_timed: str | None = None  # type of the last sentence that marked a time
+        self._trigger: tuple[str, int] | None = None  # where this cycle's last report falls
         self._time_ref: tuple[int, float] | None = None  # (stamp ns, receive s) of last timed
         self._time_ref_is_host = False  # no timed sentence in the stream: host clock base
         self._first_recv: float | None = None
         self._last_stamp: dict[str, int] = {}
         self.ignored: Counter[str] = Counter()  # valid sentences we have no use for, per type
         self.clamped = 0  # headings moved forward to keep stamps increasing
-        self.late = 0  # sentences of an epoch already published
+        self.late = 0  # sentences of a cycle already published, or of none
+        self.unreported = 0  # cycles with a position that gpsd would not report: dropped
         self.sentences = 0
 
     # --- entry points ------------------------------------------------------------------------
@@ -158,9 +169,14 @@ class NmeaDecoder:
         self.ignored[st or "proprietary"] += 1
         return []
 
+    @property
+    def cycle_enders(self) -> list[str]:
+        """The sentence types learned to end the receiver's cycle (health)."""
+        return sorted(self._enders)
+
     def flush(self) -> list[tuple[Topic, dict]]:
-        """End of input: publish the epoch in progress."""
-        return self._close()
+        """End of input: publish the cycle in progress if gpsd would have reported it."""
+        return self._close(bool(self._enders))
 
     # --- time --------------------------------------------------------------------------------
     def _stamp_ns(self, tod_s: float) -> int | None:
@@ -182,77 +198,164 @@ class NmeaDecoder:
     def _set_date(self, d: dt.date) -> None:
         self.date, self.date_is_fallback = d, False
 
-    # --- position ----------------------------------------------------------------------------
+    # --- position: gpsd's reporting cycle ----------------------------------------------------
     def _timed(self, st: str, m: pynmea2.NMEASentence, recv_s: float) -> list:
         t = getattr(m, "timestamp", None)
         if not isinstance(t, dt.time):
             self._reject(f"nmea: {st} without time", str(m)[:40])
             return []
         tod = _tod_s(t)
+        if st == "RMC" and m.status != "A":
+            # a void RMC's time and date are not trusted (receivers send their RTC's there): it
+            # neither starts a cycle nor dates one; it voids the cycle in progress
+            return self._void("RMC status void")
+        date = self._zda_date(m) if st == "ZDA" else getattr(m, "datestamp", None)
+        # which sentences mark the cycle's time: ZDA only with a usable date (as in gpsd)
+        marks = st in ("RMC", "GGA", "GLL") or (st == "ZDA" and date is not None)
         out: list[tuple[Topic, dict]] = []
-        if st != "ZDA" and (self._cycle_tod is None or abs(self._cycle_tod - tod) > 1e-3):
-            self._ender = self._last_type or self._ender  # what came last in the previous cycle
-            self._cycle_tod = tod
-            out += self._close()
-        if st == "ZDA":
-            if m.day and m.month and m.year:
-                year = int(m.year)
-                year += 2000 if year < 100 else 0  # some talkers send a two-digit year
-                if year < 1980:
-                    self._reject("nmea: implausible date", f"ZDA year {m.year}")
-                else:
-                    self._set_date(dt.date(year, int(m.month), int(m.day)))
-        elif st == "RMC" and isinstance(getattr(m, "datestamp", None), dt.date):
-            self._set_date(m.datestamp)
-        self._see_tod(tod)
+        if marks and (self._cycle_tod is None or abs(tod - self._cycle_tod) > CYCLE_TOLERANCE_S):
+            out += self._new_cycle(st, tod)  # closes the previous cycle on its own date
+        self._see_tod(tod)  # midnight rollover first: a date the sentence carries overrides it
+        if st in ("ZDA", "RMC") and isinstance(date, dt.date):
+            self._set_date(date)
         ns = self._stamp_ns(tod)
         if ns is not None:
             if self._time_ref_is_host:  # a real time base replaces the host clock's
                 self._last_stamp.pop(COMPASS.name, None)
                 self._time_ref_is_host = False
             self._time_ref = (ns, recv_s)
-        if st == "ZDA":
-            return out
-        self._last_type = st
-        if self._closed_tod is not None and abs(self._closed_tod - tod) < 1e-3:
-            self.late += 1
-            return out  # straggler of an epoch already published
-        if self._epoch is None:
-            self._epoch = _Epoch(tod)
+        if marks:
+            self._last_timed = st
         ep = self._epoch
-        ep.types.add(st)
+        if ep is None or (st == "GST" and abs(tod - ep.tod_s) > CYCLE_TOLERANCE_S):
+            self.late += st != "ZDA"  # GST of another cycle; a sentence before any cycle
+            return out
         if st == "GST":
             slat, slon = _f(m.std_dev_latitude), _f(m.std_dev_longitude)
             if slat and slon and slat > 0 and slon > 0:
-                ep.accuracy = ((slat * slat + slon * slon) / 2) ** 0.5
+                self._merge(ep, st, lambda e: setattr(e, "accuracy",
+                                                      ((slat * slat + slon * slon) / 2) ** 0.5))
+        elif st == "ZDA":
+            self._merge(ep, st, None)
         else:
-            self._position(st, m, ep)
-        if st == self._ender and ep.lat is not None:
-            out += self._close()
+            self._merge(ep, st, lambda e: self._position(st, m, e))
+        return out + self._after(st, marks)
+
+    def _zda_date(self, m: pynmea2.NMEASentence) -> dt.date | None:
+        if not (m.day and m.month and m.year):
+            return None
+        year = int(m.year)
+        year += 2000 if year < 100 else 0  # some talkers send a two-digit year
+        if year < 1980:
+            self._reject("nmea: implausible date", f"ZDA year {m.year}")
+            return None
+        return dt.date(year, int(m.month), int(m.day))
+
+    def _new_cycle(self, st: str, tod: float) -> list[tuple[Topic, dict]]:
+        """A timed sentence with a new time of day starts a cycle. The timed sentence before it
+        becomes a cycle ender, unless this one is a GLL (gpsd: GLL continues a cycle, some
+        receivers stamp it apart from the rest)."""
+        had_enders = bool(self._enders)
+        if self._last_timed is not None and st != "GLL":
+            self._enders.add(self._last_timed)
+        out = self._close(had_enders)
+        self._trigger = self._last_report_point(self._seq)
+        self._epoch, self._snap, self._published = _Epoch(tod), None, False
+        self._seq, self._counts, self._chain = [], Counter(), False
+        self._cycle_tod = tod
         return out
 
+    def _merge(self, ep: _Epoch, st: str, apply: Callable[[_Epoch], None] | None) -> None:
+        """Apply a sentence to the cycle, unless the cycle's fix is out (then it is late)."""
+        if self._published:
+            self.late += 1
+        else:
+            ep.types.add(st)
+            if apply is not None:
+                apply(ep)
+
+    def _after(self, st: str, marks: bool) -> list[tuple[Topic, dict]]:
+        """gpsd reports the cycle at each ender and on every sentence after it up to the next
+        timed one; its last report of the cycle is what it shows for that second. We snapshot
+        the cycle at those points and publish the snapshot at the point where the previous
+        cycle's last report was (learned), else at the first, else when the cycle closes."""
+        self._seq.append((st, marks))
+        self._counts[st] += 1
+        if marks:
+            self._chain = st in self._enders
+        if not self._chain or self._published or self._epoch is None:
+            return []
+        self._snap = replace(self._epoch, types=set(self._epoch.types))
+        # no learned point (the previous cycle had no report): the first report is the guess
+        point = self._trigger in (None, (st, self._counts[st]))
+        if point and self._snap.lat is not None:
+            self._published = True
+            return self._emit(self._snap)
+        return []
+
+    def _last_report_point(self, seq: list[tuple[str, bool]]) -> tuple[str, int] | None:
+        """Where in a cycle like ``seq`` gpsd's last report falls, with the enders known now:
+        the last fix sentence at or after an ender and before the next timed sentence, as
+        (type, occurrence). None if no ender occurs in ``seq``."""
+        chain, point, counts = False, None, Counter[str]()
+        for st, marks in seq:
+            counts[st] += 1
+            if marks:
+                chain = st in self._enders
+            if chain:
+                point = (st, counts[st])
+        return point
+
+    def _close(self, had_enders: bool) -> list[tuple[Topic, dict]]:
+        """The cycle in progress ends: publish what gpsd last reported of it, if not yet done.
+        A cycle with no report is dropped, as gpsd drops it (``unreported``); before any
+        ender is known (the first cycle) the whole cycle is published."""
+        ep, self._epoch = self._epoch, None
+        if ep is None or self._published:
+            return []
+        self._published = True
+        fix = self._snap if self._snap is not None else (ep if not had_enders else None)
+        if fix is None:
+            if ep.lat is not None:
+                self.unreported += 1
+                return []
+            fix = ep
+        if fix.lat is None or fix.lon is None:
+            if fix.types & set(POSITION_TYPES) or fix.void:
+                self._reject("nmea: no fix", fix.void or "empty position fields")
+            return []
+        return self._emit(fix)
+
+    def _void(self, why: str) -> list[tuple[Topic, dict]]:
+        """A sentence saying there is no fix voids the open cycle (a later sentence wins, as
+        in gpsd); with no open cycle it is a rejection of its own."""
+        ep = self._epoch
+        if ep is None or self._published:
+            self._reject("nmea: no fix", why)
+        else:
+            ep.lat = ep.lon = None
+            ep.void = ep.void or why
+        return []
+
     def _position(self, st: str, m: pynmea2.NMEASentence, ep: _Epoch) -> None:
-        if st == "RMC" and m.status != "A":
-            ep.void = ep.void or "RMC status void"
-            return
         if st == "GLL" and getattr(m, "status", "A") != "A":
-            ep.void = ep.void or "GLL status void"
+            self._void("GLL status void")
             return
         if st == "GGA":
             q = int(m.gps_qual) if str(m.gps_qual).strip() not in ("", "None") else 0
             if q == 0:
-                ep.void = ep.void or "GGA quality 0"
+                self._void("GGA quality 0")
                 return
             ep.quality = q
             ep.sats = int(m.num_sats) if str(m.num_sats or "").strip() else None
             ep.hdop = _f(m.horizontal_dil)
             ep.alt = _f(m.altitude)
         if not (m.lat and m.lat_dir and m.lon and m.lon_dir):
-            ep.void = ep.void or f"{st} without position"
+            self._void(f"{st} without position")
             return
         lat, lon = float(m.latitude), float(m.longitude)
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-            ep.void = ep.void or f"{st} position out of range"
+            self._void(f"{st} position out of range")
             return
         ep.lat, ep.lon, ep.talker = lat, lon, getattr(m, "talker", "")
         if st == "RMC":
@@ -263,30 +366,24 @@ class NmeaDecoder:
                 ep.course = cog % 360.0
 
     def _vtg(self, m: pynmea2.NMEASentence) -> list[tuple[Topic, dict]]:
-        self._last_type = "VTG"
         ep = self._epoch
         if ep is None:
             self.late += 1
             return []
-        ep.types.add("VTG")
-        kn, kmh = _f(m.spd_over_grnd_kts), _f(m.spd_over_grnd_kmph)
-        if kn is not None:
-            ep.speed = kn * KNOT_MPS
-        elif kmh is not None:
-            ep.speed = kmh / 3.6
-        if _f(m.true_track) is not None:
-            ep.course = float(m.true_track) % 360.0
-        return self._close() if self._ender == "VTG" and ep.lat is not None else []
 
-    def _close(self) -> list[tuple[Topic, dict]]:
-        ep, self._epoch = self._epoch, None
-        if ep is None:
-            return []
-        self._closed_tod = ep.tod_s
-        if ep.lat is None or ep.lon is None:
-            if ep.types & set(POSITION_TYPES):
-                self._reject("nmea: no fix", ep.void or "empty position fields")
-            return []
+        def apply(e: _Epoch) -> None:
+            kn, kmh = _f(m.spd_over_grnd_kts), _f(m.spd_over_grnd_kmph)
+            if kn is not None:
+                e.speed = kn * KNOT_MPS
+            elif kmh is not None:
+                e.speed = kmh / 3.6
+            if _f(m.true_track) is not None:
+                e.course = float(m.true_track) % 360.0
+
+        self._merge(ep, "VTG", apply)
+        return self._after("VTG", False)
+
+    def _emit(self, ep: _Epoch) -> list[tuple[Topic, dict]]:
         ns = self._stamp_ns(ep.tod_s)
         if ns is None:
             self._reject("nmea: no date yet", f"fix at {ep.tod_s:.0f} s of day skipped")
