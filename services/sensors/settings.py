@@ -27,6 +27,8 @@ class SensorsSettings:
     start_xy: list[float] = field(default_factory=list)
     start_heading_deg: float = 60.0  # initial heading, clockwise from true north (Table III)
     speed_mps: float = 1.5  # cruise speed through the water (Table III)
+    # Speed at t = 0, live and offline alike; none: speed_mps (under way, Table III); 0: at rest.
+    start_speed_mps: float | None = None
     max_turn_rate_dps: float = 8.0  # turn-rate limit of the kinematic vessel
     yaw_time_constant_s: float = 1.0  # first-order lag of the yaw rate behind its command
     heading_gain: float = 0.5  # commanded yaw rate per heading error, 1/s

@@ -12,7 +12,8 @@ from services.sensors.sim.offline import run
 from services.sensors.sim.scenario import episodes
 from usv.codec import validate
 
-QUIET = {"gps_bias_m": 0.0, "gps_noise_m": 1.0, "seed": 11}
+# at rest at the start cell (start_speed_mps 0), so its distance to land stays what it is
+QUIET = {"gps_bias_m": 0.0, "gps_noise_m": 1.0, "seed": 11, "start_speed_mps": 0.0}
 
 
 def _gps_errors(s: SensorsSettings, duration_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from services.sensors.settings import SensorsSettings
 from services.sensors.sim.engine import Simulation
@@ -49,12 +50,46 @@ def test_goal_alone_is_a_straight_line_from_the_start() -> None:
     assert tr[-1]["state"] == "arrived"
 
 
-def test_holds_at_the_start_without_a_plan() -> None:
+def test_starts_under_way_at_table_iii_then_holds_without_a_plan() -> None:
+    # Table III: 1.5 m/s, heading 60 degrees at t = 0; "hold" brings it to a stop at the
+    # acceleration limit (1.5 / 0.15 = 10 s, u^2 / 2a = 7.5 m along the start heading)
     s = SensorsSettings(seed=1)
+    tr = _truth(s, 60.0)
+    assert tr[0]["speed_mps"] == 1.5 and tr[0]["heading_deg"] == pytest.approx(60.0, abs=1e-9)
+    assert {m["state"] for m in tr} == {"holding"}
+    t = np.array([m["stamp_ns"] / 1e9 for m in tr])
+    u = np.array([m["speed_mps"] for m in tr])
+    assert np.all(np.diff(u) <= 1e-12) and np.all(np.diff(u) / np.diff(t) >= -0.15 - 1e-9)
+    assert u[t < 9.9].min() > 0 and set(u[t >= 10.0 + 1e-6]) == {0.0}
+    e0, n0 = tr[0]["east_m"], tr[0]["north_m"]
+    rest = {(m["east_m"], m["north_m"]) for m in tr if m["stamp_ns"] >= 10.1e9}
+    assert len(rest) == 1
+    (e1, n1), = rest
+    assert math.hypot(e1 - e0, n1 - n0) == pytest.approx(1.5**2 / (2 * 0.15), abs=0.05)
+    assert math.degrees(math.atan2(e1 - e0, n1 - n0)) == pytest.approx(60.0, abs=1e-6)
+    assert all(abs(m["heading_deg"] - 60.0) < 1e-9 for m in tr)
+
+
+def test_the_same_start_state_live_and_offline() -> None:
+    # the offline generator is the live engine: its first state is the live one's, path or not
+    for s in (SensorsSettings(seed=1), SensorsSettings(seed=1, start_speed_mps=0.4)):
+        live = Simulation(s).vessel
+        first = _truth(s, 0.0)[0]
+        assert first["speed_mps"] == live.speed_mps
+        assert first["heading_deg"] == pytest.approx(60.0, abs=1e-9)
+        goal = (live.east_m + 50.0, live.north_m)
+        assert _truth(s, 0.0, goal_en=goal)[0]["speed_mps"] == live.speed_mps
+    assert Simulation(SensorsSettings(start_speed_mps=0.4)).vessel.speed_mps == 0.4
+
+
+def test_stays_at_the_start_when_started_at_rest() -> None:
+    s = SensorsSettings(seed=1, start_speed_mps=0.0)
     tr = _truth(s, 60.0)
     assert {m["state"] for m in tr} == {"holding"}
     assert {(m["east_m"], m["north_m"]) for m in tr} == {(tr[0]["east_m"], tr[0]["north_m"])}
     assert tr[0]["heading_deg"] == 60.0 or abs(tr[0]["heading_deg"] - 60.0) < 1e-9
+    with pytest.raises(ValueError, match="start_speed_mps"):
+        Simulation(SensorsSettings(start_speed_mps=-1.0))
 
 
 def test_loiters_on_its_circle_without_a_plan() -> None:

@@ -25,11 +25,12 @@ def test_udp() -> None:
     port = procs.free_port()
     col = Collected(SensorsSettings(driver="nmea", nmea_source=f"udp:127.0.0.1:{port}"))
     r = Running(NmeaDriver(col.ctx), col)
+    assert wait_until(lambda: "running" in col.states, 5.0)  # bound: datagrams are not lost
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
         def send() -> bool:
             for line in (RMC, HDG, "not nmea", RMC2, RMC3):
                 tx.sendto((line + "\r\n").encode(), ("127.0.0.1", port))
-            return len(col.of("gps")) >= 2
+            return len(col.of("gps")) >= 2 and bool(col.of("compass"))
         assert wait_until(send, 5.0, 0.2)
     assert r.close() < 0.5
     assert col.rejected["nmea: not a sentence"] >= 1
@@ -67,6 +68,8 @@ def test_serial_device_that_disappears_is_retried() -> None:
     writer = threading.Thread(target=lambda: [os.write(master, (ln + "\r\n").encode()) or
                                               time.sleep(0.05) for ln in (RMC, HDG, RMC2, RMC3)],
                               daemon=True)
+    # write once the port is open (opening it may flush what was written before: a race)
+    assert wait_until(lambda: "running" in col.states, 5.0)
     writer.start()
     assert wait_until(lambda: len(col.of("gps")) >= 2, 5.0)
     os.close(slave)

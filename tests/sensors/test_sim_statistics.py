@@ -25,8 +25,8 @@ def _collect(settings: SensorsSettings, duration_s: float, **kw) -> dict[str, li
 
 @pytest.fixture(scope="module")
 def held() -> dict[str, list[dict]]:
-    """20 min holding at the start, no bias on the GPS: white noise only."""
-    return _collect(SensorsSettings(gps_bias_m=0.0, seed=3), 1200.0)
+    """20 min at rest at the start (start_speed_mps 0), no bias on the GPS: white noise only."""
+    return _collect(SensorsSettings(gps_bias_m=0.0, seed=3, start_speed_mps=0.0), 1200.0)
 
 
 def test_rates_order_and_schemas() -> None:

@@ -46,7 +46,11 @@ class Simulation:
             raise ValueError(f"no_plan must be hold or loiter, got {s.no_plan!r}")
         cx, cy = scenario.start_cell(s, self.chart)
         e0, n0 = self.geo.cell_to_en(cx, cy)
-        self.vessel = VesselState(e0, n0, math.radians(s.start_heading_deg) % (2 * math.pi), 0.0)
+        # the start state of Table III: heading start_heading_deg, under way at speed_mps
+        u0 = s.speed_mps if s.start_speed_mps is None else s.start_speed_mps
+        if not (math.isfinite(u0) and u0 >= 0):
+            raise ValueError(f"start_speed_mps must be >= 0, got {u0!r}")
+        self.vessel = VesselState(e0, n0, math.radians(s.start_heading_deg) % (2 * math.pi), u0)
         self.vp = VesselParams(s.max_turn_rate_dps, s.yaw_time_constant_s, s.heading_gain,
                                s.max_accel_mps2)
         self.guidance = Guidance(GuidanceParams(s.speed_mps, s.lookahead_m, s.goal_radius_m,

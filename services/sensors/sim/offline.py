@@ -1,8 +1,9 @@
 """Offline simulation: the simulated vessel's messages as a Python iterator, no Zenoh, no clock.
 
 For benchmarks and tests (fusion's among them). The same engine as the live service
-(services/sensors/sim/engine.py); a live run differs only in when its paths arrive (here: at
-t = 0) and in starting at rest.
+(services/sensors/sim/engine.py), from the same start state (heading start_heading_deg, speed
+start_speed_mps, by default speed_mps); a live run differs only in when its paths arrive (here:
+at t = 0).
 
     from services.sensors.settings import SensorsSettings
     from services.sensors.sim.offline import run
@@ -30,8 +31,9 @@ def run(settings: SensorsSettings, duration_s: float,
     ``path_en``: waypoints (east, north metres about the chart datum) followed from t = 0 with
     the live service's LOS guidance; its last point is the goal. ``goal_en`` alone: a straight
     path from the start to it; with ``path_en``: appended as the final goal. Neither: the vessel
-    holds (or loiters) at the start. The vessel starts at ``speed_mps`` when it has a path, at
-    rest otherwise. ``chart``: an already loaded chart (saves reloading it per run).
+    holds (or loiters) at the start: under way at t = 0 (``start_speed_mps``, by default
+    ``speed_mps``), "hold" slows it to a stop within ``max_accel_mps2``. ``chart``: an already
+    loaded chart (saves reloading it per run).
     """
     sim = Simulation(settings, chart)
     pos = (sim.vessel.east_m, sim.vessel.north_m)
@@ -40,7 +42,6 @@ def run(settings: SensorsSettings, duration_s: float,
         path = (path or [pos]) + [tuple(goal_en)]
     if path:
         sim.set_path(path)
-        sim.vessel.speed_mps = settings.speed_mps  # under way at the start, as in Table III
     end_ns = int(round(duration_s * 1e9))
     while sim.t_ns <= end_ns:
         yield from sim.step()
