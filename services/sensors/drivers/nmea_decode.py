@@ -207,8 +207,10 @@ class NmeaDecoder:
         tod = _tod_s(t)
         if st == "RMC" and m.status != "A":
             # a void RMC's time and date are not trusted (receivers send their RTC's there): it
-            # neither starts a cycle nor dates one; it voids the cycle in progress
-            return self._void("RMC status void")
+            # neither starts a cycle nor dates one; it voids the cycle in progress (and, after
+            # an ender, is in gpsd's report like any untimed sentence)
+            self._void("RMC status void")
+            return self._after(st, False) if self._epoch is not None else []
         date = self._zda_date(m) if st == "ZDA" else getattr(m, "datestamp", None)
         # which sentences mark the cycle's time: ZDA only with a usable date (as in gpsd)
         marks = st in ("RMC", "GGA", "GLL") or (st == "ZDA" and date is not None)
