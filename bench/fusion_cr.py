@@ -6,7 +6,7 @@ message, and the ROC AUC of (100 - CR) for detecting "true error > 2x nominal GP
 a naive baseline: confidence from the covariance trace alone (-sigma(P_pos)).
 Goal (issue 4): rho <= -0.6 and AUC >= 0.85.
 
-    python bench/fusion_cr.py [--duration 600] [--seed 0] [--set fusion_setting=value ...]
+    python bench/fusion_cr.py [--duration 600] [--seed 0 [1 2 ...]] [--set fusion_setting=value ...]
         [--scenario scenarios/degraded_default.toml]
 """
 
@@ -46,26 +46,18 @@ def roc_auc(positive: np.ndarray, score: np.ndarray) -> float:
     return float(mannwhitneyu(pos, neg).statistic) / (len(pos) * len(neg))
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--duration", type=float, default=600.0, help="sim seconds")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--scenario", default="scenarios/degraded_default.toml")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="a fusion setting, e.g. cr_k=1.5")
-    a = p.parse_args(argv)
-    ss = SensorsSettings(scenario=a.scenario, seed=a.seed)
-    fs = settings_mod.load(FusionSettings, "fusion", env={},
-                           flags=dict(kv.split("=", 1) for kv in a.set))
+def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> dict:
+    """Run the simulated vessel through the engine; per CR message: stamp, CR, mode, true error of
+    the fused estimate, sigma(P_pos); plus the raw fixes' true errors and the nominal GPS error."""
+    ss = SensorsSettings(scenario=scenario, seed=seed)
     ch = chart_mod.load(ss.chart)
     path = [ch.geo.cell_to_en(x + 0.5, y + 0.5) for x, y in PATH_XY]
     eng = FusionEngine(fs, ch.geo)
-
     truth_t: list[int] = []
     truth_en: list[tuple[float, float]] = []
     samples = []  # (stamp, cr, mode, fused e, n, sigma(P_pos))
     fixes: list[tuple[int, float, float]] = []  # raw GPS fixes, east/north
-    for topic, msg in run(ss, a.duration, path_en=path, chart=ch):
+    for topic, msg in run(ss, duration, path_en=path, chart=ch):
         if topic is TRUTH:
             truth_t.append(msg["stamp_ns"])
             truth_en.append((msg["east_m"], msg["north_m"]))
@@ -85,43 +77,71 @@ def main(argv: list[str] | None = None) -> int:
         (e0, n0), (e1, n1) = truth_en[i - 1], truth_en[i]
         return e0 + w * (e1 - e0), n0 + w * (n1 - n0)
 
-    err, cr, naive, modes = [], [], [], []
-    for t, c, mode, e, n, sig in samples:
-        te, tn = truth_at(t)
-        err.append(math.hypot(e - te, n - tn))
-        cr.append(c)
-        naive.append(-sig)
-        modes.append(mode)
-    err_a, cr_a, naive_a = np.array(err), np.array(cr), np.array(naive)
-    raw = np.array([math.hypot(e - truth_at(t)[0], n - truth_at(t)[1]) for t, e, n in fixes])
-    upd = np.array([t for t, _, mode, *_ in samples if mode == "update"])
-    fused_upd = err_a[np.array(modes) == "update"]
-    print(f"filter sanity: raw fix error RMS / median {math.sqrt(float(np.mean(raw ** 2))):.2f}"
-          f" / {np.median(raw):.2f} m over {len(raw)} fixes; fused error at the {len(upd)} "
-          f"fused fixes {math.sqrt(float(np.mean(fused_upd ** 2))):.2f} / "
-          f"{np.median(fused_upd):.2f} m")
-    # nominal GPS error: horizontal RMS of a healthy fix, sqrt(2) x the per-axis 1-sigma
-    nominal = math.sqrt(2.0) * math.hypot(ss.gps_noise_m, ss.gps_bias_m)
+    err = [math.hypot(e - truth_at(t)[0], n - truth_at(t)[1]) for t, _, _, e, n, _ in samples]
+    raw = [math.hypot(e - truth_at(t)[0], n - truth_at(t)[1]) for t, e, n in fixes]
+    return {"t": np.array([s[0] for s in samples]) * 1e-9, "cr": np.array([s[1] for s in samples]),
+            "mode": np.array([s[2] for s in samples]), "err": np.array(err),
+            "sigma": np.array([s[5] for s in samples]), "raw": np.array(raw),
+            # nominal GPS error: horizontal RMS of a healthy fix, sqrt(2) x the per-axis 1-sigma
+            "nominal": math.sqrt(2.0) * math.hypot(ss.gps_noise_m, ss.gps_bias_m)}
+
+
+def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
+    """Print the run's numbers; returns (rho, AUC, naive rho, naive AUC)."""
+    err_a, cr_a, naive_a, modes = d["err"], d["cr"], -d["sigma"], d["mode"]
+    raw, nominal = d["raw"], d["nominal"]
+    fused_upd = err_a[modes == "update"]
     bad = err_a > 2.0 * nominal
-    by_mode = ", ".join(f"{m} {modes.count(m)}" for m in sorted(set(modes)))
-    print(f"CR messages: {len(cr)} ({by_mode}); fused true error RMS "
-          f"{math.sqrt(float(np.mean(err_a ** 2))):.2f} m, median {np.median(err_a):.2f} m, "
-          f"max {err_a.max():.2f} m; "
-          f"threshold 2 x {nominal:.2f} m: {int(bad.sum())} positives")
     rho = spearmanr(cr_a, err_a).statistic
     rho_n = spearmanr(naive_a, err_a).statistic
     auc, auc_n = roc_auc(bad, -cr_a), roc_auc(bad, -naive_a)
+    if not verbose:
+        return rho, auc, rho_n, auc_n
+    print(f"filter sanity: raw fix error RMS / median {math.sqrt(float(np.mean(raw ** 2))):.2f}"
+          f" / {np.median(raw):.2f} m over {len(raw)} fixes; fused error at the "
+          f"{len(fused_upd)} fused fixes {math.sqrt(float(np.mean(fused_upd ** 2))):.2f} / "
+          f"{np.median(fused_upd):.2f} m")
+    by_mode = ", ".join(f"{m} {int((modes == m).sum())}" for m in sorted(set(modes)))
+    print(f"CR messages: {len(cr_a)} ({by_mode}); fused true error RMS "
+          f"{math.sqrt(float(np.mean(err_a ** 2))):.2f} m, median {np.median(err_a):.2f} m, "
+          f"max {err_a.max():.2f} m; "
+          f"threshold 2 x {nominal:.2f} m: {int(bad.sum())} positives")
     print(f"{'':24}{'Spearman rho':>14}{'ROC AUC':>10}")
     print(f"{'CR (METHOD §2)':24}{rho:>14.3f}{auc:>10.3f}")
     print(f"{'naive: -sigma(P_pos)':24}{rho_n:>14.3f}{auc_n:>10.3f}")
     for m in sorted(set(modes)):
-        sel = np.array(modes) == m
+        sel = modes == m
         print(f"  {m:9} n {int(sel.sum()):4}  mean CR {cr_a[sel].mean():6.1f}  mean error "
               f"{err_a[sel].mean():6.2f} m  error > threshold {int(bad[sel].sum()):4}  of which "
               f"CR >= 80: {int((bad & sel & (cr_a >= 80)).sum())}")
     print(f"goal rho <= -0.6: {'met' if rho <= -0.6 else 'NOT met'}; AUC >= 0.85: "
           f"{'met' if auc >= 0.85 else 'NOT met'}; vs naive: rho {rho / rho_n:.2f}x, "
           f"AUC {auc / auc_n:.2f}x")
+    return rho, auc, rho_n, auc_n
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--duration", type=float, default=600.0, help="sim seconds")
+    p.add_argument("--seed", type=int, nargs="+", default=[0],
+                   help="one or more seeds; with several, a summary table follows")
+    p.add_argument("--scenario", default="scenarios/degraded_default.toml")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="a fusion setting, e.g. cr_k=1.5")
+    a = p.parse_args(argv)
+    fs = settings_mod.load(FusionSettings, "fusion", env={},
+                           flags=dict(kv.split("=", 1) for kv in a.set))
+    rows = []
+    for seed in a.seed:
+        print(f"--- {a.scenario}, seed {seed}")
+        rows.append((seed, *report(collect(a.scenario, seed, a.duration, fs))))
+    if len(rows) > 1:
+        print(f"summary {a.scenario} {' '.join(a.set)}")
+        print(f"{'seed':>6}{'CR rho':>9}{'CR AUC':>9}{'naive rho':>11}{'naive AUC':>11}")
+        for seed, rho, auc, rho_n, auc_n in rows:
+            print(f"{seed:>6}{rho:>9.3f}{auc:>9.3f}{rho_n:>11.3f}{auc_n:>11.3f}")
+        m = np.array([r[1:] for r in rows]).mean(axis=0)
+        print(f"{'mean':>6}{m[0]:>9.3f}{m[1]:>9.3f}{m[2]:>11.3f}{m[3]:>11.3f}")
     return 0
 
 
