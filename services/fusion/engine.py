@@ -50,6 +50,8 @@ class _State:
     fix_seen_ns: int | None = None  # last fix of any verdict (duplicates)
     outage_ref: np.ndarray | None = None  # covariance scaling the outage boundaries
     cr_last: float = 100.0  # CR of the last fix
+    cr_recent: tuple[tuple[int, float], ...] = ()  # (stamp, per-fix CR) inside cr_window_s
+    hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
     gated_run: int = 0  # consecutive gated fixes
     reinit: bool = False  # restart the filter at the next fix
     next_fused_ns: int = 0
@@ -313,6 +315,8 @@ class FusionEngine:
             st.gated_run += 1
             if st.gated_run >= self.s.gate_reset_after:  # ArduPilot-style reset to GPS
                 self.events["gate_resets"] += 1
+                if self.s.cr_reset_hold_s > 0:  # our rule: a reset is evidence of inconsistency
+                    st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
                 self.kf.reset_position(z, r)
                 st.gated_run = 0
                 st.fixes_used += 1
@@ -327,13 +331,31 @@ class FusionEngine:
             st.fix_ns = t
             st.outage_ref = r if self.s.outage_reference == "measurement" else res.cov_f
             st.next_outage_ns = t + int(self.s.outage_after_s * NS)
-        cr, comps = confidence.confidence(res.mu_p, res.mu_m, res.mu_f, res.cov_p, res.cov_m,
-                                          self.s.cr_weights, self.s.cr_k, self._bands)
+        cr_fix, comps = confidence.confidence(res.mu_p, res.mu_m, res.mu_f, res.cov_p,
+                                              res.cov_m, self.s.cr_weights, self.s.cr_k,
+                                              self._bands)
+        cr, cap = self._fix_rules(t, cr_fix)
         st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
         out = [self._fused()]
         st.next_fused_ns = self._next_slot(t)
-        out.append((CR, self._cr_msg(t, cr, mode, [c.as_msg() for c in comps])))
+        out.append((CR, self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap)))
         return out
+
+    def _fix_rules(self, t: int, cr_fix: float) -> tuple[float, float | None]:
+        """Our rules on a fix's METHOD §2 CR (docs/fusion.md): the mean over cr_window_s, then
+        the gate-reset hold's cap. Returns (published CR, cap in force or None)."""
+        st = self.st
+        cr = cr_fix
+        if self.s.cr_window_s > 0:
+            lo = t - int(self.s.cr_window_s * NS)
+            st.cr_recent = tuple(e for e in st.cr_recent if e[0] > lo) + ((t, cr_fix),)
+            cr = sum(e[1] for e in st.cr_recent) / len(st.cr_recent)
+        cap = self._cap(t)
+        return (cr if cap is None else min(cr, cap)), cap
+
+    def _cap(self, t: int) -> float | None:
+        hold = self.st.hold_until_ns
+        return self.s.cr_worst_pct if hold is not None and t < hold else None
 
     def _start(self, msg: dict, t: int, z: np.ndarray, r: np.ndarray) -> None:
         st = self.st
@@ -357,18 +379,21 @@ class FusionEngine:
     def _outage_cr(self, t: int) -> Output:
         st = self.st
         assert st.outage_ref is not None
-        cr, comp = confidence.outage(self.kf.P[:2, :2], st.outage_ref, st.cr_last, self.s.cr_k,
-                                     self._bands)
-        return CR, self._cr_msg(t, cr, "outage", [comp.as_msg()])
+        cr, comp = confidence.outage(self.kf.P[:2, :2], st.outage_ref, st.cr_last,
+                                     self.s.outage_k, self._bands)
+        cap = self._cap(t)
+        return CR, self._cr_msg(t, cr if cap is None else min(cr, cap), "outage",
+                                [comp.as_msg()], cr, cap)
 
     def _gps_age(self, t: int) -> float | None:
         fix = self.st.fix_ns
         return None if fix is None else max(0.0, (t - fix) / NS)
 
-    def _cr_msg(self, t: int, cr: float, mode: str, comps: list[dict]) -> dict:
+    def _cr_msg(self, t: int, cr: float, mode: str, comps: list[dict], cr_method: float,
+                cap: float | None) -> dict:
         return {"stamp_ns": t, "source": self.s.source, "cr_pct": cr, "mode": mode,
                 "components": comps, "weights": list(self.s.cr_weights),
-                "gps_age_s": self._gps_age(t)}
+                "gps_age_s": self._gps_age(t), "cr_method_pct": cr_method, "cap_pct": cap}
 
     def _fused(self) -> Output:
         st = self.st

@@ -5,6 +5,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+# Defaults of the CR settings left None, per cr_profile (docs/fusion.md, "CR profiles").
+CR_PROFILES: dict[str, dict[str, float | None]] = {
+    # METHOD §2 exactly (outage_k None: the same k as eq. 8)
+    "paper": {"cr_k": 1.0, "cr_reset_hold_s": 0.0, "cr_window_s": 0.0, "outage_k": None},
+    # k: Rayleigh 90 % quantile, sqrt(-2 ln(1 - 0.9)); hold and window: docs/fusion.md
+    "calibrated": {"cr_k": math.sqrt(-2.0 * math.log(0.1)), "cr_reset_hold_s": 60.0,
+                   "cr_window_s": 5.0, "outage_k": 1.0},
+}
+
 
 @dataclass
 class FusionSettings:
@@ -40,8 +49,22 @@ class FusionSettings:
     gate_reset_after: int = 5
 
     # --- confidence rate (METHOD §2; reconstruction, all configurable) ---
-    # k of eq. (8): RE(i, j) = j * k * s_i.
-    cr_k: float = 1.0
+    # Which defaults the CR settings left unset (None) take (docs/fusion.md, "CR profiles"):
+    # "paper": METHOD §2 exactly (k = 1, no hold, no smoothing); "calibrated" (default): k from
+    # the Rayleigh quantile, the gate-reset hold and the short smoothing window.
+    cr_profile: str = "calibrated"
+    # k of eq. (8): RE(i, j) = j * k * s_i. None: from cr_profile (paper 1; calibrated 2.146 =
+    # sqrt(-2 ln 0.1), so a consistent filter's fix grades "good" on ΔS(1) 90 % of the time).
+    cr_k: float | None = None
+    # After a gate reset (re-anchoring on a fix the gate refused gate_reset_after times), the CR
+    # is held at most at cr_worst_pct for this long, sensor seconds: the reset itself says the
+    # track and the GPS disagreed and nothing in the filter can tell which was right; 0: off.
+    # None: from cr_profile (paper 0; calibrated 60).
+    cr_reset_hold_s: float | None = None
+    # The published CR of a fix is the mean of the per-fix METHOD §2 CRs of the fixes in the last
+    # this many sensor seconds (the current one included); 0: off (each fix's own CR).
+    # None: from cr_profile (paper 0; calibrated 5).
+    cr_window_s: float | None = None
     # Weights w_i of CR(1..3); normalised to sum 1.
     cr_weights: list[float] = field(default_factory=lambda: [1 / 3, 1 / 3, 1 / 3])
     # Fig. 5 bands: CR at RE(i,1) (= min(re_g) of Table III), at RE(i,2), and the flat worst
@@ -57,6 +80,10 @@ class FusionSettings:
     # or "fused" (σ of the fused covariance after the last fix: falls sooner; the default, see
     # bench/RESULTS.md).
     outage_reference: str = "fused"
+    # k of the outage boundaries RE(1, j) = j * k * σ(Σref). None: from cr_profile (paper: cr_k,
+    # as METHOD has one k; calibrated 1: the outage rule grades a 1-sigma spread, not a sample of
+    # the Rayleigh distribution that cr_k's quantile is chosen for).
+    outage_k: float | None = None
     # Period of outage-mode CR messages, sensor seconds.
     outage_cr_period_s: float = 1.0
 
@@ -106,12 +133,23 @@ class FusionSettings:
         if not 0 <= self.cr_worst_pct <= self.cr_normal_min_pct <= self.cr_good_min_pct <= 100:
             raise ValueError("need 0 <= cr_worst_pct <= cr_normal_min_pct <= cr_good_min_pct"
                              " <= 100")
+        if self.cr_profile not in CR_PROFILES:
+            raise ValueError(f"cr_profile: one of {sorted(CR_PROFILES)}")
+        for name, v in CR_PROFILES[self.cr_profile].items():
+            if getattr(self, name) is None:
+                setattr(self, name, v)
+        if self.outage_k is None:
+            self.outage_k = self.cr_k
+        for name in ("cr_reset_hold_s", "cr_window_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0")
         if self.dispatch not in ("callback", "inbox"):
             raise ValueError("dispatch: 'callback' or 'inbox'")
         if self.outage_reference not in ("measurement", "fused"):
             raise ValueError("outage_reference: 'measurement' or 'fused'")
         for name in ("gps_std_m", "min_accuracy_m", "max_accuracy_m", "accel_noise_mps2",
-                     "cv_accel_noise_mps2", "init_vel_std_mps", "cr_k", "fused_rate_hz",
+                     "cv_accel_noise_mps2", "init_vel_std_mps", "cr_k", "outage_k",
+                     "fused_rate_hz",
                      "outage_cr_period_s", "switch_interval_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):

@@ -1,0 +1,108 @@
+"""Our CR rules around METHOD §2 (docs/fusion.md, "CR profiles"): the profiles, k from the
+Rayleigh quantile, the gate-reset hold, the smoothing window, the outage k."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fusion_msgs import GEO, compass, gps
+from test_fusion_engine import _crs, _straight
+
+from schemas.registry import COMPASS, CR, GPS
+from services.fusion.engine import FusionEngine
+from services.fusion.settings import FusionSettings
+
+
+def test_profiles_fill_unset_settings_and_explicit_ones_win() -> None:
+    p = FusionSettings(cr_profile="paper")
+    assert (p.cr_k, p.cr_reset_hold_s, p.cr_window_s, p.outage_k) == (1.0, 0.0, 0.0, 1.0)
+    assert FusionSettings(cr_profile="paper", cr_k=1.5).outage_k == 1.5  # METHOD has one k
+    c = FusionSettings()
+    assert c.cr_profile == "calibrated"
+    assert (c.cr_reset_hold_s, c.cr_window_s, c.outage_k) == (60.0, 5.0, 1.0)
+    # k: P(good | consistent) = Rayleigh CDF at k = 1 - exp(-k²/2) = 0.9
+    assert 1.0 - math.exp(-c.cr_k ** 2 / 2.0) == pytest.approx(0.9)
+    assert FusionSettings(cr_k=1.2, cr_window_s=0).cr_k == 1.2
+    with pytest.raises(ValueError):
+        FusionSettings(cr_profile="nope")
+    with pytest.raises(ValueError):
+        FusionSettings(cr_window_s=-1.0)
+
+
+def _healthy_grades(settings: FusionSettings, n: int = 400) -> list[str]:
+    """A moored vessel whose fixes have exactly the reported white noise (a consistent filter):
+    the ΔS(1) grade of every fix after the filter settled."""
+    rng = np.random.default_rng(7)
+    eng = FusionEngine(settings, GEO)
+    grades = []
+    for i in range(n):
+        for j in range(10):
+            eng.handle(COMPASS, compass(i + j / 10, 0.0))
+        e, nn = rng.normal(0.0, 2.0, 2)
+        for topic, m in eng.handle(GPS, gps(i + 0.95, e, nn, acc=2.0)):
+            if topic is CR and i >= 30:
+                grades.append(m["components"][0]["grade"])
+    return grades
+
+
+def test_rayleigh_k_makes_good_mean_good_for_a_consistent_filter() -> None:
+    # a near-zero Q: the moored vessel does not accelerate, so the filter is consistent
+    q = {"gate_sigma": 0, "cv_accel_noise_mps2": 0.01}
+    paper = _healthy_grades(FusionSettings(cr_profile="paper", **q))
+    cal = _healthy_grades(FusionSettings(**q))
+    # ΔS(1)/s1 is Rayleigh: k = 1 grades 1 - exp(-1/2) = 39 % good; k = 2.146, 90 % (370 fixes)
+    assert paper.count("good") / len(paper) == pytest.approx(0.39, abs=0.06)
+    assert cal.count("good") / len(cal) == pytest.approx(0.90, abs=0.04)
+
+
+def test_gate_reset_holds_cr_at_worst_then_releases() -> None:
+    s = FusionSettings(gate_sigma=5.0, gate_reset_after=3, cr_reset_hold_s=20.0)
+    eng = FusionEngine(s, GEO)
+    good = _crs(_straight(eng, 0, 20))
+    jumped = _crs(_straight(eng, 20.02, 60, offset=(60.0, 0.0)))
+    assert eng.events["gate_resets"] == 1
+    fixes = [m for m in jumped if m["mode"] == "update"]
+    reset_t = fixes[0]["stamp_ns"]  # the reset fix is the first accepted after the jump
+    held = [m for m in fixes if m["stamp_ns"] < reset_t + 20 * 10**9]
+    after = [m for m in fixes if m["stamp_ns"] >= reset_t + 20 * 10**9]
+    assert len(held) >= 19 and all(m["cr_pct"] == s.cr_worst_pct for m in held)
+    assert all(m["cap_pct"] == s.cr_worst_pct for m in held)
+    assert held[-1]["cr_method_pct"] > 80.0  # the METHOD CR alone sees a consistent track
+    assert after and after[-1]["cap_pct"] is None and after[-1]["cr_pct"] > 80.0
+    assert min(m["cr_pct"] for m in good[3:]) > 80.0
+
+
+def test_paper_profile_has_no_reset_hold() -> None:
+    eng = FusionEngine(FusionSettings(cr_profile="paper", gate_reset_after=3), GEO)
+    _straight(eng, 0, 20)
+    fixes = [m for m in _crs(_straight(eng, 20.02, 40, offset=(60.0, 0.0)))
+             if m["mode"] == "update"]
+    assert eng.events["gate_resets"] == 1
+    assert all(m["cap_pct"] is None and m["cr_pct"] == m["cr_method_pct"] for m in fixes)
+    assert fixes[-1]["cr_pct"] > 50.0
+
+
+def test_window_is_the_mean_of_the_recent_fixes_method_cr() -> None:
+    eng = FusionEngine(FusionSettings(cr_window_s=3.5), GEO)
+    msgs = [m for m in _crs(_straight(eng, 0, 40)) if m["mode"] == "update"]
+    for i, m in enumerate(msgs):
+        recent = [x["cr_method_pct"] for x in msgs[max(0, i - 3):i + 1]]  # fixes 1 s apart
+        assert m["cr_pct"] == pytest.approx(sum(recent) / len(recent))
+    eng0 = FusionEngine(FusionSettings(cr_window_s=0), GEO)
+    assert all(m["cr_pct"] == m["cr_method_pct"] for m in _crs(_straight(eng0, 0, 20)))
+
+
+def test_calibrated_outage_falls_as_fast_as_the_papers() -> None:
+    seqs = []
+    for s in (FusionSettings(cr_profile="paper"), FusionSettings()):
+        eng = FusionEngine(s, GEO)
+        _straight(eng, 0, 30)
+        seqs.append([m["cr_method_pct"] for m in _crs(_straight(eng, 30.02, 70,
+                                                                 gps_on=lambda t: False))])
+    # the same outage_k = 1: the band value of the predicted spread is the same
+    paper, cal = seqs
+    assert cal[-1] == paper[-1] == 20.0
+    first_worst = [next(i for i, c in enumerate(q) if c == 20.0) for q in seqs]
+    assert first_worst[0] == first_worst[1]
