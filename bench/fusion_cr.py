@@ -107,13 +107,17 @@ def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
           f"max {err_a.max():.2f} m; "
           f"threshold 2 x {nominal:.2f} m: {int(bad.sum())} positives")
     print(f"{'':24}{'Spearman rho':>14}{'ROC AUC':>10}")
-    print(f"{'CR (METHOD §2)':24}{rho:>14.3f}{auc:>10.3f}")
+    print(f"{'CR (usv/nav/cr)':24}{rho:>14.3f}{auc:>10.3f}")
     print(f"{'naive: -sigma(P_pos)':24}{rho_n:>14.3f}{auc_n:>10.3f}")
     for m in sorted(set(modes)):
         sel = modes == m
         print(f"  {m:9} n {int(sel.sum()):4}  mean CR {cr_a[sel].mean():6.1f}  mean error "
               f"{err_a[sel].mean():6.2f} m  error > threshold {int(bad[sel].sum()):4}  of which "
               f"CR >= 80: {int((bad & sel & (cr_a >= 80)).sum())}")
+    # what rho a perfect yes/no detector of the positives would reach: within the healthy
+    # majority a consistency measure cannot rank (the innovation is independent of the error)
+    rho_o = spearmanr(-bad.astype(float), err_a).statistic
+    print(f"{'bound: perfect detector':24}{rho_o:>14.3f}{1.0:>10.3f}  (binary: 1 if positive)")
     print(f"goal rho <= -0.6: {'met' if rho <= -0.6 else 'NOT met'}; AUC >= 0.85: "
           f"{'met' if auc >= 0.85 else 'NOT met'}; vs naive: rho {rho / rho_n:.2f}x, "
           f"AUC {auc / auc_n:.2f}x")
@@ -132,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     fs = settings_mod.load(FusionSettings, "fusion", env={},
                            flags=dict(kv.split("=", 1) for kv in a.set))
     rows = []
+    print(f"CR settings: cr_profile {fs.cr_profile}, cr_k {fs.cr_k:.3f}, cr_reset_hold_s "
+          f"{fs.cr_reset_hold_s}, cr_window_s {fs.cr_window_s}, outage_k {fs.outage_k:.3f}")
     for seed in a.seed:
         print(f"--- {a.scenario}, seed {seed}")
         rows.append((seed, *report(collect(a.scenario, seed, a.duration, fs))))
