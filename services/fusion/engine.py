@@ -53,6 +53,7 @@ class _State:
     cr_recent: tuple[tuple[int, float], ...] = ()  # (stamp, per-fix CR) inside cr_window_s
     hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
     gated_run: int = 0  # consecutive gated fixes
+    gated_since_ns: int | None = None  # stamp of the first of them
     reinit: bool = False  # restart the filter at the next fix
     next_fused_ns: int = 0
     next_outage_ns: int = 0
@@ -312,10 +313,12 @@ class FusionEngine:
             st.gated_run = 0
             st.fixes_used += 1
         else:
+            if st.gated_run == 0:
+                st.gated_since_ns = t
             st.gated_run += 1
             if st.gated_run >= self.s.gate_reset_after:  # ArduPilot-style reset to GPS
                 self.events["gate_resets"] += 1
-                if self.s.cr_reset_hold_s > 0:  # our rule: a reset is evidence of inconsistency
+                if self._reset_holds():  # our rule: a reset is evidence of inconsistency
                     st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
                 self.kf.reset_position(z, r)
                 st.gated_run = 0
@@ -352,6 +355,18 @@ class FusionEngine:
             cr = sum(e[1] for e in st.cr_recent) / len(st.cr_recent)
         cap = self._cap(t)
         return (cr if cap is None else min(cr, cap)), cap
+
+    def _reset_holds(self) -> bool:
+        """Does this gate reset start the CR hold? Not when off; with cr_hold_after_outage false,
+        not when the refused fixes began after an outage (the first came more than
+        outage_after_s after the last fused fix): the GPS correcting dead-reckoning drift, which
+        the outage CR already reported, rather than a jump inside a continuous stream."""
+        st = self.st
+        if not self.s.cr_reset_hold_s > 0:
+            return False
+        if self.s.cr_hold_after_outage or st.fix_ns is None or st.gated_since_ns is None:
+            return True
+        return st.gated_since_ns - st.fix_ns <= self.s.outage_after_s * NS
 
     def _cap(self, t: int) -> float | None:
         hold = self.st.hold_until_ns

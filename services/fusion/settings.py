@@ -6,12 +6,13 @@ import math
 from dataclasses import dataclass, field
 
 # Defaults of the CR settings left None, per cr_profile (docs/fusion.md, "CR profiles").
-CR_PROFILES: dict[str, dict[str, float | None]] = {
+CR_PROFILES: dict[str, dict[str, float | bool | None]] = {
     # METHOD §2 exactly (outage_k None: the same k as eq. 8)
-    "paper": {"cr_k": 1.0, "cr_reset_hold_s": 0.0, "cr_window_s": 0.0, "outage_k": None},
+    "paper": {"cr_k": 1.0, "cr_reset_hold_s": 0.0, "cr_hold_after_outage": False,
+              "cr_window_s": 0.0, "outage_k": None},
     # k: Rayleigh 90 % quantile, sqrt(-2 ln(1 - 0.9)); hold and window: docs/fusion.md
     "calibrated": {"cr_k": math.sqrt(-2.0 * math.log(0.1)), "cr_reset_hold_s": 60.0,
-                   "cr_window_s": 5.0, "outage_k": 1.0},
+                   "cr_hold_after_outage": False, "cr_window_s": 5.0, "outage_k": 1.0},
 }
 
 
@@ -61,6 +62,11 @@ class FusionSettings:
     # track and the GPS disagreed and nothing in the filter can tell which was right; 0: off.
     # None: from cr_profile (paper 0; calibrated 60).
     cr_reset_hold_s: float | None = None
+    # Whether a gate reset whose refused fixes began after a GPS outage (the first more than
+    # outage_after_s after the last fused fix: the returning GPS correcting dead-reckoning drift,
+    # already reported by the outage CR) starts the hold too. None: from cr_profile (paper: no
+    # hold at all; calibrated false).
+    cr_hold_after_outage: bool | None = None
     # The published CR of a fix is the mean of the per-fix METHOD §2 CRs of the fixes in the last
     # this many sensor seconds (the current one included); 0: off (each fix's own CR).
     # None: from cr_profile (paper 0; calibrated 5).
