@@ -18,6 +18,7 @@ from services.fusion.settings import FusionSettings
 def test_profiles_fill_unset_settings_and_explicit_ones_win() -> None:
     p = FusionSettings(cr_profile="paper")
     assert (p.cr_k, p.cr_reset_hold_s, p.cr_window_s, p.outage_k) == (1.0, 0.0, 0.0, 1.0)
+    assert p.cr_hold_after_outage is False
     assert FusionSettings(cr_profile="paper", cr_k=1.5).outage_k == 1.5  # METHOD has one k
     c = FusionSettings()
     assert c.cr_profile == "calibrated"
@@ -106,3 +107,22 @@ def test_calibrated_outage_falls_as_fast_as_the_papers() -> None:
     assert cal[-1] == paper[-1] == 20.0
     first_worst = [next(i for i, c in enumerate(q) if c == 20.0) for q in seqs]
     assert first_worst[0] == first_worst[1]
+
+
+def _reset_after_outage(settings: FusionSettings) -> list[dict]:
+    """Fixes stop for 20 s and come back 60 m away (the dead reckoning had drifted): gated, then
+    the gate resets onto them. The update CRs after the outage."""
+    eng = FusionEngine(settings, GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 40, gps_on=lambda t: False)
+    out = _crs(_straight(eng, 40.02, 70, offset=(60.0, 0.0)))
+    assert eng.events["gate_resets"] == 1
+    return [m for m in out if m["mode"] == "update"]
+
+
+def test_reset_right_after_an_outage_does_not_hold_by_default() -> None:
+    fixes = _reset_after_outage(FusionSettings(gate_reset_after=3))
+    assert all(m["cap_pct"] is None for m in fixes) and fixes[-1]["cr_pct"] > 80.0
+    held = _reset_after_outage(FusionSettings(gate_reset_after=3, cr_hold_after_outage=True))
+    assert all(m["cap_pct"] == 20.0 and m["cr_pct"] == 20.0 for m in held)
+
