@@ -87,7 +87,11 @@ def test_group_subscription_keeps_order_across_keys(router) -> None:
     Bus(sub).subscribe_group((GPS, IMU, COMPASS), lambda t, m: got.append((t.name, m["stamp_ns"])))
     time.sleep(0.5)
     sent = []
-    pubs = {t.name: pub.declare_publisher(t.key) for t in (GPS, IMU, COMPASS)}
+    import zenoh
+
+    block = zenoh.CongestionControl.BLOCK  # a loaded machine must not drop what the test counts
+    pubs = {t.name: pub.declare_publisher(t.key, congestion_control=block)
+            for t in (GPS, IMU, COMPASS)}
     for i in range(3000):
         topic = (GPS, IMU, COMPASS)[i % 3 if i % 7 else 0]
         pubs[topic.name].put(encode(topic.schema, {**example(topic.schema), "stamp_ns": i}))

@@ -1,5 +1,5 @@
 """End to end: ``usv up --scenario FILE --stop-at-goal`` (router + all four services as real
-processes), watched by a client on its router, then ``usv report`` on the recording.
+processes), checked from the monitor's recording, then ``usv report`` on it.
 
 The Plymouth scenario is the paper's experiment (Table III); the harbour scenario the same on the
 project's own generated chart. Each runs at 20x until the simulated vessel arrives.
@@ -10,21 +10,19 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
-from schemas.registry import RISK, TRUTH
 from tests.conftest import SHARED
 from usv import chart as chart_mod
 from usv import procs
-from usv.bus import Bus
 from usv.report import cli as report_cli
-from usv.session import ZenohSettings, open_session
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _run(scenario: str, tmp: Path, chart: str | None = None, timeout_s: float = 300.0) -> dict:
+    """Run the scenario to the goal; what it did is read back from the monitor's recording
+    (the monitor starts first, so it has every message from the first one on)."""
     port = procs.free_port()
     env = {"USV_SENSORS_SPEED_FACTOR": "20", "USV_PLANNER_REPLAN_INTERVAL_S": "20"}
     if chart:
@@ -34,30 +32,20 @@ def _run(scenario: str, tmp: Path, chart: str | None = None, timeout_s: float = 
                                "--scenario", scenario, "--stop-at-goal", "--log-dir", str(tmp)],
                               cwd=ROOT, env=procs.child_env(env), start_new_session=True,
                               stdout=out, stderr=subprocess.STDOUT)
-    lock = threading.Lock()
-    seen: dict[str, list[dict]] = {"truth": [], "risk": []}
-
-    def keep(topic, msg) -> None:
-        with lock:
-            seen[topic.name].append(msg)
-
-    session = None
     try:
-        procs.wait_for_port(port, 30)
-        session = open_session(ZenohSettings(connect=[procs.loopback_endpoint(port)]))
-        bus = Bus(session)
-        bus.subscribe(TRUTH, keep)
-        bus.subscribe(RISK, keep)
         up.wait(timeout=timeout_s)
     finally:
         procs.stop(up)
-        if session is not None:
-            session.close()
     names = ("up", "sensors", "fusion", "planner", "monitor")
     logs = {n: (tmp / f"{n}.log").read_text()[-2000:] for n in names if (tmp / f"{n}.log").exists()}
     assert up.returncode == 0, logs
+    rec = sorted(tmp.glob("*.mcap"))
+    seen: dict[str, list[dict]] = {"truth": [], "risk": []}
+    for name, msg in report_cli.read_messages(rec):
+        if name in seen:
+            seen[name].append(msg)
     assert seen["truth"] and seen["truth"][-1]["state"] == "arrived", logs
-    return {**seen, "rec": sorted(tmp.glob("*.mcap"))}
+    return {**seen, "rec": rec}
 
 
 def _never_on_land(truth: list[dict], chart: chart_mod.Chart) -> None:

@@ -32,7 +32,7 @@ def test_udp() -> None:
                 tx.sendto((line + "\r\n").encode(), ("127.0.0.1", port))
             return len(col.of("gps")) >= 2 and bool(col.of("compass"))
         assert wait_until(send, 5.0, 0.2)
-    assert r.close() < 0.5
+    assert r.close() < 2.0  # the 2 s stop budget
     assert col.rejected["nmea: not a sentence"] >= 1
     assert col.of("compass")[0]["heading_deg"] == 229.8
 
@@ -55,7 +55,7 @@ def test_tcp_reconnects_after_the_server_goes() -> None:
     assert drv.reconnects == 1
     conn.close()
     srv.close()
-    assert r.close() < 0.5
+    assert r.close() < 2.0  # the 2 s stop budget
 
 
 def test_serial_device_that_disappears_is_retried() -> None:
@@ -78,4 +78,4 @@ def test_serial_device_that_disappears_is_retried() -> None:
     assert "error" in col.ctx.status and "retry_in_s" in col.ctx.status
     time.sleep(1.5)
     assert col.ctx.status.get("attempts", 0) >= 2  # kept trying, with back-off
-    assert r.close() < 0.5  # and still stops promptly
+    assert r.close() < 2.0  # and still stops within the 2 s budget
