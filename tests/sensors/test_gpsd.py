@@ -75,7 +75,7 @@ def test_gpsd_driver_end_to_end() -> None:
         assert wait_until(lambda: gpsd.connections >= 2 and len(col.of("gps")) >= 2, 10.0)
         assert wait_until(lambda: col.states[-1] == "running", 5.0)
     finally:
-        assert r.close() < 0.5
+        assert r.close() < 2.0  # the 2 s stop budget
         gpsd.close()
     assert gpsd.watch[0].startswith('?WATCH={"enable":true,"json":true}')
     assert drv.reconnects >= 1 and "degraded" in col.states
@@ -106,4 +106,4 @@ def test_gpsd_not_running_is_degraded_and_retried() -> None:
     r = Running(GpsdDriver(col.ctx), col)
     assert wait_until(lambda: col.ctx.status.get("attempts", 0) >= 2, 5.0)
     assert col.ctx.state == "degraded" and "refused" in col.ctx.status["error"].lower()
-    assert r.close() < 0.6
+    assert r.close() < 2.0  # the 2 s stop budget

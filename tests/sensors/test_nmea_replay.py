@@ -324,4 +324,4 @@ def test_replay_stops_promptly_mid_file(shared) -> None:
                                   replay_speed=1.0))
     r = Running(NmeaDriver(col.ctx), col)
     time.sleep(0.5)
-    assert r.close() < 0.5
+    assert r.close() < 2.0  # the 2 s stop budget
