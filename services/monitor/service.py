@@ -51,8 +51,14 @@ log = logging.getLogger(__name__)
 
 SENSOR_TOPICS = {GPS.name, IMU.name, COMPASS.name, TRUTH.name}  # advance sensor time
 LATCHED = {MAP.name, PATH.name, RISK.name}  # repeated at the head of each new file
-BATCH = 2000  # messages handled between two ticks of the loop
-SHUTDOWN_DRAIN_S = 1.0  # at most this long writing the queue's rest on SIGTERM
+BATCH = 2000  # messages handled between two ticks of the loop (fewer if STEP_S runs out)
+STEP_S = 0.05  # wall seconds of handling between two checks of the stop event and the timers
+# On SIGTERM the queue's rest is written within the 2 s exit budget: fully handled (Foxglove
+# channels, alert rules) for SHUTDOWN_FULL_S, then raw (decoded, validated, written to its JSON
+# channel, nothing derived) until SHUTDOWN_DRAIN_S after the stop; what is left then is dropped
+# (counted, logged). The rest of the budget: finishing the file, closing the session, exiting.
+SHUTDOWN_FULL_S = 0.1
+SHUTDOWN_DRAIN_S = 1.2
 _LOG_LEVEL = {"info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
 
 
@@ -143,6 +149,8 @@ class Monitor:
         self._queue_max = s.queue_max
         self._live: collections.deque[tuple[str, bool]] = collections.deque()
         self.queue_dropped = 0
+        self.received = 0  # samples taken in by the Zenoh callback (queued), since start
+        self.raw_at_shutdown = 0  # written without Foxglove channels or alert rules (shutdown)
         self._subs: list[Any] = []
         self._prefix = f"{self.bus.namespace}/" if self.bus.namespace else ""
         self._alert_pub = self.bus.publisher(ALERTS)
@@ -160,6 +168,7 @@ class Monitor:
         if len(self._q) >= self._queue_max:
             self.queue_dropped += 1
             return
+        self.received += 1
         self._q.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
@@ -185,7 +194,8 @@ class Monitor:
         """Handle up to BATCH queued messages, then the timers; False if nothing was queued."""
         q = self._q
         n = 0
-        while q and n < BATCH:
+        until = time.monotonic() + STEP_S
+        while q and n < BATCH and (n % 64 or time.monotonic() < until):
             self._handle(*q.popleft())
             n += 1
         while self._live:
@@ -202,22 +212,32 @@ class Monitor:
         self.rt.state = "degraded" if self.recorder.error else "running"
         return n > 0
 
-    def _handle(self, key: str, payload: bytes, recv_ns: int) -> None:
+    def _record(self, key: str, payload: bytes, recv_ns: int) -> tuple[Topic, dict] | None:
+        """Decode, validate and write one message to its own JSON channel; (topic, message), or
+        None if rejected (counted)."""
         rel = key[len(self._prefix):] if self._prefix and key.startswith(self._prefix) else key
         topic = topic_for_key(rel)
         if topic is None:
             self.bus.stats.reject("unknown key", f"{rel} is not in schemas/registry.py")
-            return
+            return None
         try:
             msg, data = decode_to_json(topic.schema, payload)
         except MessageError as exc:  # counted and logged, as the bus does
             self.bus.stats.reject(f"{topic.schema}: malformed", exc.reason)
-            return
+            return None
         self.bus.stats.count(self.bus.stats.received, topic.schema)
-        stamp = msg["stamp_ns"]
         if self.selected(rel):
-            self.recorder.write(rel, schema_name(topic.schema), data, recv_ns, stamp,
+            self.recorder.write(rel, schema_name(topic.schema), data, recv_ns, msg["stamp_ns"],
                                 latch=topic.name in LATCHED)
+        return topic, msg
+
+    def _handle(self, key: str, payload: bytes, recv_ns: int) -> None:
+        """Record one message, derive its Foxglove channels and run the alert rules on it."""
+        got = self._record(key, payload, recv_ns)
+        if got is None:
+            return
+        topic, msg = got
+        stamp = msg["stamp_ns"]
         alerts: list[Alert] = []
         if topic.name in SENSOR_TOPICS:
             alerts += self.rules.on_sensor(stamp, time.monotonic())
@@ -297,26 +317,50 @@ class Monitor:
         return {"file": str(r.path) if r.path else None, "files": len(r.files),
                 "written": r.written, "dropped_write": r.dropped,
                 "dropped_queue": self.queue_dropped, "queue": len(self._q),
+                "received": self.received, "raw_at_shutdown": self.raw_at_shutdown,
                 "recorder_error": r.error, "alive": sorted(self.rules.alive),
                 "lost": sorted(self.rules.lost)}
 
-    def close(self) -> None:
+    def close(self, stopped_at: float | None = None) -> None:
+        """Stop subscribing, write everything already received, finish the file.
+
+        ``stopped_at``: monotonic time of the stop request; the drain ends SHUTDOWN_DRAIN_S after
+        it. Messages still queued are first fully handled, then (SHUTDOWN_FULL_S on) written raw:
+        the raw path costs a third of the full one for a fused state, so a large backlog still
+        reaches the file; only what is left at the deadline is dropped, counted and logged.
+        """
+        t0 = time.monotonic() if stopped_at is None else stopped_at
         for sub in reversed(self._subs):
             try:
                 sub.undeclare()
             except Exception:  # already gone with the session
                 pass
         self._subs.clear()
-        deadline = time.monotonic() + SHUTDOWN_DRAIN_S
-        while self._q and time.monotonic() < deadline:
-            self._handle(*self._q.popleft())
-        if self._q:
-            log.warning("%d queued messages not written at shutdown", len(self._q))
-            self.queue_dropped += len(self._q)
+        q = self._q
+        backlog = len(q)
+        full_until, deadline = t0 + SHUTDOWN_FULL_S, t0 + SHUTDOWN_DRAIN_S
+        n = 0
+        while q and (n % 64 or time.monotonic() < full_until):
+            self._handle(*q.popleft())
+            n += 1
+        raw = 0
+        while q and (raw % 64 or time.monotonic() < deadline):
+            self._record(*q.popleft())
+            raw += 1
+        self.raw_at_shutdown += raw
+        if q:
+            log.error("%d of %d queued messages not written at shutdown (no time left)",
+                      len(q), backlog)
+            self.queue_dropped += len(q)
+            q.clear()
+        elif backlog:
+            log.info("shutdown: %d queued messages written (%d without Foxglove channels or "
+                     "alert rules) in %.2f s", backlog, raw, time.monotonic() - t0)
         self.recorder.close()
         if self.recorder.path:
-            log.info("finished %s (%d messages written)", self.recorder.path,
-                     self.recorder.written)
+            log.info("finished %s (%d messages written, %d received, %d dropped)",
+                     self.recorder.path, self.recorder.written, self.received,
+                     self.queue_dropped + self.recorder.dropped)
 
 
 def main(settings: MonitorSettings, zs: ZenohSettings) -> int:
@@ -332,5 +376,5 @@ def main(settings: MonitorSettings, zs: ZenohSettings) -> int:
                 if not mon.step():
                     rt.wait(0.01)
         finally:
-            mon.close()
+            mon.close()  # within STEP_S of the stop request
     return 0

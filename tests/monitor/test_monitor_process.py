@@ -6,6 +6,7 @@ scripted CR / risk sequences and a lost service raise alerts that are published 
 from __future__ import annotations
 
 import json
+import re
 import signal
 import time
 
@@ -26,6 +27,7 @@ from monitor_helpers import (
 from schemas.registry import ALERTS, CR, FUSED, GPS, IMU, MAP, PATH, RISK, TRUTH, load_schema
 from services.monitor.logfiles import recover
 from usv import procs
+from usv.codec import encode
 from usv.session import ZenohSettings, open_session
 
 TOPICS = [IMU, GPS, TRUTH, FUSED, CR, PATH, RISK, MAP]
@@ -203,3 +205,45 @@ def test_rotation_by_size_and_exclude_in_a_real_run(router, session, tmp_path) -
     assert [as_json(r) for r in records if r.topic == IMU.key] == sent
     assert not [r for r in records if r.topic in (GPS.key, "/foxglove/gps")]  # excluded
     assert watcher.health["received"]["gps_fix"] == 3000  # still seen (alert rules), not kept
+
+
+def test_sigterm_writes_a_large_backlog_in_full(router, session, tmp_path) -> None:
+    """A burst far faster than the monitor converts, SIGTERM at once: every message the monitor
+    had received is in the finished file (the rest of its queue written raw), exit < 2 s."""
+    watcher = Watcher(session)
+    mon, log_dir = spawn_monitor(router, tmp_path)
+    try:
+        assert wait_until(watcher.ready, 20)
+        pubs = publishers(session, [IMU, FUSED])
+        sent: list[tuple[str, dict]] = []
+        payloads = []
+        for i in range(1000):  # 10 IMU samples and one fused state per round, as fusion does
+            for j in range(10):
+                m = example(IMU, 10 * i + j)
+                sent.append((IMU.key, m))
+                payloads.append((pubs[IMU.name], encode(IMU.schema, m)))
+            m = example(FUSED, i)
+            sent.append((FUSED.key, m))
+            payloads.append((pubs[FUSED.name], encode(FUSED.schema, m)))
+        for pub, p in payloads:  # ~0.1 s: the monitor handles ~10 % of it meanwhile
+            pub.put(p)
+        time.sleep(0.15)  # let Zenoh deliver the tail to the monitor's callback
+        watcher.health = None
+        elapsed = procs.stop(mon)
+        assert mon.returncode == 0 and elapsed < 2.0, elapsed
+        # the runtime's last health message, sent after the file was finished
+        assert wait_until(lambda: watcher.health is not None
+                          and watcher.health["state"] == "stopping", 5)
+    finally:
+        procs.stop(mon)
+    d = watcher.health["details"]
+    assert d["received"] >= len(sent)  # (and its own health and alerts)
+    assert d["raw_at_shutdown"] > 0, d  # part of the backlog went the raw path
+    assert d["dropped_queue"] == 0 and d["dropped_write"] == 0, d
+    records, readers = read_all(log_dir)
+    assert all(r.complete for r in readers)
+    got = [(r.topic, as_json(r)) for r in records if r.topic in (IMU.key, FUSED.key)]
+    assert got == sent  # messages in = messages in the file, in order
+    backlog = re.search(r"shutdown: (\d+) queued messages written",
+                        (tmp_path / "monitor.log").read_text())
+    assert backlog and int(backlog[1]) >= 2000  # a real backlog, not a queue's usual tail
