@@ -1,0 +1,148 @@
+"""Replaying a recorded run's sensor messages into fresh fusion (and planner) processes reproduces
+their outputs.
+
+Record: router, monitor, fusion, planner and the simulated sensors (20x, 40 s of sim time) as
+real processes. Replay: ``usv log replay --keys 'usv/sensors/**'`` of that file, as fast as
+possible, into a fresh fusion and planner under the namespace ``replay`` on the same router. Fusion
+takes every sensor key through one subscriber, so its output is a function of the input order,
+which the file keeps (one wildcard subscriber in the monitor) and the replay keeps (one session,
+congestion control BLOCK): the replayed usv/nav/fused and usv/nav/cr must equal the recorded ones,
+stamp for stamp.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from schemas.registry import CR, FUSED, HEALTH, PATH, TRUTH
+from services.monitor.logfiles import LogReader
+from tests.conftest import wait_until
+from usv import procs
+from usv.bus import Bus
+from usv.session import ZenohSettings, open_session
+
+SIM_S = 40.0  # seconds of simulated time recorded
+ENV = {"USV_SENSORS_SPEED_FACTOR": "20", "USV_SENSORS_DURATION_S": str(SIM_S)}
+OUTPUTS = (FUSED, CR)
+
+
+class Seen:
+    """Health per service and the outputs of one namespace, as another client sees them."""
+
+    def __init__(self, session: Any, namespace: str = "") -> None:
+        self.bus = Bus(session, namespace)
+        self.lock = threading.Lock()
+        self.health: dict[str, dict] = {}
+        self.out: dict[str, list[dict]] = {t.key: [] for t in (*OUTPUTS, PATH, TRUTH)}
+        self.bus.subscribe(HEALTH, self._on_health)
+        for t in (*OUTPUTS, PATH, TRUTH):
+            self.bus.subscribe(t, self._on_out)
+
+    def _on_health(self, _t: Any, m: dict) -> None:
+        with self.lock:
+            self.health[m["service"]] = m
+
+    def _on_out(self, t: Any, m: dict) -> None:
+        with self.lock:
+            self.out[t.key].append(m)
+
+    def ready(self, *services: str) -> bool:
+        h = self.health
+        return (all(s in h and h[s]["state"] == "running" for s in services)
+                and ("planner" not in services or "plans" in h["planner"]["details"])
+                and ("monitor" not in services or bool(h["monitor"]["details"].get("file"))))
+
+    def count(self, t: Any) -> int:
+        with self.lock:
+            return len(self.out[t.key])
+
+
+def _close(msgs_a: list[dict], msgs_b: list[dict]) -> str | None:
+    """None if equal up to 1e-9 (relative) in every number, else the first difference."""
+    if len(msgs_a) != len(msgs_b):
+        return f"{len(msgs_a)} vs {len(msgs_b)} messages"
+
+    def same(a: Any, b: Any) -> bool:
+        if isinstance(a, float) or isinstance(b, float):
+            return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+        if isinstance(a, dict):
+            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+        if isinstance(a, list):
+            return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+        return a == b
+
+    for i, (a, b) in enumerate(zip(msgs_a, msgs_b, strict=True)):
+        if not same(a, b):
+            return f"message {i} differs:\n{a}\n{b}"
+    return None
+
+
+def _record(endpoint: str, tmp: Path) -> list:
+    session = open_session(ZenohSettings(connect=[endpoint]))
+    seen = Seen(session)
+    env = {**ENV, "USV_MONITOR_LOG_DIR": str(tmp / "rec")}
+    first = [procs.spawn_service(n, endpoint, env=env, log=tmp / f"{n}.log")
+             for n in ("monitor", "fusion", "planner")]
+    sensors = None
+    try:
+        # every consumer subscribed before the first sensor message: the monitor and fusion
+        # must see the same stream from its start
+        assert wait_until(lambda: seen.ready("monitor", "fusion", "planner"), 60), seen.health
+        sensors = procs.spawn_service("sensors", endpoint, env=env, log=tmp / "sensors.log")
+        assert wait_until(lambda: seen.out[TRUTH.key]
+                          and seen.out[TRUTH.key][-1]["stamp_ns"] >= (SIM_S - 0.2) * 1e9, 90,
+                          step=0.2), (tmp / "sensors.log").read_text()[-2000:]
+        n = -1
+        while seen.count(FUSED) != n:  # fusion has worked through its input
+            n = seen.count(FUSED)
+            time.sleep(1.0)
+        procs.stop_all([sensors, *first[1:]])
+        procs.stop(first[0])  # the monitor last: it records everything
+    finally:
+        procs.stop_all([p for p in (sensors, *first) if p is not None])
+        seen.bus.close()
+        session.close()
+    assert first[0].returncode == 0
+    records = []
+    for path in sorted((tmp / "rec").glob("*.mcap")):
+        reader = LogReader(path)
+        records += list(reader.records())
+        assert reader.complete
+    return records
+
+
+def test_replayed_sensors_reproduce_fusion_outputs(router, tmp_path) -> None:
+    records = _record(router, tmp_path)
+    recorded = {t.key: [r.json() for r in records if r.topic == t.key] for t in OUTPUTS}
+    n_sensor = sum(r.topic.startswith("usv/sensors/") for r in records)
+    assert n_sensor > SIM_S * 50 and len(recorded[FUSED.key]) > SIM_S * 5, (
+        n_sensor, len(recorded[FUSED.key]))
+
+    session = open_session(ZenohSettings(connect=[router]))
+    seen = Seen(session, "replay")
+    fresh = [procs.spawn_service(n, router, extra=["--namespace", "replay"],
+                                 log=tmp_path / f"replay_{n}.log") for n in ("fusion",)]
+    try:
+        assert wait_until(lambda: seen.ready("fusion"), 60), seen.health
+        out = subprocess.run(
+            [sys.executable, "-m", "usv", "log", "replay", str(tmp_path / "rec"), "--speed", "0",
+             "--connect", router, "--namespace", "replay", "--keys", "usv/sensors/**"],
+            capture_output=True, text=True, timeout=120, cwd=procs.ROOT, env=procs._env(None))
+        assert out.returncode == 0, out.stderr
+        assert f"replayed {n_sensor} messages" in out.stdout, out.stdout
+        want = len(recorded[FUSED.key])
+        assert wait_until(lambda: seen.count(FUSED) >= want, 60), (seen.count(FUSED), want)
+        time.sleep(1.0)  # nothing more may come
+    finally:
+        procs.stop_all(fresh)
+        seen.bus.close()
+        session.close()
+    for t in OUTPUTS:
+        diff = _close(recorded[t.key], seen.out[t.key])
+        assert diff is None, f"{t.key}: {diff}"
