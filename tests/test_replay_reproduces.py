@@ -1,4 +1,4 @@
-"""Replaying a recorded run's sensor messages into fresh fusion (and planner) processes reproduces
+"""Replaying a recorded run's sensor messages into fresh fusion and planner processes reproduces
 their outputs.
 
 Record: router, monitor, fusion, planner and the simulated sensors (20x, 40 s of sim time) as
@@ -7,7 +7,10 @@ possible, into a fresh fusion and planner under the namespace ``replay`` on the 
 takes every sensor key through one subscriber, so its output is a function of the input order,
 which the file keeps (one wildcard subscriber in the monitor) and the replay keeps (one session,
 congestion control BLOCK): the replayed usv/nav/fused and usv/nav/cr must equal the recorded ones,
-stamp for stamp.
+stamp for stamp. The planner decides to replan per fused message in publication order (whatever
+the batching of its inbox), so its usv/plan/path and usv/plan/risk must equal the recorded ones
+too, except ``compute_ms`` (wall-clock compute time), although the replay runs as fast as
+possible, unlike the 20x recording.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from schemas.registry import CR, FUSED, HEALTH, PATH, TRUTH
+from schemas.registry import CR, FUSED, HEALTH, PATH, RISK, TRUTH
 from services.monitor.logfiles import LogReader
 from tests.conftest import wait_until
 from usv import procs
@@ -29,7 +32,8 @@ from usv.session import ZenohSettings, open_session
 
 SIM_S = 40.0  # seconds of simulated time recorded
 ENV = {"USV_SENSORS_SPEED_FACTOR": "20", "USV_SENSORS_DURATION_S": str(SIM_S)}
-OUTPUTS = (FUSED, CR)
+OUTPUTS = (FUSED, CR, PATH, RISK)
+WALL_FIELDS = {PATH.key: "compute_ms"}  # measured compute time: the only non-reproducible field
 
 
 class Seen:
@@ -39,9 +43,9 @@ class Seen:
         self.bus = Bus(session, namespace)
         self.lock = threading.Lock()
         self.health: dict[str, dict] = {}
-        self.out: dict[str, list[dict]] = {t.key: [] for t in (*OUTPUTS, PATH, TRUTH)}
+        self.out: dict[str, list[dict]] = {t.key: [] for t in (*OUTPUTS, TRUTH)}
         self.bus.subscribe(HEALTH, self._on_health)
-        for t in (*OUTPUTS, PATH, TRUTH):
+        for t in (*OUTPUTS, TRUTH):
             self.bus.subscribe(t, self._on_out)
 
     def _on_health(self, _t: Any, m: dict) -> None:
@@ -117,32 +121,41 @@ def _record(endpoint: str, tmp: Path) -> list:
     return records
 
 
-def test_replayed_sensors_reproduce_fusion_outputs(router, tmp_path) -> None:
+def _without_wall(key: str, msgs: list[dict]) -> list[dict]:
+    drop = WALL_FIELDS.get(key)
+    return [{k: v for k, v in m.items() if k != drop} for m in msgs]
+
+
+def test_replayed_sensors_reproduce_fusion_and_planner_outputs(router, tmp_path) -> None:
     records = _record(router, tmp_path)
     recorded = {t.key: [r.json() for r in records if r.topic == t.key] for t in OUTPUTS}
     n_sensor = sum(r.topic.startswith("usv/sensors/") for r in records)
     assert n_sensor > SIM_S * 50 and len(recorded[FUSED.key]) > SIM_S * 5, (
         n_sensor, len(recorded[FUSED.key]))
+    assert len(recorded[PATH.key]) >= 3, "the planner replanned during the run"
 
     session = open_session(ZenohSettings(connect=[router]))
     seen = Seen(session, "replay")
     fresh = [procs.spawn_service(n, router, extra=["--namespace", "replay"],
-                                 log=tmp_path / f"replay_{n}.log") for n in ("fusion",)]
+                                 log=tmp_path / f"replay_{n}.log") for n in ("fusion", "planner")]
     try:
-        assert wait_until(lambda: seen.ready("fusion"), 60), seen.health
+        assert wait_until(lambda: seen.ready("fusion", "planner"), 60), seen.health
         out = subprocess.run(
             [sys.executable, "-m", "usv", "log", "replay", str(tmp_path / "rec"), "--speed", "0",
              "--connect", router, "--namespace", "replay", "--keys", "usv/sensors/**"],
             capture_output=True, text=True, timeout=120, cwd=procs.ROOT, env=procs._env(None))
         assert out.returncode == 0, out.stderr
         assert f"replayed {n_sensor} messages" in out.stdout, out.stdout
-        want = len(recorded[FUSED.key])
-        assert wait_until(lambda: seen.count(FUSED) >= want, 60), (seen.count(FUSED), want)
+        for t in (FUSED, PATH):
+            want = len(recorded[t.key])
+            assert wait_until(lambda t=t, want=want: seen.count(t) >= want, 60), (
+                t.key, seen.count(t), want)
         time.sleep(1.0)  # nothing more may come
     finally:
         procs.stop_all(fresh)
         seen.bus.close()
         session.close()
     for t in OUTPUTS:
-        diff = _close(recorded[t.key], seen.out[t.key])
+        diff = _close(_without_wall(t.key, recorded[t.key]),
+                      _without_wall(t.key, seen.out[t.key]))
         assert diff is None, f"{t.key}: {diff}"
