@@ -41,10 +41,14 @@ def location_from_fused(m: dict[str, Any]) -> dict[str, Any]:
     p = m["covariance"]  # 4x4 row-major over [east, north, v_east, v_north]
     # ENU 3x3 from the east/north block; up variance 0: the vessel is on the surface.
     cov = [p[0], p[1], 0.0, p[4], p[5], 0.0, 0.0, 0.0, 0.0]
-    return {"timestamp": timestamp(m["stamp_ns"]), "frame_id": "fused",
-            "latitude": m["lat_deg"], "longitude": m["lon_deg"], "altitude": 0.0,
-            "position_covariance": cov, "position_covariance_type": 3,  # KNOWN
-            "color": _rgba(0.12, 0.47, 0.71)}
+    out = {"timestamp": timestamp(m["stamp_ns"]), "frame_id": "fused",
+           "latitude": m["lat_deg"], "longitude": m["lon_deg"], "altitude": 0.0,
+           "position_covariance": cov, "position_covariance_type": 3,  # KNOWN
+           "velocity": {"x": m["vel_east_mps"], "y": m["vel_north_mps"], "z": 0.0},
+           "color": _rgba(0.12, 0.47, 0.71)}
+    if m.get("heading_deg") is not None:  # Foxglove's heading is in radians
+        out["heading"] = math.radians(m["heading_deg"])
+    return out
 
 
 def location_from_truth(m: dict[str, Any]) -> dict[str, Any]:

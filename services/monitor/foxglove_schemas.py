@@ -1,9 +1,10 @@
 """JSON Schemas of the Foxglove well-known messages the monitor writes, so Foxglove's Map, 3D and
 Log panels show a recording without configuration. Written from Foxglove's public schema
 documentation (docs.foxglove.dev, "Message schemas"); Foxglove recognises them by schema name
-(``foxglove.LocationFix`` ...), with message encoding ``json``. Enums are integers in JSON.
-
-Only what we use is spelled out; the schemas allow every documented field.
+(``foxglove.LocationFix`` ...), with message encoding ``json``. Enums are integers in JSON, times
+``{sec, nsec}``, bytes base64 strings. Every field of Foxglove's definition is described (the
+test compares field names, types and enum values with Foxglove's own protobuf definitions,
+the ``foxglove-schemas-protobuf`` package).
 """
 
 from __future__ import annotations
@@ -45,7 +46,15 @@ LOCATION_FIX: dict[str, Any] = {
         "position_covariance_type": _enum(
             "foxglove.PositionCovarianceType",
             ["UNKNOWN", "APPROXIMATED", "DIAGONAL_KNOWN", "KNOWN"]),
+        "heading": {"type": "number",
+                    "description": "Heading (yaw), radians, clockwise from north"},
+        "velocity": {**_VEC3, "description": "Velocity, East-North-Up, m/s"},
         "color": _COLOR,
+        "metadata": {"type": "array", "description": "User metadata, unique keys",
+                     "items": {"type": "object", "title": "foxglove.KeyValuePair",
+                               "properties": {"key": {"type": "string"},
+                                              "value": {"type": "string"}},
+                               "required": ["key", "value"]}},
     },
     "required": ["timestamp", "frame_id", "latitude", "longitude", "altitude",
                  "position_covariance", "position_covariance_type"],
