@@ -4,8 +4,10 @@ reported instead of raised.
 Every channel carries JSON (message encoding ``json``) and its schema is a JSON Schema (schema
 encoding ``jsonschema``), registered once per file. Times: ``log_time`` = wall-clock receive time
 (ns since the Unix epoch), ``publish_time`` = the message's own ``stamp_ns`` (sensor/simulation
-time). A flush closes the open chunk, writes it and fsyncs, so a SIGKILL or power cut loses at
-most ``flush_period_s``; a SIGTERM finishes the file (summary, indexes, footer).
+time). A flush closes the open chunk, writes it and fsyncs. It is due when the oldest message not
+yet flushed was *received* ``flush_period_s - FLUSH_SLACK_S`` ago, so every message is on disk
+within ``flush_period_s`` of its receipt and a SIGKILL or power cut loses at most the last
+``flush_period_s``; a SIGTERM finishes the file (summary, indexes, footer).
 
 Files: ``<log_dir>/<prefix>_<UTC start>_<pid>_<part>.mcap``, a new part on size or duration.
 """
@@ -29,6 +31,10 @@ log = logging.getLogger(__name__)
 
 PROFILE = ""  # no ROS profile: plain JSON channels
 LIBRARY = "usv-ng monitor"
+# A flush starts this long before its message's deadline: ``tick`` runs at least every 0.06 s
+# (the monitor's loop) and the flush itself (compress the chunk, write, fsync) takes up to tens
+# of ms on a busy disk.
+FLUSH_SLACK_S = 0.2
 COMPRESSION = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD,
                "none": CompressionType.NONE}
 
@@ -83,6 +89,8 @@ class Recorder:
         self._channel_ids: dict[str, int] = {}
         self._opened_at = 0.0
         self._last_flush = 0.0
+        self._flush_after = cfg.flush_period_s - min(FLUSH_SLACK_S, cfg.flush_period_s / 2)
+        self._dirty_since: float | None = None  # monotonic receipt of the oldest unflushed one
         self._since_size_check = 0
         self._part = 0
         self._stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
@@ -113,6 +121,7 @@ class Recorder:
                        compression=COMPRESSION[self.cfg.compression])
             w.start(profile=PROFILE, library=LIBRARY)
             self._file, self._writer, self.path = f, w, path
+            self._dirty_since = None
             self._schema_ids.clear()
             self._channel_ids.clear()
             if self.metadata:
@@ -169,8 +178,12 @@ class Recorder:
     # --- writing ---------------------------------------------------------------------------
 
     def write(self, topic: str, schema: str, data: bytes, log_time: int, publish_time: int,
-              latch: bool = False) -> bool:
-        """Record one JSON message; False if it could not be (counted in ``dropped``)."""
+              latch: bool = False, received: float | None = None) -> bool:
+        """Record one JSON message; False if it could not be (counted in ``dropped``).
+
+        ``received``: monotonic time the message was received (default: now), from which its
+        flush deadline counts.
+        """
         if latch:
             self._latched[topic] = _Latched(topic, schema, data, log_time, publish_time)
         if self._writer is None:
@@ -183,6 +196,8 @@ class Recorder:
             self._fail(f"cannot write {self.path}: {exc}")
             return False
         self.written += 1
+        if self._dirty_since is None:
+            self._dirty_since = time.monotonic() if received is None else received
         self._since_size_check += 1
         if self._since_size_check >= 1000:
             self._since_size_check = 0
@@ -220,6 +235,7 @@ class Recorder:
             self._writer.flush()  # closes and writes the open chunk
             self._sync()
             self.flushes += 1
+            self._dirty_since = None
         except OSError as exc:
             self._fail(f"cannot flush {self.path}: {exc}")
 
@@ -236,13 +252,15 @@ class Recorder:
                 self.open()
 
     def tick(self, now: float | None = None) -> None:
-        """Call often (wall clock): flush every ``flush_period_s``, rotate, retry after errors."""
+        """Call often (at least every 0.06 s): flush when the oldest unflushed message's deadline
+        nears (and at least every ``flush_period_s``), rotate, retry after errors."""
         now = time.monotonic() if now is None else now
         if self._writer is None:
             if self.error is not None and now >= self._retry_at:
                 self.open()
             return
-        if now - self._last_flush >= self.cfg.flush_period_s:
+        due = self._dirty_since is not None and now - self._dirty_since >= self._flush_after
+        if due or now - self._last_flush >= self.cfg.flush_period_s:
             self._last_flush = now
             self.flush()
             self._maybe_rotate(now)

@@ -59,6 +59,8 @@ STEP_S = 0.05  # wall seconds of handling between two checks of the stop event a
 # (counted, logged). The rest of the budget: finishing the file, closing the session, exiting.
 SHUTDOWN_FULL_S = 0.1
 SHUTDOWN_DRAIN_S = 1.2
+SHUTDOWN_QUIET_S = 0.05  # input quiet this long: nothing more on its way, stop subscribing
+SHUTDOWN_LISTEN_S = 0.4  # stop subscribing this long after the stop request at the latest
 _LOG_LEVEL = {"info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
 
 
@@ -145,11 +147,13 @@ class Monitor:
                                                           self.rules.now_ns)),
             on_recover=lambda m: self._pending.append(Alert("info", "recorder", m, {},
                                                             self.rules.now_ns)))
-        self._q: collections.deque[tuple[str, bytes, int]] = collections.deque()
+        # (key, payload, receive time: wall ns for the file, monotonic s for the flush deadline)
+        self._q: collections.deque[tuple[str, bytes, int, float]] = collections.deque()
         self._queue_max = s.queue_max
         self._live: collections.deque[tuple[str, bool]] = collections.deque()
         self.queue_dropped = 0
         self.received = 0  # samples taken in by the Zenoh callback (queued), since start
+        self._last_rx = 0.0  # monotonic time of the latest sample
         self.raw_at_shutdown = 0  # written without Foxglove channels or alert rules (shutdown)
         self._subs: list[Any] = []
         self._prefix = f"{self.bus.namespace}/" if self.bus.namespace else ""
@@ -169,7 +173,8 @@ class Monitor:
             self.queue_dropped += 1
             return
         self.received += 1
-        self._q.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+        self._last_rx = now = time.monotonic()
+        self._q.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(), now))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).removeprefix(self.bus.key(ALIVE, service=""))
@@ -212,7 +217,8 @@ class Monitor:
         self.rt.state = "degraded" if self.recorder.error else "running"
         return n > 0
 
-    def _record(self, key: str, payload: bytes, recv_ns: int) -> tuple[Topic, dict] | None:
+    def _record(self, key: str, payload: bytes, recv_ns: int,
+                recv_mono: float | None = None) -> tuple[Topic, dict] | None:
         """Decode, validate and write one message to its own JSON channel; (topic, message), or
         None if rejected (counted)."""
         rel = key[len(self._prefix):] if self._prefix and key.startswith(self._prefix) else key
@@ -228,12 +234,13 @@ class Monitor:
         self.bus.stats.count(self.bus.stats.received, topic.schema)
         if self.selected(rel):
             self.recorder.write(rel, schema_name(topic.schema), data, recv_ns, msg["stamp_ns"],
-                                latch=topic.name in LATCHED)
+                                latch=topic.name in LATCHED, received=recv_mono)
         return topic, msg
 
-    def _handle(self, key: str, payload: bytes, recv_ns: int) -> None:
+    def _handle(self, key: str, payload: bytes, recv_ns: int,
+                recv_mono: float | None = None) -> None:
         """Record one message, derive its Foxglove channels and run the alert rules on it."""
-        got = self._record(key, payload, recv_ns)
+        got = self._record(key, payload, recv_ns, recv_mono)
         if got is None:
             return
         topic, msg = got
@@ -321,41 +328,59 @@ class Monitor:
                 "recorder_error": r.error, "alive": sorted(self.rules.alive),
                 "lost": sorted(self.rules.lost)}
 
-    def close(self, stopped_at: float | None = None) -> None:
-        """Stop subscribing, write everything already received, finish the file.
-
-        ``stopped_at``: monotonic time of the stop request; the drain ends SHUTDOWN_DRAIN_S after
-        it. Messages still queued are first fully handled, then (SHUTDOWN_FULL_S on) written raw:
-        the raw path costs a third of the full one for a fused state, so a large backlog still
-        reaches the file; only what is left at the deadline is dropped, counted and logged.
-        """
-        t0 = time.monotonic() if stopped_at is None else stopped_at
+    def _unsubscribe(self) -> None:
         for sub in reversed(self._subs):
             try:
                 sub.undeclare()
             except Exception:  # already gone with the session
                 pass
         self._subs.clear()
+
+    def close(self, stopped_at: float | None = None) -> None:
+        """Write everything received, finish the file.
+
+        ``stopped_at``: monotonic time of the stop request. Until the input has been quiet for
+        SHUTDOWN_QUIET_S (at most SHUTDOWN_LISTEN_S), the monitor keeps its subscription, so
+        messages already on their way to it (in Zenoh's buffers) are recorded too, then stops
+        subscribing. Queued messages are fully handled for SHUTDOWN_FULL_S, then written raw
+        (the raw path skips the Foxglove conversions and alert rules, a fused state's biggest
+        costs); only what is left SHUTDOWN_DRAIN_S after the stop is dropped, counted, logged.
+        """
+        t0 = time.monotonic() if stopped_at is None else stopped_at
         q = self._q
         backlog = len(q)
         full_until, deadline = t0 + SHUTDOWN_FULL_S, t0 + SHUTDOWN_DRAIN_S
-        n = 0
-        while q and (n % 64 or time.monotonic() < full_until):
-            self._handle(*q.popleft())
-            n += 1
-        raw = 0
-        while q and (raw % 64 or time.monotonic() < deadline):
-            self._record(*q.popleft())
-            raw += 1
+        listen_until = t0 + SHUTDOWN_LISTEN_S
+        n = raw = 0
+        while True:
+            now = time.monotonic()
+            if now >= deadline:
+                break
+            if self._subs and (now >= listen_until or (
+                    not q and now - self._last_rx >= SHUTDOWN_QUIET_S)):
+                self._unsubscribe()
+            if q:
+                if now < full_until:
+                    self._handle(*q.popleft())
+                else:
+                    self._record(*q.popleft())
+                    raw += 1
+                n += 1
+            elif self._subs:
+                time.sleep(0.001)  # still arriving: let Zenoh's thread deliver it
+            else:
+                break
+        self._unsubscribe()
         self.raw_at_shutdown += raw
         if q:
-            log.error("%d of %d queued messages not written at shutdown (no time left)",
-                      len(q), backlog)
+            log.error("shutdown: %d queued messages not written (no time left), %d written",
+                      len(q), n)
             self.queue_dropped += len(q)
             q.clear()
-        elif backlog:
-            log.info("shutdown: %d queued messages written (%d without Foxglove channels or "
-                     "alert rules) in %.2f s", backlog, raw, time.monotonic() - t0)
+        elif n:
+            log.info("shutdown: %d queued messages written (%d queued at the stop; %d without "
+                     "Foxglove channels or alert rules) in %.2f s", n, backlog, raw,
+                     time.monotonic() - t0)
         self.recorder.close()
         if self.recorder.path:
             log.info("finished %s (%d messages written, %d received, %d dropped)",

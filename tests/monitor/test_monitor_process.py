@@ -119,8 +119,11 @@ def test_sigkill_loses_at_most_the_last_second(router, session, tmp_path) -> Non
                 got.append(json.loads(msg.data))
     assert got == [m for _, m in sent[:len(got)]]  # a prefix: nothing out of order or invented
     lost = [t for t, _ in sent[len(got):]]
-    # flush period 1 s, plus the queue's latency on a shared machine
-    assert not lost or lost[0] >= t_kill - 1.5, (len(sent), len(got), t_kill - lost[0])
+    # the promise: at most the last second (flush period 1 s) is lost. Every message is on disk
+    # within 1 s of its receipt, so the first one missing was published (the times in ``sent``
+    # are taken after each put, i.e. before receipt) less than 1 s before the kill.
+    assert lost, "the kill was meant to cut an unflushed chunk"
+    assert lost[0] >= t_kill - 1.0, (len(sent), len(got), t_kill - lost[0])
     fixed = tmp_path / "fixed.mcap"
     r = recover(path, fixed)
     with open(fixed, "rb") as f:
@@ -208,8 +211,9 @@ def test_rotation_by_size_and_exclude_in_a_real_run(router, session, tmp_path) -
 
 
 def test_sigterm_writes_a_large_backlog_in_full(router, session, tmp_path) -> None:
-    """A burst far faster than the monitor converts, SIGTERM at once: every message the monitor
-    had received is in the finished file (the rest of its queue written raw), exit < 2 s."""
+    """A burst far faster than the monitor converts, SIGTERM at once: every message published is
+    in the finished file (the monitor listens until its input is quiet, then writes the rest of
+    its queue raw), exit < 2 s."""
     watcher = Watcher(session)
     mon, log_dir = spawn_monitor(router, tmp_path)
     try:
@@ -217,7 +221,7 @@ def test_sigterm_writes_a_large_backlog_in_full(router, session, tmp_path) -> No
         pubs = publishers(session, [IMU, FUSED])
         sent: list[tuple[str, dict]] = []
         payloads = []
-        for i in range(1000):  # 10 IMU samples and one fused state per round, as fusion does
+        for i in range(500):  # 10 IMU samples and one fused state per round, as fusion does
             for j in range(10):
                 m = example(IMU, 10 * i + j)
                 sent.append((IMU.key, m))
@@ -225,9 +229,8 @@ def test_sigterm_writes_a_large_backlog_in_full(router, session, tmp_path) -> No
             m = example(FUSED, i)
             sent.append((FUSED.key, m))
             payloads.append((pubs[FUSED.name], encode(FUSED.schema, m)))
-        for pub, p in payloads:  # ~0.1 s: the monitor handles ~10 % of it meanwhile
+        for pub, p in payloads:  # ~0.05 s: a fraction reaches the monitor's queue meanwhile
             pub.put(p)
-        time.sleep(0.15)  # let Zenoh deliver the tail to the monitor's callback
         watcher.health = None
         elapsed = procs.stop(mon)
         assert mon.returncode == 0 and elapsed < 2.0, elapsed
@@ -237,13 +240,16 @@ def test_sigterm_writes_a_large_backlog_in_full(router, session, tmp_path) -> No
     finally:
         procs.stop(mon)
     d = watcher.health["details"]
-    assert d["received"] >= len(sent)  # (and its own health and alerts)
-    assert d["raw_at_shutdown"] > 0, d  # part of the backlog went the raw path
     assert d["dropped_queue"] == 0 and d["dropped_write"] == 0, d
     records, readers = read_all(log_dir)
     assert all(r.complete for r in readers)
     got = [(r.topic, as_json(r)) for r in records if r.topic in (IMU.key, FUSED.key)]
-    assert got == sent  # messages in = messages in the file, in order
-    backlog = re.search(r"shutdown: (\d+) queued messages written",
+    # messages in = messages in the file: the monitor kept listening until the input was quiet,
+    # so what was still on its way is recorded too
+    assert got == sent, (len(got), len(sent))
+    own = [r for r in records if not r.topic.startswith("/foxglove/")
+           and r.topic not in (IMU.key, FUSED.key)]
+    assert d["received"] == len(got) + len(own), (d, len(got), len(own))
+    written = re.search(r"shutdown: (\d+) queued messages written",
                         (tmp_path / "monitor.log").read_text())
-    assert backlog and int(backlog[1]) >= 2000  # a real backlog, not a queue's usual tail
+    assert written and int(written[1]) >= 1000  # a real backlog, not a queue's usual tail

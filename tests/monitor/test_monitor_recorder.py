@@ -13,7 +13,7 @@ from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader, make_reader
 
 from services.monitor.logfiles import LogReader, recover
-from services.monitor.recorder import Recorder, RecorderConfig
+from services.monitor.recorder import FLUSH_SLACK_S, Recorder, RecorderConfig
 from services.monitor.service import schema_body
 
 
@@ -52,6 +52,25 @@ def test_finished_file_reads_back_with_summary_and_schemas(tmp_path) -> None:
         assert msgs[3][2].publish_time == 3 * 20_000_000  # publish_time = stamp_ns
         assert msgs[3][2].log_time == 10**18 + 3000  # log_time = receive time
     assert errors == []
+
+
+def test_flush_is_due_before_the_oldest_message_is_a_period_old(tmp_path) -> None:
+    rec, _ = make(tmp_path, flush_period_s=1.0)
+    rec.open()
+    t0 = time.monotonic()
+    rec.tick(t0)
+    n = rec.flushes
+    assert rec.write("usv/sensors/imu", "usv.imu_sample", b"{}", 1, 1, received=t0)
+    rec.write("usv/sensors/imu", "usv.imu_sample", b"{}", 2, 2, received=t0 + 0.5)
+    rec.tick(t0 + 0.7)
+    assert rec.flushes == n  # the oldest is 0.7 s old: not yet
+    rec.tick(t0 + 1.0 - FLUSH_SLACK_S)
+    assert rec.flushes == n + 1  # on disk before it is 1 s old
+    # a message that waited in the monitor's queue counts from its receipt, not its writing
+    rec.write("usv/sensors/imu", "usv.imu_sample", b"{}", 3, 3, received=t0 - 5.0)
+    rec.tick(t0 + 1.0 - FLUSH_SLACK_S + 0.01)
+    assert rec.flushes == n + 2
+    rec.close()
 
 
 def test_flushed_data_survives_an_unfinished_file(tmp_path) -> None:
