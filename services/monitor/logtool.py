@@ -28,6 +28,7 @@ from services.monitor.logfiles import FOXGLOVE_PREFIX, LogReader, expand, recove
 from usv.codec import MessageError, encode
 from usv.session import add_zenoh_args, open_session, zenoh_settings_from_args
 
+MATCH_WAIT_S = 1.0  # wall seconds a new key's publisher waits for a subscriber to be known
 _BY_SCHEMA: dict[str, Topic] = {f"usv.{t.schema}": t for t in PUBLISHED}
 
 
@@ -94,6 +95,11 @@ def replay(files: list[Path], session: zenoh.Session, *, namespace: str = "",
                 pub = session.declare_publisher(
                     prefix + rec.topic, congestion_control=zenoh.CongestionControl.BLOCK)
                 pubs[rec.topic] = pub
+                # a fresh session learns the network's subscriptions shortly after it opens:
+                # publishing before would lose the first messages (nothing routes them yet)
+                wait_until = time.monotonic() + MATCH_WAIT_S
+                while not pub.matching_status.matching and time.monotonic() < wait_until:
+                    time.sleep(0.01)
             pub.put(payload)
             n += 1
     for pub in pubs.values():

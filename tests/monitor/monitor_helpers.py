@@ -60,7 +60,7 @@ class Watcher:
 def publishers(session: zenoh.Session, topics: list[Topic]) -> dict[str, zenoh.Publisher]:
     pubs = {t.name: session.declare_publisher(
         t.key, congestion_control=zenoh.CongestionControl.BLOCK) for t in topics}
-    assert wait_until(lambda: all(p.matching_status for p in pubs.values()), 10)
+    assert wait_until(lambda: all(p.matching_status.matching for p in pubs.values()), 10)
     return pubs
 
 

@@ -86,7 +86,8 @@ def test_summary_and_replay_reproduce_every_message_in_order(router, tmp_path) -
                   "--namespace", "replay", "--keys", "usv/sensors/**", "--keys", "usv/nav/**",
                   "--keys", "usv/plan/**")
         assert out.returncode == 0, out.stderr
-        assert wait_until(lambda: len(col.got) >= len(sent), 20)
+        assert wait_until(lambda: len(col.got) >= len(sent), 20), (len(col.got), len(sent),
+                                                                    out.stdout)
         time.sleep(0.3)
         assert col.got == sent  # identical, in the recorded order, nothing added
 
