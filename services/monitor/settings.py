@@ -15,8 +15,8 @@ class MonitorSettings:
     rotate_size_mib: float = 256.0
     # Start a new file after this many wall-clock seconds of recording (0: never by time).
     rotate_duration_s: float = 3600.0
-    # Close and write the current chunk at least this often, wall-clock seconds: the most a
-    # SIGKILL or power cut can lose. Must be <= 1.
+    # Every message is on disk (its chunk closed, written, fsynced) within this many wall-clock
+    # seconds of its receipt: the most a SIGKILL or power cut can lose. Must be <= 1.
     flush_period_s: float = 1.0
     # fsync the file at every flush, so a power cut loses no more than a SIGKILL does.
     fsync: bool = True
