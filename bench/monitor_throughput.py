@@ -67,7 +67,7 @@ def bare_subscriber(endpoint: str, n: int) -> None:
 def publish(session: zenoh.Session, data: list[bytes]) -> float:
     pub = session.declare_publisher(IMU.key, congestion_control=zenoh.CongestionControl.BLOCK)
     deadline = time.monotonic() + 20
-    while not pub.matching_status and time.monotonic() < deadline:
+    while not pub.matching_status.matching and time.monotonic() < deadline:
         time.sleep(0.05)
     t0 = time.monotonic()
     for p in data:
