@@ -6,6 +6,7 @@ scripted CR / risk sequences and a lost service raise alerts that are published 
 from __future__ import annotations
 
 import json
+import re
 import signal
 import time
 
@@ -26,6 +27,7 @@ from monitor_helpers import (
 from schemas.registry import ALERTS, CR, FUSED, GPS, IMU, MAP, PATH, RISK, TRUTH, load_schema
 from services.monitor.logfiles import recover
 from usv import procs
+from usv.codec import encode
 from usv.session import ZenohSettings, open_session
 
 TOPICS = [IMU, GPS, TRUTH, FUSED, CR, PATH, RISK, MAP]
@@ -117,8 +119,11 @@ def test_sigkill_loses_at_most_the_last_second(router, session, tmp_path) -> Non
                 got.append(json.loads(msg.data))
     assert got == [m for _, m in sent[:len(got)]]  # a prefix: nothing out of order or invented
     lost = [t for t, _ in sent[len(got):]]
-    # flush period 1 s, plus the queue's latency on a shared machine
-    assert not lost or lost[0] >= t_kill - 1.5, (len(sent), len(got), t_kill - lost[0])
+    # the promise: at most the last second (flush period 1 s) is lost. Every message is on disk
+    # within 1 s of its receipt, so the first one missing was published (the times in ``sent``
+    # are taken after each put, i.e. before receipt) less than 1 s before the kill.
+    assert lost, "the kill was meant to cut an unflushed chunk"
+    assert lost[0] >= t_kill - 1.0, (len(sent), len(got), t_kill - lost[0])
     fixed = tmp_path / "fixed.mcap"
     r = recover(path, fixed)
     with open(fixed, "rb") as f:
@@ -203,3 +208,48 @@ def test_rotation_by_size_and_exclude_in_a_real_run(router, session, tmp_path) -
     assert [as_json(r) for r in records if r.topic == IMU.key] == sent
     assert not [r for r in records if r.topic in (GPS.key, "/foxglove/gps")]  # excluded
     assert watcher.health["received"]["gps_fix"] == 3000  # still seen (alert rules), not kept
+
+
+def test_sigterm_writes_a_large_backlog_in_full(router, session, tmp_path) -> None:
+    """A burst far faster than the monitor converts, SIGTERM at once: every message published is
+    in the finished file (the monitor listens until its input is quiet, then writes the rest of
+    its queue raw), exit < 2 s."""
+    watcher = Watcher(session)
+    mon, log_dir = spawn_monitor(router, tmp_path)
+    try:
+        assert wait_until(watcher.ready, 20)
+        pubs = publishers(session, [IMU, FUSED])
+        sent: list[tuple[str, dict]] = []
+        payloads = []
+        for i in range(500):  # 10 IMU samples and one fused state per round, as fusion does
+            for j in range(10):
+                m = example(IMU, 10 * i + j)
+                sent.append((IMU.key, m))
+                payloads.append((pubs[IMU.name], encode(IMU.schema, m)))
+            m = example(FUSED, i)
+            sent.append((FUSED.key, m))
+            payloads.append((pubs[FUSED.name], encode(FUSED.schema, m)))
+        for pub, p in payloads:  # ~0.05 s: a fraction reaches the monitor's queue meanwhile
+            pub.put(p)
+        watcher.health = None
+        elapsed = procs.stop(mon)
+        assert mon.returncode == 0 and elapsed < 2.0, elapsed
+        # the runtime's last health message, sent after the file was finished
+        assert wait_until(lambda: watcher.health is not None
+                          and watcher.health["state"] == "stopping", 5)
+    finally:
+        procs.stop(mon)
+    d = watcher.health["details"]
+    assert d["dropped_queue"] == 0 and d["dropped_write"] == 0, d
+    records, readers = read_all(log_dir)
+    assert all(r.complete for r in readers)
+    got = [(r.topic, as_json(r)) for r in records if r.topic in (IMU.key, FUSED.key)]
+    # messages in = messages in the file: the monitor kept listening until the input was quiet,
+    # so what was still on its way is recorded too
+    assert got == sent, (len(got), len(sent))
+    own = [r for r in records if not r.topic.startswith("/foxglove/")
+           and r.topic not in (IMU.key, FUSED.key)]
+    assert d["received"] == len(got) + len(own), (d, len(got), len(own))
+    written = re.search(r"shutdown: (\d+) queued messages written",
+                        (tmp_path / "monitor.log").read_text())
+    assert written and int(written[1]) >= 1000  # a real backlog, not a queue's usual tail
