@@ -143,7 +143,7 @@ def test_replayed_sensors_reproduce_fusion_and_planner_outputs(router, tmp_path)
         out = subprocess.run(
             [sys.executable, "-m", "usv", "log", "replay", str(tmp_path / "rec"), "--speed", "0",
              "--connect", router, "--namespace", "replay", "--keys", "usv/sensors/**"],
-            capture_output=True, text=True, timeout=120, cwd=procs.ROOT, env=procs._env(None))
+            capture_output=True, text=True, timeout=120, cwd=procs.ROOT, env=procs.child_env(None))
         assert out.returncode == 0, out.stderr
         assert f"replayed {n_sensor} messages" in out.stdout, out.stdout
         for t in (FUSED, PATH):
