@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from usv import procs
+from usv.procs import wait_until  # noqa: F401 - tests import it from here
 from usv.session import ZenohSettings, open_session
 
 # ../shared beside the repository; USV_SHARED_DIR overrides (e.g. from a git worktree elsewhere)
@@ -39,13 +39,6 @@ def client(router: str):
         session.close()
 
 
-def wait_until(pred, timeout: float = 10.0, step: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()
 
 
 @pytest.fixture

@@ -9,7 +9,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -62,6 +62,16 @@ def spawn_router(port: int, *, extra: Sequence[str] = (), log: Path | None = Non
 def spawn_service(name: str, endpoint: str, *, extra: Sequence[str] = (),
                   log: Path | None = None, env: dict[str, str] | None = None) -> subprocess.Popen:
     return spawn(["-m", SERVICE_MODULES[name], "--connect", endpoint, *extra], log=log, env=env)
+
+
+def wait_until(pred: Callable[[], object], timeout: float = 10.0, step: float = 0.05) -> bool:
+    """Poll ``pred`` every ``step`` s until it is true or ``timeout`` s pass; its last value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step)
+    return bool(pred())
 
 
 def wait_for_port(port: int, timeout: float = 10.0) -> None:

@@ -49,6 +49,7 @@ from mcap.reader import make_reader  # noqa: E402
 
 from schemas.registry import ALERTS, GPS, HEALTH, PATH, PUBLISHED, Topic  # noqa: E402
 from usv.bus import Bus  # noqa: E402
+from usv.procs import wait_until as wait  # noqa: E402
 from usv.session import ZenohSettings, open_session  # noqa: E402
 
 SERVICES = ("sensors", "fusion", "planner", "monitor")
@@ -141,13 +142,6 @@ class Watcher:
             return self.last.get(key)
 
 
-def wait(pred, timeout: float, step: float = 0.25) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())
 
 
 class Compose:

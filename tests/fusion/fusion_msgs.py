@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 from usv.codec import validate
 from usv.geo import GeoReference
 
@@ -31,12 +29,3 @@ def compass(t_s: float, heading: float, reference: str = "true",
                                         "variation_deg": variation, "accuracy_deg": 1.0})
 
 
-def wait_until(pred, timeout: float = 10.0, step: float = 0.05) -> bool:
-    """Poll ``pred`` (tests/conftest.py has the same; a conftest.py in another tests/ subfolder
-    can shadow the module name ``conftest`` when the whole suite runs)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())

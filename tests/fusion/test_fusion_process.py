@@ -6,11 +6,12 @@ from __future__ import annotations
 import time
 
 import pytest
-from fusion_msgs import compass, gps, imu, wait_until
+from fusion_msgs import compass, gps, imu
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, HEALTH, IMU
 from usv import procs
 from usv.bus import Bus
+from usv.procs import wait_until
 
 
 @pytest.mark.parametrize("dispatch", ["inbox", "callback"])

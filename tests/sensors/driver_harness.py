@@ -59,12 +59,3 @@ class Running:
         return time.monotonic() - t0
 
 
-def wait_until(pred, timeout: float = 10.0, step: float = 0.05) -> bool:
-    import time
-
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())

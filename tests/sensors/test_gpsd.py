@@ -8,11 +8,12 @@ import socket
 import threading
 
 import pytest
-from driver_harness import Collected, Running, wait_until
+from driver_harness import Collected, Running
 
 from services.sensors.drivers.gpsd import GpsdDriver
 from services.sensors.drivers.gpsd_decode import parse_time_ns
 from services.sensors.settings import SensorsSettings
+from usv.procs import wait_until
 
 REPORTS = [
     {"class": "DEVICES", "devices": [{"class": "DEVICE", "path": "/dev/ttyUSB0"}]},

@@ -10,11 +10,10 @@ import os
 import pty
 import time
 
-from driver_harness import wait_until
-
 from schemas.registry import COMPASS, GPS, HEALTH, IMU, PATH, TRUTH, load_schema
 from usv import procs
 from usv.bus import Bus
+from usv.procs import wait_until
 from usv.session import ZenohSettings, open_session
 
 

@@ -9,11 +9,12 @@ import socket
 import threading
 import time
 
-from driver_harness import Collected, Running, wait_until
+from driver_harness import Collected, Running
 
 from services.sensors.drivers.nmea import NmeaDriver
 from services.sensors.settings import SensorsSettings
 from usv import procs
+from usv.procs import wait_until
 
 RMC = "$GPRMC,094737,A,5251.0093,N,00518.8170,E,5.6,230.5,200818,1.4,E,A*1F"
 RMC2 = "$GPRMC,094738,A,5251.0084,N,00518.8149,E,5.8,235.1,200818,1.4,E,A*13"
