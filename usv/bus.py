@@ -182,7 +182,7 @@ class Bus:
         for reply in self.session.liveliness().get(self.key(ALIVE, service="*"), timeout=timeout):
             if reply.ok is not None:
                 names.append(str(reply.ok.key_expr)[len(prefix):])
-        return sorted(names)
+        return sorted(set(names))  # a session holding a token itself sees it twice
 
     def close(self) -> None:
         for ent in reversed(self._keep):
