@@ -41,6 +41,17 @@ def client(router: str):
 
 
 
+def fused_at(geo, stamp_s: float, cell: tuple[float, float]) -> dict:
+    """A nav_fused message of a vessel at rest at ``cell`` (grid cells) at ``stamp_s``."""
+    e, n = geo.cell_to_en(*cell)
+    lat, lon = geo.en_to_latlon(e, n)
+    return {"stamp_ns": int(stamp_s * 1e9), "source": "test", "east_m": e, "north_m": n,
+            "lat_deg": lat, "lon_deg": lon, "cell_xy": list(cell), "vel_east_mps": 0.0,
+            "vel_north_mps": 0.0, "speed_mps": 0.0, "heading_deg": None,
+            "covariance": [0.0] * 16, "fixes_used": 1, "fixes_rejected": 0, "predicts": 1,
+            "gps_age_s": 0.0}
+
+
 @pytest.fixture
 def shared() -> Path:
     if not SHARED.is_dir():

@@ -7,7 +7,7 @@ from __future__ import annotations
 import threading
 
 from schemas.registry import CR, FUSED, RISK, example
-from tests.conftest import wait_until
+from tests.conftest import fused_at, wait_until
 from usv import chart as chart_mod
 from usv import procs
 from usv.bus import Bus
@@ -35,13 +35,9 @@ def test_alpha_rises_as_cr_falls_at_equal_distance(router, shared, tmp_path) -> 
 
     bus.subscribe(RISK, keep)
     fused_pub, cr_pub = bus.publisher(FUSED), bus.publisher(CR)
-    east, north = chart.geo.cell_to_en(*CELL)
-    lat, lon = chart.geo.en_to_latlon(east, north)
 
     def fused(t_ns: int) -> dict:
-        return {**example("nav_fused"), "stamp_ns": t_ns, "east_m": east, "north_m": north,
-                "lat_deg": lat, "lon_deg": lon, "cell_xy": list(CELL), "vel_east_mps": 0.0,
-                "vel_north_mps": 0.0, "speed_mps": 0.0}
+        return fused_at(chart.geo, t_ns / S, CELL)
 
     def cr(t_ns: int, pct: float) -> dict:
         return {**example("confidence_rate"), "stamp_ns": t_ns, "cr_pct": pct}

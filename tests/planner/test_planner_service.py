@@ -10,6 +10,7 @@ import numpy as np
 import zenoh
 
 from schemas.registry import CR, FUSED, HEALTH, MAP, PATH, PLAN_ERROR, RISK
+from tests.conftest import fused_at as fused
 from tests.conftest import wait_until
 from usv import chart as chart_mod
 from usv import procs
@@ -31,14 +32,6 @@ def lagoon_chart(path) -> chart_mod.Chart:
     return chart_mod.load(path)
 
 
-def fused(geo, stamp_s: float, cell: tuple[float, float]) -> dict:
-    e, n = geo.cell_to_en(*cell)
-    lat, lon = geo.en_to_latlon(e, n)
-    return {"stamp_ns": int(stamp_s * 1e9), "source": "test", "east_m": e, "north_m": n,
-            "lat_deg": lat, "lon_deg": lon, "cell_xy": list(cell), "vel_east_mps": 0.0,
-            "vel_north_mps": 0.0, "speed_mps": 0.0, "heading_deg": None,
-            "covariance": [0.0] * 16, "fixes_used": 1, "fixes_rejected": 0, "predicts": 1,
-            "gps_age_s": 0.0}
 
 
 def cr(stamp_s: float, pct: float) -> dict:

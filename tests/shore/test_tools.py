@@ -15,6 +15,7 @@ import gpxpy
 import numpy as np
 
 from schemas.registry import CR, FUSED, GPS
+from tests.conftest import fused_at as fused
 from tests.conftest import wait_until
 from usv import chart as chart_mod
 from usv import procs
@@ -40,14 +41,6 @@ def usv(r: ShoreRouter, *args: str, timeout: float = 60) -> subprocess.Completed
                           text=True, timeout=timeout, cwd=procs.ROOT)
 
 
-def fused(geo, stamp_s: float, cell: tuple[float, float]) -> dict:
-    e, n = geo.cell_to_en(*cell)
-    lat, lon = geo.en_to_latlon(e, n)
-    return {"stamp_ns": int(stamp_s * 1e9), "source": "test", "east_m": e, "north_m": n,
-            "lat_deg": lat, "lon_deg": lon, "cell_xy": list(cell), "vel_east_mps": 0.0,
-            "vel_north_mps": 0.0, "speed_mps": 0.0, "heading_deg": None,
-            "covariance": [0.0] * 16, "fixes_used": 1, "fixes_rejected": 0, "predicts": 1,
-            "gps_age_s": 0.0}
 
 
 def test_shore_tools_against_real_planner(shore_router: ShoreRouter, vessel, tmp_path) -> None:
