@@ -64,7 +64,7 @@ def test_flush_is_due_before_the_oldest_message_is_a_period_old(tmp_path) -> Non
     rec.write("usv/sensors/imu", "usv.imu_sample", b"{}", 2, 2, received=t0 + 0.5)
     rec.tick(t0 + 0.7)
     assert rec.flushes == n  # the oldest is 0.7 s old: not yet
-    rec.tick(t0 + 1.0 - FLUSH_SLACK_S)
+    rec.tick(t0 + 1.0 - FLUSH_SLACK_S / 2)  # past the deadline (not exactly on it: float sums)
     assert rec.flushes == n + 1  # on disk before it is 1 s old
     # a message that waited in the monitor's queue counts from its receipt, not its writing
     rec.write("usv/sensors/imu", "usv.imu_sample", b"{}", 3, 3, received=t0 - 5.0)
