@@ -31,7 +31,24 @@ def _validator(schema: str) -> Callable[[Any], Any]:
     return fastjsonschema.compile(load_schema(schema))
 
 
+def _all_finite(obj: Any) -> bool:
+    """Fast pass of every message (no path strings): x - x is 0 for finite x, NaN for NaN/inf."""
+    if isinstance(obj, float):
+        return obj - obj == 0.0
+    items = obj.values() if isinstance(obj, dict) else obj
+    if not isinstance(obj, (dict, list, tuple)):
+        return True
+    for v in items:
+        if isinstance(v, float):
+            if v - v != 0.0:
+                return False
+        elif isinstance(v, (dict, list, tuple)) and not _all_finite(v):
+            return False
+    return True
+
+
 def _first_non_finite(obj: Any, path: str = "") -> str | None:
+    """Where the first non-finite number is, for the error (only run when there is one)."""
     if isinstance(obj, float):
         return None if math.isfinite(obj) else (path or "/")
     if isinstance(obj, dict):
@@ -51,7 +68,7 @@ def validate(schema: str, msg: Any) -> dict:
     """Check ``msg`` against ``schema``; return it, or raise ``MessageError``."""
     if not isinstance(msg, dict):
         raise MessageError(schema, f"expected a map, got {type(msg).__name__}")
-    bad = _first_non_finite(msg)
+    bad = None if _all_finite(msg) else _first_non_finite(msg)
     if bad:
         raise MessageError(schema, f"non-finite number at {bad}")
     try:
