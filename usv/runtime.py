@@ -12,6 +12,7 @@ left open), so a service exits well within 2 s.
 
 from __future__ import annotations
 
+import gc
 import logging
 import signal
 import threading
@@ -58,8 +59,18 @@ class ServiceRuntime:
                                         daemon=True)
         self._thread.start()
         self.state = "running"
+        self.settle()
         log.info("%s: up (namespace %r)", self.name, self.zs.namespace)
         return self
+
+    @staticmethod
+    def settle() -> None:
+        """Start-up is over: collect once, then hide every object alive now from the garbage
+        collector (gc.freeze). A full collection scans all tracked objects holding the GIL: with
+        the imports, chart and Zenoh in sight it paused fusion's message path ~16 ms (measured);
+        frozen, only what the loop itself allocates is scanned. Call again after more set-up."""
+        gc.collect()
+        gc.freeze()
 
     def health(self) -> dict[str, Any]:
         snap = self.bus.stats.snapshot()
