@@ -9,14 +9,17 @@ the latency from a GPS message arriving to usv/nav/fused leaving, through a real
     - loop: what the service does per message besides the network: decode + validate the
       payload (usv.codec), handle, encode + validate every output
     Goal: >= 20,000 predict steps/s per core in the service's loop.
-(b) latency on loopback: router + the fusion service as processes; this process publishes the
-    sensor stream at --speed x real time and times each GPS put until the nav_fused of that stamp
-    comes back (two router hops each way: an upper bound of arrival -> leaving). Baseline: the
-    same measurement against bench/loopback_echo.py, a service of the same shape without the
-    engine; and fusion with dispatch = "callback" (on Zenoh's thread) beside the default "inbox".
+(b) latency on loopback: router + the fusion service as processes; this process publishes a
+    GPS 10 Hz / IMU 100 Hz / compass 10 Hz stream (a fast boat's receiver and IMU) at --speed x
+    real time (1: as on a boat) and times each GPS put until the nav_fused of that stamp comes
+    back (two router hops each way: an upper bound of arrival -> leaving); the service itself
+    reports, in its health, each fix's time from arriving (before decoding) to its outputs
+    leaving: the goal's own definition. Baseline: the same against bench/loopback_echo.py, a
+    service of the same shape and output traffic without the engine; and fusion with
+    dispatch = "callback" (on Zenoh's thread) beside the default "inbox".
     Goal: p99 <= 2 ms.
 
-    python bench/fusion_speed.py [--steps 60000] [--fixes 300] [--speed 20]
+    python bench/fusion_speed.py [--steps 60000] [--fixes 300] [--speed 1] [--gps-hz 10]
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from filterpy.kalman import KalmanFilter
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from schemas.registry import COMPASS, FUSED, GPS, IMU  # noqa: E402
+from schemas.registry import COMPASS, FUSED, GPS, HEALTH, IMU  # noqa: E402
 from services.fusion.engine import FusionEngine  # noqa: E402
 from services.fusion.filter import control, process_noise, transition  # noqa: E402
 from services.fusion.settings import FusionSettings  # noqa: E402
@@ -46,25 +49,27 @@ from usv.session import ZenohSettings, open_session  # noqa: E402
 NS = 1_000_000_000
 
 
-def sensor_stream(seconds: float, geo) -> list[tuple]:
-    """A vessel circling at 2 m/s: (topic, message) in time order."""
+def sensor_stream(seconds: float, geo, imu_hz: int = 50, gps_hz: int = 1,
+                  compass_hz: int = 10) -> list[tuple]:
+    """A vessel circling at 2 m/s: (topic, message) in time order; rates must divide imu_hz."""
     out = []
-    n = int(seconds * 50)
+    n = int(seconds * imu_hz)
     for k in range(n):
-        t = k / 50
+        t = k / imu_hz
+        stamp = k * NS // imu_hz
         psi = (10.0 * t) % 360.0  # 10 deg/s turn
-        if k % 5 == 0:
-            out.append((COMPASS, {"stamp_ns": k * NS // 50, "source": "b.compass",
+        if k % (imu_hz // compass_hz) == 0:
+            out.append((COMPASS, {"stamp_ns": stamp, "source": "b.compass",
                                   "heading_deg": psi, "reference": "true", "variation_deg": None,
                                   "accuracy_deg": 1.0}))
-        out.append((IMU, {"stamp_ns": k * NS // 50, "source": "b.imu",
+        out.append((IMU, {"stamp_ns": stamp, "source": "b.imu",
                           "accel_mps2": [0.0, 2.0 * math.radians(10.0), 9.81],
                           "gyro_radps": [0.0, 0.0, math.radians(10.0)]}))
-        if k % 50 == 0:
+        if k % (imu_hz // gps_hz) == 0:
             r = 2.0 / math.radians(10.0)
             th = math.radians(psi)
             lat, lon = geo.en_to_latlon(r * (1 - math.cos(th)), r * math.sin(th))
-            out.append((GPS, {"stamp_ns": k * NS // 50, "source": "b.gps", "lat_deg": lat,
+            out.append((GPS, {"stamp_ns": stamp, "source": "b.gps", "lat_deg": lat,
                               "lon_deg": lon, "alt_m": None, "fix_quality": 1, "num_sats": 9,
                               "hdop": 1.0, "accuracy_m": 2.0, "speed_mps": None,
                               "course_deg": None}))
@@ -112,14 +117,21 @@ def gps_handling(msgs: list, geo) -> list[float]:
 
 
 def latency(endpoint: str, service: str, msgs: list, n_fixes: int, speed: float,
-            warmup_fixes: int = 5) -> list[float]:
+            warmup_fixes: int = 5) -> tuple[list[float], dict | None]:
     """Seconds from each GPS put to the nav_fused of its stamp arriving back; the stream is
-    played once, in order, at ``speed`` x real time; the first fixes warm up and are not kept."""
+    played once, in order, at ``speed`` x real time; the first fixes warm up and are not kept.
+    Also returns the service's own gps_latency summary from its last health message (None when
+    it reports none)."""
     session = open_session(ZenohSettings(connect=[endpoint]))
     bus = Bus(session)
     sent: dict[int, float] = {}
     lat: list[float] = []
     done = threading.Event()
+    health: dict = {}
+
+    def on_health(_t, m: dict) -> None:
+        if m["service"] == service:
+            health["last"] = m["details"].get("gps_latency")
 
     def on_fused(_t, m: dict) -> None:
         # the fix a fused state last took in: its own stamp (gps_age 0), or an earlier one when
@@ -134,6 +146,7 @@ def latency(endpoint: str, service: str, msgs: list, n_fixes: int, speed: float,
                 done.set()
 
     bus.subscribe(FUSED, on_fused)
+    bus.subscribe(HEALTH, on_health)
     pubs = {t.name: bus.publisher(t) for t in (GPS, IMU, COMPASS)}
     try:
         deadline = time.monotonic() + 20
@@ -152,10 +165,11 @@ def latency(endpoint: str, service: str, msgs: list, n_fixes: int, speed: float,
             if done.is_set():
                 break
         done.wait(2.0)
+        time.sleep(1.2)  # one more health message, after the last fix
     finally:
         bus.close()
         session.close()
-    return lat[warmup_fixes:]
+    return lat[warmup_fixes:], health.get("last")
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -166,7 +180,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--steps", type=int, default=60_000, help="IMU samples for (a)")
     p.add_argument("--fixes", type=int, default=300, help="GPS fixes timed for (b)")
-    p.add_argument("--speed", type=float, default=20.0, help="sensor time / wall time in (b)")
+    p.add_argument("--speed", type=float, default=1.0, help="sensor time / wall time in (b)")
+    p.add_argument("--gps-hz", type=int, default=10, help="GPS rate in (b)")
+    p.add_argument("--imu-hz", type=int, default=100, help="IMU rate in (b)")
     p.add_argument("--skip-latency", action="store_true")
     a = p.parse_args(argv)
     geo = chart.load("default").geo
@@ -192,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         procs.wait_for_port(port)
         ep = procs.loopback_endpoint(port)
-        stream = sensor_stream(a.fixes + 10, geo)
+        stream = sensor_stream((a.fixes + 10) / a.gps_hz, geo, a.imu_hz, a.gps_hz)
         fusion = ["-m", "services.fusion", "--connect", ep, "--log-level", "WARNING"]
         for name, service, args in (
                 ("echo", "echo", ["-m", "bench.loopback_echo", "--connect", ep]),
@@ -205,14 +221,24 @@ def main(argv: list[str] | None = None) -> int:
                 procs.stop(proc)
     finally:
         procs.stop(router)
-    print(f"(b) GPS put -> nav_fused back, loopback through a router, {a.speed:g}x real time:")
-    print(f"    {'':8}{'n':>6}{'median ms':>11}{'p90 ms':>9}{'p99 ms':>9}{'max ms':>9}")
-    for name, xs in results.items():
-        print(f"    {name:8}{len(xs):>6}{statistics.median(xs) * 1e3:>11.3f}"
+    print(f"(b) latency, GPS {a.gps_hz} Hz + IMU {a.imu_hz} Hz + compass 10 Hz at {a.speed:g}x "
+          "real time, loopback through a router:")
+    print("    round trip = GPS put -> nav_fused of that fix back here (2 hops each way)")
+    print("    in service = its own health: fix arriving (before decoding) -> outputs put")
+    print(f"    {'':8}{'':12}{'n':>6}{'median ms':>11}{'p90 ms':>9}{'p99 ms':>9}{'max ms':>9}")
+    for name, (xs, own) in results.items():
+        print(f"    {name:8}{'round trip':12}{len(xs):>6}{statistics.median(xs) * 1e3:>11.3f}"
               f"{pct(xs, 90) * 1e3:>9.3f}{pct(xs, 99) * 1e3:>9.3f}{max(xs) * 1e3:>9.3f}")
-    f99, e99 = pct(results["fusion"], 99), pct(results["echo"], 99)
-    print(f"    fusion / echo p99: {f99 / e99:.2f}x; fusion p99 goal <= 2 ms: "
-          f"{'met' if f99 <= 2e-3 else 'NOT met'}")
+        if own and own["window"]:
+            print(f"    {'':8}{'in service':12}{own['window']:>6}{own['p50_ms']:>11.3f}"
+                  f"{own['p90_ms']:>9.3f}{own['p99_ms']:>9.3f}{own['max_ms']:>9.3f}")
+    f99, e99 = pct(results["fusion"][0], 99), pct(results["echo"][0], 99)
+    own = results["fusion"][1]
+    print(f"    round trip p99, fusion / echo: {f99 / e99:.2f}x "
+          f"(+{(f99 - e99) * 1e3:.3f} ms)")
+    if own and own["window"]:
+        print(f"    fusion in service p99 {own['p99_ms']:.3f} ms, goal <= 2 ms: "
+              f"{'met' if own['p99_ms'] <= 2.0 else 'NOT met'}")
     return 0
 
 

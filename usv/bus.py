@@ -21,6 +21,7 @@ from usv.codec import MessageError, decode, encode
 log = logging.getLogger(__name__)
 
 Handler = Callable[[Topic, dict], None]
+TimedHandler = Callable[[Topic, dict, float], None]  # + perf_counter() at the sample's arrival
 
 
 class Stats:
@@ -69,16 +70,17 @@ class Inbox:
     """One queue for every subscription of a service, so its loop handles them in one thread."""
 
     def __init__(self, maxsize: int = 100_000) -> None:
-        self._q: queue.Queue[tuple[Topic, dict]] = queue.Queue(maxsize)
+        self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize)
         self.dropped = 0
 
-    def put(self, topic: Topic, msg: dict) -> None:
+    def put(self, topic: Topic, msg: dict, *extra: Any) -> None:
+        """Queue ``(topic, msg, *extra)``; ``get`` returns the same tuple."""
         try:
-            self._q.put_nowait((topic, msg))
+            self._q.put_nowait((topic, msg, *extra))
         except queue.Full:
             self.dropped += 1
 
-    def get(self, timeout: float) -> tuple[Topic, dict] | None:
+    def get(self, timeout: float) -> tuple[Any, ...] | None:
         try:
             return self._q.get(timeout=timeout)
         except queue.Empty:
@@ -134,13 +136,15 @@ class Bus:
         sub = self.session.declare_subscriber(key or self.pattern(topic), on_sample)
         self._keep.append(sub)
 
-    def subscribe_group(self, topics: tuple[Topic, ...], handler: Handler) -> None:
+    def subscribe_group(self, topics: tuple[Topic, ...], handler: Handler | TimedHandler,
+                        timed: bool = False) -> None:
         """Like ``subscribe`` for several topics, through ONE subscriber on their common prefix.
 
         zenoh-python runs each subscriber's callbacks on its own thread, so separate
         subscriptions lose the order between keys; one subscriber keeps the publisher's order
         (e.g. a GPS fix stays between the IMU samples around it). Other keys under the prefix
-        are ignored.
+        are ignored. ``timed``: the handler also gets ``time.perf_counter()`` taken as the sample
+        arrived, before decoding (for a service's own arrival -> output latency).
         """
         chunks = [t.pattern.split("/") for t in topics]
         common = []
@@ -152,6 +156,7 @@ class Bus:
         wild = [(zenoh.KeyExpr(self.pattern(t)), t) for t in topics if "*" in t.pattern]
 
         def on_sample(sample: zenoh.Sample) -> None:
+            t_in = time.perf_counter()
             key = str(sample.key_expr)
             topic = exact.get(key) or next((t for ke, t in wild if ke.includes(key)), None)
             if topic is None:
@@ -159,7 +164,10 @@ class Bus:
             msg = self.decode(topic, sample.payload.to_bytes())
             if msg is not None:
                 try:
-                    handler(topic, msg)
+                    if timed:
+                        handler(topic, msg, t_in)  # type: ignore[call-arg]
+                    else:
+                        handler(topic, msg)  # type: ignore[call-arg]
                 except Exception:
                     log.exception("handler for %s failed", topic.key)
                     self.stats.reject(f"{topic.schema}: handler error", "see traceback")

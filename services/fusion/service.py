@@ -5,7 +5,8 @@ Reads usv/sensors/gps, usv/sensors/imu, usv/sensors/compass; writes usv/nav/fuse
 Thin adapter around FusionEngine (engine.py), whose rejections are counted in the bus's stats
 (published in health). Messages are handled one at a time under a lock, either directly on
 Zenoh's delivering thread (``dispatch = "callback"``: no thread hand-off on the GPS -> fused
-path) or through one inbox drained by the main thread (``"inbox"``).
+path) or through one inbox drained by the main thread (``"inbox"``). Health reports each GPS
+fix's wall time from arriving (before decoding) to its outputs leaving: ``gps_latency``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from services.fusion.settings import FusionSettings
 from usv import chart
 from usv.bus import Bus, Inbox
 from usv.codec import MessageError
+from usv.latency import LatencyWindow
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
 
@@ -37,13 +39,14 @@ class _Handler:
         self.pubs = {FUSED.name: bus.publisher(FUSED), CR.name: bus.publisher(CR)}
         self.lock = threading.Lock()
         self.last_input: float | None = None  # wall (monotonic) time of the last message
+        self.gps_latency = LatencyWindow()
 
     def silent_s(self) -> float | None:
         """Wall seconds since the last sensor message (operational: if every sensor stops, no
         sensor time passes and nothing is published; health says so)."""
         return None if self.last_input is None else time.monotonic() - self.last_input
 
-    def __call__(self, topic: Topic, msg: dict) -> None:
+    def __call__(self, topic: Topic, msg: dict, t_in: float | None = None) -> None:
         self.last_input = time.monotonic()
         with self.lock:
             try:
@@ -58,6 +61,8 @@ class _Handler:
                 except MessageError as exc:  # e.g. a diverged filter far off the globe
                     self.bus.stats.reject(f"{out_topic.name}: invalid output", exc.reason)
             self.rt.sim_time_ns = self.engine.time_ns
+        if t_in is not None and topic is GPS:
+            self.gps_latency.add(time.perf_counter() - t_in)
 
 
 def main(settings: FusionSettings, zs: ZenohSettings) -> int:
@@ -70,9 +75,12 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
         engine = FusionEngine(settings, geo, on_reject=rt.bus.stats.reject)
         handle = _Handler(engine, rt.bus, rt)
         rt.details = lambda: {**engine.details(), "inbox_dropped": inbox.dropped,
-                              "input_silent_s": handle.silent_s()}
+                              "input_silent_s": handle.silent_s(),
+                              "gps_latency": handle.gps_latency.summary()}
+        rt.settle()
         sink = handle if settings.dispatch == "callback" else inbox.put
-        rt.bus.subscribe_group((GPS, IMU, COMPASS), sink)  # one subscriber: keeps sensor order
+        # one subscriber: keeps sensor order
+        rt.bus.subscribe_group((GPS, IMU, COMPASS), sink, timed=True)
         while not rt.stop.is_set():
             item = inbox.get(timeout=0.2)
             if item is not None:

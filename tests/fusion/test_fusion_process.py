@@ -49,6 +49,8 @@ def test_service_fuses_messages_over_zenoh(router, client, tmp_path, dispatch) -
         pub["imu"].put(imu(0.0))
         assert wait_until(lambda: health["fusion"]["rejected"].get("imu: late", 0) >= 1, 5)
         assert health["fusion"]["details"]["fixes_used"] >= 3
+        lat = health["fusion"]["details"]["gps_latency"]  # its own arrival -> output times
+        assert lat["n"] >= 3 and 0 < lat["p50_ms"] <= lat["p99_ms"] <= lat["max_ms"]
         assert wait_until(lambda: health["fusion"]["details"]["input_silent_s"] > 0.5, 5)
     finally:
         procs.stop(p)
