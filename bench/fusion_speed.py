@@ -172,6 +172,18 @@ def latency(endpoint: str, service: str, msgs: list, n_fixes: int, speed: float,
     return lat[warmup_fixes:], health.get("last")
 
 
+def machine_jitter(seconds: float) -> list[float]:
+    """Oversleep of 1 ms sleeps: the machine's own scheduling stalls (a VM's stolen time shows
+    here), the floor under any wall-clock tail measured in the same run."""
+    out = []
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        t = time.perf_counter()
+        time.sleep(0.001)
+        out.append(time.perf_counter() - t - 0.001)
+    return out
+
+
 def pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.array(xs), q))
 
@@ -202,6 +214,10 @@ def main(argv: list[str] | None = None) -> int:
     if a.skip_latency:
         return 0
 
+    j = machine_jitter(10.0)
+    q50, q99, q999 = (pct(j, q) * 1e3 for q in (50, 99, 99.9))
+    print(f"    machine: 1 ms sleeps overslept p50 {q50:.3f} ms, p99 {q99:.3f} ms, "
+          f"p99.9 {q999:.3f} ms, max {max(j) * 1e3:.1f} ms")
     port = procs.free_port()
     router = procs.spawn_router(port)
     results = {}
