@@ -95,6 +95,7 @@ class FusionEngine:
                                        settings.cr_worst_pct)
         self._window_ns = int(settings.reorder_window_s * NS)
         self._fused_period_ns = int(NS / settings.fused_rate_hz)
+        self._q_density = settings.q_density()
         self._handlers = {GPS.name: self._gps, IMU.name: self._imu, COMPASS.name: self._compass}
 
     # ---------------------------------------------------------------- time base
@@ -184,7 +185,7 @@ class FusionEngine:
         if st.t_kf is None or t <= st.t_kf:
             return
         sigma_a = self.s.accel_noise_mps2 if u is not None else self.s.cv_accel_noise_mps2
-        self.kf.predict(t - st.t_kf, u, sigma_a)
+        self.kf.predict(t - st.t_kf, u, sigma_a, self._q_density)
         st.t_kf = t
         st.predicts += 1
 

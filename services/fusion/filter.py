@@ -3,7 +3,8 @@
 State x = [east, north, v_east, v_north] (metres, m/s, about the chart datum), control
 u = [a_east, a_north] (IMU specific force rotated with the heading), GPS position measurement.
 Q is white acceleration noise through B: Q = σa² B Bᵀ (σa from settings; with u = 0 this is the
-constant-velocity model). No I/O here.
+constant-velocity model), plus an optional spectral density Qs times the step, Q += dt · Qs
+(robot_localization's process_noise_covariance convention), so any Q can be configured. No I/O.
 """
 
 from __future__ import annotations
@@ -31,17 +32,24 @@ def control(dt: float) -> np.ndarray:
     return np.array([[h, 0.0], [0.0, h], [dt, 0.0], [0.0, dt]])
 
 
-def process_noise(dt: float, accel_sigma: float) -> np.ndarray:
-    """Q = σa² B Bᵀ: a white acceleration error held over the step (configurable σa)."""
+QDensity = tuple[float, ...]  # Qs row-major, 16 numbers (hashable, for the cache)
+
+
+def process_noise(dt: float, accel_sigma: float, q_per_s: QDensity | None = None) -> np.ndarray:
+    """Q = σa² B Bᵀ (a white acceleration error held over the step) + dt · Qs."""
     b = control(dt)
-    return accel_sigma * accel_sigma * (b @ b.T)
+    q = accel_sigma * accel_sigma * (b @ b.T)
+    if q_per_s is not None:
+        q = q + dt * np.array(q_per_s).reshape(4, 4)
+    return q
 
 
 @lru_cache(maxsize=256)
-def _models(dt_ns: int, accel_sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _models(dt_ns: int, accel_sigma: float,
+            q_per_s: QDensity | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """F, B, Q for a step of dt_ns; cached, since sensor periods repeat. Never mutated."""
     dt = dt_ns * 1e-9
-    out = transition(dt), control(dt), process_noise(dt, accel_sigma)
+    out = transition(dt), control(dt), process_noise(dt, accel_sigma, q_per_s)
     for a in out:
         a.flags.writeable = False
     return out
@@ -86,11 +94,12 @@ class PositionFilter:
     def P(self) -> np.ndarray:  # noqa: N802 - the filter's own name
         return self.kf.P
 
-    def predict(self, dt_ns: int, u: tuple[float, float] | None, accel_sigma: float) -> None:
+    def predict(self, dt_ns: int, u: tuple[float, float] | None, accel_sigma: float,
+                q_per_s: QDensity | None = None) -> None:
         """x⁻ = F x + B u, P⁻ = F P Fᵀ + Q (METHOD §1); u None: constant velocity."""
         if dt_ns <= 0:
             return
-        f, b, q = _models(dt_ns, accel_sigma)
+        f, b, q = _models(dt_ns, accel_sigma, q_per_s)
         if u is None:
             self.kf.predict(F=f, Q=q)
         else:

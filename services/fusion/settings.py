@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 # Defaults of the CR settings left None, per cr_profile (docs/fusion.md, "CR profiles").
 CR_PROFILES: dict[str, dict[str, float | bool | None]] = {
     # METHOD §2 exactly (outage_k None: the same k as eq. 8)
@@ -39,6 +41,11 @@ class FusionSettings:
     accel_noise_mps2: float = 0.3
     # Unmodelled acceleration of the constant-velocity model (no IMU, or IMU unusable), m/s².
     cv_accel_noise_mps2: float = 0.15
+    # Extra process noise as a spectral density Qs, added as Q += dt * Qs (robot_localization's
+    # process_noise_covariance convention) for any Q beyond sigma_a's: 4 numbers (the diagonal,
+    # state order east m²/s, north m²/s, v_east (m/s)²/s, v_north (m/s)²/s) or 16 (the symmetric
+    # positive semi-definite matrix, row-major). None: METHOD §1's Q alone.
+    process_noise_per_s: list[float] | None = None
     # Velocity uncertainty at initialisation (from the first fix), 1-sigma per axis, m/s.
     init_vel_std_mps: float = 2.0
 
@@ -153,8 +160,13 @@ class FusionSettings:
             raise ValueError("dispatch: 'callback' or 'inbox'")
         if self.outage_reference not in ("measurement", "fused"):
             raise ValueError("outage_reference: 'measurement' or 'fused'")
-        for name in ("gps_std_m", "min_accuracy_m", "max_accuracy_m", "accel_noise_mps2",
-                     "cv_accel_noise_mps2", "init_vel_std_mps", "cr_k", "outage_k",
+        self._check_process_noise()
+        for name in ("accel_noise_mps2", "cv_accel_noise_mps2"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {v!r}")
+        for name in ("gps_std_m", "min_accuracy_m", "max_accuracy_m", "init_vel_std_mps",
+                     "cr_k", "outage_k",
                      "fused_rate_hz",
                      "outage_cr_period_s", "switch_interval_s"):
             v = getattr(self, name)
@@ -164,3 +176,22 @@ class FusionSettings:
                      "outage_after_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
+
+    def _check_process_noise(self) -> None:
+        q = self.process_noise_per_s
+        if q is None:
+            return
+        if len(q) not in (4, 16) or not all(math.isfinite(v) for v in q):
+            raise ValueError("process_noise_per_s: 4 (diagonal) or 16 (4x4 row-major) finite "
+                             "numbers")
+        m = np.diag(q) if len(q) == 4 else np.array(q, dtype=float).reshape(4, 4)
+        if not np.allclose(m, m.T, rtol=0, atol=1e-12):
+            raise ValueError("process_noise_per_s: the matrix must be symmetric")
+        if np.linalg.eigvalsh(m).min() < -1e-12:
+            raise ValueError("process_noise_per_s: the matrix must be positive semi-definite")
+        self.process_noise_per_s = [float(v) for v in m.reshape(-1)]
+
+    def q_density(self) -> tuple[float, ...] | None:
+        """Qs as 16 numbers, row-major (None: none)."""
+        q = self.process_noise_per_s
+        return None if q is None else tuple(q)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from filterpy.kalman import KalmanFilter
 from fusion_msgs import GEO, NS, compass, gps, imu
 
@@ -28,15 +29,22 @@ def _inputs(seconds: int = 20) -> list:
     return msgs
 
 
-def test_engine_equals_direct_filterpy() -> None:
+QS_FULL = [0.02, 0.005, 0.0, 0.001, 0.005, 0.03, 0.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.001, 0.0,
+           0.0, 0.02]  # a symmetric positive definite process-noise density, row-major
+
+
+@pytest.mark.parametrize("q_per_s", [None, [0.02, 0.03, 0.01, 0.02], QS_FULL])
+def test_engine_equals_direct_filterpy(q_per_s) -> None:
     s = FusionSettings(accel_noise_mps2=0.4, init_vel_std_mps=1.5, gate_sigma=0.0,
-                       reorder_window_s=0.5)
+                       reorder_window_s=0.5, process_noise_per_s=q_per_s)
     eng = FusionEngine(s, GEO)
     msgs = _inputs()
     for topic, m in msgs:
         eng.handle(topic, m)
 
-    # Direct run: METHOD §1 matrices spelled out here, Q = σa² B Bᵀ, R = accuracy² I.
+    # Direct run: METHOD §1 matrices spelled out here, Q = σa² B Bᵀ (+ dt Qs), R = accuracy² I.
+    qs = np.zeros((4, 4)) if q_per_s is None else (
+        np.diag(q_per_s) if len(q_per_s) == 4 else np.array(q_per_s).reshape(4, 4))
     kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
     kf.H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
     heading, t_kf, u = None, None, None
@@ -55,7 +63,7 @@ def test_engine_equals_direct_filterpy() -> None:
         dt = (t - t_kf) / NS
         F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1.0]])
         B = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
-        Q = 0.4**2 * B @ B.T
+        Q = 0.4**2 * B @ B.T + dt * qs
         if topic is IMU:
             ax, ay = m["accel_mps2"][:2]
             psi = math.radians(heading)
@@ -95,3 +103,17 @@ def test_out_of_order_within_window_equals_in_order() -> None:
     np.testing.assert_allclose(shuffled.kf.x, ordered.kf.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(shuffled.kf.P, ordered.kf.P, rtol=0, atol=1e-9)
     assert shuffled.st.fixes_used == ordered.st.fixes_used
+
+
+@pytest.mark.parametrize("bad", [[0.1, 0.1, 0.1], [0.1] * 15 + [math.nan],
+                                 [0.1, 0.1, -0.1, 0.1],  # not semi-definite
+                                 [1.0, 0.5] + [0.0] * 14])  # not symmetric
+def test_process_noise_density_validated(bad) -> None:
+    with pytest.raises(ValueError, match="process_noise_per_s"):
+        FusionSettings(process_noise_per_s=bad)
+
+
+def test_process_noise_density_from_env() -> None:
+    from usv import settings as us
+    s = us.load(FusionSettings, "fusion", env={"USV_FUSION_PROCESS_NOISE_PER_S": "0.1,0.2,0,0"})
+    assert s.q_density() == (0.1, 0, 0, 0, 0, 0.2, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
