@@ -79,7 +79,7 @@ def test_gpsd_driver_end_to_end() -> None:
         assert r.close() < 2.0  # the 2 s stop budget
         gpsd.close()
     assert gpsd.watch[0].startswith('?WATCH={"enable":true,"json":true}')
-    assert drv.reconnects >= 1 and "degraded" in col.states
+    assert drv.link.reconnects >= 1 and "degraded" in col.states
     fixes = col.of("gps")[:2]  # the second connection sends the same reports: all too old
     assert [f["stamp_ns"] for f in fixes] == [parse_time_ns("2024-05-01T10:00:01Z"),
                                               parse_time_ns("2024-05-01T10:00:02Z")]

@@ -53,7 +53,7 @@ def test_tcp_reconnects_after_the_server_goes() -> None:
     assert wait_until(lambda: "degraded" in col.states, 5.0)
     conn, _ = srv.accept()  # the driver comes back by itself
     assert wait_until(lambda: col.states[-1] == "running", 5.0)
-    assert drv.reconnects == 1
+    assert drv.link.reconnects == 1
     conn.close()
     srv.close()
     assert r.close() < 2.0  # the 2 s stop budget

@@ -26,6 +26,7 @@ Chosen with ``driver = "mypkg.mycompass:MyCompass"`` or an entry point (docs/sen
 
 from __future__ import annotations
 
+import logging
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -35,6 +36,7 @@ from schemas.registry import Topic
 from services.sensors.settings import SensorsSettings
 
 Emit = Callable[[Topic, dict], bool]
+log = logging.getLogger(__name__)
 
 
 class DriverContext:
@@ -90,3 +92,47 @@ class Driver(ABC):
 def backoff(attempt: int, max_s: float) -> float:
     """Wait before reconnect attempt ``attempt`` (0-based): 0.5 s doubling up to ``max_s``."""
     return min(max_s, 0.5 * 2 ** min(attempt, 10))
+
+
+class Reconnector:
+    """Open a device or connection, serve it, and reopen it after a failure: ``open`` failures
+    retried with ``backoff``, a lost connection after 0.5 s; the driver reports "degraded" (with
+    the error) meanwhile and "running" once open. ``reconnects`` counts successful reopenings."""
+
+    def __init__(self, ctx: DriverContext, what: str) -> None:
+        self.ctx, self.what = ctx, what
+        self.reconnects = 0
+
+    def run(self, open_: Callable[[], None], serve: Callable[[], bool],
+            close: Callable[[], None],
+            open_errors: tuple[type[BaseException], ...] = (OSError,)) -> None:
+        """``serve`` reads until it returns True (finished: stop or end of input) or raises
+        OSError (lost: reopen). Returns when finished or on ``ctx.stop``."""
+        ctx, attempt = self.ctx, 0
+        while not ctx.stop.is_set():
+            try:
+                open_()
+            except open_errors as exc:
+                close()
+                wait = backoff(attempt, ctx.settings.retry_max_s)
+                ctx.set_status("degraded", error=f"{self.what}: {exc}", retry_in_s=wait,
+                               attempts=attempt + 1)
+                log.warning("%s: cannot open (%s); retry in %.1f s", self.what, exc, wait)
+                attempt += 1
+                ctx.wait(wait)
+                continue
+            if attempt:
+                self.reconnects += 1
+            attempt = 0
+            ctx.set_status("running")
+            try:
+                if serve():
+                    return
+            except OSError as exc:
+                ctx.set_status("degraded", error=f"{self.what}: {exc}", retry_in_s=0.5,
+                               attempts=1)
+                log.warning("%s: lost (%s); reconnecting", self.what, exc)
+                attempt = 1
+                ctx.wait(0.5)
+            finally:
+                close()

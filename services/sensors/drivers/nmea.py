@@ -12,7 +12,7 @@ import datetime as dt
 import logging
 from typing import Any
 
-from services.sensors.drivers.base import Driver, DriverContext, backoff
+from services.sensors.drivers.base import Driver, DriverContext, Reconnector
 from services.sensors.drivers.line_sources import make_source
 from services.sensors.drivers.nmea_decode import NmeaDecoder
 
@@ -32,7 +32,7 @@ class NmeaDriver(Driver):
         self.decoder = NmeaDecoder("nmea", ctx.reject, fallback_date=fallback,
                                    date_wait_s=s.date_wait_s)
         self.lines = 0
-        self.reconnects = 0
+        self.link = Reconnector(ctx, self.source.describe)
         self.finished = False
 
     def details(self) -> dict[str, Any]:
@@ -41,47 +41,27 @@ class NmeaDriver(Driver):
                 "ignored": dict(d.ignored.most_common(10)), "late_sentences": d.late,
                 "unreported_cycles": d.unreported, "cycle_enders": d.cycle_enders,
                 "headings_clamped": d.clamped, "date_fallback": d.date_is_fallback,
-                "reconnects": self.reconnects, "finished": self.finished}
+                "reconnects": self.link.reconnects, "finished": self.finished}
 
     def _emit_all(self, out: list) -> None:
         for topic, msg in out:
             self.ctx.emit(topic, msg)
 
     def run(self) -> None:
-        attempt = 0
-        while not self.ctx.stop.is_set():
-            try:
-                self.source.open()
-            except (OSError, ValueError) as exc:
-                wait = backoff(attempt, self.ctx.settings.retry_max_s)
-                self.ctx.set_status("degraded", error=f"{self.source.describe}: {exc}",
-                                    retry_in_s=wait, attempts=attempt + 1)
-                log.warning("%s: cannot open (%s); retry in %.1f s", self.source.describe, exc,
-                            wait)
-                attempt += 1
-                self.ctx.wait(wait)
-                continue
-            if attempt:
-                self.reconnects += 1
-            attempt = 0
-            self.ctx.set_status("running")
-            log.info("reading NMEA from %s", self.source.describe)
-            try:
-                self._read_until_stop()
-                return
-            except EOFError:
-                self._emit_all(self.decoder.flush())
-                self.finished = True
-                log.info("%s: end of file after %d lines", self.source.describe, self.lines)
-                return
-            except OSError as exc:
-                self.ctx.set_status("degraded", error=f"{self.source.describe}: {exc}",
-                                    retry_in_s=0.5, attempts=1)
-                log.warning("%s: lost (%s); reconnecting", self.source.describe, exc)
-                attempt = 1
-                self.ctx.wait(0.5)
-            finally:
-                self.source.close()
+        self.link.run(self._open, self._serve, self.source.close, (OSError, ValueError))
+
+    def _open(self) -> None:
+        self.source.open()
+        log.info("reading NMEA from %s", self.source.describe)
+
+    def _serve(self) -> bool:
+        try:
+            self._read_until_stop()
+        except EOFError:
+            self._emit_all(self.decoder.flush())
+            self.finished = True
+            log.info("%s: end of file after %d lines", self.source.describe, self.lines)
+        return True
 
     def _read_until_stop(self) -> None:
         while not self.ctx.stop.is_set():
