@@ -44,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         rt.details = lambda: {"gps_latency": lat.summary()}
         pub = rt.bus.publisher(FUSED)
         rt.bus.subscribe_group((GPS, IMU, COMPASS), inbox.put, timed=True)
+        rt.ready()
         next_slot = 0
         while not rt.stop.is_set():
             item = inbox.get(timeout=0.2)

@@ -1,11 +1,16 @@
 """Service runtime: one session, one liveliness token, a health heartbeat, and one stop path.
 
+The token is declared by ``ready()``, once the service's subscriptions are: "alive" means it
+takes messages now (a client that waits for it and then publishes loses nothing). Until then
+health says state "starting".
+
 SIGTERM and SIGINT set ``stop``; the service's loop returns; leaving the ``with`` block
 undeclares everything and closes the Zenoh session (zenoh-python hangs at exit if a session is
 left open), so a service exits well within 2 s.
 
     with ServiceRuntime("fusion", zenoh_settings) as rt:
         rt.bus.subscribe(GPS, inbox.put)
+        rt.ready()
         while not rt.stop.is_set():
             ...
 """
@@ -42,6 +47,7 @@ class ServiceRuntime:
         self._thread: threading.Thread | None = None
         self.session: Any = None
         self.bus: Bus = None  # type: ignore[assignment]
+        self._token: Any = None
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
         log.info("%s: %s, stopping", self.name, signal.Signals(signum).name)
@@ -53,22 +59,30 @@ class ServiceRuntime:
             signal.signal(signal.SIGINT, self._on_signal)
         self.session = open_session(self.zs)
         self.bus = Bus(self.session, self.zs.namespace, self.name)
-        self.bus.liveliness_token(self.name)
         self._health_pub = self.bus.publisher(HEALTH, service=self.name)
         self._thread = threading.Thread(target=self._heartbeat, name=f"{self.name}-health",
                                         daemon=True)
         self._thread.start()
-        self.state = "running"
         self.settle()
         log.info("%s: up (namespace %r)", self.name, self.zs.namespace)
         return self
+
+    def ready(self) -> None:
+        """Subscriptions and queryables are declared: settle the heap, declare the liveliness
+        token, state "running" (unless the service already reported another)."""
+        if self._token is None:
+            self.settle()
+            self._token = self.bus.liveliness_token(self.name)
+        if self.state == "starting":
+            self.state = "running"
+        self.publish_health()  # now, not at the next beat: "alive" and "running" agree at once
 
     @staticmethod
     def settle() -> None:
         """Start-up is over: collect once, then hide every object alive now from the garbage
         collector (gc.freeze). A full collection scans all tracked objects holding the GIL: with
         the imports, chart and Zenoh in sight it paused fusion's message path ~16 ms (measured);
-        frozen, only what the loop itself allocates is scanned. Call again after more set-up."""
+        frozen, only what the loop itself allocates is scanned (``ready`` settles again)."""
         gc.collect()
         gc.freeze()
 

@@ -77,10 +77,10 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
         rt.details = lambda: {**engine.details(), "inbox_dropped": inbox.dropped,
                               "input_silent_s": handle.silent_s(),
                               "gps_latency": handle.gps_latency.summary()}
-        rt.settle()
         sink = handle if settings.dispatch == "callback" else inbox.put
         # one subscriber: keeps sensor order
         rt.bus.subscribe_group((GPS, IMU, COMPASS), sink, timed=True)
+        rt.ready()
         while not rt.stop.is_set():
             item = inbox.get(timeout=0.2)
             if item is not None:

@@ -396,6 +396,7 @@ def main(settings: MonitorSettings, zs: ZenohSettings) -> int:
             log.error("monitor: bad settings: %s", exc)
             return 2
         mon.start()
+        rt.ready()
         try:
             while not rt.stop.is_set():
                 if not mon.step():

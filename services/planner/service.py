@@ -365,6 +365,7 @@ def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
                                   name="planner-queries", daemon=True)
         worker.start()
         svc.start()
+        rt.ready()
         log.info("planner: chart %s (%s), goal cell (%.1f, %.1f), d_ref %.1f cells",
                  svc.chart.name, svc.chart.map_id, *svc.goal, svc.planner.d_ref)
         while not rt.stop.is_set():

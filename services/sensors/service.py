@@ -55,6 +55,7 @@ def main(settings: SensorsSettings, zs: ZenohSettings) -> int:
             log.error("driver %s: %s", settings.driver, exc)
             return 2
         rt.details = lambda: {"driver": settings.driver, **ctx.status, **driver.details()}
+        rt.ready()  # the driver's subscriptions (e.g. the simulation's path) are declared
         crashes = 0
         while not rt.stop.is_set():
             try:
