@@ -14,8 +14,13 @@ from __future__ import annotations
 import math
 import os
 import statistics
+import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import skfmm
@@ -114,3 +119,65 @@ def load_line() -> str:
 
 def fmt(x: float, nd: int = 1) -> str:
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
+
+
+def fused_msg(chart: chart_mod.Chart, cell: tuple[float, float], stamp_ns: int) -> dict:
+    """A nav_fused message of a vessel at rest at ``cell``."""
+    e, n = chart.geo.cell_to_en(*cell)
+    lat, lon = chart.geo.en_to_latlon(e, n)
+    return {"stamp_ns": stamp_ns, "source": "bench", "east_m": e, "north_m": n, "lat_deg": lat,
+            "lon_deg": lon, "cell_xy": list(cell), "vel_east_mps": 0.0, "vel_north_mps": 0.0,
+            "speed_mps": 0.0, "heading_deg": None, "covariance": [0.0] * 16, "fixes_used": 1,
+            "fixes_rejected": 0, "predicts": 1, "gps_age_s": 0.0}
+
+
+@dataclass
+class LivePlanner:
+    chart: chart_mod.Chart
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    endpoint: str
+    session: Any  # zenoh.Session of this process, connected to the router
+    proc: Any  # the planner's subprocess.Popen
+
+
+@contextmanager
+def live_planner(size: int, route: str, first_plan_s: float) -> Iterator[LivePlanner]:
+    """A router and the planner service (plymouth_<size>, goal of ``route``) as processes on
+    loopback, after the planner's first plan for a vessel at the route's start (one fused
+    message a second until it comes, at most ``first_plan_s``); everything stopped on exit."""
+    from schemas.registry import FUSED, PATH
+    from usv import procs
+    from usv.bus import Bus
+    from usv.session import ZenohSettings, open_session
+
+    chart = load(size)
+    s, g = routes(chart)[route]
+    port = procs.free_port()
+    logdir = Path(tempfile.mkdtemp(prefix=f"planner_{size}_"))
+    router = procs.spawn_router(port, log=logdir / "router.log")
+    planner = session = None
+    try:
+        procs.wait_for_port(port)
+        ep = procs.loopback_endpoint(port)
+        planner = procs.spawn_service("planner", ep, log=logdir / "planner.log",
+                                      extra=["--chart", str(chart_path(size)),
+                                             "--goal-cell", f"{g[0]},{g[1]}",
+                                             "--replan-interval-s", "1000"])
+        session = open_session(ZenohSettings(connect=[ep]))
+        bus = Bus(session)
+        paths: list[dict] = []
+        bus.subscribe(PATH, lambda _t, m: paths.append(m))
+        pub = bus.publisher(FUSED)
+        deadline = time.monotonic() + first_plan_s
+        while not paths and time.monotonic() < deadline:
+            pub.put(fused_msg(chart, centre(s), 1_000_000_000))
+            time.sleep(1.0)
+        assert paths, (logdir / "planner.log").read_text()
+        yield LivePlanner(chart, s, g, ep, session, planner)
+    finally:
+        if session is not None:
+            session.close()
+        if planner is not None:
+            procs.stop(planner)
+        procs.stop(router)

@@ -15,8 +15,6 @@ from __future__ import annotations
 import argparse
 import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
 
 from bench import planner_common as pc
@@ -54,48 +52,16 @@ def run_child(kind: str, size: int) -> tuple[float, float]:
 
 
 def service_peak(size: int) -> float:
-    from bench.planner_query import fused_msg
-    from schemas.registry import FUSED, PATH
-    from usv import procs
-    from usv.bus import Bus
+    from schemas.registry import PATH
     from usv.codec import encode
-    from usv.session import ZenohSettings, open_session
 
-    chart = pc.load(size)
-    s, g = pc.routes(chart)["scaled"]
-    port = procs.free_port()
-    logdir = Path(tempfile.mkdtemp(prefix="planner_mem_"))
-    router = procs.spawn_router(port, log=logdir / "router.log")
-    planner = None
-    try:
-        procs.wait_for_port(port)
-        ep = procs.loopback_endpoint(port)
-        planner = procs.spawn_service("planner", ep, log=logdir / "planner.log",
-                                      extra=["--chart", str(pc.chart_path(size)),
-                                             "--goal-cell", f"{g[0]},{g[1]}",
-                                             "--replan-interval-s", "1000"])
-        session = open_session(ZenohSettings(connect=[ep]))
-        bus = Bus(session)
-        paths: list[dict] = []
-        bus.subscribe(PATH, lambda _t, m: paths.append(m))
-        pub = bus.publisher(FUSED)
-        deadline = time.monotonic() + 300
-        while not paths and time.monotonic() < deadline:
-            pub.put(fused_msg(chart, pc.centre(s), 1_000_000_000))
-            time.sleep(1.0)
-        assert paths, (logdir / "planner.log").read_text()
+    with pc.live_planner(size, "scaled", 300.0) as lp:
         req = encode("plan_request", {"stamp_ns": 0, "source": "bench",
-                                      "goal": {"cell": list(g)}, "alpha": 0.14})
+                                      "goal": {"cell": list(lp.goal)}, "alpha": 0.14})
         for _ in range(3):
-            replies = list(session.get(PATH.key, payload=req, timeout=60.0))
+            replies = list(lp.session.get(PATH.key, payload=req, timeout=60.0))
             assert replies and replies[0].ok is not None
-        peak = vm_hwm_mb(planner.pid)
-        session.close()
-        return peak
-    finally:
-        if planner is not None:
-            procs.stop(planner)
-        procs.stop(router)
+        return vm_hwm_mb(lp.proc.pid)
 
 
 def main() -> None:

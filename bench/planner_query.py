@@ -13,25 +13,11 @@ Goal (issue 5): median ≤ 10 ms at 500².
 from __future__ import annotations
 
 import argparse
-import tempfile
 import time
-from pathlib import Path
 
 from bench import planner_common as pc
-from schemas.registry import FUSED, PATH
-from usv import procs
-from usv.bus import Bus
+from schemas.registry import PATH
 from usv.codec import decode, encode
-from usv.session import ZenohSettings, open_session
-
-
-def fused_msg(chart, cell: tuple[float, float], stamp_ns: int) -> dict:
-    e, n = chart.geo.cell_to_en(*cell)
-    lat, lon = chart.geo.en_to_latlon(e, n)
-    return {"stamp_ns": stamp_ns, "source": "bench", "east_m": e, "north_m": n, "lat_deg": lat,
-            "lon_deg": lon, "cell_xy": list(cell), "vel_east_mps": 0.0, "vel_north_mps": 0.0,
-            "speed_mps": 0.0, "heading_deg": None, "covariance": [0.0] * 16, "fixes_used": 1,
-            "fixes_rejected": 0, "predicts": 1, "gps_age_s": 0.0}
 
 
 def timed_get(session, payload: bytes | None) -> tuple[float, bool]:
@@ -50,29 +36,8 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=500)
     ap.add_argument("-n", type=int, default=100)
     a = ap.parse_args()
-    chart = pc.load(a.size)
-    s, g = pc.routes(chart)["paper"]
-    port = procs.free_port()
-    logdir = Path(tempfile.mkdtemp(prefix="planner_query_"))
-    router = procs.spawn_router(port, log=logdir / "router.log")
-    planner = None
-    try:
-        procs.wait_for_port(port)
-        ep = procs.loopback_endpoint(port)
-        planner = procs.spawn_service("planner", ep, log=logdir / "planner.log",
-                                      extra=["--chart", str(pc.chart_path(a.size)),
-                                             "--goal-cell", f"{g[0]},{g[1]}",
-                                             "--replan-interval-s", "1000"])
-        session = open_session(ZenohSettings(connect=[ep]))
-        bus = Bus(session)
-        paths: list[dict] = []
-        bus.subscribe(PATH, lambda _t, m: paths.append(m))
-        pub = bus.publisher(FUSED)
-        deadline = time.monotonic() + 120
-        while not paths and time.monotonic() < deadline:
-            pub.put(fused_msg(chart, pc.centre(s), 1_000_000_000))
-            time.sleep(0.5)
-        assert paths, (logdir / "planner.log").read_text()
+    with pc.live_planner(a.size, "paper", 120.0) as lp:
+        session, chart, s, g, ep = lp.session, lp.chart, lp.start, lp.goal, lp.endpoint
         print(pc.load_line())
         req = {"stamp_ns": 0, "source": "bench", "goal": {"cell": list(g)}, "lambda": 1.0}
         cases = {"latest (no payload)": None,
@@ -96,11 +61,6 @@ def main() -> None:
         sk = [pc.skfmm_pipeline(chart.free, 0.14, s, g)[1]["total"] for _ in range(5)]
         print(f"\nbeside it, in this process: the scikit-fmm pipeline for the α = 0.14 plan: "
               f"{pc.median(sk):.1f} ms median (no messaging)")
-        session.close()
-    finally:
-        if planner is not None:
-            procs.stop(planner)
-        procs.stop(router)
 
 
 if __name__ == "__main__":
