@@ -90,7 +90,27 @@ def _host_port(spec: str, what: str) -> tuple[str, int]:
     return host, int(port)
 
 
-class UdpSource(LineSource):
+class _SocketSource(LineSource):
+    """What the UDP and TCP sources share: one socket, a timed receive, close."""
+
+    _sock: socket.socket | None
+
+    def _recv(self, timeout: float) -> bytes | None:
+        """Up to 64 KiB, or None when nothing came within ``timeout``."""
+        assert self._sock is not None
+        self._sock.settimeout(timeout)
+        try:
+            return self._sock.recv(65536)
+        except TimeoutError:
+            return None
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+
+class UdpSource(_SocketSource):
     def __init__(self, spec: str) -> None:
         self.addr = _host_port(spec, "udp source")
         self.describe = f"udp:{spec}"
@@ -108,22 +128,14 @@ class UdpSource(LineSource):
         return int(self._sock.getsockname()[1])
 
     def read(self, timeout: float) -> Lines:
-        assert self._sock is not None
-        self._sock.settimeout(timeout)
-        try:
-            data = self._sock.recv(65536)
-        except TimeoutError:
+        data = self._recv(timeout)
+        if data is None:
             return []
         split = _Splitter()  # a datagram holds whole sentences
         return split.feed(data + b"\n", time.monotonic())
 
-    def close(self) -> None:
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None
 
-
-class TcpSource(LineSource):
+class TcpSource(_SocketSource):
     def __init__(self, spec: str) -> None:
         self.addr = _host_port(spec, "tcp source")
         self.describe = f"tcp:{spec}"
@@ -136,11 +148,8 @@ class TcpSource(LineSource):
         self._split = _Splitter()
 
     def read(self, timeout: float) -> Lines:
-        assert self._sock is not None
-        self._sock.settimeout(timeout)
-        try:
-            data = self._sock.recv(65536)
-        except TimeoutError:
+        data = self._recv(timeout)
+        if data is None:
             return []
         if not data:
             raise ConnectionError(f"{self.describe}: closed by the other end")
@@ -149,11 +158,6 @@ class TcpSource(LineSource):
     def send(self, data: bytes) -> None:
         assert self._sock is not None
         self._sock.sendall(data)
-
-    def close(self) -> None:
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None
 
 
 def replay_times(lines: list[str]) -> list[float]:
