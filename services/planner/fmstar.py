@@ -27,11 +27,12 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-FAR = -1  # pos[] value: never reached
-FROZEN = -2  # pos[] value: accepted (T final); pos >= 0: trial, index in the heap
+FAR = -1  # state[]: never reached (T = inf)
+TRIAL = 0  # has a tentative time and at least one heap entry
+FROZEN = -2  # accepted: T final (descent.py relies on these values)
 
 REACHED, UNREACHABLE, ABORTED = 0, 1, 2
-ABORT_CHECK = 1 << 16  # pops between looks at the abort flag (~10 ms of marching)
+ABORT_CHECK = 1 << 16  # frozen cells between looks at the abort flag (~10 ms of marching)
 
 
 @dataclass(frozen=True)
@@ -43,23 +44,32 @@ class MarchResult:
 
 
 class Workspace:
-    """Per-map, per-thread arrays of the marcher (28 bytes a cell)."""
+    """Per-map, per-thread arrays of the marcher (21 bytes a cell, 9 of them always resident).
 
-    def __init__(self, height: int, width: int, abort: np.ndarray | None = None) -> None:
+    ``heap_capacity`` (default: one entry a cell) is only lowered by tests, to exercise the
+    compaction of a full heap.
+    """
+
+    def __init__(self, height: int, width: int, abort: np.ndarray | None = None,
+                 heap_capacity: int | None = None) -> None:
         n = height * width
         # abort[0] != 0 ends a march early (ABORTED): a service stopping on SIGTERM sets it, as
         # a running compiled march sees no Python event (and holds the process's exit).
         self.abort = np.zeros(1, dtype=np.uint8) if abort is None else abort
         self.height, self.width = height, width
         self.T = np.full(n, np.inf)  # arrival time, cells / speed unit
-        self.pos = np.full(n, FAR, dtype=np.int32)  # heap slot, FAR or FROZEN
-        self.heap_cell = np.empty(n, dtype=np.int32)
-        self.heap_key = np.empty(n, dtype=np.float64)  # T + lambda * H
+        self.state = np.full(n, FAR, dtype=np.int8)  # FAR, TRIAL or FROZEN
+        # The heap (np.empty: its pages become resident only as far as a march fills it).
+        cap = n if heap_capacity is None else max(1, min(n, heap_capacity))
+        self.heap = np.empty(cap, dtype=np.int64)  # entries: key T + λ·H and cell, see _entry
+        self.bits = max(1, (n - 1).bit_length())  # of the cell index in an entry
+        if self.bits > 32:
+            raise ValueError("at most 2^32 cells")
         self.touched = np.empty(n, dtype=np.int32)
         self.n_touched = 0
 
     def reset(self) -> None:
-        _reset(self.T, self.pos, self.touched, self.n_touched)
+        _reset(self.T, self.state, self.touched, self.n_touched)
         self.n_touched = 0
 
     @property
@@ -69,19 +79,18 @@ class Workspace:
 
     @property
     def frozen2(self) -> np.ndarray:
-        return (self.pos == FROZEN).reshape(self.height, self.width)
+        return (self.state == FROZEN).reshape(self.height, self.width)
 
     def nbytes(self) -> int:
-        return sum(a.nbytes for a in (self.T, self.pos, self.heap_cell, self.heap_key,
-                                      self.touched))
+        return sum(a.nbytes for a in (self.T, self.state, self.heap, self.touched))
 
 
 @nb.njit(cache=True, nogil=True)
-def _reset(T, pos, touched, n):  # pragma: no cover - compiled
+def _reset(T, state, touched, n):  # pragma: no cover - compiled
     for k in range(n):
         c = touched[k]
         T[c] = np.inf
-        pos[c] = FAR
+        state[c] = FAR
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
@@ -94,52 +103,103 @@ def _speed(dist, c, g):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _sift_up(heap_cell, heap_key, pos, i):  # pragma: no cover - compiled
-    c, k = heap_cell[i], heap_key[i]
-    while i > 0:
-        p = (i - 1) >> 2  # 4-ary heap: half the depth of a binary one
-        if heap_key[p] <= k:
-            break
-        heap_cell[i] = heap_cell[p]
-        heap_key[i] = heap_key[p]
-        pos[heap_cell[i]] = i
-        i = p
-    heap_cell[i] = c
-    heap_key[i] = k
-    pos[c] = i
+def _key(t, lam, x, y, sx, sy):  # pragma: no cover - compiled
+    """Priority T + λ·H, H = |cell − vessel| / 1 (the largest speed), METHOD §5."""
+    if lam > 0.0:
+        dx = x - sx
+        dy = y - sy
+        return t + lam * math.sqrt(dx * dx + dy * dy)
+    return t
+
+
+# The trial set is a 4-ary min-heap with lazy deletion: a cell whose time improves gets a new
+# entry and its old ones stay behind, skipped when they reach the top (the cell is frozen by then:
+# the newer entry has the smaller key). No decrease-key, so no heap position per cell to write at
+# every sift level (those writes were scattered over the grid: cache misses).
+# An entry is one int64: the key's float64 bits (keys are >= 0, so they order as integers) with
+# the lowest ``bits`` mantissa bits replaced by the cell index. One 8-byte load per child, no
+# second array; keys closer than 2^(bits - 52) relative (4e-9 at 4000²) are ordered by cell,
+# which changes T by less than that (the order of two cells that close cannot matter more).
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _entry(k, c, mask):  # pragma: no cover - compiled
+    return (np.float64(k).view(np.int64) & ~mask) | c
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _pop(heap_cell, heap_key, pos, size):  # pragma: no cover - compiled
-    top = heap_cell[0]
+def _push(heap, size, e):  # pragma: no cover - compiled
+    i = size
+    while i > 0:
+        p = (i - 1) >> 2  # 4-ary: half the depth of a binary heap
+        pe = heap[p]
+        if pe <= e:
+            break
+        heap[i] = pe
+        i = p
+    heap[i] = e
+    return size + 1
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _sift_down(heap, size, i, e):  # pragma: no cover - compiled
+    """Put entry e in the hole at i, moving smaller children up."""
+    while True:
+        first = 4 * i + 1
+        if first + 3 < size:  # four children: the least without branches (they mispredict)
+            a, b, c, d = heap[first], heap[first + 1], heap[first + 2], heap[first + 3]
+            iab = first + 1 if b < a else first
+            icd = first + 3 if d < c else first + 2
+            ab, cd = min(a, b), min(c, d)
+            m = icd if cd < ab else iab
+            me = min(ab, cd)
+        elif first < size:
+            m, me = first, heap[first]
+            for j in range(first + 1, size):
+                if heap[j] < me:
+                    m, me = j, heap[j]
+        else:
+            break
+        if me >= e:
+            break
+        heap[i] = me
+        i = m
+    heap[i] = e
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _pop(heap, size):  # pragma: no cover - compiled
+    """Drop the top entry; returns the new size."""
     size -= 1
     if size > 0:
-        c, k = heap_cell[size], heap_key[size]
-        i = 0
-        while True:
-            first = 4 * i + 1
-            if first >= size:
-                break
-            m = first
-            mk = heap_key[first]
-            last = min(first + 4, size)
-            for j in range(first + 1, last):
-                if heap_key[j] < mk:
-                    m, mk = j, heap_key[j]
-            if mk >= k:
-                break
-            heap_cell[i] = heap_cell[m]
-            heap_key[i] = mk
-            pos[heap_cell[i]] = i
-            i = m
-        heap_cell[i] = c
-        heap_key[i] = k
-        pos[c] = i
-    return top, size
+        _sift_down(heap, size, 0, heap[size])
+    return size
+
+
+@nb.njit(cache=True, nogil=True)
+def _compact(heap, size, T, state, width, lam, sx, sy, mask):  # pragma: no cover - compiled
+    """A full heap: keep one current entry per trial cell (at most one entry a cell, so it fits
+    again) and rebuild the heap. Rare: stale entries leave soon after their cell is frozen."""
+    n = 0
+    for i in range(size):
+        e = heap[i]
+        c = e & mask
+        if state[c] != TRIAL:  # frozen (stale), or already kept
+            continue
+        y = c // width
+        if e != _entry(_key(T[c], lam, c - y * width, y, sx, sy), c, mask):
+            continue  # an older entry of a cell whose time has improved since
+        state[c] = 1  # kept: a second entry with the same key is dropped
+        heap[n] = e
+        n += 1
+    for i in range(n):
+        state[heap[i] & mask] = TRIAL
+    for i in range((n - 2) >> 2, -1, -1):  # Floyd's heap construction, O(n)
+        _sift_down(heap, n, i, heap[i])
+    return n
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _upwind_trial(T, pos, width, height, c):  # pragma: no cover - compiled
+def _upwind_trial(T, state, width, height, c):  # pragma: no cover - compiled
     """A trial cell of c's 3x3 neighbourhood with a smaller time than c's, or -1 (the least)."""
     t = T[c]
     cy = c // width
@@ -154,53 +214,53 @@ def _upwind_trial(T, pos, width, height, c):  # pragma: no cover - compiled
             if x < 0 or x >= width or (dx == 0 and dy == 0):
                 continue
             nbr = y * width + x
-            if pos[nbr] >= 0 and T[nbr] < bt:
+            if state[nbr] == TRIAL and T[nbr] < bt:
                 best, bt = nbr, T[nbr]
     return best
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _march(dist, height, width, g, goal, start, lam, T, pos, heap_cell, heap_key,
-           touched, abort):  # pragma: no cover - compiled
+def _march(dist, height, width, g, goal, start, lam, T, state, heap, bits, touched,
+           abort):  # pragma: no cover - compiled
     """Returns (status, n_touched, n_frozen). ``start`` < 0: march the whole field."""
     sx = start % width if start >= 0 else 0
     sy = start // width if start >= 0 else 0
     lam_eff = lam if start >= 0 else 0.0  # H needs a target; without one, plain FM
+    cap = heap.shape[0]
+    mask = np.int64((1 << bits) - 1)
     n_touched = 0
     n_frozen = 0
-    size = 0
     T[goal] = 0.0
+    state[goal] = TRIAL
     touched[n_touched] = goal
     n_touched += 1
-    heap_cell[0] = goal
-    heap_key[0] = 0.0
-    pos[goal] = 0
+    heap[0] = _entry(0.0, goal, mask)
     size = 1
     while size > 0:
-        c = heap_cell[0]
+        c = heap[0] & mask
+        if state[c] == FROZEN:  # a stale entry
+            size = _pop(heap, size)
+            continue
         if lam_eff > 0.0:
             # Causality repair: the heuristic order may reach c before a trial cell of its 3x3
-            # neighbourhood with a smaller T (upwind of c). Freeze that one first (give it c's
-            # priority): an upwind diagonal cell, once frozen, gives c's missing axis neighbour a
-            # time, so c is updated from both axes as plain FM would. λ = 0 never needs this.
-            up = _upwind_trial(T, pos, width, height, c)
+            # neighbourhood with a smaller T (upwind of c). Freeze that one first (c's entry
+            # stays on top; up's own entries go stale): an upwind diagonal cell, once frozen,
+            # gives c's missing axis neighbour a time, so c is updated from both axes as plain
+            # FM would. λ = 0 never needs this.
+            up = _upwind_trial(T, state, width, height, c)
             if up >= 0:
-                heap_key[pos[up]] = heap_key[0]
-                _sift_up(heap_cell, heap_key, pos, pos[up])
-                if heap_cell[0] != up:  # equal keys: make sure up is on top
-                    i = pos[up]
-                    heap_cell[i], heap_cell[0] = heap_cell[0], up
-                    pos[heap_cell[i]] = i
-                    pos[up] = 0
                 c = up
-        c, size = _pop(heap_cell, heap_key, pos, size)
-        pos[c] = FROZEN
+            else:
+                size = _pop(heap, size)
+        else:
+            size = _pop(heap, size)
+        state[c] = FROZEN
         n_frozen += 1
-        if n_frozen % ABORT_CHECK == 0 and abort[0] != 0:
+        if (n_frozen & (ABORT_CHECK - 1)) == 0 and abort[0] != 0:
             return ABORTED, n_touched, n_frozen
         if c == start:
             return REACHED, n_touched, n_frozen
-        cy = c // width  # one integer division per pop, none per neighbour (they are slow)
+        cy = c // width  # one integer division per frozen cell, none per neighbour (slow)
         cx = c - cy * width
         for k in range(4):
             if k == 0:
@@ -219,7 +279,7 @@ def _march(dist, height, width, g, goal, start, lam, T, pos, heap_cell, heap_key
                 if cy == height - 1:
                     continue
                 nbr, nx, ny = c + width, cx, cy + 1
-            if pos[nbr] == FROZEN:
+            if state[nbr] == FROZEN:
                 continue
             f = _speed(dist, nbr, g)
             if f <= 0.0:
@@ -242,20 +302,16 @@ def _march(dist, height, width, g, goal, start, lam, T, pos, heap_cell, heap_key
             else:
                 t = a1 + p
             if t < T[nbr]:
-                if pos[nbr] == FAR:
+                if state[nbr] == FAR:
+                    state[nbr] = TRIAL
                     touched[n_touched] = nbr
                     n_touched += 1
-                    pos[nbr] = size
-                    heap_cell[size] = nbr
-                    size += 1
                 T[nbr] = t
-                key = t
-                if lam_eff > 0.0:
-                    dx = nx - sx
-                    dy = ny - sy
-                    key += lam_eff * math.sqrt(dx * dx + dy * dy)  # λ·H, H = |c − vessel| / 1
-                heap_key[pos[nbr]] = key
-                _sift_up(heap_cell, heap_key, pos, pos[nbr])
+                if size == cap:
+                    size = _compact(heap, size, T, state, width, lam_eff, sx, sy, mask)
+                    if size == cap:  # more trial cells than entries: only a test's small heap
+                        raise MemoryError("FM* heap capacity too small")
+                size = _push(heap, size, _entry(_key(t, lam_eff, nx, ny, sx, sy), nbr, mask))
     return (UNREACHABLE if start >= 0 else REACHED), n_touched, n_frozen
 
 
@@ -276,7 +332,7 @@ def march(ws: Workspace, dist: np.ndarray, g: float, goal_xy: tuple[int, int],
     goal = goal_xy[1] * w + goal_xy[0]
     start = -1 if start_xy is None else start_xy[1] * w + start_xy[0]
     status, n_touched, n_frozen = _march(dist.reshape(-1), h, w, float(g), goal, start,
-                                         float(lam), ws.T, ws.pos, ws.heap_cell, ws.heap_key,
+                                         float(lam), ws.T, ws.state, ws.heap, ws.bits,
                                          ws.touched, ws.abort)
     ws.n_touched = n_touched
     return MarchResult(int(status), int(n_touched), int(n_frozen),
