@@ -93,7 +93,8 @@ def skfmm_pipeline(free: np.ndarray, alpha: float, start: tuple[int, int],
     T = skfmm_times(free, speed, goal, order)
     t["travel_time"] = (time.perf_counter() - t0) * 1e3
     t0 = time.perf_counter()
-    path = descent.descend(T.reshape(-1), free, centre(start), centre(goal))
+    state = np.where(np.isfinite(T), -2, -1).astype(np.int8).reshape(-1)  # all known: frozen
+    path = descent.descend(T.reshape(-1), state, free, centre(start), centre(goal))
     assert path is not None
     wp = descent.simplify(path, free, 1.0)
     t["descent"] = (time.perf_counter() - t0) * 1e3

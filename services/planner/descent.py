@@ -2,10 +2,10 @@
 goal, then simplification to waypoints. Pure, compiled with numba like the marcher.
 
 Coordinates are continuous grid cells: x column, y row, cell (i, j)'s centre at (i + 0.5,
-j + 0.5). Only reached cells' times are used (frozen or trial; the rest is inf). Each descent
-step is half a cell along −∇T (bilinear blend of the four nearest cells' upwind gradients); a
-step that would enter an obstacle cell, cross a corner of one, or climb T is replaced by a move
-to the centre of the 8-neighbour with the least T. Every segment of the result, before and after
+j + 0.5). Only frozen cells' times are used (the rest is unknown to FM*). Each descent step is
+half a cell along −∇T (bilinear blend of the four nearest cells' upwind gradients); a step that
+would enter an obstacle cell, cross a corner of one, or climb T is replaced by a move to the
+centre of the 8-neighbour with the least T. Every segment of the result, before and after
 simplification, is checked against the grid by exact cell traversal, so the path never enters
 an obstacle cell.
 """
@@ -16,6 +16,8 @@ import math
 
 import numba as nb
 import numpy as np
+
+FAR = -1  # as fmstar.FAR (state of a cell never reached)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -59,19 +61,20 @@ def segment_free(free, x0, y0, x1, y1):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _t(T, h, w, x, y):  # pragma: no cover - compiled
+def _t(T, state, h, w, x, y):  # pragma: no cover - compiled
     if x < 0 or y < 0 or x >= w or y >= h:
         return np.inf
-    return T[y * w + x]  # inf if not reached; trial times are upper bounds, close at the front
+    c = y * w + x
+    return T[c] if state[c] != FAR else np.inf  # trial times are upper bounds, close at the front
 
 
 @nb.njit(cache=True, nogil=True)
-def _cell_grad(T, h, w, x, y):  # pragma: no cover - compiled
-    t0 = _t(T, h, w, x, y)
+def _cell_grad(T, state, h, w, x, y):  # pragma: no cover - compiled
+    t0 = _t(T, state, h, w, x, y)
     if t0 == np.inf:
         return 0.0, 0.0, False
-    tl, tr = _t(T, h, w, x - 1, y), _t(T, h, w, x + 1, y)
-    tu, td = _t(T, h, w, x, y - 1), _t(T, h, w, x, y + 1)
+    tl, tr = _t(T, state, h, w, x - 1, y), _t(T, state, h, w, x + 1, y)
+    tu, td = _t(T, state, h, w, x, y - 1), _t(T, state, h, w, x, y + 1)
     # upwind: the downhill side's one-sided difference (first-order, like the update)
     gx = 0.0
     if tl < t0 or tr < t0:
@@ -83,7 +86,7 @@ def _cell_grad(T, h, w, x, y):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def _descend(T, free, sx, sy, gx, gy, step, out):  # pragma: no cover - compiled
+def _descend(T, state, free, sx, sy, gx, gy, step, out):  # pragma: no cover - compiled
     """Fill ``out`` with points from (sx, sy) to (gx, gy); return their count, or −1."""
     h, w = free.shape
     cap = out.shape[0]
@@ -97,7 +100,7 @@ def _descend(T, free, sx, sy, gx, gy, step, out):  # pragma: no cover - compiled
             out[n, 0], out[n, 1] = gx, gy
             return n + 1
         cx, cy = int(math.floor(px)), int(math.floor(py))
-        tc = _t(T, h, w, cx, cy)
+        tc = _t(T, state, h, w, cx, cy)
         if cx == last_cx and cy == last_cy:
             same_cell += 1
         else:
@@ -111,7 +114,7 @@ def _descend(T, free, sx, sy, gx, gy, step, out):  # pragma: no cover - compiled
             vx, vy, wsum = 0.0, 0.0, 0.0
             for j in range(2):
                 for i in range(2):
-                    ggx, ggy, ok = _cell_grad(T, h, w, bx + i, by + j)
+                    ggx, ggy, ok = _cell_grad(T, state, h, w, bx + i, by + j)
                     if ok:
                         wt = (fx if i else 1.0 - fx) * (fy if j else 1.0 - fy)
                         vx += wt * ggx
@@ -121,7 +124,7 @@ def _descend(T, free, sx, sy, gx, gy, step, out):  # pragma: no cover - compiled
             if wsum > 0.0 and norm > 1e-12:
                 qx, qy = px - step * vx / norm, py - step * vy / norm
                 qcx, qcy = int(math.floor(qx)), int(math.floor(qy))
-                tq = _t(T, h, w, qcx, qcy)
+                tq = _t(T, state, h, w, qcx, qcy)
                 if tq <= tc and segment_free(free, px, py, qx, qy):
                     px, py = qx, qy
                     moved = True
@@ -131,7 +134,7 @@ def _descend(T, free, sx, sy, gx, gy, step, out):  # pragma: no cover - compiled
                 for i in range(-1, 2):
                     if i == 0 and j == 0:
                         continue
-                    tn = _t(T, h, w, cx + i, cy + j)
+                    tn = _t(T, state, h, w, cx + i, cy + j)
                     if tn < best and segment_free(free, px, py, cx + i + 0.5, cy + j + 0.5):
                         best, bi, bj = tn, i, j
             if bi == 0 and bj == 0:
@@ -183,19 +186,18 @@ def _simplify(pts, n, free, tol, keep):  # pragma: no cover - compiled
     return k
 
 
-def descend(T: np.ndarray, free: np.ndarray, start: tuple[float, float],
+def descend(T: np.ndarray, state: np.ndarray, free: np.ndarray, start: tuple[float, float],
             goal: tuple[float, float], step: float = 0.5,
             out: np.ndarray | None = None) -> np.ndarray | None:
     """The descent path (N, 2) from ``start`` to ``goal`` in continuous cells, or None.
 
-    ``T`` is the marcher's flat array (fmstar.Workspace.T, inf where not reached); ``free`` the
-    uint8 grid.
+    ``T`` and ``state`` are the marcher's flat arrays (fmstar.Workspace); ``free`` the uint8 grid.
     ``out`` is an optional preallocated (capacity, 2) buffer.
     """
     h, w = free.shape
     if out is None:
         out = np.empty((path_capacity(h, w), 2))
-    n = _descend(T, free, float(start[0]), float(start[1]), float(goal[0]),
+    n = _descend(T, state, free, float(start[0]), float(start[1]), float(goal[0]),
                  float(goal[1]), float(step), out)
     return None if n < 0 else out[:n].copy()
 

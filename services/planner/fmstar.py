@@ -26,13 +26,13 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-from llvmlite import ir
-from numba.core import cgutils, types
-from numba.extending import intrinsic
+
+FAR = -1  # state[]: never reached (T = inf)
+TRIAL = 0  # has a tentative time and at least one heap entry
+FROZEN = -2  # accepted: T final (descent.py relies on these values)
 
 REACHED, UNREACHABLE, ABORTED = 0, 1, 2
 ABORT_CHECK = 1 << 16  # frozen cells between looks at the abort flag (~10 ms of marching)
-SWEEP = 16  # a march touching more than 1/SWEEP of the cells is reset/finished by a full sweep
 
 
 @dataclass(frozen=True)
@@ -44,8 +44,7 @@ class MarchResult:
 
 
 class Workspace:
-    """Per-map, per-thread arrays of the marcher: T (8 bytes a cell, resident), the heap (8) and
-    the touched list (4), whose pages become resident only as far as a march fills them.
+    """Per-map, per-thread arrays of the marcher (21 bytes a cell, 9 of them always resident).
 
     ``heap_capacity`` (default: one entry a cell) is only lowered by tests, to exercise the
     compaction of a full heap.
@@ -58,7 +57,9 @@ class Workspace:
         # a running compiled march sees no Python event (and holds the process's exit).
         self.abort = np.zeros(1, dtype=np.uint8) if abort is None else abort
         self.height, self.width = height, width
-        self.T = np.full(n, np.inf)  # arrival time, cells / speed unit; inf: not reached
+        self.T = np.full(n, np.inf)  # arrival time, cells / speed unit
+        self.state = np.full(n, FAR, dtype=np.int8)  # FAR, TRIAL or FROZEN
+        # The heap (np.empty: its pages become resident only as far as a march fills it).
         cap = n if heap_capacity is None else max(1, min(n, heap_capacity))
         self.heap = np.empty(cap, dtype=np.int64)  # entries: key T + λ·H and cell, see _entry
         self.bits = max(1, (n - 1).bit_length())  # of the cell index in an entry
@@ -68,7 +69,7 @@ class Workspace:
         self.n_touched = 0
 
     def reset(self) -> None:
-        _reset(self.T, self.touched, self.n_touched)
+        _reset(self.T, self.state, self.touched, self.n_touched)
         self.n_touched = 0
 
     @property
@@ -76,43 +77,29 @@ class Workspace:
         """T as a (height, width) view; inf where not reached."""
         return self.T.reshape(self.height, self.width)
 
+    @property
+    def frozen2(self) -> np.ndarray:
+        return (self.state == FROZEN).reshape(self.height, self.width)
+
     def nbytes(self) -> int:
-        return sum(a.nbytes for a in (self.T, self.heap, self.touched))
-
-
-@intrinsic
-def _prefetch(typingctx, arr, idx):  # pragma: no cover - compiled
-    """A hint to load arr[idx]'s cache line (llvm.prefetch; never faults, even out of range)."""
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
-        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
-        return context.get_dummy_value()
-    return types.void(arr, idx), codegen
+        return sum(a.nbytes for a in (self.T, self.state, self.heap, self.touched))
 
 
 @nb.njit(cache=True, nogil=True)
-def _reset(T, touched, n):  # pragma: no cover - compiled
-    if n * SWEEP > T.shape[0]:
-        T[:] = np.inf  # sequential: ~3x faster than scattered writes to a large part of it
-    else:
-        for k in range(n):
-            T[touched[k]] = np.inf
+def _reset(T, state, touched, n):  # pragma: no cover - compiled
+    for k in range(n):
+        c = touched[k]
+        T[c] = np.inf
+        state[c] = FAR
 
 
-@nb.njit(cache=True, nogil=True)
-def _finish(T, touched, n):  # pragma: no cover - compiled
-    """Frozen cells' times back to T >= 0 (see _run)."""
-    if n * SWEEP > T.shape[0]:
-        for c in range(T.shape[0]):
-            T[c] = abs(T[c])
-    else:
-        for k in range(n):
-            c = touched[k]
-            T[c] = abs(T[c])
+@nb.njit(cache=True, nogil=True, inline="always")
+def _speed(dist, c, g):  # pragma: no cover - compiled
+    d = dist[c]
+    if d <= 0.0:
+        return 0.0
+    f = d * g  # F = min(D̂/α, 1) with g = 1/(α·d_ref), METHOD §4
+    return f if f < 1.0 else 1.0
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
@@ -189,46 +176,34 @@ def _pop(heap, size):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def _compact(heap, size, T, width, lam, sx, sy, mask):  # pragma: no cover - compiled
+def _compact(heap, size, T, state, width, lam, sx, sy, mask):  # pragma: no cover - compiled
     """A full heap: keep one current entry per trial cell (at most one entry a cell, so it fits
     again) and rebuild the heap. Rare: stale entries leave soon after their cell is frozen."""
     n = 0
     for i in range(size):
         e = heap[i]
         c = e & mask
-        t = T[c]
-        if t < 0.0:  # frozen (a stale entry), or already kept
+        if state[c] != TRIAL:  # frozen (stale), or already kept
             continue
         y = c // width
-        if e != _entry(_key(t, lam, c - y * width, y, sx, sy), c, mask):
+        if e != _entry(_key(T[c], lam, c - y * width, y, sx, sy), c, mask):
             continue  # an older entry of a cell whose time has improved since
-        T[c] = -t  # kept: marked like a frozen cell, so a second equal entry is dropped
+        state[c] = 1  # kept: a second entry with the same key is dropped
         heap[n] = e
         n += 1
     for i in range(n):
-        c = heap[i] & mask
-        T[c] = -T[c]
+        state[heap[i] & mask] = TRIAL
     for i in range((n - 2) >> 2, -1, -1):  # Floyd's heap construction, O(n)
         _sift_down(heap, n, i, heap[i])
     return n
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _row(c, width, inv_w):  # pragma: no cover - compiled
-    """c // width without an integer division (a 64-bit one is tens of cycles, once per frozen
-    cell): the float quotient is off by at most one, corrected."""
-    y = int(c * inv_w)
-    if y * width > c:
-        y -= 1
-    elif (y + 1) * width <= c:
-        y += 1
-    return y
-
-
-@nb.njit(cache=True, nogil=True, inline="always")
-def _upwind_trial(T, Ti, width, height, c, cx, cy):  # pragma: no cover - compiled
+def _upwind_trial(T, state, width, height, c):  # pragma: no cover - compiled
     """A trial cell of c's 3x3 neighbourhood with a smaller time than c's, or -1 (the least)."""
     t = T[c]
+    cy = c // width
+    cx = c - cy * width
     best, bt = -1, t
     for dy in range(-1, 2):
         y = cy + dy
@@ -239,31 +214,15 @@ def _upwind_trial(T, Ti, width, height, c, cx, cy):  # pragma: no cover - compil
             if x < 0 or x >= width or (dx == 0 and dy == 0):
                 continue
             nbr = y * width + x
-            if Ti[nbr] >= 0 and T[nbr] < bt:  # trial: not frozen (sign bit), finite
+            if state[nbr] == TRIAL and T[nbr] < bt:
                 best, bt = nbr, T[nbr]
     return best
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
-def _speed(dist, c, g):  # pragma: no cover - compiled
-    d = dist[c]
-    if d <= 0.0:
-        return 0.0
-    f = d * g  # F = min(D̂/α, 1) with g = 1/(α·d_ref), METHOD §4
-    return f if f < 1.0 else 1.0
-
-
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _run(dist, height, width, g, goal, start, lam, T, heap, bits, touched,
-         abort):  # pragma: no cover - compiled
-    """The march; returns (status, n_touched, n_frozen), frozen cells' T negated.
-
-    A frozen cell holds -T while marching (the goal -0.0): its sign bit is its state, so there
-    is no state array to load (one more cache line per neighbour along a long front). _finish
-    makes T >= 0 again.
-    """
-    Ti = T.view(np.int64)  # < 0: frozen
-    inv_w = 1.0 / width
+def _march(dist, height, width, g, goal, start, lam, T, state, heap, bits, touched,
+           abort):  # pragma: no cover - compiled
+    """Returns (status, n_touched, n_frozen). ``start`` < 0: march the whole field."""
     sx = start % width if start >= 0 else 0
     sy = start // width if start >= 0 else 0
     lam_eff = lam if start >= 0 else 0.0  # H needs a target; without one, plain FM
@@ -272,13 +231,14 @@ def _run(dist, height, width, g, goal, start, lam, T, heap, bits, touched,
     n_touched = 0
     n_frozen = 0
     T[goal] = 0.0
+    state[goal] = TRIAL
     touched[n_touched] = goal
     n_touched += 1
     heap[0] = _entry(0.0, goal, mask)
     size = 1
     while size > 0:
         c = heap[0] & mask
-        if Ti[c] < 0:  # a stale entry
+        if state[c] == FROZEN:  # a stale entry
             size = _pop(heap, size)
             continue
         if lam_eff > 0.0:
@@ -287,33 +247,20 @@ def _run(dist, height, width, g, goal, start, lam, T, heap, bits, touched,
             # stays on top; up's own entries go stale): an upwind diagonal cell, once frozen,
             # gives c's missing axis neighbour a time, so c is updated from both axes as plain
             # FM would. λ = 0 never needs this.
-            cy = _row(c, width, inv_w)
-            up = _upwind_trial(T, Ti, width, height, c, c - cy * width, cy)
+            up = _upwind_trial(T, state, width, height, c)
             if up >= 0:
                 c = up
             else:
                 size = _pop(heap, size)
         else:
             size = _pop(heap, size)
-        T[c] = -T[c]  # frozen
+        state[c] = FROZEN
         n_frozen += 1
-        if size > 0:
-            # The next top is known now: start loading the lines its neighbours' updates will
-            # read (T two rows up and down, D one), overlapping those misses with this cell's work.
-            nc = heap[0] & mask
-            _prefetch(T, nc - 2 * width)
-            _prefetch(T, nc - width)
-            _prefetch(T, nc)
-            _prefetch(T, nc + width)
-            _prefetch(T, nc + 2 * width)
-            _prefetch(dist, nc - width)
-            _prefetch(dist, nc)
-            _prefetch(dist, nc + width)
         if (n_frozen & (ABORT_CHECK - 1)) == 0 and abort[0] != 0:
             return ABORTED, n_touched, n_frozen
         if c == start:
             return REACHED, n_touched, n_frozen
-        cy = _row(c, width, inv_w)
+        cy = c // width  # one integer division per frozen cell, none per neighbour (slow)
         cx = c - cy * width
         for k in range(4):
             if k == 0:
@@ -332,24 +279,21 @@ def _run(dist, height, width, g, goal, start, lam, T, heap, bits, touched,
                 if cy == height - 1:
                     continue
                 nbr, nx, ny = c + width, cx, cy + 1
-            tn = T[nbr]
-            if Ti[nbr] < 0:  # frozen
+            if state[nbr] == FROZEN:
                 continue
             f = _speed(dist, nbr, g)
             if f <= 0.0:
                 continue
-            # least neighbour time along x and y (inf: never reached; trial times count;
-            # abs: frozen times are negated)
-            ax = np.inf
+            ax = np.inf  # least neighbour time along x (inf: never reached; trial times count)
             if nx > 0:
-                ax = abs(T[nbr - 1])
+                ax = T[nbr - 1]
             if nx < width - 1:
-                ax = min(ax, abs(T[nbr + 1]))
+                ax = min(ax, T[nbr + 1])
             ay = np.inf
             if ny > 0:
-                ay = abs(T[nbr - width])
+                ay = T[nbr - width]
             if ny < height - 1:
-                ay = min(ay, abs(T[nbr + width]))
+                ay = min(ay, T[nbr + width])
             a1 = min(ax, ay)
             a2 = max(ax, ay)
             p = 1.0 / f  # P = h / F with h = 1 cell
@@ -357,27 +301,18 @@ def _run(dist, height, width, g, goal, start, lam, T, heap, bits, touched,
                 t = 0.5 * (a1 + a2 + math.sqrt(2.0 * p * p - (a2 - a1) ** 2))  # §5 update
             else:
                 t = a1 + p
-            if t < tn:
-                if tn == np.inf:  # first reached
+            if t < T[nbr]:
+                if state[nbr] == FAR:
+                    state[nbr] = TRIAL
                     touched[n_touched] = nbr
                     n_touched += 1
                 T[nbr] = t
                 if size == cap:
-                    size = _compact(heap, size, T, width, lam_eff, sx, sy, mask)
+                    size = _compact(heap, size, T, state, width, lam_eff, sx, sy, mask)
                     if size == cap:  # more trial cells than entries: only a test's small heap
                         raise MemoryError("FM* heap capacity too small")
                 size = _push(heap, size, _entry(_key(t, lam_eff, nx, ny, sx, sy), nbr, mask))
     return (UNREACHABLE if start >= 0 else REACHED), n_touched, n_frozen
-
-
-@nb.njit(cache=True, nogil=True)
-def _march(dist, height, width, g, goal, start, lam, T, heap, bits, touched,
-           abort):  # pragma: no cover - compiled
-    """Returns (status, n_touched, n_frozen). ``start`` < 0: march the whole field."""
-    status, n_touched, n_frozen = _run(dist, height, width, g, goal, start, lam, T, heap, bits,
-                                       touched, abort)
-    _finish(T, touched, n_touched)
-    return status, n_touched, n_frozen
 
 
 def march(ws: Workspace, dist: np.ndarray, g: float, goal_xy: tuple[int, int],
@@ -397,7 +332,7 @@ def march(ws: Workspace, dist: np.ndarray, g: float, goal_xy: tuple[int, int],
     goal = goal_xy[1] * w + goal_xy[0]
     start = -1 if start_xy is None else start_xy[1] * w + start_xy[0]
     status, n_touched, n_frozen = _march(dist.reshape(-1), h, w, float(g), goal, start,
-                                         float(lam), ws.T, ws.heap, ws.bits,
+                                         float(lam), ws.T, ws.state, ws.heap, ws.bits,
                                          ws.touched, ws.abort)
     ws.n_touched = n_touched
     return MarchResult(int(status), int(n_touched), int(n_frozen),

@@ -116,7 +116,7 @@ class Planner:
             raise Aborted(f"march aborted after {res.frozen} cells")
         if res.status != fmstar.REACHED:
             raise PlanError("unreachable", f"no water route from start cell {s} to goal cell {g}")
-        smooth = descent.descend(self.ws.T, self.free, start, goal, self.step,
+        smooth = descent.descend(self.ws.T, self.ws.state, self.free, start, goal, self.step,
                                  self._path_buf)
         if smooth is None:
             raise PlanError("internal", "gradient descent did not reach the goal")
@@ -133,6 +133,6 @@ def warm_up() -> None:
     d = free.astype(np.float64)
     ws = fmstar.Workspace(6, 6)
     fmstar.march(ws, d, 1.0, (5, 5), (1, 1), 0.5)
-    p = descent.descend(ws.T, free, (1.5, 1.5), (5.5, 5.5))
+    p = descent.descend(ws.T, ws.state, free, (1.5, 1.5), (5.5, 5.5))
     if p is not None:
         descent.simplify(p, free, 1.0)

@@ -48,7 +48,7 @@ def _path(ws, chart, alpha, lam, start, goal):
     D, free = chart.distance, chart.free
     res = fmstar.march(ws, D, cm.gain(alpha, D.max()), goal, start, lam)
     assert res.status == fmstar.REACHED
-    p = descent.descend(ws.T, free, (start[0] + .5, start[1] + .5),
+    p = descent.descend(ws.T, ws.state, free, (start[0] + .5, start[1] + .5),
                         (goal[0] + .5, goal[1] + .5))
     assert p is not None
     return res, descent.simplify(p, free, 1.0)
@@ -71,7 +71,7 @@ def test_lambda1_path_within_half_percent(request, which, alpha) -> None:
 def test_workspace_reuse_resets_only_what_it_touched(plymouth_500) -> None:
     D = plymouth_500.distance
     ws = fmstar.Workspace(*D.shape)
-    arrays = [ws.T, ws.heap, ws.touched]
+    arrays = [ws.T, ws.state, ws.heap, ws.touched]
     fmstar.march(ws, D, cm.gain(0.3, D.max()), GOAL, None, 0.0)
     a = fmstar.march(ws, D, np.inf, GOAL, START, 1.0)
     t_a = ws.T.copy()
@@ -79,10 +79,10 @@ def test_workspace_reuse_resets_only_what_it_touched(plymouth_500) -> None:
     b = fmstar.march(fresh, D, np.inf, GOAL, START, 1.0)
     assert (a.touched, a.frozen) == (b.touched, b.frozen)
     assert np.array_equal(t_a, fresh.T)
-    assert all(x is y for x, y in zip(arrays, [ws.T, ws.heap, ws.touched],
+    assert all(x is y for x, y in zip(arrays, [ws.T, ws.state, ws.heap, ws.touched],
                                       strict=True))  # no reallocation
     ws.reset()
-    assert np.isinf(ws.T).all()
+    assert np.isinf(ws.T).all() and (ws.state == fmstar.FAR).all()
 
 
 def test_full_heap_is_compacted(plymouth_500) -> None:
@@ -95,7 +95,7 @@ def test_full_heap_is_compacted(plymouth_500) -> None:
     small = fmstar.Workspace(*D.shape, heap_capacity=1000)  # compacted 10 times
     b = fmstar.march(small, D, gain, GOAL, START, lam)
     assert (a.status, a.touched, a.frozen) == (b.status, b.touched, b.frozen)
-    assert np.array_equal(ws.T, small.T)
+    assert np.array_equal(ws.T, small.T) and np.array_equal(ws.state, small.state)
 
 
 def test_unreachable_and_trivial() -> None:
