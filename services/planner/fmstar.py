@@ -87,6 +87,10 @@ class Workspace:
 
 @nb.njit(cache=True, nogil=True)
 def _reset(T, state, touched, n):  # pragma: no cover - compiled
+    if n * 16 > T.shape[0]:  # a large part of the map: a sequential sweep is ~3x faster
+        T[:] = np.inf
+        state[:] = FAR
+        return
     for k in range(n):
         c = touched[k]
         T[c] = np.inf
