@@ -10,9 +10,11 @@ Why numba: the marching loop is a heap loop over up to 16 M cells, far too slow 
 compiles it to machine code at first use (cached on disk, ``cache=True``) and ships as a wheel,
 so users need no C++/Rust toolchain.
 
-Memory: a ``Workspace`` per map holds every per-cell array (T, heap position/state, heap, list of
-touched cells), allocated once; a march resets only the cells the previous march touched, so a
-plan costs no O(grid) allocation or clearing. A workspace is not thread-safe: one per thread.
+Memory: a ``Workspace`` per map holds every per-cell array (T, cell state, heap, list of touched
+cells), allocated once; a march resets only the cells the previous march touched (a sequential
+sweep if they were a large part of the map), so a plan costs no O(grid) allocation. The trial
+set is a lazy-deletion heap of packed int64 entries (see below). A workspace is not thread-safe:
+one per thread.
 
 Abort: a march looks at ``Workspace.abort[0]`` every ``ABORT_CHECK`` frozen cells and returns
 ``ABORTED`` if it is set (a service shutting down; compiled code sees no Python event).
