@@ -130,8 +130,8 @@ class FusionSettings:
     # Name put in the "source" field of published messages.
     source: str = "fusion"
     # Where messages are handled: "inbox" (queued to the service's main thread, the foundation's
-    # pattern) or "callback" (on Zenoh's delivering thread, under a lock: no hand-off, but work
-    # on Zenoh's thread; no better in bench/RESULTS.md's runs).
+    # pattern) or "callback" (on Zenoh's delivering thread, under a lock: no hand-off, lower
+    # latency in bench/RESULTS.md's 1x run, but a slow message holds up Zenoh's reading).
     dispatch: str = "inbox"
     # Python's GIL switch interval in the service process (sys.setswitchinterval), wall seconds:
     # bounds how long a fix waits for the GIL behind the loop (Python's default is 0.005).
