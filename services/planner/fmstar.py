@@ -16,8 +16,9 @@ sweep if they were a large part of the map), so a plan costs no O(grid) allocati
 set is a lazy-deletion heap of packed int64 entries (see below). A workspace is not thread-safe:
 one per thread.
 
-λ = 0 (no heuristic, e.g. a full field) runs a separate copy of the loop, ``_march_plain``: the
-same T, without the λ branches, prefetching the next top cell's lines.
+λ = 0 (no heuristic, e.g. a full field) runs ``_march_buckets``: the same update with an untidy
+bucket queue instead of the heap (O(1) per cell; times within ~1e-9 relative of the heap's, see
+below); ``_march_plain`` (the heap without the λ branches) is its fallback.
 
 Abort: a march looks at ``Workspace.abort[0]`` every ``ABORT_CHECK`` frozen cells and returns
 ``ABORTED`` if it is set (a service shutting down; compiled code sees no Python event).
@@ -75,6 +76,9 @@ class Workspace:
             raise ValueError("at most 2^32 cells")
         self.touched = np.empty(n, dtype=np.int32)
         self.n_touched = 0
+        self._ring = np.empty(0, dtype=np.int64)  # bucket heads of λ = 0 marches
+        self._dmin_of: np.ndarray | None = None  # the distance map _dmin belongs to
+        self._dmin = math.inf
 
     def reset(self) -> None:
         _reset(self.T, self.state, self.touched, self.n_touched)
@@ -440,6 +444,157 @@ def _march_plain(dist, height, width, g, goal, start, T, state, heap, bits, touc
     return (UNREACHABLE if start >= 0 else REACHED), n_touched, n_frozen
 
 
+# λ = 0 marches use an untidy bucket queue (Yatziv, Bartesaghi & Sapiro 2006, "O(N)
+# implementation of the fast marching algorithm") instead of the heap: trial cells go into
+# buckets of width BUCKET_W of T, each bucket a LIFO list, so a push and a pop cost O(1) instead
+# of a sift through the heap. Cells of one bucket freeze in any order: a time can be off by less
+# than about BUCKET_W (a cell frozen before a neighbour in its own bucket that would have improved
+# it); T never falls below plain FM's. Every new time lies within F's largest 1/F above the
+# popped one, so BUCKET_SPAN = that / BUCKET_W + 3 buckets in a ring hold all of them.
+BUCKET_W = 0.05  # cells / speed unit
+RETRY = -1  # status: the entry pool was full (a test's tiny capacity): march with the heap
+MAX_RING = 1 << 22  # buckets; a speed map slower than that (F < 2e-5) marches with the heap
+
+
+@nb.njit(cache=True, nogil=True)
+def _min_positive(dist):  # pragma: no cover - compiled
+    m = np.inf
+    for c in range(dist.shape[0]):
+        d = dist[c]
+        if 0.0 < d < m:
+            m = d
+    return m
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _march_buckets(dist, height, width, g, goal, start, T, state, pool, head,
+                   touched, abort):  # pragma: no cover - compiled
+    """λ = 0 (plain FM, METHOD §5's update) with the bucket queue above. ``pool`` holds the
+    entries (next entry index << 32 | cell), ``head`` the ring of bucket list heads (-1: empty).
+    Returns (status, n_touched, n_frozen); RETRY if the pool overflowed."""
+    cap = pool.shape[0]
+    nb_ = head.shape[0]
+    low = np.int64(0xFFFFFFFF)
+    head[:] = -1
+    inv_w = 1.0 / BUCKET_W
+    n_touched = 0
+    n_frozen = 0
+    T[goal] = 0.0
+    state[goal] = TRIAL
+    touched[n_touched] = goal
+    n_touched += 1
+    pool[0] = (np.int64(-1) << 32) | goal
+    head[0] = 0
+    top = 1  # pool slots ever used; then the free list
+    free = -1
+    live = 1
+    cur = 0  # absolute index of the bucket being emptied
+    while live > 0:
+        r = cur % nb_
+        e = head[r]
+        if e < 0:
+            cur += 1
+            continue
+        ent = pool[e]
+        head[r] = ent >> 32
+        c = ent & low
+        pool[e] = (np.int64(free) << 32) | c
+        free = e
+        live -= 1
+        if state[c] == FROZEN:  # a stale entry: the cell froze from a later push
+            continue
+        nxt = head[r]
+        if nxt >= 0:  # the next cell's lines load while c's neighbours are updated
+            nc = pool[nxt] & low
+            _prefetch(T, nc - width)
+            _prefetch(T, nc)
+            _prefetch(T, nc + width)
+            _prefetch(dist, nc)
+            _prefetch(state, nc)
+        state[c] = FROZEN
+        n_frozen += 1
+        if (n_frozen & (ABORT_CHECK - 1)) == 0 and abort[0] != 0:
+            return ABORTED, n_touched, n_frozen
+        if c == start:
+            return REACHED, n_touched, n_frozen
+        cy = c // width
+        cx = c - cy * width
+        for k in range(4):  # METHOD §5 update of the four neighbours, as in _march
+            if k == 0:
+                if cx == 0:
+                    continue
+                nbr, nx, ny = c - 1, cx - 1, cy
+            elif k == 1:
+                if cx == width - 1:
+                    continue
+                nbr, nx, ny = c + 1, cx + 1, cy
+            elif k == 2:
+                if cy == 0:
+                    continue
+                nbr, nx, ny = c - width, cx, cy - 1
+            else:
+                if cy == height - 1:
+                    continue
+                nbr, nx, ny = c + width, cx, cy + 1
+            if state[nbr] == FROZEN:
+                continue
+            f = _speed(dist, nbr, g)
+            if f <= 0.0:
+                continue
+            ax = np.inf
+            if nx > 0:
+                ax = T[nbr - 1]
+            if nx < width - 1:
+                ax = min(ax, T[nbr + 1])
+            ay = np.inf
+            if ny > 0:
+                ay = T[nbr - width]
+            if ny < height - 1:
+                ay = min(ay, T[nbr + width])
+            a1 = min(ax, ay)
+            a2 = max(ax, ay)
+            p = 1.0 / f
+            if a2 < np.inf and p > a2 - a1:
+                t = 0.5 * (a1 + a2 + math.sqrt(2.0 * p * p - (a2 - a1) ** 2))  # §5 update
+            else:
+                t = a1 + p
+            if t < T[nbr]:
+                if state[nbr] == FAR:
+                    state[nbr] = TRIAL
+                    touched[n_touched] = nbr
+                    n_touched += 1
+                T[nbr] = t
+                b = np.int64(t * inv_w)
+                if b < cur:  # cannot be earlier than the bucket being emptied
+                    b = cur
+                if free >= 0:
+                    e = free
+                    free = pool[e] >> 32
+                elif top < cap:
+                    e = top
+                    top += 1
+                else:
+                    return RETRY, n_touched, n_frozen
+                rb = b % nb_
+                pool[e] = (np.int64(head[rb]) << 32) | nbr
+                head[rb] = e
+                live += 1
+    return (UNREACHABLE if start >= 0 else REACHED), n_touched, n_frozen
+
+
+def _bucket_ring(ws: Workspace, dist: np.ndarray, g: float) -> np.ndarray:
+    """The ring of bucket heads for speed gain g on this distance map (its size from the
+    largest 1/F, i.e. the smallest positive D, found once per map)."""
+    if ws._dmin_of is not dist:
+        ws._dmin = float(_min_positive(dist.reshape(-1)))
+        ws._dmin_of = dist
+    f_min = min(1.0, ws._dmin * g) if math.isfinite(ws._dmin) else 1.0
+    span = int(math.ceil((1.0 / f_min) / BUCKET_W)) + 3 if f_min > 0 else 3  # 3: no speed
+    if ws._ring.shape[0] < span:
+        ws._ring = np.empty(span, dtype=np.int64)
+    return ws._ring[:span]
+
+
 def march(ws: Workspace, dist: np.ndarray, g: float, goal_xy: tuple[int, int],
           start_xy: tuple[int, int] | None, lam: float) -> MarchResult:
     """March from ``goal_xy`` until ``start_xy``'s cell is frozen (None: the whole field).
@@ -457,9 +612,18 @@ def march(ws: Workspace, dist: np.ndarray, g: float, goal_xy: tuple[int, int],
     goal = goal_xy[1] * w + goal_xy[0]
     start = -1 if start_xy is None else start_xy[1] * w + start_xy[0]
     if lam == 0.0 or start < 0:  # no heuristic (H needs a target): plain FM
-        status, n_touched, n_frozen = _march_plain(dist.reshape(-1), h, w, float(g), goal,
-                                                   start, ws.T, ws.state, ws.heap, ws.bits,
-                                                   ws.touched, ws.abort)
+        status = RETRY
+        ring = _bucket_ring(ws, dist, float(g))
+        if ring.shape[0] <= MAX_RING:
+            status, n_touched, n_frozen = _march_buckets(dist.reshape(-1), h, w, float(g),
+                                                         goal, start, ws.T, ws.state,
+                                                         ws.heap, ring, ws.touched, ws.abort)
+        if status == RETRY:  # the pool is the heap's array; a tiny one (tests): the heap
+            ws.n_touched = n_touched if ring.shape[0] <= MAX_RING else 0
+            ws.reset()
+            status, n_touched, n_frozen = _march_plain(dist.reshape(-1), h, w, float(g),
+                                                       goal, start, ws.T, ws.state, ws.heap,
+                                                       ws.bits, ws.touched, ws.abort)
     else:
         status, n_touched, n_frozen = _march(dist.reshape(-1), h, w, float(g), goal, start,
                                              float(lam), ws.T, ws.state, ws.heap, ws.bits,

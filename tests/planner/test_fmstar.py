@@ -135,3 +135,39 @@ def test_abort_flag_ends_a_march() -> None:
     abort[0] = 0  # the same workspace marches normally afterwards
     res = fmstar.march(ws, D, np.inf, (0, 0), (n - 1, n - 1), 0.0)
     assert res.status == fmstar.REACHED and res.frozen > fmstar.ABORT_CHECK
+
+
+def _heap_march(ws, D, gain):
+    """The heap loop on its own, as the reference of the bucket queue."""
+    ws.reset()
+    st, nt, nf = fmstar._march_plain(D.reshape(-1), ws.height, ws.width, float(gain),
+                                     GOAL[1] * ws.width + GOAL[0], -1, ws.T, ws.state, ws.heap,
+                                     ws.bits, ws.touched, ws.abort)
+    ws.n_touched = nt
+    return st, nt, nf
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.14, 0.5])
+def test_bucket_queue_matches_the_heap(plymouth_500, alpha) -> None:
+    """λ = 0 marches use the untidy bucket queue: times within 1e-6 of the heap's, never below;
+    a pool too small for it is reported (RETRY), and the heap loop is tried."""
+    D = plymouth_500.distance
+    gain = cm.gain(alpha, D.max())
+    ws = fmstar.Workspace(*D.shape)
+    res = fmstar.march(ws, D, gain, GOAL, None, 0.0)
+    heap = fmstar.Workspace(*D.shape)
+    st, nt, nf = _heap_march(heap, D, gain)
+    assert (res.status, res.touched, res.frozen) == (st, nt, nf)
+    ref = heap.T
+    fin = np.isfinite(ref)
+    assert np.array_equal(fin, np.isfinite(ws.T))
+    assert (ws.T[fin] >= ref[fin] - 1e-9).all()
+    assert (np.abs(ws.T[fin] - ref[fin]) / np.maximum(ref[fin], 1.0)).max() < 1e-6
+    small = fmstar.Workspace(*D.shape, heap_capacity=300)  # the pool overflows: RETRY
+    ring = fmstar._bucket_ring(small, D, gain)
+    assert fmstar._march_buckets(D.reshape(-1), small.height, small.width, float(gain),
+                                 GOAL[1] * small.width + GOAL[0], -1, small.T, small.state,
+                                 small.heap, ring, small.touched, small.abort)[0] == fmstar.RETRY
+    small.n_touched = int((small.state != fmstar.FAR).sum())
+    with pytest.raises(MemoryError):  # then the heap loop, too small as well: a clear error
+        fmstar.march(small, D, gain, GOAL, None, 0.0)
