@@ -18,7 +18,7 @@ one per thread.
 
 λ = 0 (no heuristic, e.g. a full field) runs ``_march_buckets``: the same update with an untidy
 bucket queue instead of the heap (O(1) per cell; times within ~1e-9 relative of the heap's, see
-below); ``_march_plain`` (the heap without the λ branches) is its fallback.
+below); ``_march`` with λ = 0 (the heap) is its fallback.
 
 Abort: a march looks at ``Workspace.abort[0]`` every ``ABORT_CHECK`` frozen cells and returns
 ``ABORTED`` if it is set (a service shutting down; compiled code sees no Python event).
@@ -345,105 +345,6 @@ def _prefetch(typingctx, arr, idx):  # pragma: no cover - compiled
     return types.void(arr, idx), codegen
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def _march_plain(dist, height, width, g, goal, start, T, state, heap, bits, touched,
-                 abort):  # pragma: no cover - compiled
-    """λ = 0 (plain FM; the full field): ``_march`` without the heuristic key and the causality
-    repair (the same T, bit for bit), plus a prefetch of the next top cell's lines. A separate
-    function, so the λ > 0 path (the 500² 2 ms goal) is compiled exactly as before."""
-    cap = heap.shape[0]
-    mask = np.int64((1 << bits) - 1)
-    n_touched = 0
-    n_frozen = 0
-    T[goal] = 0.0
-    state[goal] = TRIAL
-    touched[n_touched] = goal
-    n_touched += 1
-    heap[0] = _entry(0.0, goal, mask)
-    size = 1
-    while size > 0:
-        c = heap[0] & mask
-        size = _pop(heap, size)
-        if state[c] == FROZEN:  # a stale entry
-            continue
-        if size > 0:
-            # The next top's lines (the rows of T, D and state its updates read) load while c's
-            # neighbours are updated: consecutive tops lie far apart on a front of ~12 000 cells
-            # at 4000², whose lines do not stay in L2 (4000² full field ~25 % faster). It is
-            # often not the next cell frozen (a push can win); then a wasted hint.
-            nc = heap[0] & mask
-            _prefetch(T, nc - 2 * width)
-            _prefetch(T, nc - width)
-            _prefetch(T, nc)
-            _prefetch(T, nc + width)
-            _prefetch(T, nc + 2 * width)
-            _prefetch(dist, nc - width)
-            _prefetch(dist, nc)
-            _prefetch(dist, nc + width)
-            _prefetch(state, nc - width)
-            _prefetch(state, nc)
-            _prefetch(state, nc + width)
-        state[c] = FROZEN
-        n_frozen += 1
-        if (n_frozen & (ABORT_CHECK - 1)) == 0 and abort[0] != 0:
-            return ABORTED, n_touched, n_frozen
-        if c == start:
-            return REACHED, n_touched, n_frozen
-        cy = c // width
-        cx = c - cy * width
-        for k in range(4):  # METHOD §5 update of the four neighbours, as in _march
-            if k == 0:
-                if cx == 0:
-                    continue
-                nbr, nx, ny = c - 1, cx - 1, cy
-            elif k == 1:
-                if cx == width - 1:
-                    continue
-                nbr, nx, ny = c + 1, cx + 1, cy
-            elif k == 2:
-                if cy == 0:
-                    continue
-                nbr, nx, ny = c - width, cx, cy - 1
-            else:
-                if cy == height - 1:
-                    continue
-                nbr, nx, ny = c + width, cx, cy + 1
-            if state[nbr] == FROZEN:
-                continue
-            f = _speed(dist, nbr, g)
-            if f <= 0.0:
-                continue
-            ax = np.inf  # least neighbour time along x (trial times count), as in _march
-            if nx > 0:
-                ax = T[nbr - 1]
-            if nx < width - 1:
-                ax = min(ax, T[nbr + 1])
-            ay = np.inf
-            if ny > 0:
-                ay = T[nbr - width]
-            if ny < height - 1:
-                ay = min(ay, T[nbr + width])
-            a1 = min(ax, ay)
-            a2 = max(ax, ay)
-            p = 1.0 / f  # P = h / F with h = 1 cell
-            if a2 < np.inf and p > a2 - a1:
-                t = 0.5 * (a1 + a2 + math.sqrt(2.0 * p * p - (a2 - a1) ** 2))  # §5 update
-            else:
-                t = a1 + p
-            if t < T[nbr]:
-                if state[nbr] == FAR:
-                    state[nbr] = TRIAL
-                    touched[n_touched] = nbr
-                    n_touched += 1
-                T[nbr] = t
-                if size == cap:
-                    size = _compact(heap, size, T, state, width, 0.0, 0, 0, mask)
-                    if size == cap:
-                        raise MemoryError("FM* heap capacity too small")
-                size = _push(heap, size, _entry(t, nbr, mask))
-    return (UNREACHABLE if start >= 0 else REACHED), n_touched, n_frozen
-
-
 # λ = 0 marches use an untidy bucket queue (Yatziv, Bartesaghi & Sapiro 2006, "O(N)
 # implementation of the fast marching algorithm") instead of the heap: trial cells go into
 # buckets of width BUCKET_W of T, each bucket a LIFO list, so a push and a pop cost O(1) instead
@@ -519,7 +420,8 @@ def _march_buckets(dist, height, width, g, goal, start, T, state, pool, head,
             return REACHED, n_touched, n_frozen
         cy = c // width
         cx = c - cy * width
-        for k in range(4):  # METHOD §5 update of the four neighbours, as in _march
+        for k in range(4):  # METHOD §5 update of the four neighbours, as in _march (inlined
+            # by hand: a shared inline helper made both loops 20-30 % slower)
             if k == 0:
                 if cx == 0:
                     continue
@@ -621,9 +523,9 @@ def march(ws: Workspace, dist: np.ndarray, g: float, goal_xy: tuple[int, int],
         if status == RETRY:  # the pool is the heap's array; a tiny one (tests): the heap
             ws.n_touched = n_touched if ring.shape[0] <= MAX_RING else 0
             ws.reset()
-            status, n_touched, n_frozen = _march_plain(dist.reshape(-1), h, w, float(g),
-                                                       goal, start, ws.T, ws.state, ws.heap,
-                                                       ws.bits, ws.touched, ws.abort)
+            status, n_touched, n_frozen = _march(dist.reshape(-1), h, w, float(g), goal, start,
+                                                 0.0, ws.T, ws.state, ws.heap, ws.bits,
+                                                 ws.touched, ws.abort)
     else:
         status, n_touched, n_frozen = _march(dist.reshape(-1), h, w, float(g), goal, start,
                                              float(lam), ws.T, ws.state, ws.heap, ws.bits,

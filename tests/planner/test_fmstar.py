@@ -140,9 +140,9 @@ def test_abort_flag_ends_a_march() -> None:
 def _heap_march(ws, D, gain):
     """The heap loop on its own, as the reference of the bucket queue."""
     ws.reset()
-    st, nt, nf = fmstar._march_plain(D.reshape(-1), ws.height, ws.width, float(gain),
-                                     GOAL[1] * ws.width + GOAL[0], -1, ws.T, ws.state, ws.heap,
-                                     ws.bits, ws.touched, ws.abort)
+    st, nt, nf = fmstar._march(D.reshape(-1), ws.height, ws.width, float(gain),
+                               GOAL[1] * ws.width + GOAL[0], -1, 0.0, ws.T, ws.state, ws.heap,
+                               ws.bits, ws.touched, ws.abort)
     ws.n_touched = nt
     return st, nt, nf
 
