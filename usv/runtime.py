@@ -63,7 +63,6 @@ class ServiceRuntime:
         self._thread = threading.Thread(target=self._heartbeat, name=f"{self.name}-health",
                                         daemon=True)
         self._thread.start()
-        self.settle()
         log.info("%s: up (namespace %r)", self.name, self.zs.namespace)
         return self
 
@@ -82,7 +81,7 @@ class ServiceRuntime:
         """Start-up is over: collect once, then hide every object alive now from the garbage
         collector (gc.freeze). A full collection scans all tracked objects holding the GIL: with
         the imports, chart and Zenoh in sight it paused fusion's message path ~16 ms (measured);
-        frozen, only what the loop itself allocates is scanned (``ready`` settles again)."""
+        frozen, only what the loop itself allocates is scanned. ``ready`` calls it."""
         gc.collect()
         gc.freeze()
 
