@@ -536,9 +536,10 @@ def march(ws: Workspace, dist: np.ndarray, g: float, goal_xy: tuple[int, int],
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the marcher once per process, on a tiny map."""
+    """Compile (or load from numba's cache) both marchers once per process, on a tiny map."""
     d = np.ones((4, 4))
     d[0, 0] = 0.0
     ws = Workspace(4, 4)
-    march(ws, d, 0.5, (3, 3), (1, 1), 1.0)
+    march(ws, d, 0.5, (3, 3), (1, 1), 1.0)  # the heap (λ > 0)
+    march(ws, d, 0.5, (3, 3), None, 0.0)  # the bucket queue (λ = 0, a full field)
     ws.reset()

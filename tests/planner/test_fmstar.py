@@ -171,3 +171,18 @@ def test_bucket_queue_matches_the_heap(plymouth_500, alpha) -> None:
     small.n_touched = int((small.state != fmstar.FAR).sum())
     with pytest.raises(MemoryError):  # then the heap loop, too small as well: a clear error
         fmstar.march(small, D, gain, GOAL, None, 0.0)
+
+
+def test_warm_up_compiles_every_kernel() -> None:
+    """In a fresh process, warm_up leaves no kernel to compile at the first plan (loading the
+    λ = 0 marcher from numba's cache took ~0.6 s inside the first full field)."""
+    import subprocess
+    import sys
+
+    code = ("from services.planner import descent, fmstar, planning\n"
+            "planning.warm_up()\n"
+            "kernels = [fmstar._march, fmstar._march_buckets, fmstar._min_positive,"
+            " fmstar._reset]\n"
+            "missing = [k.py_func.__name__ for k in kernels if not k.signatures]\n"
+            "assert not missing, missing\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
