@@ -410,8 +410,14 @@ def _march_buckets(dist, height, width, g, goal, start, T, state, pool, head,
             _prefetch(T, nc - width)
             _prefetch(T, nc)
             _prefetch(T, nc + width)
+            _prefetch(T, nc - 2 * width)
+            _prefetch(T, nc + 2 * width)
+            _prefetch(dist, nc - width)
             _prefetch(dist, nc)
+            _prefetch(dist, nc + width)
+            _prefetch(state, nc - width)
             _prefetch(state, nc)
+            _prefetch(state, nc + width)
         state[c] = FROZEN
         n_frozen += 1
         if (n_frozen & (ABORT_CHECK - 1)) == 0 and abort[0] != 0:
