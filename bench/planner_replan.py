@@ -54,8 +54,10 @@ def main() -> None:
                 p = pl.plan(start, goal, alpha, 1.0)  # constrained map gain, FM*, descent
                 full.append((time.perf_counter() - t0) * 1e3)
                 march.append(p.march_ms)
+            # A service replans on the same workspace: the median of 3+ marches is the steady
+            # state; the first is also printed (its pages of the entry pool become resident).
             field = [fmstar.march(pl.ws, pl.distance, cm.gain(alpha, pl.d_ref), g, None,
-                                  0.0).compute_ms for _ in range(max(1, n // 3))]
+                                  0.0).compute_ms for _ in range(max(3, n // 3))]
             sk, sk2, sk_tt = [], [], []
             for _ in range(nb):
                 wp, t = pc.skfmm_pipeline(pl.free, alpha, s, g, order=1)
@@ -66,7 +68,7 @@ def main() -> None:
             print(f"| {size}² | {route} | {alpha:.3f} | {pc.median(march):.2f} | "
                   f"{pc.median(full):.2f} | {pc.median(sk):.1f} | "
                   f"{pc.median(sk) / pc.median(full):.1f}× | {pc.median(sk2):.1f} | "
-                  f"{pc.median(field):.1f} | {pc.median(sk_tt):.1f} | "
+                  f"{pc.median(field):.1f} ({field[0]:.0f}) | {pc.median(sk_tt):.1f} | "
                   f"{p.length_cells:.1f} / {descent.length(wp):.1f} |", flush=True)
         del pl, chart
 
