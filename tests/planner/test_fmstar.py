@@ -182,7 +182,7 @@ def test_warm_up_compiles_every_kernel() -> None:
     code = ("from services.planner import descent, fmstar, planning\n"
             "planning.warm_up()\n"
             "kernels = [fmstar._march, fmstar._march_buckets, fmstar._min_positive,"
-            " fmstar._reset]\n"
+            " fmstar._reset, descent._descend, descent._simplify]\n"
             "missing = [k.py_func.__name__ for k in kernels if not k.signatures]\n"
             "assert not missing, missing\n")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
