@@ -118,6 +118,12 @@ def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
     # majority a consistency measure cannot rank (the innovation is independent of the error)
     rho_o = spearmanr(-bad.astype(float), err_a).statistic
     print(f"{'bound: perfect detector':24}{rho_o:>14.3f}{1.0:>10.3f}  (binary: 1 if positive)")
+    # ...and the CR among the healthy update samples (true error below the threshold), which
+    # that argument says it cannot rank
+    ok = ~bad & (modes == "update")
+    rho_h = spearmanr(cr_a[ok], err_a[ok]).statistic
+    print(f"{'healthy updates only':24}{rho_h:>14.3f}{'':>10}  (n {int(ok.sum())}: CR vs error "
+          "where error <= threshold)")
     print(f"goal rho <= -0.6: {'met' if rho <= -0.6 else 'NOT met'}; AUC >= 0.85: "
           f"{'met' if auc >= 0.85 else 'NOT met'}; vs naive: rho {rho / rho_n:.2f}x, "
           f"AUC {auc / auc_n:.2f}x")
