@@ -238,10 +238,10 @@ def _upwind_trial(T, state, width, height, c):  # pragma: no cover - compiled
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def _march(dist, height, width, g, goal, start, lam, T, state, heap, bits, touched,
            abort):  # pragma: no cover - compiled
-    """Returns (status, n_touched, n_frozen). ``start`` < 0: march the whole field."""
+    """Returns (status, n_touched, n_frozen). ``start`` < 0: march the whole field (then
+    ``lam`` must be 0: H needs a target; ``march`` sees to it)."""
     sx = start % width if start >= 0 else 0
     sy = start // width if start >= 0 else 0
-    lam_eff = lam if start >= 0 else 0.0  # H needs a target; without one, plain FM
     cap = heap.shape[0]
     mask = np.int64((1 << bits) - 1)
     n_touched = 0
@@ -257,7 +257,7 @@ def _march(dist, height, width, g, goal, start, lam, T, state, heap, bits, touch
         if state[c] == FROZEN:  # a stale entry
             size = _pop(heap, size)
             continue
-        if lam_eff > 0.0:
+        if lam > 0.0:
             # Causality repair: the heuristic order may reach c before a trial cell of its 3x3
             # neighbourhood with a smaller T (upwind of c). Freeze that one first (c's entry
             # stays on top; up's own entries go stale): an upwind diagonal cell, once frozen,
@@ -324,10 +324,10 @@ def _march(dist, height, width, g, goal, start, lam, T, state, heap, bits, touch
                     n_touched += 1
                 T[nbr] = t
                 if size == cap:
-                    size = _compact(heap, size, T, state, width, lam_eff, sx, sy, mask)
+                    size = _compact(heap, size, T, state, width, lam, sx, sy, mask)
                     if size == cap:  # more trial cells than entries: only a test's small heap
                         raise MemoryError("FM* heap capacity too small")
-                size = _push(heap, size, _entry(_key(t, lam_eff, nx, ny, sx, sy), nbr, mask))
+                size = _push(heap, size, _entry(_key(t, lam, nx, ny, sx, sy), nbr, mask))
     return (UNREACHABLE if start >= 0 else REACHED), n_touched, n_frozen
 
 
