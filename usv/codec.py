@@ -35,10 +35,11 @@ def _all_finite(obj: Any) -> bool:
     """Fast pass of every message (no path strings): x - x is 0 for finite x, NaN for NaN/inf."""
     if isinstance(obj, float):
         return obj - obj == 0.0
-    items = obj.values() if isinstance(obj, dict) else obj
-    if not isinstance(obj, (dict, list, tuple)):
+    if isinstance(obj, dict):
+        obj = obj.values()
+    elif not isinstance(obj, (list, tuple)):
         return True
-    for v in items:
+    for v in obj:  # floats checked inline: no call per number
         if isinstance(v, float):
             if v - v != 0.0:
                 return False
