@@ -52,6 +52,9 @@ services:
       <<: *env
       # Passed through when set in the shell: simulation speed, e.g. 10 (default 1 = real time).
       USV_SENSORS_SPEED_FACTOR:
+      # Start when these are alive, keep pace with the planner (docs/sensors.md, Closed loop);
+      # set USV_SENSORS_LOCKSTEP_WITH= (empty) in the shell to run free.
+      USV_SENSORS_LOCKSTEP_WITH: ${USV_SENSORS_LOCKSTEP_WITH-fusion,planner,monitor}
 
   fusion:
     <<: *service

@@ -56,6 +56,8 @@ PLAN_ERROR = Topic("plan_error", "usv/plan/path", "plan_error", None, False,
                    doc="error reply to a query on usv/plan/path")
 RISK = Topic("risk", "usv/plan/risk", "risk_assessment", None, doc="risk grade and alpha")
 MAP = Topic("map", "usv/plan/map", "constrained_map", None, doc="constrained speed map, on change")
+PROGRESS = Topic("progress", "usv/plan/progress", "plan_progress", 10.0,
+                 doc="planner has decided up to this fused stamp (lockstep simulation)")
 ALERTS = Topic("alerts", "usv/monitor/alerts", "monitor_alert", None, doc="monitor alerts")
 HEALTH = Topic("health", "usv/health/{service}", "service_health", 1.0, doc="service heartbeat")
 
@@ -65,11 +67,11 @@ ALIVE = "usv/alive/{service}"
 TOPICS: dict[str, Topic] = {
     t.name: t
     for t in (GPS, IMU, COMPASS, TRUTH, FUSED, CR, PATH, PLAN_REQUEST, PLAN_ERROR, RISK, MAP,
-              ALERTS, HEALTH)
+              PROGRESS, ALERTS, HEALTH)
 }
 # What is published (as opposed to carried by queries only): the monitor records these.
-PUBLISHED: tuple[Topic, ...] = (GPS, IMU, COMPASS, TRUTH, FUSED, CR, PATH, RISK, MAP, ALERTS,
-                                HEALTH)
+PUBLISHED: tuple[Topic, ...] = (GPS, IMU, COMPASS, TRUTH, FUSED, CR, PATH, RISK, MAP, PROGRESS,
+                                ALERTS, HEALTH)
 
 
 def family(key: str, depth: int = 2) -> str:

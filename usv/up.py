@@ -8,6 +8,7 @@ everything on Ctrl-C or SIGTERM. Each service's output goes to ``--log-dir``.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -82,6 +83,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="stop when the simulated vessel has arrived (headless runs)")
     p.add_argument("--only", default=",".join(SERVICES), help="services to start, comma-separated")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--free-running", action="store_true",
+                   help="do not run the simulated vessel in lockstep with the other services "
+                        "(a plan is then applied when it arrives: runs are not reproducible)")
     args = p.parse_args(argv)
     setup_logging("WARNING")
 
@@ -94,6 +98,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.namespace:
         extra += ["--namespace", args.namespace]
     env = {"USV_MONITOR_LOG_DIR": str(log_dir)}  # where the monitor records
+    only = [s.strip() for s in args.only.split(",") if s.strip()]
+    if not args.free_running and "USV_SENSORS_LOCKSTEP_WITH" not in os.environ:
+        # the simulated vessel starts when the others are alive and keeps pace with the planner
+        env["USV_SENSORS_LOCKSTEP_WITH"] = ",".join(n for n in only if n != "sensors")
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -105,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     session = None
     try:
         procs.wait_for_port(args.port)
-        for name in [s.strip() for s in args.only.split(",") if s.strip()]:
+        for name in only:
             children.append((name, procs.spawn_service(name, endpoint, extra=extra, env=env,
                                                        log=log_dir / f"{name}.log")))
         session = open_session(ZenohSettings(connect=[endpoint], namespace=args.namespace))

@@ -70,6 +70,11 @@ def path_msg(plan: Plan, risk: Risk, geo: GeoReference, *, stamp_ns: int, plan_i
     }
 
 
+def progress_msg(stamp_ns: int, last_plan_id: int | None) -> dict:
+    """plan_progress: every fused message up to ``stamp_ns`` decided on (its plan published)."""
+    return {"stamp_ns": int(stamp_ns), "source": NAME, "last_plan_id": last_plan_id}
+
+
 def error_msg(err: PlanError, stamp_ns: int) -> dict:
     return {"stamp_ns": int(stamp_ns), "source": NAME, "code": err.code, "message": err.message}
 

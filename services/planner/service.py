@@ -3,7 +3,8 @@ plan queries on it.
 
 Reads ``usv/nav/fused`` (the vessel's cell) and ``usv/nav/cr`` (confidence rate). Publishes
 ``usv/plan/path`` (plan_path), ``usv/plan/risk`` (risk_assessment) with every plan, and
-``usv/plan/map`` (constrained_map) when alpha changes. Plans: an initial one at the first fused
+``usv/plan/map`` (constrained_map) when alpha changes, and ``usv/plan/progress`` after each
+fused message's decision (and its replan). Plans: an initial one at the first fused
 position, then every ``replan_interval_s`` of simulation time (message stamps) and at once when
 the risk grade changes, decided per fused message in publication order (fused and CR come
 through one subscriber), so the replans of a run do not depend on how messages were batched.
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from schemas.registry import CR, FUSED, MAP, PATH, PLAN_ERROR, PLAN_REQUEST, RISK
+from schemas.registry import CR, FUSED, MAP, PATH, PLAN_ERROR, PLAN_REQUEST, PROGRESS, RISK
 from services.planner import constrained_map, messages, planning, risk
 from services.planner.planning import Aborted, PlanError, Planner
 from services.planner.settings import PlannerSettings
@@ -105,6 +106,7 @@ class PlannerService:
         self._pub_path = bus.publisher(PATH)
         self._pub_risk = bus.publisher(RISK)
         self._pub_map = bus.publisher(MAP)
+        self._pub_progress = bus.publisher(PROGRESS)
 
     def _new_planner(self) -> Planner:
         return Planner(self.chart, self.s.normalisation, self.s.ref_distance_m,
@@ -219,6 +221,14 @@ class PlannerService:
             self._pub_map.put(messages.map_msg(self.chart, self.planner.distance, r.alpha,
                                                self.planner.d_ref, stamp, self.s.map_max_side,
                                                self._pooled))
+
+    def progress(self) -> None:
+        """After a fused message's decision and its replan, if any: usv/plan/progress (what a
+        lockstep simulation waits for)."""
+        with self.state.lock:
+            stamp, latest = self.state.vessel.stamp_ns, self.state.latest_path
+        self._pub_progress.put(messages.progress_msg(
+            stamp, None if latest is None else latest["plan_id"]))
 
     # -- the query worker (its own thread and workspace) --------------------------------------
     def serve_queries(self, stop: threading.Event) -> None:
@@ -381,6 +391,7 @@ def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
             except Exception:  # a bug in one replan must not stop the service
                 log.exception("replan failed")
                 rt.bus.stats.reject("replan: internal", "see traceback")
+            svc.progress()
         svc.abort[0] = 1  # a plan request being marched ends too
         worker.join(timeout=1.0)
     return 0

@@ -14,7 +14,7 @@ from schemas.registry import Topic
 from services.sensors.drivers import registry
 from services.sensors.drivers.base import Driver, DriverContext, backoff
 from services.sensors.settings import SensorsSettings
-from usv.bus import Publisher
+from usv.bus import Handler, Publisher
 from usv.codec import MessageError
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
@@ -47,8 +47,14 @@ def main(settings: SensorsSettings, zs: ZenohSettings) -> int:
         def on_state(state: str) -> None:
             rt.state = state
 
-        ctx = DriverContext(settings, rt.stop, emit, rt.bus.stats.reject, rt.bus.subscribe,
-                            on_state)
+        def subscribe(topics: Topic | tuple[Topic, ...], handler: Handler) -> None:
+            if isinstance(topics, tuple):
+                rt.bus.subscribe_group(topics, handler)
+            else:
+                rt.bus.subscribe(topics, handler)
+
+        ctx = DriverContext(settings, rt.stop, emit, rt.bus.stats.reject, subscribe, on_state,
+                            alive=lambda: rt.bus.alive_services(timeout=0.5))
         try:
             driver: Driver = driver_cls(ctx)
         except (ValueError, OSError) as exc:  # bad chart, start cell, scenario, source...

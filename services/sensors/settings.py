@@ -41,6 +41,14 @@ class SensorsSettings:
     speed_factor: float = 1.0
     seed: int = 0  # seed of every random stream; same seed + same inputs = same run
     duration_s: float = 0.0  # stop the simulation after this much sim time; 0 = run forever
+    # Lockstep (docs/sensors.md, Closed loop): before t = 0 wait for these services' liveliness,
+    # e.g. ["fusion", "planner", "monitor"]; with "planner" among them, run at most
+    # plan_delay_s of sim time ahead of its usv/plan/progress and apply each plan at its stamp
+    # + plan_delay_s, so a closed-loop run is the same on any machine, at any speed_factor.
+    # Empty: free-running (a plan is applied when it arrives). `usv up` sets it.
+    lockstep_with: list[str] = field(default_factory=list)
+    plan_delay_s: float = 0.5  # lockstep: sim time from a plan's stamp to the vessel taking it
+    lockstep_timeout_s: float = 10.0  # wall s without planner progress: warn, count, run on
 
     # --- simulated sensors ---------------------------------------------------------------------
     gps_hz: float = 1.0  # GPS fix rate

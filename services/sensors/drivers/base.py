@@ -36,6 +36,7 @@ from schemas.registry import Topic
 from services.sensors.settings import SensorsSettings
 
 Emit = Callable[[Topic, dict], bool]
+Subscribe = Callable[[Topic | tuple[Topic, ...], Callable[[Topic, dict], None]], None]
 log = logging.getLogger(__name__)
 
 
@@ -47,15 +48,18 @@ class DriverContext:
     """
 
     def __init__(self, settings: SensorsSettings, stop: threading.Event, emit: Emit,
-                 reject: Callable[[str, str], None],
-                 subscribe: Callable[[Topic, Callable[[Topic, dict], None]], None],
-                 on_state: Callable[[str], None] | None = None) -> None:
+                 reject: Callable[[str, str], None], subscribe: Subscribe,
+                 on_state: Callable[[str], None] | None = None,
+                 alive: Callable[[], list[str]] = list) -> None:
         self.settings = settings
+        # subscribe(topic or tuple of topics, handler): a tuple comes through one subscriber,
+        # which keeps the publisher's order between its keys.
+        self.subscribe = subscribe
+        self.alive = alive  # names of the services whose liveliness token is present
         self._on_state = on_state
         self.stop = stop
         self.emit = emit
         self.reject = reject
-        self.subscribe = subscribe
         self.state = "running"  # "running" or "degraded": goes to the health message
         self.status: dict[str, Any] = {}  # shown under details on the health message
 

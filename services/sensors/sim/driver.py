@@ -1,10 +1,17 @@
 """The simulated vessel as a live driver: runs services/sensors/sim/engine.py paced against the
 wall clock by ``speed_factor`` (0 = as fast as possible) and follows the latest usv/plan/path.
 
-Reads usv/plan/path (its ``en_m`` waypoints). Writes usv/sensors/gps, usv/sensors/imu,
-usv/sensors/compass and usv/sim/truth, all stamped with simulation time. A path arriving is
-applied at the simulation time it is handled, so a live run depends on when plans arrive; the
-offline generator applies its path at t = 0.
+Reads usv/plan/path (its ``en_m`` waypoints) and usv/plan/progress. Writes usv/sensors/gps,
+usv/sensors/imu, usv/sensors/compass and usv/sim/truth, all stamped with simulation time.
+
+Two ways to close the loop (docs/sensors.md, *Closed loop*):
+- free-running (``lockstep_with`` empty): a path is applied at the simulation time it is
+  handled, so a live run depends on when plans arrive;
+- lockstep: wait for the listed services' liveliness before t = 0; with the planner among them,
+  never run more than ``plan_delay_s`` of simulation time ahead of its usv/plan/progress, and
+  apply each path at its stamp + ``plan_delay_s``. The run is then the same on any machine and
+  at any ``speed_factor``.
+The offline generator applies its path at t = 0.
 """
 
 from __future__ import annotations
@@ -14,58 +21,161 @@ import queue
 import time
 from typing import Any
 
-from schemas.registry import PATH, Topic
+from schemas.registry import PATH, PROGRESS, Topic
 from services.sensors.drivers.base import Driver, DriverContext
 from services.sensors.sim.engine import Simulation
 
 log = logging.getLogger(__name__)
 MAX_LAG_S = 1.0  # further behind the wall clock than this: re-anchor instead of bursting
+PLANNER = "planner"  # the service whose usv/plan/progress paces a lockstep run
 
 
 class SimDriver(Driver):
     def __init__(self, ctx: DriverContext) -> None:
         super().__init__(ctx)
-        if ctx.settings.speed_factor < 0:
+        s = ctx.settings
+        if s.speed_factor < 0:
             raise ValueError("speed_factor must be >= 0 (0 = as fast as possible)")
-        self.sim = Simulation(ctx.settings)
-        self._paths: queue.SimpleQueue[dict] = queue.SimpleQueue()
+        if not s.plan_delay_s > 0:
+            raise ValueError("plan_delay_s must be > 0 (a plan needs time to reach the vessel)")
+        if not s.lockstep_timeout_s > 0:
+            raise ValueError("lockstep_timeout_s must be > 0")
+        self.sim = Simulation(s)
+        self.lockstep = sorted(set(s.lockstep_with))
+        self._delay_ns = int(round(s.plan_delay_s * 1e9))
+        self._inbox: queue.SimpleQueue[tuple[Topic, dict]] = queue.SimpleQueue()
+        self._pending: list[dict] = []  # lockstep: paths waiting for stamp + plan_delay_s
+        self._progress_ns = -1  # the planner's progress, usable once its plan has arrived
+        self._progress_plan: int | None = None
+        self._last_plan_id = -1  # highest plan_id received
+        self._free = False  # lockstep timed out: run on until the planner's progress moves
         self.lag_resets = 0
+        self.lockstep_timeouts = 0
+        self.late_plans = 0
         self.finished = False
         self._map_warned = False
-        ctx.subscribe(PATH, self._on_path)
+        # one subscriber: a path arrives before the progress message that covers it
+        ctx.subscribe((PATH, PROGRESS), self._on_plan)
 
-    def _on_path(self, _topic: Topic, msg: dict) -> None:
-        self._paths.put(msg)  # Zenoh thread: hand over to the simulation loop
+    def _on_plan(self, topic: Topic, msg: dict) -> None:
+        self._inbox.put((topic, msg))  # Zenoh thread: hand over to the simulation loop
 
     def details(self) -> dict[str, Any]:
         return {**self.sim.details(), "speed_factor": self.ctx.settings.speed_factor,
+                "lockstep_with": self.lockstep, "planner_progress_s": self._progress_ns / 1e9,
+                "lockstep_timeouts": self.lockstep_timeouts, "late_plans": self.late_plans,
                 "lag_resets": self.lag_resets, "finished": self.finished}
 
-    def _apply_paths(self) -> None:
+    # --- inputs --------------------------------------------------------------------------------
+    def _drain(self, timeout: float = 0.0) -> None:
+        """Take every queued path and progress message; wait up to ``timeout`` for the first."""
         while True:
             try:
-                msg = self._paths.get_nowait()
+                topic, msg = self._inbox.get(timeout=timeout) if timeout else \
+                    self._inbox.get_nowait()
             except queue.Empty:
                 return
-            en = msg.get("en_m") or []
-            if not en:
-                self.ctx.reject("plan_path: no waypoints", f"plan {msg.get('plan_id')}")
-                continue
-            if msg.get("map_id") != self.sim.chart.map_id and not self._map_warned:
-                self._map_warned = True
-                log.warning("path planned on map %r, simulating on %r: check both use the same "
-                            "chart", msg.get("map_id"), self.sim.chart.map_id)
-            self.sim.set_path(en)
-            log.info("following plan %s (%d waypoints) from t=%.1f s", msg.get("plan_id"),
-                     len(en), self.sim.t_ns / 1e9)
+            timeout = 0.0
+            if topic is PROGRESS:
+                self._progress_ns = max(self._progress_ns, int(msg["stamp_ns"]))
+                self._progress_plan = msg["last_plan_id"]
+                self._free = False
+            else:
+                self._take_path(msg)
 
+    def _take_path(self, msg: dict) -> None:
+        self._last_plan_id = max(self._last_plan_id, int(msg["plan_id"]))
+        if not msg.get("en_m"):
+            self.ctx.reject("plan_path: no waypoints", f"plan {msg.get('plan_id')}")
+            return
+        if msg.get("map_id") != self.sim.chart.map_id and not self._map_warned:
+            self._map_warned = True
+            log.warning("path planned on map %r, simulating on %r: check both use the same "
+                        "chart", msg.get("map_id"), self.sim.chart.map_id)
+        if not self._planner_paced():
+            self._apply(msg)
+        elif int(msg["stamp_ns"]) + self._delay_ns < self.sim.t_ns:  # only after a timeout
+            self.late_plans += 1
+            log.warning("plan %s arrived %.2f s of sim time late: applied now", msg["plan_id"],
+                        (self.sim.t_ns - int(msg["stamp_ns"]) - self._delay_ns) / 1e9)
+            self._apply(msg)
+        else:
+            self._pending.append(msg)
+
+    def _apply(self, msg: dict) -> None:
+        self.sim.set_path(msg["en_m"])
+        log.info("following plan %s (%d waypoints) from t=%.1f s", msg.get("plan_id"),
+                 len(msg["en_m"]), self.sim.t_ns / 1e9)
+
+    def _apply_due(self) -> None:
+        due = [m for m in self._pending if int(m["stamp_ns"]) + self._delay_ns <= self.sim.t_ns]
+        if due:
+            self._pending = [m for m in self._pending if m not in due]
+            for msg in sorted(due, key=lambda m: (int(m["stamp_ns"]), int(m["plan_id"]))):
+                self._apply(msg)
+
+    # --- lockstep --------------------------------------------------------------------------------
+    def _planner_paced(self) -> bool:
+        return PLANNER in self.lockstep
+
+    def _ahead(self) -> bool:
+        """Would the next step run more than plan_delay_s ahead of the planner's progress (or
+        of a plan it has announced but that has not arrived yet)?"""
+        if self._free or not self._planner_paced():
+            return False
+        plan = self._progress_plan
+        known = self._progress_ns if plan is None or plan <= self._last_plan_id else -1
+        return self.sim.t_ns - self._delay_ns > known
+
+    def _wait_for_services(self) -> bool:
+        """Before t = 0: wait for the liveliness of every service in lockstep_with. False if
+        stopped first."""
+        t0 = last_log = time.monotonic()
+        while not self.ctx.stop.is_set():
+            missing = sorted(set(self.lockstep) - set(self.ctx.alive()))
+            if not missing:
+                log.info("lockstep with %s: all alive after %.1f s", ", ".join(self.lockstep),
+                         time.monotonic() - t0)
+                self.ctx.set_status("running")
+                return True
+            self.ctx.set_status("running", lockstep_waiting_for=missing)
+            if time.monotonic() - last_log > 5.0:
+                last_log = time.monotonic()
+                log.warning("lockstep: waiting for %s before t = 0", ", ".join(missing))
+            self.ctx.wait(0.2)
+        return False
+
+    def _wait_for_planner(self) -> bool:
+        """Block until the planner's progress lets the next step run; False if stopped. After
+        lockstep_timeout_s of wall time without progress: warn, count and run on until the
+        planner's progress moves again (a stalled planner must not freeze the vessel)."""
+        deadline = time.monotonic() + self.ctx.settings.lockstep_timeout_s
+        while self._ahead():
+            if self.ctx.stop.is_set():
+                return False
+            if time.monotonic() > deadline:
+                self._free = True
+                self.lockstep_timeouts += 1
+                log.warning("lockstep: no planner progress past %.1f s for %.0f s of wall time; "
+                            "running on without it (this run is no longer reproducible)",
+                            self._progress_ns / 1e9, self.ctx.settings.lockstep_timeout_s)
+                break
+            self._drain(timeout=0.05)
+        return True
+
+    # --- the loop --------------------------------------------------------------------------------
     def run(self) -> None:
         s, sim, stop = self.ctx.settings, self.sim, self.ctx.stop
         factor = s.speed_factor
         end_ns = int(s.duration_s * 1e9) if s.duration_s > 0 else None
+        if self.lockstep and not self._wait_for_services():
+            return
         wall0, sim0 = time.monotonic(), sim.t_ns
         while not stop.is_set():
-            self._apply_paths()
+            self._drain()
+            if self._planner_paced() and not self._wait_for_planner():
+                return
+            self._apply_due()
             if end_ns is not None and sim.t_ns > end_ns:
                 self.finished = True
                 log.info("simulation reached duration_s = %.1f", s.duration_s)
