@@ -40,11 +40,14 @@ def main(argv: list[str]) -> int:
     cmd, rest = argv[0], argv[1:]
     if cmd == "test":
         args = [PY, "-m", "pytest", *rest]
+        os.chdir(ROOT)  # pytest finds its configuration and tests from the repository
     elif cmd == "vessel":
         args = [PY, "-m", "usv", "up", *rest]
     else:
         args = [PY, "-m", "usv", *rest]
-    os.chdir(ROOT)
+    # usv runs in the caller's directory (relative paths are the user's); it imports from here
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT),
+                                                             os.environ.get("PYTHONPATH")]))
     os.execv(str(PY), [str(a) for a in args])
 
 

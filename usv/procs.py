@@ -45,7 +45,8 @@ def spawn(args: Sequence[str], *, env: dict[str, str] | None = None, log: Path |
     """Start ``python args...`` in a new process group, output to ``log`` (or inherited)."""
     out = open(log, "ab") if log else None  # noqa: SIM115 - closed by the child's exit
     try:
-        return subprocess.Popen([sys.executable, *args], env=child_env(env), cwd=cwd or ROOT,
+        # cwd: the caller's by default, so relative paths mean what they mean in its shell
+        return subprocess.Popen([sys.executable, *args], env=child_env(env), cwd=cwd,
                                 stdout=out, stderr=subprocess.STDOUT if out else None,
                                 stdin=subprocess.DEVNULL, start_new_session=True)
     finally:
@@ -74,6 +75,12 @@ def wait_until(pred: Callable[[], object], timeout: float = 10.0, step: float = 
     return bool(pred())
 
 
+def port_in_use(port: int) -> bool:
+    """Does something accept connections on 127.0.0.1:``port``?"""
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
 def wait_for_port(port: int, timeout: float = 10.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -84,14 +91,17 @@ def wait_for_port(port: int, timeout: float = 10.0) -> None:
     raise TimeoutError(f"nothing listening on 127.0.0.1:{port} after {timeout} s")
 
 
-def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, grace: float = 3.0) -> float:
-    """Signal the process's group; SIGKILL after ``grace`` s. Returns seconds until it exited."""
+def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, grace: float = 3.0,
+         signalled: bool = False) -> float:
+    """Signal the process's group (unless ``signalled`` already); SIGKILL after ``grace`` s.
+    Returns seconds until it exited."""
     t0 = time.monotonic()
     if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            pass
+        if not signalled:
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                pass
         try:
             proc.wait(timeout=grace)
         except subprocess.TimeoutExpired:
@@ -114,7 +124,7 @@ def stop_all(procs: Sequence[subprocess.Popen], sig: int = signal.SIGTERM,
             except ProcessLookupError:
                 pass
     for proc in procs:
-        stop(proc, sig, max(0.1, grace - (time.monotonic() - t0)))
+        stop(proc, sig, max(0.1, grace - (time.monotonic() - t0)), signalled=True)
     return time.monotonic() - t0
 
 

@@ -103,10 +103,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the simulated vessel starts when the others are alive and keeps pace with the planner
         env["USV_SENSORS_LOCKSTEP_WITH"] = ",".join(n for n in only if n != "sensors")
 
+    if procs.port_in_use(args.port):  # else our services would join whatever listens there
+        print(f"usv up: 127.0.0.1:{args.port} is in use (another vessel or router?); stop it "
+              "or pick --port", file=sys.stderr)
+        return 2
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):  # SIGHUP: terminal closed
+        signal.signal(sig, lambda *_: stop.set())
 
+    rc = 0
     children: list[tuple[str, Any]] = []
     router = procs.spawn_router(args.port, log=log_dir / "router.log")
     children.append(("router", router))
@@ -133,6 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             dead = [n for n, pr in children if pr.poll() is not None]
             if dead:
                 print(f"\nexited: {', '.join(dead)} (see {log_dir})", flush=True)
+                rc = 1
                 break
             now = time.monotonic()
             rate = (status.samples - last_n) / (now - last_t)
@@ -146,6 +152,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if session is not None:
             session.close()
-        procs.stop_all([pr for _name, pr in children])
+        # services first, the router last: what they publish while stopping still reaches
+        # the monitor
+        procs.stop_all([pr for name, pr in children if name != "router"])
+        procs.stop(router)
         print("\nvessel stopped", flush=True)
-    return 0
+    return rc
