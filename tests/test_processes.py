@@ -141,7 +141,8 @@ def test_sensor_data_flows_to_fusion_and_bad_payloads_are_counted(router, tmp_pa
         session.close()
 
 
-def test_usv_up_stops_every_process_on_sigint(tmp_path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGHUP])  # Ctrl-C, terminal closed
+def test_usv_up_stops_every_process_on_sigint(tmp_path, sig) -> None:
     import subprocess
     import sys
 
@@ -163,7 +164,7 @@ def test_usv_up_stops_every_process_on_sigint(tmp_path) -> None:
             if int(line.split()[1]) == up.pid]
         assert len(pids) == 5  # router + four services, each in its own process group
         t0 = time.monotonic()
-        up.send_signal(signal.SIGINT)
+        up.send_signal(sig)
         up.wait(timeout=10)
         assert up.returncode == 0
         assert wait_until(lambda: not any(procs.group_alive(p) for p in pids), 5)
@@ -172,3 +173,45 @@ def test_usv_up_stops_every_process_on_sigint(tmp_path) -> None:
         if session is not None:
             session.close()
         procs.stop(up)
+
+
+def test_usv_up_refuses_a_port_in_use(tmp_path) -> None:
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as other:  # another vessel's router, say
+        other.bind(("127.0.0.1", 0))
+        other.listen()
+        port = other.getsockname()[1]
+        out = subprocess.run([sys.executable, "-m", "usv", "up", "--port", str(port), "--quiet",
+                              "--log-dir", str(tmp_path)], capture_output=True, text=True,
+                             timeout=60, env=procs.child_env(None))
+    assert out.returncode == 2, out
+    assert f"127.0.0.1:{port} is in use" in out.stderr
+    assert not (tmp_path / "router.log").exists()  # nothing was started
+
+
+def test_usv_up_exits_nonzero_when_a_service_dies(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[fusion]\nno_such_setting = 1\n')
+    out = subprocess.run([sys.executable, "-m", "usv", "up", "--port", str(procs.free_port()),
+                          "--quiet", "--settings", str(bad), "--log-dir", str(tmp_path)],
+                         capture_output=True, text=True, timeout=90, env=procs.child_env(None))
+    assert out.returncode == 1, out
+    assert "exited: " in out.stdout and "fusion" in out.stdout
+
+
+def test_a_service_without_a_router_says_so_in_one_line() -> None:
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "services.fusion", "--connect",
+                          procs.loopback_endpoint(procs.free_port())],
+                         capture_output=True, text=True, timeout=60, env=procs.child_env(None))
+    assert out.returncode == 1
+    assert "fusion: cannot open a Zenoh session" in out.stderr
+    assert "Traceback" not in out.stderr

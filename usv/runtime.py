@@ -25,6 +25,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import zenoh
+
 from schemas.registry import HEALTH
 from usv.bus import Bus
 from usv.session import ZenohSettings, open_session
@@ -57,7 +59,11 @@ class ServiceRuntime:
         if self._handle_signals and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, self._on_signal)
             signal.signal(signal.SIGINT, self._on_signal)
-        self.session = open_session(self.zs)
+        try:
+            self.session = open_session(self.zs)
+        except zenoh.ZError as exc:  # no router there: one line, not a traceback
+            raise SystemExit(f"{self.name}: cannot open a Zenoh session (connect "
+                             f"{self.zs.connect or 'from the config'}): {exc}") from None
         self.bus = Bus(self.session, self.zs.namespace, self.name)
         self._health_pub = self.bus.publisher(HEALTH, service=self.name)
         self._thread = threading.Thread(target=self._heartbeat, name=f"{self.name}-health",
