@@ -48,3 +48,24 @@ def test_vessel_table_applies_to_every_service_below_its_own(tmp_path) -> None:
                  '[demo]\nrate_hz = 3.0\n')
     assert settings.load(Demo, "demo", file=f, env={}) == Demo(3.0, "shared")
     assert settings.load(Demo, "demo", file=f, env={"USV_VESSEL_NAME": "env"}).name == "env"
+
+
+@dataclass
+class WithTables:
+    options: dict[str, int] = field(default_factory=dict)
+    episodes: list[dict[str, float]] = field(default_factory=list)
+    names: list[str] = field(default_factory=list)
+
+
+def test_tables_are_settings_file_only(tmp_path) -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    settings.add_flags(parser, WithTables)
+    flags = {a.dest for a in parser._actions}
+    assert "s_names" in flags and "s_options" not in flags and "s_episodes" not in flags
+    with pytest.raises(ValueError, match="settings file only"):
+        settings.load(WithTables, "t", env={"USV_T_OPTIONS": '{"a": 1}'})
+    f = tmp_path / "s.toml"
+    f.write_text("[t]\noptions = {a = 1}\n[[t.episodes]]\nx = 2.0\n")
+    assert settings.load(WithTables, "t", file=f, env={}) == WithTables({"a": 1}, [{"x": 2.0}])

@@ -60,6 +60,19 @@ def _convert(tp: Any, raw: Any, what: str) -> Any:
         raise ValueError(f"{what}: cannot read {raw!r} as {getattr(tp, '__name__', tp)}") from None
 
 
+def file_only(tp: Any) -> bool:
+    """A table or a list of tables (e.g. driver_options, degradation): TOML can write it, a flag
+    or an environment variable cannot."""
+    tp, _ = _base_type(tp)
+    origin = typing.get_origin(tp) or tp
+    if origin is dict:
+        return True
+    if origin in (list, tuple):
+        (inner, *_) = typing.get_args(tp) or (str,)
+        return (typing.get_origin(inner) or inner) is dict
+    return False
+
+
 def _hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
@@ -93,6 +106,9 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
     for prefix in (f"USV_{SHARED.upper()}_", f"USV_{section.upper()}_"):
         for name in names:
             raw = env.get(prefix + name.upper())
+            if raw is not None and file_only(hints[name]):
+                raise ValueError(f"{prefix + name.upper()}: {name} is a table: settings file "
+                                 "only")
             if raw is not None:
                 values[name] = _convert(hints[name], raw, prefix + name.upper())
     for name, v in (flags or {}).items():
@@ -104,7 +120,10 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
 def add_flags(parser: argparse.ArgumentParser, cls: type) -> None:
     """One ``--field-name`` flag per field of ``cls``; all default to None (= not given)."""
     group = parser.add_argument_group(f"{cls.__name__} (file, then USV_* environment, then flags)")
+    hints = _hints(cls)
     for f in dataclasses.fields(cls):
+        if file_only(hints[f.name]):
+            continue
         default = f.default if f.default is not dataclasses.MISSING else (
             f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
         group.add_argument(f"--{f.name.replace('_', '-')}", dest=f"s_{f.name}", default=None,
