@@ -80,3 +80,18 @@ def test_page_is_self_contained(run) -> None:
     assert page.count("data:image/png;base64,") >= 4  # chart, one map, timelines, scatter
     assert "http" not in page.replace(chart.map_id, "")  # nothing fetched when opened
     assert len(true_cells(run.truth, chart.geo)) == 11
+
+
+def test_files_of_several_runs_are_refused(tmp_path, capsys) -> None:
+    from pathlib import Path
+
+    from usv.report import cli
+
+    assert cli.run_of(Path("logs/usv_20261212T120116Z_9307_001.mcap")) == \
+        "usv_20261212T120116Z_9307"
+    assert cli.run_of(Path("copy.mcap")) == "copy"
+    files = [tmp_path / "usv_20261212T120116Z_9307_001.mcap",
+             tmp_path / "usv_20261212T130000Z_9999_001.mcap"]
+    with pytest.raises(SystemExit):
+        cli.main([str(f) for f in files])
+    assert "these files hold 2 runs" in capsys.readouterr().err

@@ -36,6 +36,13 @@ def read_messages(paths: Sequence[Path]) -> Iterator[tuple[str, dict]]:
                     yield name, json.loads(message.data)
 
 
+def run_of(path: Path) -> str:
+    """The run a recording belongs to: its name without the part number (the monitor names
+    files <prefix>_<start>_<pid>_<part>.mcap); other names are a run of their own."""
+    stem, _, part = path.stem.rpartition("_")
+    return stem if stem and part.isdigit() else path.stem
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="usv report", description=__doc__)
     p.add_argument("logs", nargs="+", type=Path, help="MCAP file(s) of one run, in order")
@@ -47,6 +54,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "(default: up to 6 spread over the run)")
     p.add_argument("-o", "--output", type=Path, default=None, help="HTML file to write")
     args = p.parse_args(argv)
+    runs = sorted({run_of(path) for path in args.logs})
+    if len(runs) > 1:  # e.g. logs/*.mcap after several runs into one directory
+        p.error(f"these files hold {len(runs)} runs ({', '.join(runs)}): give one run's files, "
+                f"e.g. {args.logs[0].parent / runs[-1]}_*.mcap")
     run = Run.from_messages(read_messages(args.logs))
     map_id = run.paths[0]["map_id"] if run.paths else None
     if args.chart is None and map_id and not map_id.startswith(chart_mod.DEFAULT + "-"):
