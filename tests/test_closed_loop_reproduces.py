@@ -12,6 +12,7 @@ free-running simulation at speed 0 would outrun the planner's first plan by seco
 
 from __future__ import annotations
 
+import signal
 import time
 from pathlib import Path
 
@@ -93,3 +94,29 @@ def test_lockstep_closed_loop_is_the_same_at_any_speed(router, tmp_path) -> None
         diff = first_difference(without_wall(t.key, fast[t.key]),
                                 without_wall(t.key, paced[t.key]))
         assert diff is None, f"{t.key}: {diff}"
+
+
+def test_lockstep_runs_on_when_the_planner_is_gone(router, tmp_path) -> None:
+    session = open_session(ZenohSettings(connect=[router]))
+    seen = Seen(session)
+    env = {"USV_SENSORS_SPEED_FACTOR": "5", "USV_SENSORS_LOCKSTEP_WITH": "fusion,planner",
+           "USV_SENSORS_LOCKSTEP_TIMEOUT_S": "600"}  # only the liveliness check can free it
+    running = {n: procs.spawn_service(n, router, env=env, log=tmp_path / f"{n}.log")
+               for n in ("sensors", "fusion", "planner")}
+    try:
+        def sim_s() -> float:
+            truth = seen.out[TRUTH.key]
+            return truth[-1]["stamp_ns"] / 1e9 if truth else 0.0
+
+        assert wait_until(lambda: sim_s() > 3.0, 90, step=0.2), (
+            (tmp_path / "sensors.log").read_text()[-2000:])
+        procs.stop(running["planner"], signal.SIGKILL)
+        t_kill = sim_s()
+        assert wait_until(lambda: sim_s() > t_kill + 10.0, 60, step=0.2), (
+            (tmp_path / "sensors.log").read_text()[-2000:])
+        assert wait_until(lambda: seen.health.get("sensors", {}).get("details", {}).get(
+            "lockstep_timeouts") == 1, 10), seen.health.get("sensors")
+    finally:
+        procs.stop_all(list(running.values()))
+        seen.bus.close()
+        session.close()

@@ -149,19 +149,30 @@ class SimDriver(Driver):
         """Block until the planner's progress lets the next step run; False if stopped. After
         lockstep_timeout_s of wall time without progress: warn, count and run on until the
         planner's progress moves again (a stalled planner must not freeze the vessel)."""
-        deadline = time.monotonic() + self.ctx.settings.lockstep_timeout_s
+        t0 = time.monotonic()
+        deadline, next_alive_check = t0 + self.ctx.settings.lockstep_timeout_s, t0 + 1.0
         while self._ahead():
             if self.ctx.stop.is_set():
                 return False
-            if time.monotonic() > deadline:
-                self._free = True
-                self.lockstep_timeouts += 1
-                log.warning("lockstep: no planner progress past %.1f s for %.0f s of wall time; "
-                            "running on without it (this run is no longer reproducible)",
-                            self._progress_ns / 1e9, self.ctx.settings.lockstep_timeout_s)
+            now = time.monotonic()
+            if now > next_alive_check:  # a planner that is gone will not catch up: do not wait
+                next_alive_check = now + 1.0
+                if PLANNER not in self.ctx.alive():
+                    self._run_on("the planner's liveliness token is gone")
+                    break
+            if now > deadline:
+                self._run_on(f"no planner progress for {self.ctx.settings.lockstep_timeout_s:.0f}"
+                             " s of wall time")
                 break
             self._drain(timeout=0.05)
         return True
+
+    def _run_on(self, why: str) -> None:
+        self._free = True
+        self.lockstep_timeouts += 1
+        log.warning("lockstep: %s (planner progress %.1f s); running on without it until it "
+                    "moves again: this run is no longer reproducible", why,
+                    self._progress_ns / 1e9)
 
     # --- the loop --------------------------------------------------------------------------------
     def run(self) -> None:
