@@ -17,7 +17,7 @@ from services.planner import constrained_map, descent, fmstar
 from usv.chart import Chart
 
 ERROR_CODES = ("malformed_request", "off_map", "start_on_land", "goal_on_land", "unreachable",
-               "no_position", "no_plan", "internal")
+               "no_position", "no_plan", "busy", "internal")
 
 
 class PlanError(Exception):

@@ -11,9 +11,10 @@ through one subscriber), so the replans of a run do not depend on how messages w
 A CR older than ``cr_max_age_s`` (sensor time, against the fused stamp) counts as 0 %. Replans
 run on a helper thread that the loop waits for, and SIGTERM sets the marcher's abort flag, so the
 service exits within 2 s even mid-replan. The queryable on ``usv/plan/path``: no payload →
-the latest path (or plan_error no_plan); a plan_request payload → a new path or a plan_error
-reply. Queries are queued to a worker thread with its own marching workspace (made at the
-first plan request), so they never block the replan loop.
+the latest path (or plan_error no_plan), answered at once on Zenoh's thread; a plan_request
+payload → a new path or a plan_error reply. Plan requests are queued to a worker thread with its
+own marching workspace (made at the first plan request), so they never block the replan loop; a
+full queue, or a request that waited longer than ``query_deadline_s``, gets plan_error busy.
 """
 
 from __future__ import annotations
@@ -99,7 +100,9 @@ class PlannerService:
         self.planner.cell_of(self.goal, "goal")  # a goal on land is a configuration error
         self.state = State()
         self.inbox = Inbox(10_000)
-        self.queries: queue.Queue[zenoh.Query] = queue.Queue(max(1, s.query_queue))
+        # (arrival on the monotonic clock, query): a request that waited too long is not marched
+        self.queries: queue.Queue[tuple[float, zenoh.Query]] = queue.Queue(max(1, s.query_queue))
+        self.clock: Callable[[], float] = time.monotonic
         self._map_alpha: float | None = None
         self._pooled = constrained_map.pool_min(self.planner.distance, s.map_max_side)
         self._last_plan_ns: int | None = None
@@ -118,10 +121,22 @@ class PlannerService:
         self.bus.declare_queryable(PATH, self._on_query)
 
     def _on_query(self, query: zenoh.Query) -> None:
+        payload = query.payload
+        if payload is None or len(payload.to_bytes()) == 0:
+            # the latest path is a lookup: answered here, never behind queued plan requests
+            try:
+                self._answer_latest(query)
+            except Exception as exc:  # a bug answers "internal", never kills Zenoh's thread
+                log.exception("query failed")
+                self._reply_error(query, PlanError("internal", repr(exc)))
+            finally:
+                query.drop()
+            return
         try:
-            self.queries.put_nowait(query)
+            self.queries.put_nowait((self.clock(), query))
         except queue.Full:
-            self._reply_error(query, PlanError("internal", "planner busy: query queue full"))
+            self._reply_error(query, PlanError("busy", "planner busy: query queue full"))
+            query.drop()
 
     # -- the replan loop (main thread) -------------------------------------------------------
     def handle(self, topic: Any, msg: dict) -> bool:
@@ -235,10 +250,17 @@ class PlannerService:
         planner: list[Planner] = []  # its workspace is made at the first plan request
         while not stop.is_set():
             try:
-                query = self.queries.get(timeout=0.2)
+                arrived, query = self.queries.get(timeout=0.2)
             except queue.Empty:
                 continue
             try:
+                waited = self.clock() - arrived
+                deadline = self.s.query_deadline_s
+                if 0 < deadline < waited:  # its caller has most likely given up: do not march
+                    self._reply_error(query, PlanError(
+                        "busy", f"planner busy: request waited {waited:.1f} s in the queue, "
+                        f"longer than query_deadline_s {deadline:g} s; not planned"))
+                    continue
                 self._answer(planner, query)
             except Aborted:
                 self._reply_error(query, PlanError("internal", "planner shutting down"))
@@ -248,18 +270,20 @@ class PlannerService:
             finally:
                 query.drop()
 
+    def _answer_latest(self, query: zenoh.Query) -> None:
+        with self.state.lock:
+            self.state.queries += 1
+            latest = self.state.latest_path
+        if latest is None:
+            self._reply_error(query, PlanError("no_plan", "no path planned yet"))
+        else:
+            query.reply(query.key_expr, encode(PATH.schema, latest))
+
     def _answer(self, planner: list[Planner], query: zenoh.Query) -> None:
+        """A plan request (a query with a payload), on the worker thread."""
         with self.state.lock:
             self.state.queries += 1
         payload = query.payload
-        if payload is None or len(payload.to_bytes()) == 0:
-            with self.state.lock:
-                latest = self.state.latest_path
-            if latest is None:
-                self._reply_error(query, PlanError("no_plan", "no path planned yet"))
-            else:
-                query.reply(query.key_expr, encode(PATH.schema, latest))
-            return
         try:
             req = decode(PLAN_REQUEST.schema, payload.to_bytes())
         except MessageError as exc:

@@ -38,4 +38,7 @@ class PlannerSettings:
     simplify_tol_cells: float = 1.0  # waypoints stay within this of the descent path, cells
     descent_step_cells: float = 0.5  # gradient-descent step, cells
     map_max_side: int = 512  # usv/plan/map image is block-downsampled to at most this side
-    query_queue: int = 32  # queries waiting for the query worker; more get an "internal" busy
+    query_queue: int = 32  # plan requests waiting for the query worker; more get "busy"
+    # A plan request that waited longer than this in the queue (wall seconds) gets "busy" instead
+    # of being planned: its caller has most likely timed out (usv plan waits 10 s). 0: no limit.
+    query_deadline_s: float = 10.0

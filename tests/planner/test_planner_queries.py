@@ -1,0 +1,116 @@
+"""The planner's queryable in process, with stand-in queries: which queries are answered at once,
+which are planned, what comes back and on which key. (test_planner_service.py drives the same
+code through a real process and real Zenoh gets.)"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+
+import pytest
+import zenoh
+
+from schemas.registry import PATH, PLAN_ERROR, example
+from services.planner.service import PlannerService
+from services.planner.settings import PlannerSettings
+from tests.conftest import wait_until
+from tests.planner.test_planner_service import lagoon_chart, request
+from usv.bus import Bus
+from usv.codec import decode
+from usv.session import ZenohSettings, open_session
+
+
+class FakeQuery:
+    """What the planner uses of a zenoh.Query; records the replies."""
+
+    def __init__(self, payload: bytes | None, key: str = PATH.key) -> None:
+        self.payload = None if payload is None else zenoh.ZBytes(payload)
+        self.key_expr = zenoh.KeyExpr(key)
+        self.replies: list[tuple[str, str | None, bytes]] = []  # (ok | err, key, payload)
+        self.dropped = False
+
+    def reply(self, key: zenoh.KeyExpr | str, payload: bytes) -> None:
+        self.replies.append(("ok", str(key), bytes(payload)))
+
+    def reply_err(self, payload: bytes) -> None:
+        self.replies.append(("err", None, bytes(payload)))
+
+    def drop(self) -> None:
+        self.dropped = True
+
+    def result(self) -> tuple[str, dict]:
+        assert len(self.replies) == 1, self.replies
+        kind, _key, body = self.replies[0]
+        return kind, decode(PATH.schema if kind == "ok" else PLAN_ERROR.schema, body)
+
+
+@pytest.fixture
+def make_svc(router: str, tmp_path) -> Iterator:
+    """make_svc(namespace="", **settings) → a PlannerService on the lagoon chart, not started:
+    tests call its query entry points directly."""
+    sessions: list[zenoh.Session] = []
+    lagoon_chart(tmp_path / "lagoon.png")
+
+    def make(namespace: str = "", **kw) -> PlannerService:
+        session = open_session(ZenohSettings(connect=[router]))
+        sessions.append(session)
+        s = PlannerSettings(chart=str(tmp_path / "lagoon.png"), **kw)
+        return PlannerService(s, Bus(session, namespace))
+
+    yield make
+    for s in sessions:
+        s.close()
+
+
+def run_worker(svc: PlannerService, queries: list[FakeQuery]) -> None:
+    """Run the query worker until every query in ``queries`` has its reply."""
+    stop = threading.Event()
+    t = threading.Thread(target=svc.serve_queries, args=(stop,), daemon=True)
+    t.start()
+    try:
+        assert wait_until(lambda: all(q.replies for q in queries), 30), [q.replies for q in queries]
+    finally:
+        stop.set()
+        t.join(5)
+
+
+def test_latest_path_is_answered_at_once_not_behind_plan_requests(make_svc) -> None:
+    svc = make_svc()
+    latest = example("plan_path")
+    svc.state.latest_path = latest
+    svc.state.vessel.cell = (20.5, 20.5)
+    waiting = [FakeQuery(request({"cell": [180, 180]})) for _ in range(3)]
+    for q in waiting:
+        svc._on_query(q)  # queued: no worker is running
+    q = FakeQuery(None)
+    svc._on_query(q)
+    assert q.result() == ("ok", latest) and q.dropped
+    assert not any(w.replies for w in waiting)
+    run_worker(svc, waiting)  # the plan requests are still planned
+    assert all(w.result()[0] == "ok" and w.dropped for w in waiting)
+
+
+def test_request_older_than_the_deadline_is_not_planned(make_svc) -> None:
+    svc = make_svc(query_deadline_s=10.0)
+    now = [1000.0]
+    svc.clock = lambda: now[0]  # the queue's clock, so no test waits on the wall clock
+    svc.state.vessel.cell = (20.5, 20.5)
+    old, fresh = (FakeQuery(request({"cell": [180, 180]})) for _ in range(2))
+    svc._on_query(old)
+    now[0] += 10.5
+    svc._on_query(fresh)
+    run_worker(svc, [old, fresh])
+    kind, err = old.result()
+    assert (kind, err["code"]) == ("err", "busy") and "query_deadline_s" in err["message"]
+    assert fresh.result()[0] == "ok"
+    assert svc.state.query_errors == {"busy": 1}
+
+
+def test_full_queue_replies_busy(make_svc) -> None:
+    svc = make_svc(query_queue=1)
+    first, second = (FakeQuery(request({"cell": [180, 180]})) for _ in range(2))
+    svc._on_query(first)
+    svc._on_query(second)
+    assert not first.replies
+    kind, err = second.result()
+    assert (kind, err["code"]) == ("err", "busy") and second.dropped
