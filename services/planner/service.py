@@ -306,8 +306,8 @@ class PlannerService:
             start = messages.position_cell(geo, req["start"], "start")
         elif cell is None:
             raise PlanError("no_position", "no start given and no fused position yet")
-        else:
-            start = cell
+        else:  # the vessel's fix, snapped off a quay as replans do; an explicit start is not
+            start = planner.nearest_free(cell, self.s.start_snap_cells)
         goal = messages.position_cell(geo, req["goal"], "goal")
         planner.cell_of(start, "start")  # off_map / start_on_land before the risk lookup
         r = self.assess(start, self.cr_at(stamp)[0])

@@ -32,8 +32,9 @@ class PlannerSettings:
     # grade the obstacle distance allows). 5 s is twice fusion's longest normal CR gap (its
     # outage rule starts 2.5 s after the last fix and then sends a CR every 1 s). 0: never stale.
     cr_max_age_s: float = 5.0
-    # A vessel cell on land (a fix a few metres onto a quay) replans from the nearest water cell
-    # within this distance, cells; queries with an explicit start get start_on_land instead.
+    # A vessel cell on land (a fix a few metres onto a quay) plans from the nearest water cell
+    # within this distance, cells (replans, and queries without a start); queries with an
+    # explicit start get start_on_land instead.
     start_snap_cells: float = 3.0
     simplify_tol_cells: float = 1.0  # waypoints stay within this of the descent path, cells
     descent_step_cells: float = 0.5  # gradient-descent step, cells

@@ -114,3 +114,20 @@ def test_full_queue_replies_busy(make_svc) -> None:
     assert not first.replies
     kind, err = second.result()
     assert (kind, err["code"]) == ("err", "busy") and second.dropped
+
+
+def answer(svc: PlannerService, payload: bytes) -> tuple[str, dict]:
+    """A plan request answered on this thread, as the worker would."""
+    q = FakeQuery(payload)
+    svc._answer([], q)
+    return q.result()
+
+
+def test_vessel_start_on_a_quay_is_snapped_an_explicit_one_is_not(make_svc) -> None:
+    svc = make_svc(start_snap_cells=3.0)
+    svc.state.vessel.cell = (90.2, 100.5)  # a fix just onto the island's west shore (x 90…110)
+    kind, path = answer(svc, request({"cell": [180, 180]}))
+    assert kind == "ok", path
+    assert path["start_cell"] == [89.5, 100.5]  # the nearest water cell's centre
+    kind, err = answer(svc, request({"cell": [180, 180]}, {"cell": [90, 100]}))
+    assert (kind, err["code"]) == ("err", "start_on_land")
