@@ -175,9 +175,12 @@ class PlannerService:
             return 0.0, True
         return cr, False
 
-    def assess(self, cell: tuple[float, float], cr_pct: float) -> risk.Risk:
-        """Risk at ``cell`` (min_dObs from the distance map, METHOD §3)."""
-        d_goal = math.hypot(cell[0] - self.goal[0], cell[1] - self.goal[1])
+    def assess(self, cell: tuple[float, float], cr_pct: float,
+               goal: tuple[float, float] | None = None) -> risk.Risk:
+        """Risk at ``cell`` (min_dObs from the distance map, METHOD §3); the near/far d_safe by
+        the distance to ``goal`` (a query's own), else the mission goal."""
+        gx, gy = self.goal if goal is None else goal
+        d_goal = math.hypot(cell[0] - gx, cell[1] - gy)
         d_safe, near = risk.d_safe_in_force(d_goal, self.s.d_safe_far_cells,
                                             self.s.d_safe_near_cells,
                                             self.s.near_goal_radius_cells)
@@ -310,7 +313,7 @@ class PlannerService:
             start = planner.nearest_free(cell, self.s.start_snap_cells)
         goal = messages.position_cell(geo, req["goal"], "goal")
         planner.cell_of(start, "start")  # off_map / start_on_land before the risk lookup
-        r = self.assess(start, self.cr_at(stamp)[0])
+        r = self.assess(start, self.cr_at(stamp)[0], goal)
         alpha = float(req.get("alpha", r.alpha))
         lam = float(req.get("lambda", self.s.heuristic_lambda))
         plan = planner.plan(start, goal, alpha, lam)

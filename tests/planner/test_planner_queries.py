@@ -131,3 +131,13 @@ def test_vessel_start_on_a_quay_is_snapped_an_explicit_one_is_not(make_svc) -> N
     assert path["start_cell"] == [89.5, 100.5]  # the nearest water cell's centre
     kind, err = answer(svc, request({"cell": [180, 180]}, {"cell": [90, 100]}))
     assert (kind, err["code"]) == ("err", "start_on_land")
+
+
+def test_query_near_its_own_goal_uses_the_near_d_safe(make_svc) -> None:
+    # the mission goal is (180, 180), far away; the query's goal is 15 cells from its start,
+    # which is 15 cells off the island: d_safe near 10 → RA 0, far 40 would give RA ≥ 1
+    svc = make_svc(near_goal_radius_cells=20.0)
+    kind, path = answer(svc, request({"cell": [60, 100]}, {"cell": [75, 100]}))
+    assert kind == "ok", path
+    r = path["risk"]
+    assert r["near_goal"] and r["d_safe_cells"] == 10.0 and r["ra"] == 0, r
