@@ -7,6 +7,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Iterator
 
+import msgpack
 import pytest
 import zenoh
 
@@ -141,3 +142,19 @@ def test_query_near_its_own_goal_uses_the_near_d_safe(make_svc) -> None:
     assert kind == "ok", path
     r = path["risk"]
     assert r["near_goal"] and r["d_safe_cells"] == 10.0 and r["ra"] == 0, r
+
+
+def test_alpha_above_one_is_a_malformed_request(make_svc) -> None:
+    svc = make_svc()
+
+    def raw(alpha: float) -> bytes:  # packed by hand: encode() would refuse it
+        return msgpack.packb({"stamp_ns": 0, "source": "test", "goal": {"cell": [180, 180]},
+                              "start": {"cell": [20, 20]}, "alpha": alpha})
+
+    # α = 1e308 made the gain underflow to 0 (every speed 0): "unreachable" on an open route
+    kind, err = answer(svc, raw(1e308))
+    assert (kind, err["code"]) == ("err", "malformed_request"), err
+    assert "alpha" in err["message"]
+    assert answer(svc, raw(1.5))[1]["code"] == "malformed_request"
+    kind, path = answer(svc, raw(1.0))
+    assert kind == "ok" and path["risk"]["alpha"] == 1.0, path
