@@ -106,6 +106,9 @@ class PlannerService:
         self._map_alpha: float | None = None
         self._pooled = constrained_map.pool_min(self.planner.distance, s.map_max_side)
         self._last_plan_ns: int | None = None
+        # replies go on the concrete key: a query on a wildcard (usv/**) must not be answered
+        # on that wildcard
+        self._path_key = bus.key(PATH)
         self._pub_path = bus.publisher(PATH)
         self._pub_risk = bus.publisher(RISK)
         self._pub_map = bus.publisher(MAP)
@@ -280,7 +283,7 @@ class PlannerService:
         if latest is None:
             self._reply_error(query, PlanError("no_plan", "no path planned yet"))
         else:
-            query.reply(query.key_expr, encode(PATH.schema, latest))
+            query.reply(self._path_key, encode(PATH.schema, latest))
 
     def _answer(self, planner: list[Planner], query: zenoh.Query) -> None:
         """A plan request (a query with a payload), on the worker thread."""
@@ -299,7 +302,7 @@ class PlannerService:
         except PlanError as exc:
             self._reply_error(query, exc)
             return
-        query.reply(query.key_expr, encode(PATH.schema, msg))
+        query.reply(self._path_key, encode(PATH.schema, msg))
 
     def _plan_request(self, planner: Planner, req: dict) -> dict:
         geo = self.chart.geo

@@ -11,7 +11,7 @@ import msgpack
 import pytest
 import zenoh
 
-from schemas.registry import PATH, PLAN_ERROR, example
+from schemas.registry import ALL_KEYS, PATH, PLAN_ERROR, example, family
 from services.planner.service import PlannerService
 from services.planner.settings import PlannerSettings
 from tests.conftest import wait_until
@@ -158,3 +158,17 @@ def test_alpha_above_one_is_a_malformed_request(make_svc) -> None:
     assert answer(svc, raw(1.5))[1]["code"] == "malformed_request"
     kind, path = answer(svc, raw(1.0))
     assert kind == "ok" and path["risk"]["alpha"] == 1.0, path
+
+
+def test_replies_are_on_the_concrete_namespaced_path_key(make_svc) -> None:
+    svc = make_svc("boat1")
+    svc.state.latest_path = example("plan_path")
+    svc.state.vessel.cell = (20.5, 20.5)
+    latest = FakeQuery(None, svc.bus.key(ALL_KEYS))  # boat1/usv/**
+    svc._on_query(latest)
+    plan = FakeQuery(request({"cell": [180, 180]}), svc.bus.key(family(PATH.key)))
+    svc._answer([], plan)
+    want = svc.bus.key(PATH)
+    assert want.startswith("boat1/") and "*" not in want
+    for q in (latest, plan):
+        assert [(k, key) for k, key, _ in q.replies] == [("ok", want)]
