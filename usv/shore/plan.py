@@ -2,7 +2,8 @@
 
 Sends a plan_request as the payload of a query on usv/plan/path (namespaced), prints the
 plan_path it replies with, and optionally writes it as GeoJSON or GPX. A plan_error reply is
-printed plainly and the exit status is 3; no answer within --timeout: 4; cannot connect: 5.
+printed plainly and the exit status is 3; no answer within --timeout (or an error reply that
+is not a plan_error, e.g. Zenoh's own "Timeout"): 4; cannot connect: 5.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ def _latlon(text: str) -> tuple[float, float]:
 
 
 def query_plan(bus: Bus, request: dict, timeout_s: float) -> tuple[dict | None, str | None]:
-    """(plan_path, None), (None, why it failed), or (None, None) when nobody answered."""
+    """(plan_path, None), (None, why it failed), or (None, None) when nobody answered (an
+    error reply that is not a plan_error counts as no answer)."""
     replies = bus.session.get(bus.key(PATH), payload=encode("plan_request", request),
                               timeout=timeout_s)
     for reply in replies:
@@ -42,7 +44,9 @@ def query_plan(bus: Bus, request: dict, timeout_s: float) -> tuple[dict | None, 
         try:
             return None, planfmt.format_plan_error(decode("plan_error", raw))
         except MessageError:
-            return None, f"query failed: {raw.decode(errors='replace') or 'no reason given'}"
+            # not the planner's refusal but Zenoh's own error (b"Timeout" when a matching
+            # queryable did not answer in time): that is no answer
+            continue
     return None, None
 
 
