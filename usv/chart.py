@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +25,8 @@ from scipy import ndimage
 from usv.geo import GeoReference
 
 DEFAULT = "default"
+MID_GREY = 128  # a single-level image's level is water on water's side of this
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -54,9 +57,17 @@ class Chart:
 
 
 def otsu_grid(image: np.ndarray, water_is_dark: bool = True) -> tuple[np.ndarray, float]:
-    """Otsu's threshold [17] → (free grid 1/0, threshold)."""
+    """Otsu's threshold [17] → (free grid 1/0, threshold).
+
+    An image of one grey level has no two classes to separate: Otsu's threshold is 0 there, so
+    ``water_is_dark`` would make every level above 0 land. Instead the level is water if it is
+    on water's side of mid-grey (below 128 when ``water_is_dark``), else land."""
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    lo, hi = int(image.min()), int(image.max())
+    if lo == hi:
+        water = (lo < MID_GREY) == water_is_dark
+        return np.full(image.shape[:2], int(water), dtype=np.uint8), float(MID_GREY)
     mode = cv2.THRESH_BINARY_INV if water_is_dark else cv2.THRESH_BINARY
     t, binary = cv2.threshold(image, 0, 1, mode + cv2.THRESH_OTSU)
     return binary.astype(np.uint8), float(t)
@@ -77,6 +88,10 @@ def from_image(name: str, image: np.ndarray, sidecar: dict) -> Chart:
         raise ValueError(f"{name}: image is {image.shape[1]}x{image.shape[0]}, "
                          f"sidecar says {geo.width}x{geo.height}")
     free, t = otsu_grid(image, bool(sidecar.get("water_is_dark", True)))
+    if free.all():
+        log.warning("chart %s has no land: every cell is water (is the image blank?)", name)
+    elif not free.any():
+        log.warning("chart %s has no water: every cell is land (is water_is_dark right?)", name)
     return Chart(name, geo, image, free, distance_map(free), t, sidecar)
 
 

@@ -4,8 +4,10 @@ map against a brute-force minimum over obstacle cells."""
 from __future__ import annotations
 
 import json
+import logging
 
 import numpy as np
+import pytest
 
 from usv import chart as chart_mod
 
@@ -47,3 +49,26 @@ def test_distance_map_without_obstacles_measures_to_the_edge() -> None:
     want = brute_force_distance(padded)[1:-1, 1:-1]
     np.testing.assert_allclose(chart_mod.distance_map(free), want)
     assert (chart_mod.distance_map(np.zeros((3, 3), dtype=np.uint8)) == 0).all()
+
+
+@pytest.mark.parametrize(("level", "water_is_dark", "water"),
+                         [(60, True, True), (210, True, False), (210, False, True),
+                          (60, False, False), (0, True, True), (255, False, True)])
+def test_single_grey_level_follows_water_is_dark(level, water_is_dark, water, caplog) -> None:
+    # Otsu's threshold is 0 on a uniform image: with water_is_dark every level > 0 was land
+    sidecar = {"width": 12, "height": 8, "cell_m": 5.0, "center_lat": 50.0, "center_lon": -4.0,
+               "water_is_dark": water_is_dark}
+    with caplog.at_level(logging.WARNING, logger="usv.chart"):
+        c = chart_mod.from_image("flat", np.full((8, 12), level, dtype=np.uint8), sidecar)
+    assert c.free.shape == (8, 12) and c.free.dtype == np.uint8
+    assert (c.free == int(water)).all()
+    assert ("has no land" if water else "has no water") in caplog.text
+
+
+def test_chart_with_land_logs_no_warning(caplog) -> None:
+    img = np.full((8, 12), 60, dtype=np.uint8)
+    img[2:4, 3:5] = 210
+    sidecar = {"width": 12, "height": 8, "cell_m": 5.0, "center_lat": 50.0, "center_lon": -4.0}
+    with caplog.at_level(logging.WARNING, logger="usv.chart"):
+        c = chart_mod.from_image("island", img, sidecar)
+    assert c.free.sum() == 12 * 8 - 4 and not caplog.text
