@@ -99,8 +99,11 @@ class Recorder:
         self.files: list[Path] = []
         self.error: str | None = None
         self._retry_at = 0.0
-        self.written = 0  # messages written (into a chunk) since start
-        self.dropped = 0  # messages not written because of a write error
+        self.written = 0  # messages written (into a chunk) since start, less those lost after
+        self.dropped = 0  # messages not written because of a write error (or lost with a chunk)
+        # messages written since the last successful flush: only in memory (the open chunk) or
+        # in unsynced buffers, so a failure loses them and moves them from written to dropped
+        self._unflushed = 0
         self.flushes = 0
 
     # --- life cycle ------------------------------------------------------------------------
@@ -114,6 +117,7 @@ class Recorder:
         self._part += 1
         path = Path(self.cfg.log_dir) / (
             f"{self.cfg.file_prefix}_{self._stamp}_{os.getpid()}_{self._part:03d}.mcap")
+        f: IO[bytes] | None = None
         try:
             Path(self.cfg.log_dir).mkdir(parents=True, exist_ok=True)
             f = self._opener(path)
@@ -131,6 +135,12 @@ class Recorder:
             f.flush()
         except OSError as exc:
             self._fail(f"cannot open {path}: {exc}")
+            if f is not None:  # we made it and it holds no message: no empty file per retry
+                try:
+                    f.close()
+                except OSError:
+                    pass
+                path.unlink(missing_ok=True)
             return False
         self.files.append(path)
         self._opened_at = self._last_flush = time.monotonic()
@@ -151,6 +161,7 @@ class Recorder:
         try:
             w.finish()
             self._sync()
+            self._unflushed = 0
         except OSError as exc:
             self._writer = None
             self._fail(f"cannot finish {self.path}: {exc}")
@@ -168,6 +179,10 @@ class Recorder:
     def _fail(self, msg: str) -> None:
         first = self.error is None
         self.error = msg
+        # the file is abandoned: what was not flushed is lost, though counted as written
+        self.written -= self._unflushed
+        self.dropped += self._unflushed
+        self._unflushed = 0
         self._writer = None
         self._close_file()
         self._retry_at = time.monotonic() + self.cfg.retry_s
@@ -196,6 +211,7 @@ class Recorder:
             self._fail(f"cannot write {self.path}: {exc}")
             return False
         self.written += 1
+        self._unflushed += 1
         if self._dirty_since is None:
             self._dirty_since = time.monotonic() if received is None else received
         self._since_size_check += 1
@@ -235,6 +251,7 @@ class Recorder:
             self._writer.flush()  # closes and writes the open chunk
             self._sync()
             self.flushes += 1
+            self._unflushed = 0
             self._dirty_since = None
         except OSError as exc:
             self._fail(f"cannot flush {self.path}: {exc}")

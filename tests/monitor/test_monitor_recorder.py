@@ -3,7 +3,9 @@ unfinished file; rotation; a full disk and an unwritable folder are reported, no
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import shutil
 import time
 from pathlib import Path
@@ -153,6 +155,64 @@ def test_full_disk_is_reported_not_raised(tmp_path) -> None:
     assert rec.error is None and recovered and put(rec, 2)
     rec.close()
     assert len(list(LogReader(rec.files[-1]).records())) == 1
+
+
+class FillingDisk:
+    """A file on a disk with ``room`` bytes left: the write that overflows it writes what fits,
+    then fails with ENOSPC, as write(2) on a filling disk does; later writes fail at once."""
+
+    def __init__(self, path: Path, room: int) -> None:
+        self._f = open(path, "xb", buffering=0)  # noqa: SIM115 - closed by the recorder
+        self.room = room
+
+    def write(self, data: bytes) -> int:
+        data = bytes(data)
+        n = min(len(data), self.room)
+        self._f.write(data[:n])
+        self.room -= n
+        if n < len(data):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return n
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def flush(self) -> None:
+        pass
+
+    def fileno(self) -> int:
+        return self._f.fileno()
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def test_disk_filling_mid_file_counts_the_lost_chunk_as_dropped(tmp_path) -> None:
+    errors: list[str] = []
+    rec = Recorder(RecorderConfig(log_dir=str(tmp_path / "logs"), retry_s=3600.0), schema_body,
+                   on_error=errors.append, opener=lambda p: FillingDisk(p, 30_000))
+    assert rec.open()
+    offered = 3000
+    for i in range(offered):
+        put(rec, i)
+        if i % 100 == 99:  # a flush per 100 messages (the chunk stays far below chunk_bytes)
+            rec.flush()
+    rec.close()
+    assert errors and "No space left" in errors[0]
+    found = list(LogReader(rec.files[0]).records())
+    assert 0 < len(found) < offered  # the disk filled up mid-file, after some flushes
+    assert rec.written + rec.dropped == offered
+    assert rec.written == len(found), (rec.written, len(found), rec.dropped)
+
+
+def test_failed_open_leaves_no_empty_file(tmp_path) -> None:
+    logs = tmp_path / "logs"
+    rec = Recorder(RecorderConfig(log_dir=str(logs), retry_s=0.0), schema_body,
+                   opener=lambda p: FillingDisk(p, 0))
+    assert not rec.open()
+    rec.tick(time.monotonic() + 1)  # a retry, failing the same way
+    assert rec.error is not None and "No space left" in rec.error
+    assert list(logs.iterdir()) == []
 
 
 def test_unwritable_folder_is_reported(tmp_path) -> None:
