@@ -11,9 +11,10 @@ through one subscriber), so the replans of a run do not depend on how messages w
 A CR older than ``cr_max_age_s`` (sensor time, against the fused stamp) counts as 0 %. Replans
 run on a helper thread that the loop waits for, and SIGTERM sets the marcher's abort flag, so the
 service exits within 2 s even mid-replan. The queryable on ``usv/plan/path``: no payload →
-the latest path (or plan_error no_plan); a plan_request payload → a new path or a plan_error
-reply. Queries are queued to a worker thread with its own marching workspace (made at the
-first plan request), so they never block the replan loop.
+the latest path (or plan_error no_plan), answered at once on Zenoh's thread; a plan_request
+payload → a new path or a plan_error reply. Plan requests are queued to a worker thread with its
+own marching workspace (made at the first plan request), so they never block the replan loop; a
+full queue, or a request that waited longer than ``query_deadline_s``, gets plan_error busy.
 """
 
 from __future__ import annotations
@@ -99,10 +100,15 @@ class PlannerService:
         self.planner.cell_of(self.goal, "goal")  # a goal on land is a configuration error
         self.state = State()
         self.inbox = Inbox(10_000)
-        self.queries: queue.Queue[zenoh.Query] = queue.Queue(max(1, s.query_queue))
+        # (arrival on the monotonic clock, query): a request that waited too long is not marched
+        self.queries: queue.Queue[tuple[float, zenoh.Query]] = queue.Queue(max(1, s.query_queue))
+        self.clock: Callable[[], float] = time.monotonic
         self._map_alpha: float | None = None
         self._pooled = constrained_map.pool_min(self.planner.distance, s.map_max_side)
         self._last_plan_ns: int | None = None
+        # replies go on the concrete key: a query on a wildcard (usv/**) must not be answered
+        # on that wildcard
+        self._path_key = bus.key(PATH)
         self._pub_path = bus.publisher(PATH)
         self._pub_risk = bus.publisher(RISK)
         self._pub_map = bus.publisher(MAP)
@@ -118,10 +124,22 @@ class PlannerService:
         self.bus.declare_queryable(PATH, self._on_query)
 
     def _on_query(self, query: zenoh.Query) -> None:
+        payload = query.payload
+        if payload is None or len(payload.to_bytes()) == 0:
+            # the latest path is a lookup: answered here, never behind queued plan requests
+            try:
+                self._answer_latest(query)
+            except Exception as exc:  # a bug answers "internal", never kills Zenoh's thread
+                log.exception("query failed")
+                self._reply_error(query, PlanError("internal", repr(exc)))
+            finally:
+                query.drop()
+            return
         try:
-            self.queries.put_nowait(query)
+            self.queries.put_nowait((self.clock(), query))
         except queue.Full:
-            self._reply_error(query, PlanError("internal", "planner busy: query queue full"))
+            self._reply_error(query, PlanError("busy", "planner busy: query queue full"))
+            query.drop()
 
     # -- the replan loop (main thread) -------------------------------------------------------
     def handle(self, topic: Any, msg: dict) -> bool:
@@ -160,9 +178,12 @@ class PlannerService:
             return 0.0, True
         return cr, False
 
-    def assess(self, cell: tuple[float, float], cr_pct: float) -> risk.Risk:
-        """Risk at ``cell`` (min_dObs from the distance map, METHOD §3)."""
-        d_goal = math.hypot(cell[0] - self.goal[0], cell[1] - self.goal[1])
+    def assess(self, cell: tuple[float, float], cr_pct: float,
+               goal: tuple[float, float] | None = None) -> risk.Risk:
+        """Risk at ``cell`` (min_dObs from the distance map, METHOD §3); the near/far d_safe by
+        the distance to ``goal`` (a query's own), else the mission goal."""
+        gx, gy = self.goal if goal is None else goal
+        d_goal = math.hypot(cell[0] - gx, cell[1] - gy)
         d_safe, near = risk.d_safe_in_force(d_goal, self.s.d_safe_far_cells,
                                             self.s.d_safe_near_cells,
                                             self.s.near_goal_radius_cells)
@@ -235,10 +256,17 @@ class PlannerService:
         planner: list[Planner] = []  # its workspace is made at the first plan request
         while not stop.is_set():
             try:
-                query = self.queries.get(timeout=0.2)
+                arrived, query = self.queries.get(timeout=0.2)
             except queue.Empty:
                 continue
             try:
+                waited = self.clock() - arrived
+                deadline = self.s.query_deadline_s
+                if 0 < deadline < waited:  # its caller has most likely given up: do not march
+                    self._reply_error(query, PlanError(
+                        "busy", f"planner busy: request waited {waited:.1f} s in the queue, "
+                        f"longer than query_deadline_s {deadline:g} s; not planned"))
+                    continue
                 self._answer(planner, query)
             except Aborted:
                 self._reply_error(query, PlanError("internal", "planner shutting down"))
@@ -248,18 +276,20 @@ class PlannerService:
             finally:
                 query.drop()
 
+    def _answer_latest(self, query: zenoh.Query) -> None:
+        with self.state.lock:
+            self.state.queries += 1
+            latest = self.state.latest_path
+        if latest is None:
+            self._reply_error(query, PlanError("no_plan", "no path planned yet"))
+        else:
+            query.reply(self._path_key, encode(PATH.schema, latest))
+
     def _answer(self, planner: list[Planner], query: zenoh.Query) -> None:
+        """A plan request (a query with a payload), on the worker thread."""
         with self.state.lock:
             self.state.queries += 1
         payload = query.payload
-        if payload is None or len(payload.to_bytes()) == 0:
-            with self.state.lock:
-                latest = self.state.latest_path
-            if latest is None:
-                self._reply_error(query, PlanError("no_plan", "no path planned yet"))
-            else:
-                query.reply(query.key_expr, encode(PATH.schema, latest))
-            return
         try:
             req = decode(PLAN_REQUEST.schema, payload.to_bytes())
         except MessageError as exc:
@@ -272,7 +302,7 @@ class PlannerService:
         except PlanError as exc:
             self._reply_error(query, exc)
             return
-        query.reply(query.key_expr, encode(PATH.schema, msg))
+        query.reply(self._path_key, encode(PATH.schema, msg))
 
     def _plan_request(self, planner: Planner, req: dict) -> dict:
         geo = self.chart.geo
@@ -282,11 +312,11 @@ class PlannerService:
             start = messages.position_cell(geo, req["start"], "start")
         elif cell is None:
             raise PlanError("no_position", "no start given and no fused position yet")
-        else:
-            start = cell
+        else:  # the vessel's fix, snapped off a quay as replans do; an explicit start is not
+            start = planner.nearest_free(cell, self.s.start_snap_cells)
         goal = messages.position_cell(geo, req["goal"], "goal")
         planner.cell_of(start, "start")  # off_map / start_on_land before the risk lookup
-        r = self.assess(start, self.cr_at(stamp)[0])
+        r = self.assess(start, self.cr_at(stamp)[0], goal)
         alpha = float(req.get("alpha", r.alpha))
         lam = float(req.get("lambda", self.s.heuristic_lambda))
         plan = planner.plan(start, goal, alpha, lam)

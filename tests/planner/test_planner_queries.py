@@ -1,0 +1,174 @@
+"""The planner's queryable in process, with stand-in queries: which queries are answered at once,
+which are planned, what comes back and on which key. (test_planner_service.py drives the same
+code through a real process and real Zenoh gets.)"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+
+import msgpack
+import pytest
+import zenoh
+
+from schemas.registry import ALL_KEYS, PATH, PLAN_ERROR, example, family
+from services.planner.service import PlannerService
+from services.planner.settings import PlannerSettings
+from tests.conftest import wait_until
+from tests.planner.test_planner_service import lagoon_chart, request
+from usv.bus import Bus
+from usv.codec import decode
+from usv.session import ZenohSettings, open_session
+
+
+class FakeQuery:
+    """What the planner uses of a zenoh.Query; records the replies."""
+
+    def __init__(self, payload: bytes | None, key: str = PATH.key) -> None:
+        self.payload = None if payload is None else zenoh.ZBytes(payload)
+        self.key_expr = zenoh.KeyExpr(key)
+        self.replies: list[tuple[str, str | None, bytes]] = []  # (ok | err, key, payload)
+        self.dropped = False
+
+    def reply(self, key: zenoh.KeyExpr | str, payload: bytes) -> None:
+        self.replies.append(("ok", str(key), bytes(payload)))
+
+    def reply_err(self, payload: bytes) -> None:
+        self.replies.append(("err", None, bytes(payload)))
+
+    def drop(self) -> None:
+        self.dropped = True
+
+    def result(self) -> tuple[str, dict]:
+        assert len(self.replies) == 1, self.replies
+        kind, _key, body = self.replies[0]
+        return kind, decode(PATH.schema if kind == "ok" else PLAN_ERROR.schema, body)
+
+
+@pytest.fixture
+def make_svc(router: str, tmp_path) -> Iterator:
+    """make_svc(namespace="", **settings) → a PlannerService on the lagoon chart, not started:
+    tests call its query entry points directly."""
+    sessions: list[zenoh.Session] = []
+    lagoon_chart(tmp_path / "lagoon.png")
+
+    def make(namespace: str = "", **kw) -> PlannerService:
+        session = open_session(ZenohSettings(connect=[router]))
+        sessions.append(session)
+        s = PlannerSettings(chart=str(tmp_path / "lagoon.png"), **kw)
+        return PlannerService(s, Bus(session, namespace))
+
+    yield make
+    for s in sessions:
+        s.close()
+
+
+def run_worker(svc: PlannerService, queries: list[FakeQuery]) -> None:
+    """Run the query worker until every query in ``queries`` has its reply."""
+    stop = threading.Event()
+    t = threading.Thread(target=svc.serve_queries, args=(stop,), daemon=True)
+    t.start()
+    try:
+        assert wait_until(lambda: all(q.replies for q in queries), 30), [q.replies for q in queries]
+    finally:
+        stop.set()
+        t.join(5)
+
+
+def test_latest_path_is_answered_at_once_not_behind_plan_requests(make_svc) -> None:
+    svc = make_svc()
+    latest = example("plan_path")
+    svc.state.latest_path = latest
+    svc.state.vessel.cell = (20.5, 20.5)
+    waiting = [FakeQuery(request({"cell": [180, 180]})) for _ in range(3)]
+    for q in waiting:
+        svc._on_query(q)  # queued: no worker is running
+    q = FakeQuery(None)
+    svc._on_query(q)
+    assert q.result() == ("ok", latest) and q.dropped
+    assert not any(w.replies for w in waiting)
+    run_worker(svc, waiting)  # the plan requests are still planned
+    assert all(w.result()[0] == "ok" and w.dropped for w in waiting)
+
+
+def test_request_older_than_the_deadline_is_not_planned(make_svc) -> None:
+    svc = make_svc(query_deadline_s=10.0)
+    now = [1000.0]
+    svc.clock = lambda: now[0]  # the queue's clock, so no test waits on the wall clock
+    svc.state.vessel.cell = (20.5, 20.5)
+    old, fresh = (FakeQuery(request({"cell": [180, 180]})) for _ in range(2))
+    svc._on_query(old)
+    now[0] += 10.5
+    svc._on_query(fresh)
+    run_worker(svc, [old, fresh])
+    kind, err = old.result()
+    assert (kind, err["code"]) == ("err", "busy") and "query_deadline_s" in err["message"]
+    assert fresh.result()[0] == "ok"
+    assert svc.state.query_errors == {"busy": 1}
+
+
+def test_full_queue_replies_busy(make_svc) -> None:
+    svc = make_svc(query_queue=1)
+    first, second = (FakeQuery(request({"cell": [180, 180]})) for _ in range(2))
+    svc._on_query(first)
+    svc._on_query(second)
+    assert not first.replies
+    kind, err = second.result()
+    assert (kind, err["code"]) == ("err", "busy") and second.dropped
+
+
+def answer(svc: PlannerService, payload: bytes) -> tuple[str, dict]:
+    """A plan request answered on this thread, as the worker would."""
+    q = FakeQuery(payload)
+    svc._answer([], q)
+    return q.result()
+
+
+def test_vessel_start_on_a_quay_is_snapped_an_explicit_one_is_not(make_svc) -> None:
+    svc = make_svc(start_snap_cells=3.0)
+    svc.state.vessel.cell = (90.2, 100.5)  # a fix just onto the island's west shore (x 90…110)
+    kind, path = answer(svc, request({"cell": [180, 180]}))
+    assert kind == "ok", path
+    assert path["start_cell"] == [89.5, 100.5]  # the nearest water cell's centre
+    kind, err = answer(svc, request({"cell": [180, 180]}, {"cell": [90, 100]}))
+    assert (kind, err["code"]) == ("err", "start_on_land")
+
+
+def test_query_near_its_own_goal_uses_the_near_d_safe(make_svc) -> None:
+    # the mission goal is (180, 180), far away; the query's goal is 15 cells from its start,
+    # which is 15 cells off the island: d_safe near 10 → RA 0, far 40 would give RA ≥ 1
+    svc = make_svc(near_goal_radius_cells=20.0)
+    kind, path = answer(svc, request({"cell": [60, 100]}, {"cell": [75, 100]}))
+    assert kind == "ok", path
+    r = path["risk"]
+    assert r["near_goal"] and r["d_safe_cells"] == 10.0 and r["ra"] == 0, r
+
+
+def test_alpha_above_one_is_a_malformed_request(make_svc) -> None:
+    svc = make_svc()
+
+    def raw(alpha: float) -> bytes:  # packed by hand: encode() would refuse it
+        return msgpack.packb({"stamp_ns": 0, "source": "test", "goal": {"cell": [180, 180]},
+                              "start": {"cell": [20, 20]}, "alpha": alpha})
+
+    # α = 1e308 made the gain underflow to 0 (every speed 0): "unreachable" on an open route
+    kind, err = answer(svc, raw(1e308))
+    assert (kind, err["code"]) == ("err", "malformed_request"), err
+    assert "alpha" in err["message"]
+    assert answer(svc, raw(1.5))[1]["code"] == "malformed_request"
+    kind, path = answer(svc, raw(1.0))
+    assert kind == "ok" and path["risk"]["alpha"] == 1.0, path
+
+
+def test_replies_are_on_the_concrete_namespaced_path_key(make_svc) -> None:
+    svc = make_svc("boat1")
+    svc.state.latest_path = example("plan_path")
+    svc.state.vessel.cell = (20.5, 20.5)
+    latest = FakeQuery(None, svc.bus.key(ALL_KEYS))  # boat1/usv/**
+    svc._on_query(latest)
+    plan = FakeQuery(request({"cell": [180, 180]}), svc.bus.key(family(PATH.key)))
+    svc._answer([], plan)
+    want = svc.bus.key(PATH)
+    assert want.startswith("boat1/") and "*" not in want
+    for q in (latest, plan):
+        assert [(k, key) for k, key, _ in q.replies] == [("ok", want)]
