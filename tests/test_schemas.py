@@ -81,3 +81,14 @@ def test_bad_payload_raises_typed_error(label: str, payload) -> None:
 def test_encode_refuses_invalid_messages() -> None:
     with pytest.raises(MessageError):
         encode("gps_fix", {**_example("gps_fix"), "accuracy_m": -1.0})
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_stamps_stop_at_int64(name: str) -> None:
+    # past 2**64 msgpack cannot pack a stamp at all; int64 is what every consumer can hold
+    msg = _example(name)
+    msg["stamp_ns"] = 2**63 - 1
+    assert decode(name, encode(name, msg)) == msg
+    msg["stamp_ns"] = 2**64
+    with pytest.raises(MessageError, match="stamp_ns"):
+        encode(name, msg)

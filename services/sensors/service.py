@@ -41,6 +41,11 @@ def main(settings: SensorsSettings, zs: ZenohSettings) -> int:
             except MessageError as exc:  # a driver bug: count it, keep going
                 rt.bus.stats.reject(f"{topic.schema}: invalid from driver", exc.reason)
                 return False
+            except (OverflowError, ValueError, TypeError) as exc:
+                # valid but not packable (e.g. an int msgpack cannot hold): raised out of
+                # run() it would restart the driver on every later message too
+                rt.bus.stats.reject(f"{topic.schema}: unencodable from driver", repr(exc))
+                return False
             rt.sim_time_ns = max(rt.sim_time_ns, int(msg["stamp_ns"]))
             return True
 

@@ -93,3 +93,31 @@ def test_serial_loss_reported_on_health(router, tmp_path) -> None:
     finally:
         procs.stop(p)
         session.close()
+
+
+def test_unencodable_driver_messages_are_counted_not_a_crash_loop(router, tmp_path) -> None:
+    session = open_session(ZenohSettings(connect=[router]))
+    bus = Bus(session)
+    health: list[dict] = []
+    compass: list[dict] = []
+    bus.subscribe(HEALTH, lambda t, m: health.append(m) if m["service"] == "sensors" else None)
+    bus.subscribe(COMPASS, lambda t, m: compass.append(m))
+    log = tmp_path / "sensors.log"
+    here = os.path.dirname(__file__)
+    env = {"USV_SENSORS_DRIVER": "far_future_driver:FarFutureCompass",
+           "PYTHONPATH": os.pathsep.join([str(procs.ROOT), here])}
+    p = procs.spawn_service("sensors", router, env=env, log=log)
+    try:
+        # the driver goes on to good headings (an uncaught error would restart it forever)
+        assert wait_until(lambda: len(compass) >= 3, 20), log.read_text()
+        assert wait_until(lambda: health and health[-1]["published"].get("compass_heading"), 10)
+        h = health[-1]
+        assert h["rejected"] == {"compass_heading: invalid from driver": 1,
+                                 "compass_heading: unencodable from driver": 1}
+        assert h["state"] == "running" and "error" not in h["details"]
+        assert all(b["stamp_ns"] > a["stamp_ns"] >= 2 for a, b in zip(compass, compass[1:],
+                                                                       strict=False))
+        assert "driver failed" not in log.read_text()
+    finally:
+        procs.stop(p)
+        session.close()

@@ -18,6 +18,7 @@ from services.sensors.drivers.line_sources import replay_times
 from services.sensors.drivers.nmea import NmeaDriver
 from services.sensors.drivers.nmea_decode import KNOT_MPS, NmeaDecoder
 from services.sensors.settings import SensorsSettings
+from usv.codec import encode
 
 ZEUS = "data/nmea/bundg_zeus_9.log"
 
@@ -325,3 +326,17 @@ def test_replay_stops_promptly_mid_file(shared) -> None:
     r = Running(NmeaDriver(col.ctx), col)
     time.sleep(0.5)
     assert r.close() < 2.0  # the 2 s stop budget
+
+
+def test_a_far_future_date_is_rejected_not_taken() -> None:
+    # a ZDA dated 9999 with a good checksum: taken, it stamped fixes past what msgpack packs
+    rejected: list[str] = []
+    lines = [_rmc(0, "5000.0000", 1.0), "$GPZDA,120000.50,01,01,9999,00,00",
+             _rmc(1, "5001.0000", 1.0), "$GPZDA,120001.50,01,01,1975,00,00",
+             _rmc(2, "5002.0000", 1.0), _rmc(3, "5003.0000", 1.0)]
+    _, fixes = _cycles(lines, reject=lambda what, why: rejected.append(what))
+    assert [_iso(f["stamp_ns"]) for _, f in fixes] == [
+        f"2020-01-01T12:00:0{s}.000Z" for s in range(4)]
+    assert rejected == ["nmea: implausible date"] * 2
+    for _, f in fixes:
+        encode("gps_fix", f)

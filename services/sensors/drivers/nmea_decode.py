@@ -42,6 +42,8 @@ _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 POSITION_TYPES = ("RMC", "GGA", "GLL")
 HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
 CYCLE_TOLERANCE_S = 0.01  # times of day closer than this are one cycle (gpsd's 10 ms)
+# dates taken from RMC/ZDA; outside: rejected (GPS time starts 1980; 2100 is far enough)
+DATE_RANGE = (dt.date(1980, 1, 1), dt.date(2100, 12, 31))
 
 Reject = Callable[[str, str], None]
 
@@ -212,6 +214,11 @@ class NmeaDecoder:
             self._void("RMC status void")
             return self._after(st, False) if self._epoch is not None else []
         date = self._zda_date(m) if st == "ZDA" else getattr(m, "datestamp", None)
+        if isinstance(date, dt.date) and not DATE_RANGE[0] <= date <= DATE_RANGE[1]:
+            # a receiver's garbage date (a bad RTC, a bit flip behind a good checksum) would
+            # stamp everything after it decades away: not a date we take
+            self._reject("nmea: implausible date", f"{st} date {date.isoformat()}")
+            date = None
         # which sentences mark the cycle's time: ZDA only with a usable date (as in gpsd)
         marks = st in ("RMC", "GGA", "GLL") or (st == "ZDA" and date is not None)
         out: list[tuple[Topic, dict]] = []
@@ -248,9 +255,6 @@ class NmeaDecoder:
             return None
         year = int(m.year)
         year += 2000 if year < 100 else 0  # some talkers send a two-digit year
-        if year < 1980:
-            self._reject("nmea: implausible date", f"ZDA year {m.year}")
-            return None
         return dt.date(year, int(m.month), int(m.day))
 
     def _new_cycle(self, st: str, tod: float) -> list[tuple[Topic, dict]]:
