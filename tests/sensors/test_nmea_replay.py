@@ -340,3 +340,41 @@ def test_a_far_future_date_is_rejected_not_taken() -> None:
     assert rejected == ["nmea: implausible date"] * 2
     for _, f in fixes:
         encode("gps_fix", f)
+
+
+def test_one_wrong_date_is_recovered_from() -> None:
+    # one RMC dated 2060 (in range, so taken), then the receiver runs on in 2020 with a 10 Hz
+    # heading: 4 fixes are rejected as behind it, the 5th re-anchors the fixes and the headings
+    rejected: list[str] = []
+    lines = [_rmc(0, "5000.0000", 1.0), "$GPHDT,10.0,T",
+             "$GPRMC,120001.00,A,5000.0100,N,00400.0000,W,1.0,90.0,010160,,,A", "$GPHDT,11.0,T"]
+    for s in range(2, 10):
+        lines += [_rmc(s, f"50{s:02d}.0000", 1.0), "$GPHDT,12.0,T"]
+    out = []
+    d = NmeaDecoder(date_wait_s=0.0, reject=lambda what, why: rejected.append(what))
+    for i, ln in enumerate(lines):
+        out += d.feed(_nmea(ln), 0.1 * i)
+    out += d.flush()
+    fixes = [_iso(m["stamp_ns"]) for t, m in out if t.name == "gps"]
+    assert fixes == ["2020-01-01T12:00:00.000Z", "2060-01-01T12:00:01.000Z"] + [
+        f"2020-01-01T12:00:0{s}.000Z" for s in range(6, 10)]
+    assert rejected == ["gps_fix: time went backwards"] * 4
+    assert d.reanchors == 1
+    # headings: held at 2060 + 1 us each until the re-anchor, then on the receiver's time again
+    heads = [_iso(m["stamp_ns"]) for t, m in out if t.name == "compass"]
+    assert heads[-4:] == [f"2020-01-01T12:00:0{s}.100Z" for s in range(6, 10)]
+    assert d.clamped == 4
+
+
+def test_a_late_sentence_before_midnight_does_not_roll_the_date_twice() -> None:
+    # GGA only (fallback date): 00:00:00 then a late 23:59:59.5 must not put the day ahead
+    lines = [_gga_at("235958.00"), _gga_at("235959.00"), _gga_at("000000.00"),
+             _gga_at("235959.50"), _gga_at("000001.00"), _gga_at("000002.00")]
+    _, fixes = _cycles(lines)
+    assert [_iso(f["stamp_ns"]) for _, f in fixes] == [
+        "2020-01-01T23:59:58.000Z", "2020-01-01T23:59:59.000Z", "2020-01-02T00:00:00.000Z",
+        "2020-01-02T00:00:01.000Z", "2020-01-02T00:00:02.000Z"]
+
+
+def _gga_at(hhmmss: str) -> str:
+    return f"$GPGGA,{hhmmss},5000.0000,N,00400.0000,W,1,08,1.0,5.0,M,,M,,"

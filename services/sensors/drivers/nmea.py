@@ -34,6 +34,7 @@ class NmeaDriver(Driver):
         self.lines = 0
         self.link = Reconnector(ctx, self.source.describe)
         self.finished = False
+        self._reanchors_logged = 0
 
     def details(self) -> dict[str, Any]:
         d = self.decoder
@@ -41,11 +42,16 @@ class NmeaDriver(Driver):
                 "ignored": dict(d.ignored.most_common(10)), "late_sentences": d.late,
                 "unreported_cycles": d.unreported, "cycle_enders": d.cycle_enders,
                 "headings_clamped": d.clamped, "date_fallback": d.date_is_fallback,
+                "reanchors": d.reanchors,
                 "reconnects": self.link.reconnects, "finished": self.finished}
 
     def _emit_all(self, out: list) -> None:
         for topic, msg in out:
             self.ctx.emit(topic, msg)
+        if self.decoder.reanchors != self._reanchors_logged:  # the decoder does no I/O
+            self._reanchors_logged = self.decoder.reanchors
+            log.warning("%s: fix times re-anchored (%s)", self.source.describe,
+                        self.decoder.last_reanchor)
 
     def run(self) -> None:
         self.link.run(self._open, self._serve, self.source.close, (OSError, ValueError))

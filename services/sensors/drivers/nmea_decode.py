@@ -14,14 +14,15 @@ HDT, THS (true), HDG, HDM (magnetic).
 
 Stamping (docs/sensors.md, "Stamping"):
 - a fix is stamped with its own UTC time (time of day of the sentences + the date of the latest
-  RMC/ZDA; rolled over at midnight). No date yet: the fix is skipped until ``date_wait_s`` of
-  NMEA time have passed, then the fallback date is used (``fallback_date``, else the host's
-  UTC date).
+  RMC/ZDA; rolled over at midnight, judged against the latest time of day seen). No date yet:
+  the fix is skipped until ``date_wait_s`` of NMEA time have passed, then the fallback date is
+  used (``fallback_date``, else the host's UTC date).
 - a sentence that carries no time (HDG, HDM, HDT, THS, VTG) is stamped T + (r - r_T): T the
   UTC time of the latest timed sentence, r and r_T the receive times (source clock) of this
   sentence and of that one. Before the first timed sentence with a date it is skipped.
 - stamps on each topic strictly increase: a fix that would go back is rejected; a heading that
-  would (receive-time jitter) is moved to 1 microsecond after the previous one and counted.
+  would (receive-time jitter) is moved to 1 microsecond after the previous one and counted;
+  except that REANCHOR_FIXES fixes in a row behind the last one re-anchor both (``reanchors``).
 
 Rejected inputs (bus.stats.reject reasons) are reported through the ``reject`` callback.
 """
@@ -42,6 +43,10 @@ _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 POSITION_TYPES = ("RMC", "GGA", "GLL")
 HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
 CYCLE_TOLERANCE_S = 0.01  # times of day closer than this are one cycle (gpsd's 10 ms)
+# fixes in a row, each at most REANCHOR_GAP_NS after the one before, that are all behind the last
+# published fix: that fix's time was wrong, and stamps re-anchor on them (docs/sensors.md)
+REANCHOR_FIXES = 5
+REANCHOR_GAP_NS = 60 * 10**9
 # dates taken from RMC/ZDA; outside: rejected (GPS time starts 1980; 2100 is far enough)
 DATE_RANGE = (dt.date(1980, 1, 1), dt.date(2100, 12, 31))
 
@@ -108,7 +113,7 @@ class NmeaDecoder:
         self.date: dt.date | None = None
         self.date_is_fallback = False
         self._first_tod: float | None = None
-        self._last_tod: float | None = None
+        self._max_tod: float | None = None  # latest time of day seen on the current date
         # the reporting cycle (docs/sensors.md, "One fix per receiver cycle")
         self._cycle_tod: float | None = None  # time of day of the cycle in progress
         self._epoch: _Epoch | None = None  # what the cycle's sentences say so far
@@ -124,6 +129,9 @@ class NmeaDecoder:
         self._time_ref_is_host = False  # no timed sentence in the stream: host clock base
         self._first_recv: float | None = None
         self._last_stamp: dict[str, int] = {}
+        self._behind: list[int] = []  # stamps of the consecutive fixes behind the last fix
+        self.reanchors = 0  # times the fix stamps were re-anchored after a jump
+        self.last_reanchor = ""  # "from -> to" of the latest (for the driver's log)
         self.ignored: Counter[str] = Counter()  # valid sentences we have no use for, per type
         self.clamped = 0  # headings moved forward to keep stamps increasing
         self.late = 0  # sentences of a cycle already published, or of none
@@ -184,20 +192,32 @@ class NmeaDecoder:
     def _stamp_ns(self, tod_s: float) -> int | None:
         if self.date is None:
             return None
-        d = dt.datetime.combine(self.date, dt.time(), tzinfo=dt.UTC)
+        day = self.date
+        if self._max_tod is not None and tod_s > self._max_tod + 43200:
+            day -= dt.timedelta(days=1)  # a late sentence from before midnight
+        d = dt.datetime.combine(day, dt.time(), tzinfo=dt.UTC)
         return int(round((d - _EPOCH).total_seconds() * 1e9 + tod_s * 1e9))
 
     def _see_tod(self, tod_s: float) -> None:
         if self._first_tod is None:
             self._first_tod = tod_s
-        if self._last_tod is not None and tod_s < self._last_tod - 43200 and self.date:
-            self.date += dt.timedelta(days=1)  # past midnight UTC
-        self._last_tod = tod_s
+        # midnight is judged against the latest time seen, not the last one: a late sentence
+        # from before midnight must not make the next one roll the date over a second time
+        if self._max_tod is None:
+            self._max_tod = tod_s
+        elif tod_s < self._max_tod - 43200:
+            if self.date:
+                self.date += dt.timedelta(days=1)  # past midnight UTC
+            self._max_tod = tod_s
+        elif tod_s <= self._max_tod + 43200:  # (else: from the previous day, late)
+            self._max_tod = max(self._max_tod, tod_s)
         if self.date is None and (tod_s - self._first_tod) % 86400 >= self.date_wait_s:
             self.date = self.fallback_date or dt.datetime.now(dt.UTC).date()
             self.date_is_fallback = True
 
-    def _set_date(self, d: dt.date) -> None:
+    def _set_date(self, d: dt.date, tod_s: float) -> None:
+        if d != self.date:
+            self._max_tod = tod_s  # the sentence's own date: its time is that day's latest
         self.date, self.date_is_fallback = d, False
 
     # --- position: gpsd's reporting cycle ----------------------------------------------------
@@ -226,7 +246,7 @@ class NmeaDecoder:
             out += self._new_cycle(st, tod)  # closes the previous cycle on its own date
         self._see_tod(tod)  # midnight rollover first: a date the sentence carries overrides it
         if st in ("ZDA", "RMC") and isinstance(date, dt.date):
-            self._set_date(date)
+            self._set_date(date, tod)
         ns = self._stamp_ns(tod)
         if ns is not None:
             if self._time_ref_is_host:  # a real time base replaces the host clock's
@@ -394,9 +414,13 @@ class NmeaDecoder:
         if ns is None:
             self._reject("nmea: no date yet", f"fix at {ep.tod_s:.0f} s of day skipped")
             return []
-        if ns <= self._last_stamp.get(GPS.name, -1):
-            self._reject("gps_fix: time went backwards", f"fix at {ep.tod_s:.3f} s of day")
-            return []
+        last = self._last_stamp.get(GPS.name, -1)
+        if ns <= last:
+            if not self._reanchor(ns, last):
+                self._reject("gps_fix: time went backwards", f"fix at {ep.tod_s:.3f} s of day")
+                return []
+        else:
+            self._behind.clear()
         self._last_stamp[GPS.name] = ns
         speed = ep.speed if ep.speed is not None and ep.speed >= 0 else None
         msg = {"stamp_ns": ns, "source": _source(self.source, ep.talker),
@@ -406,6 +430,22 @@ class NmeaDecoder:
                "accuracy_m": ep.accuracy, "speed_mps": speed,
                "course_deg": ep.course if ep.course is None or ep.course < 360 else 0.0}
         return [(GPS, msg)]
+
+    def _reanchor(self, ns: int, last: int) -> bool:
+        """A fix behind the last one: True if it is the REANCHOR_FIXES-th in a row behind it,
+        each a little after the one before (a receiver that runs on normally after one wrong
+        date or time): then the last fix was the odd one, and the stamps start again here."""
+        run = self._behind
+        if run and not 0 < ns - run[-1] <= REANCHOR_GAP_NS:
+            run.clear()
+        run.append(ns)
+        if len(run) < REANCHOR_FIXES:
+            return False
+        run.clear()
+        self.reanchors += 1
+        self.last_reanchor = f"{_iso(last)} -> {_iso(ns)}"
+        self._last_stamp.pop(COMPASS.name, None)  # headings were held at the wrong time too
+        return True
 
     # --- heading -----------------------------------------------------------------------------
     def _heading(self, st: str, m: pynmea2.NMEASentence, recv_s: float) -> list:
@@ -454,6 +494,10 @@ class NmeaDecoder:
                            "heading_deg": _wrap360(h),
                            "reference": reference, "variation_deg": variation,
                            "accuracy_deg": None})]
+
+
+def _iso(ns: int) -> str:
+    return dt.datetime.fromtimestamp(ns / 1e9, dt.UTC).isoformat(timespec="milliseconds")
 
 
 def time_of_day_s(line: str) -> float | None:
