@@ -80,6 +80,9 @@ class SensorsSettings:
     nmea_date: str = ""  # YYYY-MM-DD for streams without RMC/ZDA; empty: host UTC date
     date_wait_s: float = 3.0  # NMEA seconds to wait for a date sentence before using nmea_date
     retry_max_s: float = 10.0  # longest back-off between reconnects of a lost device
+    # Wall seconds without any byte from a serial or TCP source before it is reopened (a
+    # half-open connection, a dead device); 0 = no limit. Not for UDP or files.
+    idle_timeout_s: float = 5.0
 
     # --- gpsd driver ---------------------------------------------------------------------------
     gpsd_host: str = "127.0.0.1"  # where gpsd listens

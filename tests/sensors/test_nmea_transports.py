@@ -80,3 +80,43 @@ def test_serial_device_that_disappears_is_retried() -> None:
     time.sleep(1.5)
     assert col.ctx.status.get("attempts", 0) >= 2  # kept trying, with back-off
     assert r.close() < 2.0  # and still stops within the 2 s budget
+
+
+def test_a_silent_tcp_peer_is_reconnected() -> None:
+    # the peer keeps the connection open but sends nothing (half-open, hung gateway)
+    srv = socket.create_server(("127.0.0.1", 0))
+    srv.settimeout(10.0)
+    port = srv.getsockname()[1]
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"tcp:127.0.0.1:{port}",
+                                  idle_timeout_s=0.5))
+    drv = NmeaDriver(col.ctx)
+    r = Running(drv, col)
+    conn, _ = srv.accept()
+    assert wait_until(lambda: drv.source._sock is not None, 5.0)
+    sock = drv.source._sock
+    assert sock is not None and sock.getsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE)
+    conn.sendall(f"{RMC}\r\n{RMC2}\r\n".encode())
+    assert wait_until(lambda: len(col.of("gps")) >= 1, 5.0)
+    conn2, _ = srv.accept()  # silence: the driver drops the connection and comes back
+    assert drv.idle_timeouts >= 1
+    assert "degraded" in col.states
+    assert wait_until(lambda: col.states[-1] == "running", 5.0)
+    assert r.close() < 2.0  # the 2 s stop budget
+    for c in (conn, conn2, srv):
+        c.close()
+
+
+def test_a_silent_serial_line_is_reopened() -> None:
+    master, slave = pty.openpty()
+    path = os.ttyname(slave)
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"serial:{path}",
+                                  idle_timeout_s=0.5, retry_max_s=0.5))
+    drv = NmeaDriver(col.ctx)
+    r = Running(drv, col)
+    assert wait_until(lambda: "running" in col.states, 5.0)
+    os.write(master, f"{RMC}\r\n".encode())  # then nothing
+    assert wait_until(lambda: drv.link.reconnects >= 1, 10.0)
+    assert drv.idle_timeouts >= 1 and "degraded" in col.states
+    assert r.close() < 2.0
+    os.close(slave)
+    os.close(master)

@@ -4,6 +4,10 @@ Each source yields ``(receive_s, line)`` pairs, ``receive_s`` on the source's cl
 monotonic clock for live sources; for a file, the recording's own time (below). Reads time out
 after ``timeout`` wall seconds so the caller can check its stop event. A lost device or
 connection raises ``OSError`` (the driver retries); the end of a file raises ``EOFError``.
+A serial line or TCP connection that sends no byte for ``idle_timeout_s`` wall seconds (0: no
+limit) raises ``Silence``, an ``OSError``: a half-open connection or a dead device looks just
+like that, and only reopening tells. TCP also has keepalive on, so the kernel notices a peer
+that is gone even when nobody is waiting for data.
 
 File replay: a log has no receive times, so they are rebuilt from the sentences' own UTC time
 of day: the first sentence of each new second is an anchor at that time, and the lines between
@@ -30,6 +34,29 @@ from services.sensors.drivers.nmea_decode import time_of_day_s
 
 Lines = list[tuple[float, str]]
 MAX_LINE = 4096  # longer than any NMEA sentence (82 chars) by far: garbage, dropped
+# TCP keepalive probes (Linux): first after 10 s idle, then every 5 s, gone after 3 unanswered
+KEEPALIVE = (("TCP_KEEPIDLE", 10), ("TCP_KEEPINTVL", 5), ("TCP_KEEPCNT", 3))
+
+
+class Silence(TimeoutError):
+    """No byte from a stream source for longer than its idle timeout."""
+
+
+class _IdleWatch:
+    """When a stream source last received a byte, and whether it has been silent too long."""
+
+    def __init__(self, describe: str, idle_timeout_s: float) -> None:
+        self.describe, self.limit = describe, idle_timeout_s
+        self.last = time.monotonic()
+
+    def saw(self, data: bytes) -> None:
+        if data:
+            self.last = time.monotonic()
+
+    def check(self) -> None:
+        silent = time.monotonic() - self.last
+        if self.limit > 0 and silent > self.limit:
+            raise Silence(f"{self.describe}: no data for {silent:.1f} s")
 
 
 class LineSource(ABC):
@@ -60,21 +87,28 @@ class _Splitter:
 
 
 class SerialSource(LineSource):
-    def __init__(self, device: str, baud: int) -> None:
+    def __init__(self, device: str, baud: int, idle_timeout_s: float = 0.0) -> None:
         self.device, self.baud = device, baud
         self.describe = f"serial:{device}@{baud}"
+        self.idle_timeout_s = idle_timeout_s
         self._port: serial.Serial | None = None
         self._split = _Splitter()
+        self._idle = _IdleWatch(self.describe, idle_timeout_s)
 
     def open(self) -> None:
         self._port = serial.Serial(self.device, self.baud, timeout=0.2)
         self._split = _Splitter()
+        self._idle = _IdleWatch(self.describe, self.idle_timeout_s)
 
     def read(self, timeout: float) -> Lines:
         assert self._port is not None
         self._port.timeout = timeout
         data = self._port.read(max(1, self._port.in_waiting))  # SerialException is an OSError
-        return self._split.feed(data, time.monotonic()) if data else []
+        self._idle.saw(data)
+        if not data:
+            self._idle.check()
+            return []
+        return self._split.feed(data, time.monotonic())
 
     def close(self) -> None:
         if self._port is not None:
@@ -136,23 +170,33 @@ class UdpSource(_SocketSource):
 
 
 class TcpSource(_SocketSource):
-    def __init__(self, spec: str) -> None:
+    def __init__(self, spec: str, idle_timeout_s: float = 0.0) -> None:
         self.addr = _host_port(spec, "tcp source")
         self.describe = f"tcp:{spec}"
+        self.idle_timeout_s = idle_timeout_s
         self._sock: socket.socket | None = None
         self._split = _Splitter()
+        self._idle = _IdleWatch(self.describe, idle_timeout_s)
 
     def open(self) -> None:
         # short: SIGTERM must stop the service within 2 s even mid-connect; retried anyway
-        self._sock = socket.create_connection(self.addr, timeout=1.0)
+        s = socket.create_connection(self.addr, timeout=1.0)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
+        for name, value in KEEPALIVE:  # the kernel's default waits 2 h before the first probe
+            if hasattr(socket, name):
+                s.setsockopt(socket.IPPROTO_TCP, getattr(socket, name), value)
+        self._sock = s
         self._split = _Splitter()
+        self._idle = _IdleWatch(self.describe, self.idle_timeout_s)
 
     def read(self, timeout: float) -> Lines:
         data = self._recv(timeout)
         if data is None:
+            self._idle.check()
             return []
         if not data:
             raise ConnectionError(f"{self.describe}: closed by the other end")
+        self._idle.saw(data)
         return self._split.feed(data, time.monotonic())
 
     def send(self, data: bytes) -> None:
@@ -226,14 +270,16 @@ class FileSource(LineSource):
 
 
 def make_source(spec: str, *, baud: int = 4800, replay_speed: float = 1.0,
-                stop: threading.Event | None = None) -> LineSource:
+                stop: threading.Event | None = None, idle_timeout_s: float = 0.0) -> LineSource:
+    """``idle_timeout_s`` applies to serial and TCP: a UDP listener cannot tell a silent sender
+    from a gone one and reopening would not help; a file has no wall time."""
     kind, _, rest = spec.partition(":")
     if kind == "serial" and rest:
-        return SerialSource(rest, baud)
+        return SerialSource(rest, baud, idle_timeout_s)
     if kind == "udp":
         return UdpSource(rest)
     if kind == "tcp":
-        return TcpSource(rest)
+        return TcpSource(rest, idle_timeout_s)
     if kind == "file" and rest:
         return FileSource(rest, replay_speed, stop)
     raise ValueError(f"nmea_source {spec!r}: expected serial:DEVICE, udp:HOST:PORT, "

@@ -1,8 +1,9 @@
 """NMEA 0183 driver: sentences from serial, UDP, TCP or a file → usv/sensors/gps and
 usv/sensors/compass. Decoding and stamping rules: nmea_decode.py; transports: line_sources.py.
 
-A device or connection that fails is reopened with back-off (0.5 s doubling to
-``retry_max_s``); meanwhile the service reports state "degraded" with the error on its health.
+A device or connection that fails, or a serial line or TCP connection silent for
+``idle_timeout_s``, is reopened with back-off (0.5 s doubling to ``retry_max_s``); meanwhile
+the service reports state "degraded" with the error on its health.
 The end of a replayed file ends the driver (the service stays up, idle).
 """
 
@@ -13,7 +14,7 @@ import logging
 from typing import Any
 
 from services.sensors.drivers.base import Driver, DriverContext, Reconnector
-from services.sensors.drivers.line_sources import make_source
+from services.sensors.drivers.line_sources import Silence, make_source
 from services.sensors.drivers.nmea_decode import NmeaDecoder
 
 log = logging.getLogger(__name__)
@@ -27,14 +28,17 @@ class NmeaDriver(Driver):
         if s.replay_speed < 0:
             raise ValueError("replay_speed must be >= 0 (0 = as fast as possible)")
         fallback = dt.date.fromisoformat(s.nmea_date) if s.nmea_date else None
+        if s.idle_timeout_s < 0:
+            raise ValueError("idle_timeout_s must be >= 0 (0 = no limit)")
         self.source = make_source(s.nmea_source, baud=s.nmea_baud, replay_speed=s.replay_speed,
-                                  stop=ctx.stop)
+                                  stop=ctx.stop, idle_timeout_s=s.idle_timeout_s)
         self.decoder = NmeaDecoder("nmea", ctx.reject, fallback_date=fallback,
                                    date_wait_s=s.date_wait_s)
         self.lines = 0
         self.link = Reconnector(ctx, self.source.describe)
         self.finished = False
         self._reanchors_logged = 0
+        self.idle_timeouts = 0  # reopenings because the source sent nothing for too long
 
     def details(self) -> dict[str, Any]:
         d = self.decoder
@@ -43,7 +47,8 @@ class NmeaDriver(Driver):
                 "unreported_cycles": d.unreported, "cycle_enders": d.cycle_enders,
                 "headings_clamped": d.clamped, "date_fallback": d.date_is_fallback,
                 "reanchors": d.reanchors,
-                "reconnects": self.link.reconnects, "finished": self.finished}
+                "reconnects": self.link.reconnects, "idle_timeouts": self.idle_timeouts,
+                "finished": self.finished}
 
     def _emit_all(self, out: list) -> None:
         for topic, msg in out:
@@ -63,6 +68,9 @@ class NmeaDriver(Driver):
     def _serve(self) -> bool:
         try:
             self._read_until_stop()
+        except Silence:
+            self.idle_timeouts += 1
+            raise  # an OSError: the link reports degraded and reopens
         except EOFError:
             self._emit_all(self.decoder.flush())
             self.finished = True
