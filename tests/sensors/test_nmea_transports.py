@@ -11,7 +11,9 @@ import time
 
 from driver_harness import Collected, Running
 
+from services.sensors.drivers.line_sources import _Splitter
 from services.sensors.drivers.nmea import NmeaDriver
+from services.sensors.drivers.nmea_decode import NmeaDecoder
 from services.sensors.settings import SensorsSettings
 from usv import procs
 from usv.procs import wait_until
@@ -120,3 +122,27 @@ def test_a_silent_serial_line_is_reopened() -> None:
     assert r.close() < 2.0
     os.close(slave)
     os.close(master)
+
+
+def test_binary_ahead_of_a_sentence_does_not_cost_it() -> None:
+    # a u-blox receiver interleaving UBX with NMEA: binary, then an RMC, on one "line"; and a
+    # long binary run with no line end at all before the next one
+    ubx = b"\xb5\x62\x01\x07\x5c\x00" + bytes(range(0x20, 0x24)) + b"\x00\xff*\x2c"
+    split = _Splitter()
+    lines = split.feed(ubx + RMC.encode() + b"\r\n", 0.0)
+    lines += split.feed(b"\xb5\x62" + b"\x00" * 5000 + RMC2[:30].encode(), 1.0)
+    lines += split.feed(RMC2[30:].encode() + b"\r\n" + RMC3.encode() + b"\r\n", 1.0)
+    d = NmeaDecoder()
+    out = [m for recv_s, ln in lines for t, m in d.feed(ln, recv_s) if t.name == "gps"]
+    out += [m for t, m in d.flush() if t.name == "gps"]
+    assert [round(m["lat_deg"], 6) for m in out] == [52.850155, 52.85014, 52.850122]
+    assert d.resynced == 1  # the long run was cut by the splitter
+
+
+def test_a_printable_sentence_with_a_dollar_inside_is_left_whole() -> None:
+    # as gofree-merrimac.log's $SDVLW: its checksum covers the inner $, so it is one sentence
+    rejected: list[str] = []
+    d = NmeaDecoder(reject=lambda what, why: rejected.append(what))
+    d.feed("$SDVLW,$SDVLW,,N,322.0,N,$SDVLW,$SDVLW,,N,322.0,N,2328.9,N,$SDVLW,$SDVLW,,N,322.0,"
+           "N,$SDVLW,$SDVLW,,N,322.0,N,2328.9,N,2315.4,N*59", 0.0)
+    assert rejected == [] and d.resynced == 0 and d.ignored["VLW"] == 1

@@ -82,7 +82,10 @@ class _Splitter:
         self.buf += data
         *lines, self.buf = self.buf.replace(b"\r", b"\n").split(b"\n")
         if len(self.buf) > MAX_LINE:
-            self.buf = b""
+            # binary without a line end: keep only what may be the start of a sentence
+            start = max(self.buf.rfind(b"$"), self.buf.rfind(b"!"))
+            keep = start >= 0 and len(self.buf) - start <= MAX_LINE
+            self.buf = self.buf[start:] if keep else b""
         return [(recv_s, ln.decode("ascii", "replace")) for ln in lines if ln.strip()]
 
 

@@ -46,7 +46,7 @@ class NmeaDriver(Driver):
                 "ignored": dict(d.ignored.most_common(10)), "late_sentences": d.late,
                 "unreported_cycles": d.unreported, "cycle_enders": d.cycle_enders,
                 "headings_clamped": d.clamped, "date_fallback": d.date_is_fallback,
-                "reanchors": d.reanchors,
+                "reanchors": d.reanchors, "resynced_lines": d.resynced,
                 "reconnects": self.link.reconnects, "idle_timeouts": self.idle_timeouts,
                 "finished": self.finished}
 

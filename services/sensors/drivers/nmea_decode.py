@@ -137,12 +137,21 @@ class NmeaDecoder:
         self.late = 0  # sentences of a cycle already published, or of none
         self.unreported = 0  # cycles with a position that gpsd would not report: dropped
         self.sentences = 0
+        self.resynced = 0  # lines with junk ahead of their sentence, skipped
 
     # --- entry points ------------------------------------------------------------------------
     def feed(self, line: str, recv_s: float) -> list[tuple[Topic, dict]]:
         line = line.strip()
         if not line:
             return []
+        # binary (UBX, a multiplexer's framing) ahead of a sentence on the same line: start at
+        # the last $ or !, as gpsd does. A clean printable line is left whole: some talkers
+        # send $ inside a sentence, under a checksum that covers it (gofree-merrimac.log)
+        clean = line[0] in "$!" and line.isascii() and line.isprintable()
+        start = -1 if clean else max(line.rfind("$"), line.rfind("!"))
+        if start > 0:
+            line = line[start:]
+            self.resynced += 1
         if line.startswith("!"):  # AIS and other encapsulated data: not ours
             self.ignored["!" + line[1:6]] += 1
             return []
