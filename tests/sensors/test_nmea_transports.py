@@ -3,6 +3,7 @@ loopback only; a device or connection that goes away is retried and reported deg
 
 from __future__ import annotations
 
+import errno
 import os
 import pty
 import socket
@@ -11,7 +12,7 @@ import time
 
 from driver_harness import Collected, Running
 
-from services.sensors.drivers.line_sources import _Splitter
+from services.sensors.drivers.line_sources import UdpSource, _Splitter
 from services.sensors.drivers.nmea import NmeaDriver
 from services.sensors.drivers.nmea_decode import NmeaDecoder
 from services.sensors.settings import SensorsSettings
@@ -146,3 +147,21 @@ def test_a_printable_sentence_with_a_dollar_inside_is_left_whole() -> None:
     d.feed("$SDVLW,$SDVLW,,N,322.0,N,$SDVLW,$SDVLW,,N,322.0,N,2328.9,N,$SDVLW,$SDVLW,,N,322.0,"
            "N,$SDVLW,$SDVLW,,N,322.0,N,2328.9,N,2315.4,N*59", 0.0)
     assert rejected == [] and d.resynced == 0 and d.ignored["VLW"] == 1
+
+
+def test_a_second_listener_on_the_udp_port_is_refused() -> None:
+    port = procs.free_port()
+    first = UdpSource(f"127.0.0.1:{port}")
+    first.open()  # as the first sensors service would
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"udp:127.0.0.1:{port}",
+                                  retry_max_s=0.5))
+    drv = NmeaDriver(col.ctx)
+    r = Running(drv, col)
+    try:
+        assert wait_until(lambda: col.ctx.state == "degraded", 5.0)
+        assert os.strerror(errno.EADDRINUSE) in col.ctx.status["error"]
+        first.close()  # the port is free again: the second one takes it
+        assert wait_until(lambda: col.states[-1] == "running", 5.0)
+    finally:
+        first.close()
+        assert r.close() < 2.0

@@ -155,8 +155,13 @@ class UdpSource(_SocketSource):
 
     def open(self) -> None:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        s.bind(self.addr)
+        try:
+            # no SO_REUSEADDR: with it a second process on the port silently takes every
+            # datagram; without, its bind fails (EADDRINUSE) and it shows as degraded
+            s.bind(self.addr)
+        except OSError:
+            s.close()
+            raise
         self._sock = s
 
     @property
