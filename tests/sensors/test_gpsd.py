@@ -11,7 +11,7 @@ import pytest
 from driver_harness import Collected, Running
 
 from services.sensors.drivers.gpsd import GpsdDriver
-from services.sensors.drivers.gpsd_decode import parse_time_ns
+from services.sensors.drivers.gpsd_decode import GpsdDecoder, parse_time_ns
 from services.sensors.settings import SensorsSettings
 from usv.procs import wait_until
 
@@ -108,3 +108,15 @@ def test_gpsd_not_running_is_degraded_and_retried() -> None:
     assert wait_until(lambda: col.ctx.status.get("attempts", 0) >= 2, 5.0)
     assert col.ctx.state == "degraded" and "refused" in col.ctx.status["error"].lower()
     assert r.close() < 2.0  # the 2 s stop budget
+
+
+@pytest.mark.parametrize("status, quality", [(None, 1), (0, 1), (1, 1), (2, 2), (3, 4), (4, 5),
+                                             (5, 6), (6, 6), (7, 7), (8, 8), (9, 3)])
+def test_gpsd_status_maps_to_gga_fix_quality(status, quality) -> None:
+    # gps.h: 5 STATUS_DR, 6 STATUS_GNSSDR (both dead reckoning), 8 STATUS_SIM (simulated)
+    tpv = {"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.000Z", "lat": 50.0,
+           "lon": -4.0}
+    if status is not None:
+        tpv["status"] = status
+    (topic, fix), = GpsdDecoder().feed(json.dumps(tpv), 0.0)
+    assert topic.name == "gps" and fix["fix_quality"] == quality

@@ -19,8 +19,11 @@ from collections.abc import Callable
 from schemas.registry import COMPASS, GPS, Topic
 
 Reject = Callable[[str, str], None]
-# gpsd TPV "status" → GGA fix quality of the gps_fix schema
-_QUALITY = {2: 2, 3: 4, 4: 5, 5: 6, 6: 8}
+# gpsd TPV "status" (gps.h STATUS_*) → GGA fix quality of the gps_fix schema: FIX 1 → GPS,
+# DGPS_FIX 2 → DGPS, RTK_FIX 3 → RTK fixed, RTK_FLT 4 → RTK float, DR 5 and GNSSDR 6 → dead
+# reckoning, TIME 7 (surveyed in, manual) → manual input, SIM 8 → simulation, PPS_FIX 9
+# (Precise Positioning Service) → PPS; anything else (0 unknown, missing) → GPS
+_QUALITY = {1: 1, 2: 2, 3: 4, 4: 5, 5: 6, 6: 6, 7: 7, 8: 8, 9: 3}
 
 
 def parse_time_ns(s: str) -> int:
