@@ -120,3 +120,15 @@ def test_gpsd_status_maps_to_gga_fix_quality(status, quality) -> None:
         tpv["status"] = status
     (topic, fix), = GpsdDecoder().feed(json.dumps(tpv), 0.0)
     assert topic.name == "gps" and fix["fix_quality"] == quality
+
+
+def test_gpsd_magnetic_heading_gets_the_latest_tpv_magvar() -> None:
+    d = GpsdDecoder()
+    tpv = {"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.000Z", "lat": 50.0,
+           "lon": -4.0, "magvar": -1.6}
+    lines = [tpv, {"class": "ATT", "mheading": 59.0}, {"class": "ATT", "heading": 61.0},
+             {"class": "ATT", "mheading": 59.5, "magvar": -1.5}]
+    out = [m for i, ln in enumerate(lines) for t, m in d.feed(json.dumps(ln), 0.1 * i)
+           if t.name == "compass"]
+    assert [(m["reference"], m["variation_deg"]) for m in out] == [
+        ("magnetic", -1.6), ("true", None), ("magnetic", -1.5)]

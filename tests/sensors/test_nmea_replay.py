@@ -378,3 +378,18 @@ def test_a_late_sentence_before_midnight_does_not_roll_the_date_twice() -> None:
 
 def _gga_at(hhmmss: str) -> str:
     return f"$GPGGA,{hhmmss},5000.0000,N,00400.0000,W,1,08,1.0,5.0,M,,M,,"
+
+
+def test_magnetic_headings_get_the_latest_rmc_variation() -> None:
+    d = NmeaDecoder(date_wait_s=0.0)
+    out = []
+    for i, ln in enumerate(["$GPHDM,200.5,M",  # before any RMC: no variation known
+                            "$GPRMC,120000.00,A,5000.0000,N,00400.0000,W,1.0,90.0,010120,1.4,E,A",
+                            "$GPHDM,200.5,M", "$GPHDG,182.1,,,2.0,W", "$GPHDT,123.4,T",
+                            "$GPRMC,120001.00,V,,,,,,,010120,9.9,E,N",  # void: not taken
+                            "$GPRMC,120002.00,A,5000.0000,N,00400.0000,W,1.0,90.0,010120,3.1,W,A",
+                            "$GPHDG,182.1,,,,"]):
+        out += d.feed(_nmea(ln), 0.1 * i)
+    heads = [(m["reference"], m["variation_deg"]) for t, m in out if t.name == "compass"]
+    assert heads == [("magnetic", None), ("magnetic", 1.4), ("magnetic", -2.0), ("true", None),
+                     ("magnetic", -3.1)]

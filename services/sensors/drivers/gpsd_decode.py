@@ -3,8 +3,9 @@
 TPV (mode 2 or 3) → a fix stamped with its ``time``. Accuracy: gpsd's epx/epy are 95%
 estimates, so accuracy_m = rms(epx, epy) / 1.96; with only eph (2-D, 95%), eph / 2.45.
 ATT (or TPV in gpsd versions that carry it) ``heading`` → a true heading; ``mheading`` → a
-magnetic one. An ATT without ``time`` is stamped like an untimed NMEA sentence: the latest
-TPV time plus the receive time since it (docs/sensors.md, "Stamping").
+magnetic one, with the report's ``magvar``, else the latest TPV's. An ATT without ``time`` is
+stamped like an untimed NMEA sentence: the latest TPV time plus the receive time since it
+(docs/sensors.md, "Stamping").
 Other classes (VERSION, DEVICES, WATCH, SKY, ...) are ignored; bad JSON is rejected.
 """
 
@@ -46,6 +47,7 @@ class GpsdDecoder:
         self.source = source
         self._reject = reject or (lambda what, why: None)
         self._time_ref: tuple[int, float] | None = None
+        self.magvar: float | None = None  # latest TPV magvar, deg E: for mheading without one
         self._last: dict[str, int] = {}
         self.classes: Counter[str] = Counter()
 
@@ -88,6 +90,8 @@ class GpsdDecoder:
         if ns < 0:
             raise ValueError(f"time before 1970: {r['time']}")
         self._time_ref = (ns, recv_s)
+        if _num(r, "magvar") is not None:
+            self.magvar = _num(r, "magvar")
         if "heading" in r or "mheading" in r:
             out += self._heading(r, recv_s)
         mode = r.get("mode")
@@ -120,6 +124,12 @@ class GpsdDecoder:
             "course_deg": (track % 360.0) if track is not None else None}))
         return out
 
+    def _variation(self, r: dict, ref: str) -> float | None:
+        """A magnetic heading needs the variation to be made true: its own report's, else the
+        latest TPV's. A true heading keeps its report's, for information."""
+        own = _num(r, "magvar")
+        return own if own is not None or ref == "true" else self.magvar
+
     def _heading(self, r: dict, recv_s: float) -> list[tuple[Topic, dict]]:
         h, ref = _num(r, "heading"), "true"
         if h is None:
@@ -138,5 +148,5 @@ class GpsdDecoder:
         h = h % 360.0
         return [(COMPASS, {"stamp_ns": ns, "source": self.source,
                            "heading_deg": 0.0 if h >= 360.0 else h, "reference": ref,
-                           "variation_deg": _num(r, "magvar") if ref == "true" else None,
+                           "variation_deg": self._variation(r, ref),
                            "accuracy_deg": None})]

@@ -10,7 +10,8 @@ the next timed sentence, and the fix is the cycle as of its last such report. Th
 learned from the previous cycle; the fix goes out there, or when the cycle closes. A cycle
 with no report is dropped (``unreported``); sentences after the fix is out are ``late``. Within
 a cycle a later sentence's field wins, and a sentence saying "no fix" voids the cycle. Heading:
-HDT, THS (true), HDG, HDM (magnetic).
+HDT, THS (true), HDG, HDM (magnetic); a magnetic heading without its own variation gets the
+latest valid RMC's.
 
 Stamping (docs/sensors.md, "Stamping"):
 - a fix is stamped with its own UTC time (time of day of the sentences + the date of the latest
@@ -112,6 +113,7 @@ class NmeaDecoder:
         self.require_checksum = require_checksum
         self.date: dt.date | None = None
         self.date_is_fallback = False
+        self.variation: float | None = None  # magnetic variation of the latest valid RMC, deg E
         self._first_tod: float | None = None
         self._max_tod: float | None = None  # latest time of day seen on the current date
         # the reporting cycle (docs/sensors.md, "One fix per receiver cycle")
@@ -242,6 +244,10 @@ class NmeaDecoder:
             # an ender, is in gpsd's report like any untimed sentence)
             self._void("RMC status void")
             return self._after(st, False) if self._epoch is not None else []
+        if st == "RMC":
+            var = _f(m.mag_variation)
+            if var is not None:  # kept for magnetic headings that carry none (HDM, most HDG)
+                self.variation = var if (m.mag_var_dir or "E") == "E" else -var
         date = self._zda_date(m) if st == "ZDA" else getattr(m, "datestamp", None)
         if isinstance(date, dt.date) and not DATE_RANGE[0] <= date <= DATE_RANGE[1]:
             # a receiver's garbage date (a bad RTC, a bit flip behind a good checksum) would
@@ -478,6 +484,8 @@ class NmeaDecoder:
                 self._reject("nmea: heading not valid", f"THS status {m.status}")
                 return []
             reference = "true"
+        if reference == "magnetic" and variation is None:
+            variation = self.variation  # fusion needs it to make the heading true
         if self._time_ref is None:
             if self._first_recv is None:
                 self._first_recv = recv_s
