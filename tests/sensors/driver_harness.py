@@ -1,14 +1,16 @@
 """Helpers for the sensors tests: run a driver in a thread with a real DriverContext whose
-emit validates and collects (what the service does, minus Zenoh)."""
+emit encodes (validate + msgpack, as the service's publisher does) and collects: what the
+service does, minus Zenoh."""
 
 from __future__ import annotations
 
 import threading
 from collections import Counter
 
+from schemas.registry import Topic
 from services.sensors.drivers.base import Driver, DriverContext
 from services.sensors.settings import SensorsSettings
-from usv.codec import MessageError, validate
+from usv.codec import MessageError, encode
 
 
 class Collected:
@@ -22,11 +24,14 @@ class Collected:
         self.ctx = DriverContext(settings, self.stop, self._emit, self._reject,
                                  lambda topic, handler: None, self.states.append)
 
-    def _emit(self, topic, msg) -> bool:
+    def _emit(self, topic: Topic, msg: dict) -> bool:
         try:
-            validate(topic.schema, msg)
+            encode(topic.schema, msg)  # the service's path: what it cannot pack fails here too
         except MessageError as exc:
             self.invalid.append(str(exc))
+            return False
+        except (OverflowError, ValueError, TypeError) as exc:  # as service.emit counts them
+            self.invalid.append(f"{topic.schema}: unencodable: {exc!r}")
             return False
         with self._lock:
             self.msgs.append((topic.name, msg))
