@@ -18,6 +18,7 @@ from services.sensors.drivers.line_sources import replay_times
 from services.sensors.drivers.nmea import NmeaDriver
 from services.sensors.drivers.nmea_decode import KNOT_MPS, NmeaDecoder
 from services.sensors.settings import SensorsSettings
+from usv.codec import encode
 
 ZEUS = "data/nmea/bundg_zeus_9.log"
 
@@ -325,3 +326,70 @@ def test_replay_stops_promptly_mid_file(shared) -> None:
     r = Running(NmeaDriver(col.ctx), col)
     time.sleep(0.5)
     assert r.close() < 2.0  # the 2 s stop budget
+
+
+def test_a_far_future_date_is_rejected_not_taken() -> None:
+    # a ZDA dated 9999 with a good checksum: taken, it stamped fixes past what msgpack packs
+    rejected: list[str] = []
+    lines = [_rmc(0, "5000.0000", 1.0), "$GPZDA,120000.50,01,01,9999,00,00",
+             _rmc(1, "5001.0000", 1.0), "$GPZDA,120001.50,01,01,1975,00,00",
+             _rmc(2, "5002.0000", 1.0), _rmc(3, "5003.0000", 1.0)]
+    _, fixes = _cycles(lines, reject=lambda what, why: rejected.append(what))
+    assert [_iso(f["stamp_ns"]) for _, f in fixes] == [
+        f"2020-01-01T12:00:0{s}.000Z" for s in range(4)]
+    assert rejected == ["nmea: implausible date"] * 2
+    for _, f in fixes:
+        encode("gps_fix", f)
+
+
+def test_one_wrong_date_is_recovered_from() -> None:
+    # one RMC dated 2060 (in range, so taken), then the receiver runs on in 2020 with a 10 Hz
+    # heading: 4 fixes are rejected as behind it, the 5th re-anchors the fixes and the headings
+    rejected: list[str] = []
+    lines = [_rmc(0, "5000.0000", 1.0), "$GPHDT,10.0,T",
+             "$GPRMC,120001.00,A,5000.0100,N,00400.0000,W,1.0,90.0,010160,,,A", "$GPHDT,11.0,T"]
+    for s in range(2, 10):
+        lines += [_rmc(s, f"50{s:02d}.0000", 1.0), "$GPHDT,12.0,T"]
+    out = []
+    d = NmeaDecoder(date_wait_s=0.0, reject=lambda what, why: rejected.append(what))
+    for i, ln in enumerate(lines):
+        out += d.feed(_nmea(ln), 0.1 * i)
+    out += d.flush()
+    fixes = [_iso(m["stamp_ns"]) for t, m in out if t.name == "gps"]
+    assert fixes == ["2020-01-01T12:00:00.000Z", "2060-01-01T12:00:01.000Z"] + [
+        f"2020-01-01T12:00:0{s}.000Z" for s in range(6, 10)]
+    assert rejected == ["gps_fix: time went backwards"] * 4
+    assert d.reanchors == 1
+    # headings: held at 2060 + 1 us each until the re-anchor, then on the receiver's time again
+    heads = [_iso(m["stamp_ns"]) for t, m in out if t.name == "compass"]
+    assert heads[-4:] == [f"2020-01-01T12:00:0{s}.100Z" for s in range(6, 10)]
+    assert d.clamped == 4
+
+
+def test_a_late_sentence_before_midnight_does_not_roll_the_date_twice() -> None:
+    # GGA only (fallback date): 00:00:00 then a late 23:59:59.5 must not put the day ahead
+    lines = [_gga_at("235958.00"), _gga_at("235959.00"), _gga_at("000000.00"),
+             _gga_at("235959.50"), _gga_at("000001.00"), _gga_at("000002.00")]
+    _, fixes = _cycles(lines)
+    assert [_iso(f["stamp_ns"]) for _, f in fixes] == [
+        "2020-01-01T23:59:58.000Z", "2020-01-01T23:59:59.000Z", "2020-01-02T00:00:00.000Z",
+        "2020-01-02T00:00:01.000Z", "2020-01-02T00:00:02.000Z"]
+
+
+def _gga_at(hhmmss: str) -> str:
+    return f"$GPGGA,{hhmmss},5000.0000,N,00400.0000,W,1,08,1.0,5.0,M,,M,,"
+
+
+def test_magnetic_headings_get_the_latest_rmc_variation() -> None:
+    d = NmeaDecoder(date_wait_s=0.0)
+    out = []
+    for i, ln in enumerate(["$GPHDM,200.5,M",  # before any RMC: no variation known
+                            "$GPRMC,120000.00,A,5000.0000,N,00400.0000,W,1.0,90.0,010120,1.4,E,A",
+                            "$GPHDM,200.5,M", "$GPHDG,182.1,,,2.0,W", "$GPHDT,123.4,T",
+                            "$GPRMC,120001.00,V,,,,,,,010120,9.9,E,N",  # void: not taken
+                            "$GPRMC,120002.00,A,5000.0000,N,00400.0000,W,1.0,90.0,010120,3.1,W,A",
+                            "$GPHDG,182.1,,,,"]):
+        out += d.feed(_nmea(ln), 0.1 * i)
+    heads = [(m["reference"], m["variation_deg"]) for t, m in out if t.name == "compass"]
+    assert heads == [("magnetic", None), ("magnetic", 1.4), ("magnetic", -2.0), ("true", None),
+                     ("magnetic", -3.1)]

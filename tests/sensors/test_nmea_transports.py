@@ -3,6 +3,7 @@ loopback only; a device or connection that goes away is retried and reported deg
 
 from __future__ import annotations
 
+import errno
 import os
 import pty
 import socket
@@ -11,7 +12,9 @@ import time
 
 from driver_harness import Collected, Running
 
+from services.sensors.drivers.line_sources import UdpSource, _Splitter
 from services.sensors.drivers.nmea import NmeaDriver
+from services.sensors.drivers.nmea_decode import NmeaDecoder
 from services.sensors.settings import SensorsSettings
 from usv import procs
 from usv.procs import wait_until
@@ -80,3 +83,85 @@ def test_serial_device_that_disappears_is_retried() -> None:
     time.sleep(1.5)
     assert col.ctx.status.get("attempts", 0) >= 2  # kept trying, with back-off
     assert r.close() < 2.0  # and still stops within the 2 s budget
+
+
+def test_a_silent_tcp_peer_is_reconnected() -> None:
+    # the peer keeps the connection open but sends nothing (half-open, hung gateway)
+    srv = socket.create_server(("127.0.0.1", 0))
+    srv.settimeout(10.0)
+    port = srv.getsockname()[1]
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"tcp:127.0.0.1:{port}",
+                                  idle_timeout_s=0.5))
+    drv = NmeaDriver(col.ctx)
+    r = Running(drv, col)
+    conn, _ = srv.accept()
+    assert wait_until(lambda: drv.source._sock is not None, 5.0)
+    sock = drv.source._sock
+    assert sock is not None and sock.getsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE)
+    conn.sendall(f"{RMC}\r\n{RMC2}\r\n".encode())
+    assert wait_until(lambda: len(col.of("gps")) >= 1, 5.0)
+    conn2, _ = srv.accept()  # silence: the driver drops the connection and comes back
+    assert drv.idle_timeouts >= 1
+    assert "degraded" in col.states
+    assert wait_until(lambda: col.states[-1] == "running", 5.0)
+    assert r.close() < 2.0  # the 2 s stop budget
+    for c in (conn, conn2, srv):
+        c.close()
+
+
+def test_a_silent_serial_line_is_reopened() -> None:
+    master, slave = pty.openpty()
+    path = os.ttyname(slave)
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"serial:{path}",
+                                  idle_timeout_s=0.5, retry_max_s=0.5))
+    drv = NmeaDriver(col.ctx)
+    r = Running(drv, col)
+    assert wait_until(lambda: "running" in col.states, 5.0)
+    os.write(master, f"{RMC}\r\n".encode())  # then nothing
+    assert wait_until(lambda: drv.link.reconnects >= 1, 10.0)
+    assert drv.idle_timeouts >= 1 and "degraded" in col.states
+    assert r.close() < 2.0
+    os.close(slave)
+    os.close(master)
+
+
+def test_binary_ahead_of_a_sentence_does_not_cost_it() -> None:
+    # a u-blox receiver interleaving UBX with NMEA: binary, then an RMC, on one "line"; and a
+    # long binary run with no line end at all before the next one
+    ubx = b"\xb5\x62\x01\x07\x5c\x00" + bytes(range(0x20, 0x24)) + b"\x00\xff*\x2c"
+    split = _Splitter()
+    lines = split.feed(ubx + RMC.encode() + b"\r\n", 0.0)
+    lines += split.feed(b"\xb5\x62" + b"\x00" * 5000 + RMC2[:30].encode(), 1.0)
+    lines += split.feed(RMC2[30:].encode() + b"\r\n" + RMC3.encode() + b"\r\n", 1.0)
+    d = NmeaDecoder()
+    out = [m for recv_s, ln in lines for t, m in d.feed(ln, recv_s) if t.name == "gps"]
+    out += [m for t, m in d.flush() if t.name == "gps"]
+    assert [round(m["lat_deg"], 6) for m in out] == [52.850155, 52.85014, 52.850122]
+    assert d.resynced == 1  # the long run was cut by the splitter
+
+
+def test_a_printable_sentence_with_a_dollar_inside_is_left_whole() -> None:
+    # as gofree-merrimac.log's $SDVLW: its checksum covers the inner $, so it is one sentence
+    rejected: list[str] = []
+    d = NmeaDecoder(reject=lambda what, why: rejected.append(what))
+    d.feed("$SDVLW,$SDVLW,,N,322.0,N,$SDVLW,$SDVLW,,N,322.0,N,2328.9,N,$SDVLW,$SDVLW,,N,322.0,"
+           "N,$SDVLW,$SDVLW,,N,322.0,N,2328.9,N,2315.4,N*59", 0.0)
+    assert rejected == [] and d.resynced == 0 and d.ignored["VLW"] == 1
+
+
+def test_a_second_listener_on_the_udp_port_is_refused() -> None:
+    port = procs.free_port()
+    first = UdpSource(f"127.0.0.1:{port}")
+    first.open()  # as the first sensors service would
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"udp:127.0.0.1:{port}",
+                                  retry_max_s=0.5))
+    drv = NmeaDriver(col.ctx)
+    r = Running(drv, col)
+    try:
+        assert wait_until(lambda: col.ctx.state == "degraded", 5.0)
+        assert os.strerror(errno.EADDRINUSE) in col.ctx.status["error"]
+        first.close()  # the port is free again: the second one takes it
+        assert wait_until(lambda: col.states[-1] == "running", 5.0)
+    finally:
+        first.close()
+        assert r.close() < 2.0
