@@ -91,6 +91,11 @@ class FusionEngine:
         self._quiet = False  # replaying: rejections were counted the first time
         self._history: deque[_Entry] = deque()
         self._late_run = 0
+        # per topic: (newest accepted stamp, arrival number of its last accepted message), for
+        # the future rule; about arrivals, so outside the replay checkpoints
+        self._accepted: dict[str, tuple[int, int]] = {}
+        self._arrivals = 0
+        self._max_lead_ns = int(settings.max_lead_s * NS)
         self._bands = confidence.Bands(settings.cr_good_min_pct, settings.cr_normal_min_pct,
                                        settings.cr_worst_pct)
         self._window_ns = int(settings.reorder_window_s * NS)
@@ -102,9 +107,18 @@ class FusionEngine:
     def handle(self, topic: Topic, msg: dict) -> list[Output]:
         """Process one decoded message; returns what to publish, in order."""
         t = int(msg["stamp_ns"])
+        self._arrivals += 1
+        lead = self._lead_ns(topic, t)
+        if lead is not None:  # neither moves t_last nor resets _late_run
+            if topic is GPS:
+                self.st.fixes_rejected += 1
+            self._reject(f"{topic.name}: future", f"stamp {lead / NS:.3f} s ahead of the other "
+                         f"sensors' newest, beyond max_lead_s {self.s.max_lead_s}")
+            return []
         last = self.st.t_last
         if last is None or t >= last:
             self._late_run = 0
+            self._note_accepted(topic, t)
             return self._process(topic, msg, t)
         if t < last - self._window_ns:
             self._late_run += 1
@@ -113,6 +127,7 @@ class FusionEngine:
                 self._reject("time: reset", f"{self._late_run} messages older than processed "
                              "time in a row; restarting on the new time base")
                 self._restart()
+                self._note_accepted(topic, t)
                 return self._process(topic, msg, t)
             if topic is GPS:
                 self.st.fixes_rejected += 1
@@ -120,7 +135,28 @@ class FusionEngine:
                          f"newest processed, beyond the {self.s.reorder_window_s} s window")
             return []
         self._late_run = 0
+        self._note_accepted(topic, t)
         return self._replay(topic, msg, t)
+
+    def _lead_ns(self, topic: Topic, t: int) -> int | None:
+        """How far ``t`` is ahead of the other topics, if beyond max_lead_s, else None. Only
+        topics accepted since this one's last accepted message are evidence (they are alive and
+        on the time base): silent ones say nothing, and a topic whose clock lags is rejected as
+        late and so never counts against the others."""
+        if self._max_lead_ns <= 0 or topic.name not in self._handlers:
+            return None
+        since = self._accepted.get(topic.name, (0, 0))[1]
+        newest = max((stamp for name, (stamp, seq) in self._accepted.items()
+                      if name != topic.name and seq > since), default=None)
+        if newest is None or t - newest <= self._max_lead_ns:
+            return None
+        return t - newest
+
+    def _note_accepted(self, topic: Topic, t: int) -> None:
+        if topic.name in self._handlers:
+            prev = self._accepted.get(topic.name)
+            self._accepted[topic.name] = (t if prev is None else max(prev[0], t),
+                                          self._arrivals)
 
     def _process(self, topic: Topic, msg: dict, t: int) -> list[Output]:
         handler = self._handlers.get(topic.name)
@@ -171,6 +207,7 @@ class FusionEngine:
         self.st = _State()
         self._history.clear()
         self._late_run = 0
+        self._accepted.clear()  # stamps of the old time base
 
     def _reject(self, what: str, reason: str) -> None:
         if self._quiet:

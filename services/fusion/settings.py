@@ -106,6 +106,11 @@ class FusionSettings:
     # An NMEA receiver's fix is complete only when its cycle ends: on the B&G Zeus² log fixes
     # arrive 0.6-0.9 s after their own time, behind the headings; 1.5 s covers a 1 Hz cycle.
     reorder_window_s: float = 1.5
+    # A message stamped more than this ahead of the newest stamp of every other topic accepted
+    # since this topic's last accepted message is rejected (<topic>: future), so one sensor whose
+    # clock runs ahead cannot make the correct ones late; sensor seconds, 0: off. Must exceed a
+    # sensor's period plus another's latency (Zeus² log: 0.1 s compass period + 0.9 s fix).
+    max_lead_s: float = 2.0
     # This many consecutive too-old messages mean the sensors' clock was reset: the filter is
     # restarted on the new time base (counted).
     resync_after: int = 50
@@ -172,6 +177,8 @@ class FusionSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if not (math.isfinite(self.max_lead_s) and self.max_lead_s >= 0):
+            raise ValueError(f"max_lead_s must be a number >= 0, got {self.max_lead_s!r}")
         for name in ("reorder_window_s", "imu_timeout_s", "compass_timeout_s", "reinit_gap_s",
                      "outage_after_s"):
             if not getattr(self, name) >= 0:

@@ -162,3 +162,29 @@ def test_heading_wraps_into_schema_range() -> None:
     eng.handle(COMPASS, compass(0.0, 1.0, "magnetic", variation=-1.0 - 1e-15))
     assert 0.0 <= eng.st.heading_deg < 360.0
     assert wrap360(-1e-17) == 0.0 and wrap360(-90.0) == 270.0
+
+
+def test_sensor_clock_ahead_is_rejected_as_future_and_the_others_keep_being_fused() -> None:
+    """A compass running 5 s ahead from t = 30 s must not make the IMU and GPS late."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 30)
+    used = eng.st.fixes_used
+    for k in range(round(30.02 * 50), round(60 * 50) + 1):
+        t = k / 50
+        if k % 5 == 0:
+            eng.handle(COMPASS, compass(t + 5.0, 90.0))
+        eng.handle(IMU, imu(t))
+        if k % 50 == 0:
+            eng.handle(GPS, gps(t, 2.0 * t, 0.0, speed_mps=2.0, course_deg=90.0))
+    assert eng.rejected["compass: future"] == 300
+    assert eng.rejected["imu: late"] == 0 and eng.rejected["gps: late"] == 0
+    assert eng.st.fixes_used == used + 30
+    assert eng.time_ns == 60 * NS and eng.events["time_reset"] == 0
+    assert eng.kf.x[0, 0] == pytest.approx(120.0, abs=3.0)
+    # IMU and compass stop: other topics going silent is no evidence, GPS alone is fused
+    out = []
+    for k in range(61, 81):
+        out += eng.handle(GPS, gps(float(k), 2.0 * k, 0.0))
+    assert eng.st.fixes_used == used + 50
+    assert [m["mode"] for topic, m in out if topic is CR] == ["update"] * 20
+    assert eng.rejected["gps: future"] == 0
