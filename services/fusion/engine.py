@@ -55,6 +55,7 @@ class _State:
     gated_run: int = 0  # consecutive gated fixes
     gated_since_ns: int | None = None  # stamp of the first of them
     reinit: bool = False  # restart the filter at the next fix
+    reset_unconfirmed: bool = False  # a gate reset with no fix accepted by the gate since
     next_fused_ns: int = 0
     next_outage_ns: int = 0
     fixes_used: int = 0
@@ -349,6 +350,7 @@ class FusionEngine:
         mode = "update"
         if res.accepted:
             st.gated_run = 0
+            st.reset_unconfirmed = False
             st.fixes_used += 1
         else:
             if st.gated_run == 0:
@@ -358,7 +360,12 @@ class FusionEngine:
                 self.events["gate_resets"] += 1
                 if self._reset_holds():  # our rule: a reset is evidence of inconsistency
                     st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
-                self.kf.reset_position(z, r)
+                vel = None
+                if st.reset_unconfirmed:  # the position alone did not help: the velocity is wrong
+                    self.events["velocity_resets"] += 1
+                    vel = self._fix_velocity(msg)
+                self.kf.reset_position(z, r, vel, self.s.init_vel_std_mps)
+                st.reset_unconfirmed = True
                 st.gated_run = 0
                 st.fixes_used += 1
                 res = FixResult(res.mu_p, res.cov_p, res.mu_m, res.cov_m, z.copy(), r.copy(),
@@ -410,17 +417,27 @@ class FusionEngine:
         hold = self.st.hold_until_ns
         return self.s.cr_worst_pct if hold is not None and t < hold else None
 
+    def _fix_velocity(self, msg: dict) -> np.ndarray:
+        """East/north velocity from the fix's speed and course; zero without them or when the
+        speed is above max_speed_mps (counted: a receiver's glitch must not start the filter)."""
+        spd, course = msg.get("speed_mps"), msg.get("course_deg")
+        if spd is None or course is None:
+            return np.zeros(2)
+        spd = float(spd)
+        if spd > self.s.max_speed_mps:
+            self._reject("gps: speed", f"speed {spd:.1f} m/s above {self.s.max_speed_mps}; "
+                         "velocity starts at 0")
+            return np.zeros(2)
+        c = math.radians(float(course))
+        return np.array([spd * math.sin(c), spd * math.cos(c)])
+
     def _start(self, msg: dict, t: int, z: np.ndarray, r: np.ndarray) -> None:
         st = self.st
-        vel = np.zeros(2)
-        spd, course = msg.get("speed_mps"), msg.get("course_deg")
-        if spd is not None and course is not None:
-            c = math.radians(float(course))
-            vel = np.array([spd * math.sin(c), spd * math.cos(c)])
-        self.kf.init(z, r, vel, self.s.init_vel_std_mps)
+        self.kf.init(z, r, self._fix_velocity(msg), self.s.init_vel_std_mps)
         if st.reinit:
             self.events["reinits"] += 1
         st.reinit = False
+        st.reset_unconfirmed = False
         st.t_kf = st.fix_ns = t
         st.outage_ref = r
         st.gated_run = 0

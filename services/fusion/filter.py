@@ -124,14 +124,18 @@ class PositionFilter:
             cov_f = ((_I4 - k @ H) @ p)[:2, :2]
         return FixResult(mu_p, cov_p, z.copy(), r.copy(), mu_f, cov_f, d, accepted)
 
-    def reset_position(self, z: np.ndarray, r: np.ndarray) -> None:
-        """Re-anchor the position on a fix (gate reset); velocity and its covariance are kept,
-        position/velocity correlations dropped."""
+    def reset_position(self, z: np.ndarray, r: np.ndarray, vel: np.ndarray | None = None,
+                       vel_std: float = 0.0) -> None:
+        """Re-anchor the position on a fix (gate reset), position/velocity correlations dropped;
+        the velocity and its covariance are kept, or with ``vel`` restarted as in ``init``."""
         self.kf.x[0, 0], self.kf.x[1, 0] = z[0], z[1]
         p = self.kf.P
         p[:2, :] = 0.0
         p[:, :2] = 0.0
         p[:2, :2] = r
+        if vel is not None:
+            self.kf.x[2, 0], self.kf.x[3, 0] = vel[0], vel[1]
+            p[2:, 2:] = np.eye(2) * (vel_std * vel_std)
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray, bool]:
         return self.kf.x.copy(), self.kf.P.copy(), self.initialized

@@ -48,6 +48,8 @@ class FusionSettings:
     process_noise_per_s: list[float] | None = None
     # Velocity uncertainty at initialisation (from the first fix), 1-sigma per axis, m/s.
     init_vel_std_mps: float = 2.0
+    # A fix's speed above this is not taken as the initial velocity (counted, gps: speed), m/s.
+    max_speed_mps: float = 30.0
 
     # --- innovation gate (robot_localization / ArduPilot style) ---
     # Mahalanobis distance above which a fix is rejected, sigmas; 0 or negative: gate off.
@@ -171,6 +173,7 @@ class FusionSettings:
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")
         for name in ("gps_std_m", "min_accuracy_m", "max_accuracy_m", "init_vel_std_mps",
+                     "max_speed_mps",
                      "cr_k", "outage_k",
                      "fused_rate_hz",
                      "outage_cr_period_s", "switch_interval_s"):

@@ -188,3 +188,39 @@ def test_sensor_clock_ahead_is_rejected_as_future_and_the_others_keep_being_fuse
     assert eng.st.fixes_used == used + 50
     assert [m["mode"] for topic, m in out if topic is CR] == ["update"] * 20
     assert eng.rejected["gps: future"] == 0
+
+
+def _moored(eng: FusionEngine, t0: float, t1: float) -> list:
+    """A moored boat at the datum: IMU 50 Hz and compass 10 Hz at rest, GPS 1 Hz, speed 0."""
+    out = []
+    for k in range(round(t0 * 50), round(t1 * 50) + 1):
+        t = k / 50
+        if k % 5 == 0:
+            out += eng.handle(COMPASS, compass(t, 90.0))
+        out += eng.handle(IMU, imu(t))
+        if k % 50 == 0:
+            out += eng.handle(GPS, gps(t, 0.0, 0.0, speed_mps=0.0, course_deg=0.0))
+    return out
+
+
+@pytest.mark.parametrize("speed", [50.0, 25.0])
+def test_wrong_first_speed_does_not_keep_the_filter_resetting(speed: float) -> None:
+    """First fix says 50 m/s (above max_speed_mps: ignored, counted) or 25 m/s (plausible, so
+    taken): a reset that follows another with no fix accepted in between re-initialises the
+    velocity from the fix, and the filter recovers."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    eng.handle(GPS, gps(0.0, 0.0, 0.0, speed_mps=speed, course_deg=90.0))
+    assert eng.rejected["gps: speed"] == (1 if speed > 30 else 0)
+    crs = _crs(_moored(eng, 0.02, 120))
+    assert abs(eng.kf.x[2, 0]) < 0.5 and abs(eng.kf.x[3, 0]) < 0.5
+    assert eng.events["gate_resets"] <= 2
+    assert eng.events["velocity_resets"] == (0 if speed > 30 else 1)
+    assert crs[-1]["mode"] == "update" and crs[-1]["cr_pct"] > 80.0
+
+
+def test_a_single_gate_reset_keeps_the_velocity() -> None:
+    eng = FusionEngine(FusionSettings(gate_reset_after=3), GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 23, offset=(60.0, 0.0))
+    assert eng.events["gate_resets"] == 1 and eng.events["velocity_resets"] == 0
+    assert eng.kf.x[2, 0] == pytest.approx(2.0, abs=0.3)
