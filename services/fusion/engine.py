@@ -96,6 +96,9 @@ class FusionEngine:
         # the future rule; about arrivals, so outside the replay checkpoints
         self._accepted: dict[str, tuple[int, int]] = {}
         self._arrivals = 0
+        # fixes rejected by the time base (late, future): decided on arrival, never replayed, so
+        # kept outside the checkpoints (a replay restoring one must not lose them); added at output
+        self._fixes_refused_on_arrival = 0
         self._max_lead_ns = int(settings.max_lead_s * NS)
         self._bands = confidence.Bands(settings.cr_good_min_pct, settings.cr_normal_min_pct,
                                        settings.cr_worst_pct)
@@ -112,7 +115,7 @@ class FusionEngine:
         lead = self._lead_ns(topic, t)
         if lead is not None:  # neither moves t_last nor resets _late_run
             if topic is GPS:
-                self.st.fixes_rejected += 1
+                self._fixes_refused_on_arrival += 1
             self._reject(f"{topic.name}: future", f"stamp {lead / NS:.3f} s ahead of the other "
                          f"sensors' newest, beyond max_lead_s {self.s.max_lead_s}")
             return []
@@ -131,7 +134,7 @@ class FusionEngine:
                 self._note_accepted(topic, t)
                 return self._process(topic, msg, t)
             if topic is GPS:
-                self.st.fixes_rejected += 1
+                self._fixes_refused_on_arrival += 1
             self._reject(f"{topic.name}: late", f"stamp {(last - t) / NS:.3f} s before the "
                          f"newest processed, beyond the {self.s.reorder_window_s} s window")
             return []
@@ -209,6 +212,7 @@ class FusionEngine:
         self._history.clear()
         self._late_run = 0
         self._accepted.clear()  # stamps of the old time base
+        self._fixes_refused_on_arrival = 0  # the counts restart with the state
 
     def _reject(self, what: str, reason: str) -> None:
         if self._quiet:
@@ -477,10 +481,15 @@ class FusionEngine:
             "lat_deg": lat, "lon_deg": lon, "cell_xy": [cx, cy], "vel_east_mps": ve,
             "vel_north_mps": vn, "speed_mps": math.hypot(ve, vn), "heading_deg": self._heading(t),
             "covariance": self.kf.P.ravel().tolist(), "fixes_used": st.fixes_used,
-            "fixes_rejected": st.fixes_rejected, "predicts": st.predicts,
+            "fixes_rejected": self.fixes_rejected, "predicts": st.predicts,
             "gps_age_s": self._gps_age(t)}
 
     # ---------------------------------------------------------------- status
+    @property
+    def fixes_rejected(self) -> int:
+        """Fixes rejected: by the filter's rules (checkpointed) and on arrival (not)."""
+        return self.st.fixes_rejected + self._fixes_refused_on_arrival
+
     @property
     def time_ns(self) -> int:
         return self.st.t_last or 0
@@ -488,6 +497,6 @@ class FusionEngine:
     def details(self) -> dict:
         st = self.st
         return {"initialized": self.kf.initialized, "mode": "imu" if st.imu_active else "cv",
-                "fixes_used": st.fixes_used, "fixes_rejected": st.fixes_rejected,
+                "fixes_used": st.fixes_used, "fixes_rejected": self.fixes_rejected,
                 "predicts": st.predicts, "cr_last": st.cr_last,
                 "rejected": dict(self.rejected), "events": dict(self.events)}

@@ -224,3 +224,15 @@ def test_a_single_gate_reset_keeps_the_velocity() -> None:
     _straight(eng, 20.02, 23, offset=(60.0, 0.0))
     assert eng.events["gate_resets"] == 1 and eng.events["velocity_resets"] == 0
     assert eng.kf.x[2, 0] == pytest.approx(2.0, abs=0.3)
+
+
+def test_fixes_rejected_never_goes_down_after_a_replay() -> None:
+    """A fix older than the window is counted outside the checkpoints: the next in-window replay
+    restores a checkpoint taken before it and must not lose it."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 10)
+    assert eng.handle(GPS, gps(5.0, 10.0, 0.0)) == []
+    out = eng.handle(IMU, imu(9.95))  # inside the window: rewinds, replays
+    assert eng.events["replays"] == 1
+    assert [m for topic, m in out if topic is FUSED][-1]["fixes_rejected"] == 1
+    assert eng.details()["fixes_rejected"] == 1
