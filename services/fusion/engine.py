@@ -43,6 +43,7 @@ class _State:
     t_last: int | None = None  # newest stamp processed, ns
     heading_deg: float | None = None  # last compass heading, true
     heading_ns: int | None = None
+    compass_active: bool = False  # a heading within compass_timeout_s (for "compass: silent")
     imu_ns: int | None = None  # last usable IMU sample
     u: tuple[float, float] | None = None  # its east/north acceleration (held to the next sample)
     imu_active: bool = False
@@ -235,19 +236,33 @@ class FusionEngine:
         st = self.st
         return st.imu_ns is not None and t - st.imu_ns <= self.s.imu_timeout_s * NS
 
-    def _heading(self, t: int) -> float | None:
-        """Compass heading if fresh, else the fused velocity's course if fast enough, else None."""
+    def _heading_source(self, t: int) -> tuple[str, float | None]:
+        """("compass", its heading) if fresh, else ("course", the fused velocity's course) if
+        fast enough, else ("none", None)."""
         st = self.st
         if st.heading_ns is not None and t - st.heading_ns <= self.s.compass_timeout_s * NS:
-            return st.heading_deg
+            return "compass", st.heading_deg
         if self.kf.initialized:
             ve, vn = float(self.kf.x[2, 0]), float(self.kf.x[3, 0])
             if math.hypot(ve, vn) >= self.s.min_course_speed_mps:
-                return wrap360(math.degrees(math.atan2(ve, vn)))
-        return None
+                return "course", wrap360(math.degrees(math.atan2(ve, vn)))
+        return "none", None
+
+    def _heading(self, t: int) -> float | None:
+        return self._heading_source(t)[1]
+
+    def _note_compass_silent(self, t: int) -> None:
+        """Count a compass that times out once (like imu: stopped), whatever stands in."""
+        st = self.st
+        if st.compass_active and st.heading_ns is not None and (
+                t - st.heading_ns > self.s.compass_timeout_s * NS):
+            st.compass_active = False
+            self._reject("compass: silent", f"no heading for {self.s.compass_timeout_s} s; "
+                         "the fused course stands in when fast enough, else none")
 
     def _imu(self, msg: dict, t: int) -> list[Output]:
         st = self.st
+        self._note_compass_silent(t)
         ax, ay = float(msg["accel_mps2"][0]), float(msg["accel_mps2"][1])
         if math.hypot(ax, ay) > self.s.max_accel_mps2:
             self._reject("imu: impossible", f"horizontal specific force {math.hypot(ax, ay):.1f}"
@@ -281,6 +296,7 @@ class FusionEngine:
             var = msg.get("variation_deg")
             h += self.s.magnetic_variation_deg if var is None else float(var)
         st.heading_deg, st.heading_ns = wrap360(h), t
+        st.compass_active = True
         if not self.kf.initialized or st.reinit:
             return []
         if self._imu_fresh(t):
@@ -325,6 +341,7 @@ class FusionEngine:
 
     def _gps(self, msg: dict, t: int) -> list[Output]:
         st = self.st
+        self._note_compass_silent(t)
         if msg["fix_quality"] == 6:
             st.fixes_rejected += 1
             self._reject("gps: dead reckoning", "fix_quality 6 is the receiver's own estimate")
@@ -499,4 +516,5 @@ class FusionEngine:
         return {"initialized": self.kf.initialized, "mode": "imu" if st.imu_active else "cv",
                 "fixes_used": st.fixes_used, "fixes_rejected": self.fixes_rejected,
                 "predicts": st.predicts, "cr_last": st.cr_last,
+                "heading_source": self._heading_source(st.t_last or 0)[0],
                 "rejected": dict(self.rejected), "events": dict(self.events)}

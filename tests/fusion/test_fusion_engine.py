@@ -236,3 +236,24 @@ def test_fixes_rejected_never_goes_down_after_a_replay() -> None:
     assert eng.events["replays"] == 1
     assert [m for topic, m in out if topic is FUSED][-1]["fixes_rejected"] == 1
     assert eng.details()["fixes_rejected"] == 1
+
+
+def test_silent_compass_counted_once_and_heading_source_shown() -> None:
+    """No IMU, moving at 2 m/s: the compass stops, the course stands in; counted once, replays
+    included; at rest there is no heading at all."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 10, imu_on=False)
+    assert eng.details()["heading_source"] == "compass"
+    _straight(eng, 10.02, 20, imu_on=False, compass_on=False)
+    assert eng.rejected["compass: silent"] == 1
+    assert eng.details()["heading_source"] == "course"
+    eng.handle(GPS, gps(19.5, 39.0, 0.0))  # late, inside the window: replayed quietly
+    assert eng.events["replays"] == 1 and eng.rejected["compass: silent"] == 1
+    _straight(eng, 20.02, 25, imu_on=False)  # back, then silent again: counted again
+    _straight(eng, 25.02, 30, imu_on=False, compass_on=False)
+    assert eng.rejected["compass: silent"] == 2
+    rest = FusionEngine(FusionSettings(), GEO)
+    rest.handle(COMPASS, compass(0.0, 90.0))
+    for k in range(10):
+        rest.handle(GPS, gps(float(k), 0.0, 0.0))
+    assert rest.rejected["compass: silent"] == 1 and rest.details()["heading_source"] == "none"
