@@ -228,7 +228,12 @@ class FusionEngine:
         if st.t_kf is None or t <= st.t_kf:
             return
         sigma_a = self.s.accel_noise_mps2 if u is not None else self.s.cv_accel_noise_mps2
-        self.kf.predict(t - st.t_kf, u, sigma_a, self._q_density)
+        if not self.kf.predict(t - st.t_kf, u, sigma_a, self._q_density):
+            # skipped, state as before; every later step would overflow too: restart at a fix
+            self._reject("filter: non-finite predict", "x or P would overflow; skipped, the "
+                         "filter restarts at the next fix")
+            st.reinit = True
+            return
         st.t_kf = t
         st.predicts += 1
 
@@ -287,7 +292,7 @@ class FusionEngine:
             st.imu_active = True
             self.events["imu_started"] += 1
         st.imu_ns = t
-        return self._after_predict(t)
+        return [] if st.reinit else self._after_predict(t)
 
     def _compass(self, msg: dict, t: int) -> list[Output]:
         st = self.st
@@ -303,7 +308,7 @@ class FusionEngine:
             return []  # IMU samples drive the prediction
         self._note_imu_stopped()
         self._predict_to(t, None)  # no IMU: constant velocity, at the compass's rate
-        return self._after_predict(t)
+        return [] if st.reinit else self._after_predict(t)
 
     def _note_imu_stopped(self) -> None:
         if self.st.imu_active:
@@ -367,7 +372,14 @@ class FusionEngine:
             self._note_imu_stopped()
         u = st.u if fresh else None  # hold the last IMU acceleration up to the fix
         self._predict_to(t, u)
+        if st.reinit:  # the predict to this fix overflowed: restart on it
+            self._start(msg, t, z, r)
+            return [self._fused()]
         res = self.kf.fix(z, r, self.s.gate_sigma)
+        if not res.finite:
+            st.fixes_rejected += 1
+            self._reject("gps: non-finite update", "x or P would overflow; fix skipped")
+            return []
         mode = "update"
         if res.accepted:
             st.gated_run = 0

@@ -9,6 +9,7 @@ constant-velocity model), plus an optional spectral density Qs times the step, Q
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -67,6 +68,7 @@ class FixResult:
     cov_f: np.ndarray  # H P Hᵀ (idem)
     mahalanobis: float  # sqrt(yᵀ S⁻¹ y), sigmas
     accepted: bool
+    finite: bool = True  # False: the update would have left x or P non-finite (skipped)
 
 
 class PositionFilter:
@@ -94,16 +96,26 @@ class PositionFilter:
     def P(self) -> np.ndarray:  # noqa: N802 - the filter's own name
         return self.kf.P
 
+    def _finite(self) -> bool:
+        return bool(np.isfinite(self.kf.x).all() and np.isfinite(self.kf.P).all())
+
     def predict(self, dt_ns: int, u: tuple[float, float] | None, accel_sigma: float,
-                q_per_s: QDensity | None = None) -> None:
-        """x⁻ = F x + B u, P⁻ = F P Fᵀ + Q (METHOD §1); u None: constant velocity."""
+                q_per_s: QDensity | None = None) -> bool:
+        """x⁻ = F x + B u, P⁻ = F P Fᵀ + Q (METHOD §1); u None: constant velocity. Returns
+        False, the state untouched, when the result would not be finite (an overflow)."""
         if dt_ns <= 0:
-            return
+            return True
         f, b, q = _models(dt_ns, accel_sigma, q_per_s)
-        if u is None:
-            self.kf.predict(F=f, Q=q)
-        else:
-            self.kf.predict(u=np.array([[u[0]], [u[1]]]), B=b, F=f, Q=q)
+        prior = self.snapshot()
+        with np.errstate(all="ignore"):  # an overflow is detected below, not warned about
+            if u is None:
+                self.kf.predict(F=f, Q=q)
+            else:
+                self.kf.predict(u=np.array([[u[0]], [u[1]]]), B=b, F=f, Q=q)
+        if self._finite():
+            return True
+        self.restore(prior)
+        return False
 
     def fix(self, z: np.ndarray, r: np.ndarray, gate_sigma: float) -> FixResult:
         """Gate and (if accepted) fuse position fix ``z`` with covariance ``r``."""
@@ -112,17 +124,33 @@ class PositionFilter:
         cov_p = p[:2, :2].copy()
         y = z - mu_p
         s = cov_p + r
-        d = float(np.sqrt(max(float(y @ np.linalg.solve(s, y)), 0.0)))  # Mahalanobis
-        accepted = not (gate_sigma > 0 and d > gate_sigma)
+        with np.errstate(all="ignore"):
+            try:
+                d2 = float(y @ np.linalg.solve(s, y))
+            except np.linalg.LinAlgError:  # singular S: no distance
+                d2 = math.nan
+        d = math.nan if math.isnan(d2) else math.sqrt(max(d2, 0.0))  # Mahalanobis
+        # NaN > gate is False: a distance that is not a number must not pass the gate
+        accepted = math.isfinite(d) and not (gate_sigma > 0 and d > gate_sigma)
+        finite = True
         if accepted:
+            prior = self.snapshot()
             # METHOD §1: K = P⁻Hᵀ(HP⁻Hᵀ+R)⁻¹, x = x⁻ + K(z − Hx⁻); P in filterpy's Joseph form
-            self.kf.update(z, R=r)
+            with np.errstate(all="ignore"):
+                self.kf.update(z, R=r)
             mu_f, cov_f = self.kf.x[:2, 0].copy(), self.kf.P[:2, :2].copy()
+            if not self._finite():
+                self.restore(prior)
+                accepted = finite = False
         else:  # what the update would have given, for the CR; the filter is not touched
-            k = p[:, :2] @ np.linalg.inv(s)
-            mu_f = (x[:, 0] + k @ y)[:2]
-            cov_f = ((_I4 - k @ H) @ p)[:2, :2]
-        return FixResult(mu_p, cov_p, z.copy(), r.copy(), mu_f, cov_f, d, accepted)
+            with np.errstate(all="ignore"):
+                try:
+                    k = p[:, :2] @ np.linalg.inv(s)
+                except np.linalg.LinAlgError:
+                    k = np.full((4, 2), math.nan)
+                mu_f = (x[:, 0] + k @ y)[:2]
+                cov_f = ((_I4 - k @ H) @ p)[:2, :2]
+        return FixResult(mu_p, cov_p, z.copy(), r.copy(), mu_f, cov_f, d, accepted, finite)
 
     def reset_position(self, z: np.ndarray, r: np.ndarray, vel: np.ndarray | None = None,
                        vel_std: float = 0.0) -> None:

@@ -52,10 +52,11 @@ class FusionSettings:
     max_speed_mps: float = 30.0
 
     # --- innovation gate (robot_localization / ArduPilot style) ---
-    # Mahalanobis distance above which a fix is rejected, sigmas; 0 or negative: gate off.
+    # Mahalanobis distance above which a fix is rejected, sigmas; 0 or negative: gate off (a
+    # distance that is not a number is gated all the same).
     gate_sigma: float = 5.0
     # After this many consecutive gated fixes the filter is re-anchored on the fix (ArduPilot's
-    # reset to GPS): a real, persistent position jump must not be ignored forever.
+    # reset to GPS): a real, persistent position jump must not be ignored forever. At least 1.
     gate_reset_after: int = 5
 
     # --- confidence rate (METHOD §2; reconstruction, all configurable) ---
@@ -114,7 +115,7 @@ class FusionSettings:
     # sensor's period plus another's latency (Zeus² log: 0.1 s compass period + 0.9 s fix).
     max_lead_s: float = 2.0
     # This many consecutive too-old messages mean the sensors' clock was reset: the filter is
-    # restarted on the new time base (counted).
+    # restarted on the new time base (counted). At least 1.
     resync_after: int = 50
     # A gap in sensor time longer than this (no message at all) restarts the filter from the next
     # fix instead of predicting across it, seconds.
@@ -128,7 +129,8 @@ class FusionSettings:
     min_course_speed_mps: float = 0.5
     # Horizontal specific force above this is not a boat's: the IMU sample is rejected, m/s².
     max_accel_mps2: float = 30.0
-    # Magnetic variation applied to magnetic headings that do not carry their own, degrees east.
+    # Magnetic variation applied to magnetic headings that do not carry their own, degrees east,
+    # within ±180.
     magnetic_variation_deg: float = 0.0
 
     # --- output ---
@@ -180,12 +182,25 @@ class FusionSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
-        if not (math.isfinite(self.max_lead_s) and self.max_lead_s >= 0):
-            raise ValueError(f"max_lead_s must be a number >= 0, got {self.max_lead_s!r}")
-        for name in ("reorder_window_s", "imu_timeout_s", "compass_timeout_s", "reinit_gap_s",
-                     "outage_after_s"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0")
+        for name in ("reorder_window_s", "max_lead_s", "imu_timeout_s", "compass_timeout_s",
+                     "reinit_gap_s", "outage_after_s", "min_course_speed_mps"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {v!r}")
+        if not (math.isfinite(self.magnetic_variation_deg)
+                and -180 <= self.magnetic_variation_deg <= 180):
+            raise ValueError("magnetic_variation_deg must be a number in [-180, 180], got "
+                             f"{self.magnetic_variation_deg!r}")
+        if not math.isfinite(self.gate_sigma):  # NaN would pass every fix (d > NaN is False)
+            raise ValueError(f"gate_sigma must be a number (<= 0: gate off), got "
+                             f"{self.gate_sigma!r}")
+        if not (math.isfinite(self.max_accel_mps2) and self.max_accel_mps2 > 0):
+            raise ValueError(f"max_accel_mps2 must be a positive number, got "
+                             f"{self.max_accel_mps2!r}")
+        for name in ("resync_after", "gate_reset_after"):  # 0 would act on every message
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
 
     def _check_process_noise(self) -> None:
         q = self.process_noise_per_s

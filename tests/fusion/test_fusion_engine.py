@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import msgpack
+import numpy as np
 import pytest
 from fusion_msgs import GEO, NS, compass, gps, imu
 
@@ -257,3 +258,27 @@ def test_silent_compass_counted_once_and_heading_source_shown() -> None:
     for k in range(10):
         rest.handle(GPS, gps(float(k), 0.0, 0.0))
     assert rest.rejected["compass: silent"] == 1 and rest.details()["heading_source"] == "none"
+
+
+@pytest.mark.parametrize(("name", "value"), [
+    ("magnetic_variation_deg", math.nan), ("magnetic_variation_deg", 200.0),
+    ("gate_sigma", math.nan), ("gate_sigma", math.inf), ("max_accel_mps2", math.nan),
+    ("max_accel_mps2", 0.0), ("min_course_speed_mps", math.nan), ("min_course_speed_mps", -1.0),
+    ("resync_after", 0), ("gate_reset_after", 0), ("max_lead_s", math.inf)])
+def test_settings_out_of_range_refused(name: str, value) -> None:
+    with pytest.raises(ValueError, match=name):
+        FusionSettings(**{name: value})
+
+
+def test_a_predict_that_would_overflow_is_skipped_counted_and_restarts() -> None:
+    """A velocity variance near the float limit: the next predict overflows P; it is skipped and
+    counted, x and P stay finite, and the next fix restarts the filter."""
+    eng = FusionEngine(FusionSettings(init_vel_std_mps=1e154), GEO)
+    eng.handle(GPS, gps(0.0, 0.0, 0.0))
+    before = eng.kf.snapshot()
+    assert eng.handle(IMU, imu(2.0)) == []
+    assert eng.rejected["filter: non-finite predict"] == 1
+    assert (eng.kf.x == before[0]).all() and (eng.kf.P == before[1]).all()
+    out = eng.handle(GPS, gps(3.0, 1.0, 0.0))
+    assert eng.events["reinits"] == 1 and out[0][1]["east_m"] == pytest.approx(1.0)
+    assert np.isfinite(eng.kf.P).all()

@@ -11,6 +11,7 @@ from fusion_msgs import GEO, NS, compass, gps, imu
 
 from schemas.registry import COMPASS, GPS, IMU
 from services.fusion.engine import FusionEngine
+from services.fusion.filter import PositionFilter
 from services.fusion.settings import FusionSettings
 
 
@@ -117,3 +118,27 @@ def test_process_noise_density_from_env() -> None:
     from usv import settings as us
     s = us.load(FusionSettings, "fusion", env={"USV_FUSION_PROCESS_NOISE_PER_S": "0.1,0.2,0,0"})
     assert s.q_density() == (0.1, 0, 0, 0, 0, 0.2, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+@pytest.mark.parametrize("gate", [5.0, 0.0])
+def test_a_non_finite_mahalanobis_distance_is_gated(gate: float) -> None:
+    f = PositionFilter()
+    f.init(np.zeros(2), np.eye(2), np.zeros(2), 1.0)
+    f.kf.P[0, 0] = math.nan  # a corrupt prior: yᵀ S⁻¹ y is NaN
+    res = f.fix(np.array([1.0, 1.0]), np.eye(2), gate)
+    assert math.isnan(res.mahalanobis) and not res.accepted
+    assert f.kf.x[0, 0] == 0.0
+
+
+def test_an_update_that_would_leave_x_non_finite_is_skipped(monkeypatch) -> None:
+    f = PositionFilter()
+    f.init(np.zeros(2), np.eye(2), np.zeros(2), 1.0)
+    before = f.snapshot()
+
+    def overflowing_update(z, R=None) -> None:  # stands in for an overflow inside filterpy
+        f.kf.x = np.full((4, 1), math.inf)
+
+    monkeypatch.setattr(f.kf, "update", overflowing_update)
+    res = f.fix(np.array([1.0, 1.0]), np.eye(2), 5.0)
+    assert not res.accepted and not res.finite
+    assert (f.kf.x == before[0]).all() and (f.kf.P == before[1]).all()
