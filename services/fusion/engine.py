@@ -419,7 +419,13 @@ class FusionEngine:
         st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
         out = [self._fused()]
         st.next_fused_ns = self._next_slot(t)
-        out.append((CR, self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap)))
+        msg_cr = self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap)
+        # what eq. (7) was computed from, so a reader can check each ΔS(i) and its scale
+        msg_cr.update({"predicted_m": res.mu_p.tolist(), "measured_m": res.mu_m.tolist(),
+                       "fused_m": res.mu_f.tolist(), "sigma_p_m": confidence.sigma(res.cov_p),
+                       "sigma_m_m": confidence.sigma(res.cov_m),
+                       "mahalanobis": res.mahalanobis})
+        out.append((CR, msg_cr))
         return out
 
     def _fix_rules(self, t: int, cr_fix: float) -> tuple[float, float | None]:

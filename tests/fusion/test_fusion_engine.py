@@ -282,3 +282,28 @@ def test_a_predict_that_would_overflow_is_skipped_counted_and_restarts() -> None
     out = eng.handle(GPS, gps(3.0, 1.0, 0.0))
     assert eng.events["reinits"] == 1 and out[0][1]["east_m"] == pytest.approx(1.0)
     assert np.isfinite(eng.kf.P).all()
+
+
+def test_cr_messages_carry_what_checks_each_delta() -> None:
+    """update and rejected CR messages: from μp, μm, μf and σp, σm alone a reader recomputes
+    ΔS(1..3) and their scales (METHOD eq. 7); every message validates against its schema."""
+    from usv.codec import validate
+    eng = FusionEngine(FusionSettings(gate_reset_after=3), GEO)
+    crs = _crs(_straight(eng, 0, 20)) + _crs(_straight(eng, 20.02, 25, offset=(60.0, 0.0)))
+    crs += _crs(_straight(eng, 25.02, 35, gps_on=lambda t: False))
+    assert {m["mode"] for m in crs} == {"update", "rejected", "outage"}
+    for m in crs:
+        validate("confidence_rate", m)
+        if m["mode"] == "outage":
+            assert "predicted_m" not in m
+            continue
+        p, z, f = (np.array(m[k]) for k in ("predicted_m", "measured_m", "fused_m"))
+        sp, sm = m["sigma_p_m"], m["sigma_m_m"]
+        deltas = [np.hypot(*(p - z)), np.hypot(*(p - f)), np.hypot(*(z - f))]
+        assert [c["delta_m"] for c in m["components"]] == pytest.approx(deltas, abs=1e-9)
+        assert [c["scale_m"] for c in m["components"]] == pytest.approx(
+            [math.hypot(sp, sm), sp, sm], abs=1e-9)
+        if m["mode"] == "rejected":
+            assert m["mahalanobis"] > 5.0
+        elif m["mahalanobis"] > 5.0:  # the gate reset: re-anchored on the fix
+            assert (f == z).all()
