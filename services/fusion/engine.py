@@ -50,7 +50,8 @@ class _State:
     fix_ns: int | None = None  # last fused fix
     fix_seen_ns: int | None = None  # last fix of any verdict (duplicates)
     outage_ref: np.ndarray | None = None  # covariance scaling the outage boundaries
-    cr_last: float = 100.0  # CR of the last fix
+    cr_last: float = 100.0  # CR of the last fix, as published (window, hold)
+    cr_last_method: float = 100.0  # its METHOD §2 CR alone
     cr_recent: tuple[tuple[int, float], ...] = ()  # (stamp, per-fix CR) inside cr_window_s
     hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
     gated_run: int = 0  # consecutive gated fixes
@@ -417,6 +418,7 @@ class FusionEngine:
                                               self._bands)
         cr, cap = self._fix_rules(t, cr_fix)
         st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
+        st.cr_last_method = cr_fix
         out = [self._fused()]
         st.next_fused_ns = self._next_slot(t)
         msg_cr = self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap)
@@ -490,9 +492,11 @@ class FusionEngine:
         assert st.outage_ref is not None
         cr, comp = confidence.outage(self.kf.P[:2, :2], st.outage_ref, st.cr_last,
                                      self.s.outage_k, self._bands)
+        # cr_method_pct: the same rule on the last fix's CR before the window and the hold
+        cr_method = min(st.cr_last_method, comp.cr_pct)
         cap = self._cap(t)
         return CR, self._cr_msg(t, cr if cap is None else min(cr, cap), "outage",
-                                [comp.as_msg()], cr, cap)
+                                [comp.as_msg()], cr_method, cap)
 
     def _gps_age(self, t: int) -> float | None:
         fix = self.st.fix_ns

@@ -126,3 +126,20 @@ def test_reset_right_after_an_outage_does_not_hold_by_default() -> None:
     held = _reset_after_outage(FusionSettings(gate_reset_after=3, cr_hold_after_outage=True))
     assert all(m["cap_pct"] == 20.0 and m["cr_pct"] == 20.0 for m in held)
 
+
+
+def test_outage_method_cr_is_before_the_window_and_the_hold() -> None:
+    """cr_method_pct of an outage message: the outage rule on the last fix's METHOD CR, not on
+    the published (smoothed, capped) one; cr_pct is that with the window and the hold."""
+    s = FusionSettings(gate_sigma=5.0, gate_reset_after=3, cr_reset_hold_s=60.0)
+    eng = FusionEngine(s, GEO)
+    _straight(eng, 0, 20)
+    fixes = [m for m in _crs(_straight(eng, 20.02, 30, offset=(60.0, 0.0)))
+             if m["mode"] == "update"]
+    outage = [m for m in _crs(_straight(eng, 30.02, 36, gps_on=lambda t: False))
+              if m["mode"] == "outage"]
+    assert outage and all(m["cap_pct"] == m["cr_pct"] == 20.0 for m in outage)
+    first = outage[0]
+    assert first["cr_method_pct"] == min(fixes[-1]["cr_method_pct"],
+                                         first["components"][0]["cr_pct"])
+    assert first["cr_method_pct"] > 80.0
