@@ -15,18 +15,20 @@ from services.fusion.filter import PositionFilter
 from services.fusion.settings import FusionSettings
 
 
-def _inputs(seconds: int = 20) -> list:
-    """IMU at 50 Hz with a varying forward/starboard acceleration, compass at 10 Hz on a slow
-    turn, GPS at 1 Hz with a deterministic wobble."""
+def _inputs(seconds: int = 20, gps_offset_s: float = 0.0, with_imu: bool = True) -> list:
+    """IMU at 50 Hz with a varying forward/starboard acceleration (or none), compass at 10 Hz on
+    a slow turn, GPS at 1 Hz with a deterministic wobble, ``gps_offset_s`` after an IMU stamp."""
     msgs = []
     for k in range(seconds * 50 + 1):
         t = k / 50
         if k % 5 == 0:
             msgs.append((COMPASS, compass(t, 30.0 + 2.0 * t)))
-        msgs.append((IMU, imu(t, 0.2 * math.sin(t), 0.05 * math.cos(0.5 * t))))
+        if with_imu:
+            msgs.append((IMU, imu(t, 0.2 * math.sin(t), 0.05 * math.cos(0.5 * t))))
         if k % 50 == 0:
-            msgs.append((GPS, gps(t, 3.0 * t + math.sin(3 * t), 1.5 * t + math.cos(2 * t),
-                                  acc=2.0 + 0.5 * math.sin(t))))
+            tg = t + (gps_offset_s if k else 0.0)
+            msgs.append((GPS, gps(tg, 3.0 * tg + math.sin(3 * tg), 1.5 * tg + math.cos(2 * tg),
+                                  acc=2.0 + 0.5 * math.sin(tg))))
     return msgs
 
 
@@ -35,15 +37,21 @@ QS_FULL = [0.02, 0.005, 0.0, 0.001, 0.005, 0.03, 0.0, 0.0, 0.0, 0.0, 0.01, 0.0, 
 
 
 @pytest.mark.parametrize("q_per_s", [None, [0.02, 0.03, 0.01, 0.02], QS_FULL])
-def test_engine_equals_direct_filterpy(q_per_s) -> None:
-    s = FusionSettings(accel_noise_mps2=0.4, init_vel_std_mps=1.5, gate_sigma=0.0,
-                       reorder_window_s=0.5, process_noise_per_s=q_per_s)
+@pytest.mark.parametrize(("gps_offset_s", "with_imu"), [
+    (0.0, True),  # every fix on an IMU stamp: the update alone
+    (0.013, True),  # a predict to the fix holding the last IMU acceleration
+    (0.0, False),  # no IMU: constant velocity predicted at the compass's messages
+    (0.013, False)])  # and from the last compass message to the fix
+def test_engine_equals_direct_filterpy(q_per_s, gps_offset_s: float, with_imu: bool) -> None:
+    s = FusionSettings(accel_noise_mps2=0.4, cv_accel_noise_mps2=0.25, init_vel_std_mps=1.5,
+                       gate_sigma=0.0, reorder_window_s=0.5, process_noise_per_s=q_per_s)
     eng = FusionEngine(s, GEO)
-    msgs = _inputs()
+    msgs = _inputs(gps_offset_s=gps_offset_s, with_imu=with_imu)
     for topic, m in msgs:
         eng.handle(topic, m)
 
-    # Direct run: METHOD §1 matrices spelled out here, Q = σa² B Bᵀ (+ dt Qs), R = accuracy² I.
+    # Direct run: METHOD §1 matrices spelled out here, Q = σa² B Bᵀ (+ dt Qs), R = accuracy² I;
+    # σa 0.4 with IMU input, 0.25 (constant velocity, u = 0) without.
     qs = np.zeros((4, 4)) if q_per_s is None else (
         np.diag(q_per_s) if len(q_per_s) == 4 else np.array(q_per_s).reshape(4, 4))
     kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
@@ -53,7 +61,8 @@ def test_engine_equals_direct_filterpy(q_per_s) -> None:
         t = m["stamp_ns"]
         if topic is COMPASS:
             heading = m["heading_deg"]
-            continue
+            if with_imu:
+                continue
         if t_kf is None:
             if topic is GPS:
                 e, n = GEO.latlon_to_en(m["lat_deg"], m["lon_deg"])
@@ -64,19 +73,20 @@ def test_engine_equals_direct_filterpy(q_per_s) -> None:
         dt = (t - t_kf) / NS
         F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1.0]])
         B = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
-        Q = 0.4**2 * B @ B.T + dt * qs
+        Q = (0.4 if with_imu else 0.25) ** 2 * B @ B.T + dt * qs
         if topic is IMU:
             ax, ay = m["accel_mps2"][:2]
             psi = math.radians(heading)
             u = np.array([[ax * math.sin(psi) + ay * math.cos(psi)],
                           [ax * math.cos(psi) - ay * math.sin(psi)]])
         if dt > 0:
-            kf.predict(u=u, B=B, F=F, Q=Q)
+            kf.predict(u=u, B=B, F=F, Q=Q)  # u None: filterpy's F x alone
             t_kf = t
         if topic is GPS:
             z = np.array(GEO.latlon_to_en(m["lat_deg"], m["lon_deg"]))
             kf.update(z, R=np.eye(2) * m["accuracy_m"] ** 2)
-    assert eng.st.fixes_used == 21 and eng.st.fixes_rejected == 0
+    assert eng.st.fixes_used == 21 and eng.fixes_rejected == 0
+    assert eng.st.predicts == (1000 if with_imu else 200) + (20 if gps_offset_s else 0)
     np.testing.assert_allclose(eng.kf.x, kf.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(eng.kf.P, kf.P, rtol=0, atol=1e-9)
 
