@@ -43,18 +43,21 @@ class _State:
     t_last: int | None = None  # newest stamp processed, ns
     heading_deg: float | None = None  # last compass heading, true
     heading_ns: int | None = None
+    compass_active: bool = False  # a heading within compass_timeout_s (for "compass: silent")
     imu_ns: int | None = None  # last usable IMU sample
     u: tuple[float, float] | None = None  # its east/north acceleration (held to the next sample)
     imu_active: bool = False
     fix_ns: int | None = None  # last fused fix
     fix_seen_ns: int | None = None  # last fix of any verdict (duplicates)
     outage_ref: np.ndarray | None = None  # covariance scaling the outage boundaries
-    cr_last: float = 100.0  # CR of the last fix
+    cr_last: float = 100.0  # CR of the last fix, as published (window, hold)
+    cr_last_method: float = 100.0  # its METHOD §2 CR alone
     cr_recent: tuple[tuple[int, float], ...] = ()  # (stamp, per-fix CR) inside cr_window_s
     hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
     gated_run: int = 0  # consecutive gated fixes
     gated_since_ns: int | None = None  # stamp of the first of them
     reinit: bool = False  # restart the filter at the next fix
+    reset_unconfirmed: bool = False  # a gate reset with no fix accepted by the gate since
     next_fused_ns: int = 0
     next_outage_ns: int = 0
     fixes_used: int = 0
@@ -91,6 +94,14 @@ class FusionEngine:
         self._quiet = False  # replaying: rejections were counted the first time
         self._history: deque[_Entry] = deque()
         self._late_run = 0
+        # per topic: (newest accepted stamp, arrival number of its last accepted message), for
+        # the future rule; about arrivals, so outside the replay checkpoints
+        self._accepted: dict[str, tuple[int, int]] = {}
+        self._arrivals = 0
+        # fixes rejected by the time base (late, future): decided on arrival, never replayed, so
+        # kept outside the checkpoints (a replay restoring one must not lose them); added at output
+        self._fixes_refused_on_arrival = 0
+        self._max_lead_ns = int(settings.max_lead_s * NS)
         self._bands = confidence.Bands(settings.cr_good_min_pct, settings.cr_normal_min_pct,
                                        settings.cr_worst_pct)
         self._window_ns = int(settings.reorder_window_s * NS)
@@ -102,9 +113,18 @@ class FusionEngine:
     def handle(self, topic: Topic, msg: dict) -> list[Output]:
         """Process one decoded message; returns what to publish, in order."""
         t = int(msg["stamp_ns"])
+        self._arrivals += 1
+        lead = self._lead_ns(topic, t)
+        if lead is not None:  # neither moves t_last nor resets _late_run
+            if topic is GPS:
+                self._fixes_refused_on_arrival += 1
+            self._reject(f"{topic.name}: future", f"stamp {lead / NS:.3f} s ahead of the other "
+                         f"sensors' newest, beyond max_lead_s {self.s.max_lead_s}")
+            return []
         last = self.st.t_last
         if last is None or t >= last:
             self._late_run = 0
+            self._note_accepted(topic, t)
             return self._process(topic, msg, t)
         if t < last - self._window_ns:
             self._late_run += 1
@@ -113,14 +133,36 @@ class FusionEngine:
                 self._reject("time: reset", f"{self._late_run} messages older than processed "
                              "time in a row; restarting on the new time base")
                 self._restart()
+                self._note_accepted(topic, t)
                 return self._process(topic, msg, t)
             if topic is GPS:
-                self.st.fixes_rejected += 1
+                self._fixes_refused_on_arrival += 1
             self._reject(f"{topic.name}: late", f"stamp {(last - t) / NS:.3f} s before the "
                          f"newest processed, beyond the {self.s.reorder_window_s} s window")
             return []
         self._late_run = 0
+        self._note_accepted(topic, t)
         return self._replay(topic, msg, t)
+
+    def _lead_ns(self, topic: Topic, t: int) -> int | None:
+        """How far ``t`` is ahead of the other topics, if beyond max_lead_s, else None. Only
+        topics accepted since this one's last accepted message are evidence (they are alive and
+        on the time base): silent ones say nothing, and a topic whose clock lags is rejected as
+        late and so never counts against the others."""
+        if self._max_lead_ns <= 0 or topic.name not in self._handlers:
+            return None
+        since = self._accepted.get(topic.name, (0, 0))[1]
+        newest = max((stamp for name, (stamp, seq) in self._accepted.items()
+                      if name != topic.name and seq > since), default=None)
+        if newest is None or t - newest <= self._max_lead_ns:
+            return None
+        return t - newest
+
+    def _note_accepted(self, topic: Topic, t: int) -> None:
+        if topic.name in self._handlers:
+            prev = self._accepted.get(topic.name)
+            self._accepted[topic.name] = (t if prev is None else max(prev[0], t),
+                                          self._arrivals)
 
     def _process(self, topic: Topic, msg: dict, t: int) -> list[Output]:
         handler = self._handlers.get(topic.name)
@@ -171,6 +213,8 @@ class FusionEngine:
         self.st = _State()
         self._history.clear()
         self._late_run = 0
+        self._accepted.clear()  # stamps of the old time base
+        self._fixes_refused_on_arrival = 0  # the counts restart with the state
 
     def _reject(self, what: str, reason: str) -> None:
         if self._quiet:
@@ -185,7 +229,12 @@ class FusionEngine:
         if st.t_kf is None or t <= st.t_kf:
             return
         sigma_a = self.s.accel_noise_mps2 if u is not None else self.s.cv_accel_noise_mps2
-        self.kf.predict(t - st.t_kf, u, sigma_a, self._q_density)
+        if not self.kf.predict(t - st.t_kf, u, sigma_a, self._q_density):
+            # skipped, state as before; every later step would overflow too: restart at a fix
+            self._reject("filter: non-finite predict", "x or P would overflow; skipped, the "
+                         "filter restarts at the next fix")
+            st.reinit = True
+            return
         st.t_kf = t
         st.predicts += 1
 
@@ -193,19 +242,33 @@ class FusionEngine:
         st = self.st
         return st.imu_ns is not None and t - st.imu_ns <= self.s.imu_timeout_s * NS
 
-    def _heading(self, t: int) -> float | None:
-        """Compass heading if fresh, else the fused velocity's course if fast enough, else None."""
+    def _heading_source(self, t: int) -> tuple[str, float | None]:
+        """("compass", its heading) if fresh, else ("course", the fused velocity's course) if
+        fast enough, else ("none", None)."""
         st = self.st
         if st.heading_ns is not None and t - st.heading_ns <= self.s.compass_timeout_s * NS:
-            return st.heading_deg
+            return "compass", st.heading_deg
         if self.kf.initialized:
             ve, vn = float(self.kf.x[2, 0]), float(self.kf.x[3, 0])
             if math.hypot(ve, vn) >= self.s.min_course_speed_mps:
-                return wrap360(math.degrees(math.atan2(ve, vn)))
-        return None
+                return "course", wrap360(math.degrees(math.atan2(ve, vn)))
+        return "none", None
+
+    def _heading(self, t: int) -> float | None:
+        return self._heading_source(t)[1]
+
+    def _note_compass_silent(self, t: int) -> None:
+        """Count a compass that times out once (like imu: stopped), whatever stands in."""
+        st = self.st
+        if st.compass_active and st.heading_ns is not None and (
+                t - st.heading_ns > self.s.compass_timeout_s * NS):
+            st.compass_active = False
+            self._reject("compass: silent", f"no heading for {self.s.compass_timeout_s} s; "
+                         "the fused course stands in when fast enough, else none")
 
     def _imu(self, msg: dict, t: int) -> list[Output]:
         st = self.st
+        self._note_compass_silent(t)
         ax, ay = float(msg["accel_mps2"][0]), float(msg["accel_mps2"][1])
         if math.hypot(ax, ay) > self.s.max_accel_mps2:
             self._reject("imu: impossible", f"horizontal specific force {math.hypot(ax, ay):.1f}"
@@ -230,7 +293,7 @@ class FusionEngine:
             st.imu_active = True
             self.events["imu_started"] += 1
         st.imu_ns = t
-        return self._after_predict(t)
+        return [] if st.reinit else self._after_predict(t)
 
     def _compass(self, msg: dict, t: int) -> list[Output]:
         st = self.st
@@ -239,13 +302,14 @@ class FusionEngine:
             var = msg.get("variation_deg")
             h += self.s.magnetic_variation_deg if var is None else float(var)
         st.heading_deg, st.heading_ns = wrap360(h), t
+        st.compass_active = True
         if not self.kf.initialized or st.reinit:
             return []
         if self._imu_fresh(t):
             return []  # IMU samples drive the prediction
         self._note_imu_stopped()
         self._predict_to(t, None)  # no IMU: constant velocity, at the compass's rate
-        return self._after_predict(t)
+        return [] if st.reinit else self._after_predict(t)
 
     def _note_imu_stopped(self) -> None:
         if self.st.imu_active:
@@ -283,6 +347,7 @@ class FusionEngine:
 
     def _gps(self, msg: dict, t: int) -> list[Output]:
         st = self.st
+        self._note_compass_silent(t)
         if msg["fix_quality"] == 6:
             st.fixes_rejected += 1
             self._reject("gps: dead reckoning", "fix_quality 6 is the receiver's own estimate")
@@ -308,10 +373,18 @@ class FusionEngine:
             self._note_imu_stopped()
         u = st.u if fresh else None  # hold the last IMU acceleration up to the fix
         self._predict_to(t, u)
+        if st.reinit:  # the predict to this fix overflowed: restart on it
+            self._start(msg, t, z, r)
+            return [self._fused()]
         res = self.kf.fix(z, r, self.s.gate_sigma)
+        if not res.finite:
+            st.fixes_rejected += 1
+            self._reject("gps: non-finite update", "x or P would overflow; fix skipped")
+            return []
         mode = "update"
         if res.accepted:
             st.gated_run = 0
+            st.reset_unconfirmed = False
             st.fixes_used += 1
         else:
             if st.gated_run == 0:
@@ -321,7 +394,12 @@ class FusionEngine:
                 self.events["gate_resets"] += 1
                 if self._reset_holds():  # our rule: a reset is evidence of inconsistency
                     st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
-                self.kf.reset_position(z, r)
+                vel = None
+                if st.reset_unconfirmed:  # the position alone did not help: the velocity is wrong
+                    self.events["velocity_resets"] += 1
+                    vel = self._fix_velocity(msg)
+                self.kf.reset_position(z, r, vel, self.s.init_vel_std_mps)
+                st.reset_unconfirmed = True
                 st.gated_run = 0
                 st.fixes_used += 1
                 res = FixResult(res.mu_p, res.cov_p, res.mu_m, res.cov_m, z.copy(), r.copy(),
@@ -340,9 +418,16 @@ class FusionEngine:
                                               self._bands)
         cr, cap = self._fix_rules(t, cr_fix)
         st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
+        st.cr_last_method = cr_fix
         out = [self._fused()]
         st.next_fused_ns = self._next_slot(t)
-        out.append((CR, self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap)))
+        msg_cr = self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap)
+        # what eq. (7) was computed from, so a reader can check each ΔS(i) and its scale
+        msg_cr.update({"predicted_m": res.mu_p.tolist(), "measured_m": res.mu_m.tolist(),
+                       "fused_m": res.mu_f.tolist(), "sigma_p_m": confidence.sigma(res.cov_p),
+                       "sigma_m_m": confidence.sigma(res.cov_m),
+                       "mahalanobis": res.mahalanobis})
+        out.append((CR, msg_cr))
         return out
 
     def _fix_rules(self, t: int, cr_fix: float) -> tuple[float, float | None]:
@@ -373,17 +458,27 @@ class FusionEngine:
         hold = self.st.hold_until_ns
         return self.s.cr_worst_pct if hold is not None and t < hold else None
 
+    def _fix_velocity(self, msg: dict) -> np.ndarray:
+        """East/north velocity from the fix's speed and course; zero without them or when the
+        speed is above max_speed_mps (counted: a receiver's glitch must not start the filter)."""
+        spd, course = msg.get("speed_mps"), msg.get("course_deg")
+        if spd is None or course is None:
+            return np.zeros(2)
+        spd = float(spd)
+        if spd > self.s.max_speed_mps:
+            self._reject("gps: speed", f"speed {spd:.1f} m/s above {self.s.max_speed_mps}; "
+                         "velocity starts at 0")
+            return np.zeros(2)
+        c = math.radians(float(course))
+        return np.array([spd * math.sin(c), spd * math.cos(c)])
+
     def _start(self, msg: dict, t: int, z: np.ndarray, r: np.ndarray) -> None:
         st = self.st
-        vel = np.zeros(2)
-        spd, course = msg.get("speed_mps"), msg.get("course_deg")
-        if spd is not None and course is not None:
-            c = math.radians(float(course))
-            vel = np.array([spd * math.sin(c), spd * math.cos(c)])
-        self.kf.init(z, r, vel, self.s.init_vel_std_mps)
+        self.kf.init(z, r, self._fix_velocity(msg), self.s.init_vel_std_mps)
         if st.reinit:
             self.events["reinits"] += 1
         st.reinit = False
+        st.reset_unconfirmed = False
         st.t_kf = st.fix_ns = t
         st.outage_ref = r
         st.gated_run = 0
@@ -397,9 +492,11 @@ class FusionEngine:
         assert st.outage_ref is not None
         cr, comp = confidence.outage(self.kf.P[:2, :2], st.outage_ref, st.cr_last,
                                      self.s.outage_k, self._bands)
+        # cr_method_pct: the same rule on the last fix's CR before the window and the hold
+        cr_method = min(st.cr_last_method, comp.cr_pct)
         cap = self._cap(t)
         return CR, self._cr_msg(t, cr if cap is None else min(cr, cap), "outage",
-                                [comp.as_msg()], cr, cap)
+                                [comp.as_msg()], cr_method, cap)
 
     def _gps_age(self, t: int) -> float | None:
         fix = self.st.fix_ns
@@ -423,10 +520,15 @@ class FusionEngine:
             "lat_deg": lat, "lon_deg": lon, "cell_xy": [cx, cy], "vel_east_mps": ve,
             "vel_north_mps": vn, "speed_mps": math.hypot(ve, vn), "heading_deg": self._heading(t),
             "covariance": self.kf.P.ravel().tolist(), "fixes_used": st.fixes_used,
-            "fixes_rejected": st.fixes_rejected, "predicts": st.predicts,
+            "fixes_rejected": self.fixes_rejected, "predicts": st.predicts,
             "gps_age_s": self._gps_age(t)}
 
     # ---------------------------------------------------------------- status
+    @property
+    def fixes_rejected(self) -> int:
+        """Fixes rejected: by the filter's rules (checkpointed) and on arrival (not)."""
+        return self.st.fixes_rejected + self._fixes_refused_on_arrival
+
     @property
     def time_ns(self) -> int:
         return self.st.t_last or 0
@@ -434,6 +536,7 @@ class FusionEngine:
     def details(self) -> dict:
         st = self.st
         return {"initialized": self.kf.initialized, "mode": "imu" if st.imu_active else "cv",
-                "fixes_used": st.fixes_used, "fixes_rejected": st.fixes_rejected,
+                "fixes_used": st.fixes_used, "fixes_rejected": self.fixes_rejected,
                 "predicts": st.predicts, "cr_last": st.cr_last,
+                "heading_source": self._heading_source(st.t_last or 0)[0],
                 "rejected": dict(self.rejected), "events": dict(self.events)}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import msgpack
+import numpy as np
 import pytest
 from fusion_msgs import GEO, NS, compass, gps, imu
 
@@ -162,3 +163,147 @@ def test_heading_wraps_into_schema_range() -> None:
     eng.handle(COMPASS, compass(0.0, 1.0, "magnetic", variation=-1.0 - 1e-15))
     assert 0.0 <= eng.st.heading_deg < 360.0
     assert wrap360(-1e-17) == 0.0 and wrap360(-90.0) == 270.0
+
+
+def test_sensor_clock_ahead_is_rejected_as_future_and_the_others_keep_being_fused() -> None:
+    """A compass running 5 s ahead from t = 30 s must not make the IMU and GPS late."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 30)
+    used = eng.st.fixes_used
+    for k in range(round(30.02 * 50), round(60 * 50) + 1):
+        t = k / 50
+        if k % 5 == 0:
+            eng.handle(COMPASS, compass(t + 5.0, 90.0))
+        eng.handle(IMU, imu(t))
+        if k % 50 == 0:
+            eng.handle(GPS, gps(t, 2.0 * t, 0.0, speed_mps=2.0, course_deg=90.0))
+    assert eng.rejected["compass: future"] == 300
+    assert eng.rejected["imu: late"] == 0 and eng.rejected["gps: late"] == 0
+    assert eng.st.fixes_used == used + 30
+    assert eng.time_ns == 60 * NS and eng.events["time_reset"] == 0
+    assert eng.kf.x[0, 0] == pytest.approx(120.0, abs=3.0)
+    # IMU and compass stop: other topics going silent is no evidence, GPS alone is fused
+    out = []
+    for k in range(61, 81):
+        out += eng.handle(GPS, gps(float(k), 2.0 * k, 0.0))
+    assert eng.st.fixes_used == used + 50
+    assert [m["mode"] for topic, m in out if topic is CR] == ["update"] * 20
+    assert eng.rejected["gps: future"] == 0
+
+
+def _moored(eng: FusionEngine, t0: float, t1: float) -> list:
+    """A moored boat at the datum: IMU 50 Hz and compass 10 Hz at rest, GPS 1 Hz, speed 0."""
+    out = []
+    for k in range(round(t0 * 50), round(t1 * 50) + 1):
+        t = k / 50
+        if k % 5 == 0:
+            out += eng.handle(COMPASS, compass(t, 90.0))
+        out += eng.handle(IMU, imu(t))
+        if k % 50 == 0:
+            out += eng.handle(GPS, gps(t, 0.0, 0.0, speed_mps=0.0, course_deg=0.0))
+    return out
+
+
+@pytest.mark.parametrize("speed", [50.0, 25.0])
+def test_wrong_first_speed_does_not_keep_the_filter_resetting(speed: float) -> None:
+    """First fix says 50 m/s (above max_speed_mps: ignored, counted) or 25 m/s (plausible, so
+    taken): a reset that follows another with no fix accepted in between re-initialises the
+    velocity from the fix, and the filter recovers."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    eng.handle(GPS, gps(0.0, 0.0, 0.0, speed_mps=speed, course_deg=90.0))
+    assert eng.rejected["gps: speed"] == (1 if speed > 30 else 0)
+    crs = _crs(_moored(eng, 0.02, 120))
+    assert abs(eng.kf.x[2, 0]) < 0.5 and abs(eng.kf.x[3, 0]) < 0.5
+    assert eng.events["gate_resets"] <= 2
+    assert eng.events["velocity_resets"] == (0 if speed > 30 else 1)
+    assert crs[-1]["mode"] == "update" and crs[-1]["cr_pct"] > 80.0
+
+
+def test_a_single_gate_reset_keeps_the_velocity() -> None:
+    eng = FusionEngine(FusionSettings(gate_reset_after=3), GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 23, offset=(60.0, 0.0))
+    assert eng.events["gate_resets"] == 1 and eng.events["velocity_resets"] == 0
+    assert eng.kf.x[2, 0] == pytest.approx(2.0, abs=0.3)
+
+
+def test_fixes_rejected_never_goes_down_after_a_replay() -> None:
+    """A fix older than the window is counted outside the checkpoints: the next in-window replay
+    restores a checkpoint taken before it and must not lose it."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 10)
+    assert eng.handle(GPS, gps(5.0, 10.0, 0.0)) == []
+    out = eng.handle(IMU, imu(9.95))  # inside the window: rewinds, replays
+    assert eng.events["replays"] == 1
+    assert [m for topic, m in out if topic is FUSED][-1]["fixes_rejected"] == 1
+    assert eng.details()["fixes_rejected"] == 1
+
+
+def test_silent_compass_counted_once_and_heading_source_shown() -> None:
+    """No IMU, moving at 2 m/s: the compass stops, the course stands in; counted once, replays
+    included; at rest there is no heading at all."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 10, imu_on=False)
+    assert eng.details()["heading_source"] == "compass"
+    _straight(eng, 10.02, 20, imu_on=False, compass_on=False)
+    assert eng.rejected["compass: silent"] == 1
+    assert eng.details()["heading_source"] == "course"
+    eng.handle(GPS, gps(19.5, 39.0, 0.0))  # late, inside the window: replayed quietly
+    assert eng.events["replays"] == 1 and eng.rejected["compass: silent"] == 1
+    _straight(eng, 20.02, 25, imu_on=False)  # back, then silent again: counted again
+    _straight(eng, 25.02, 30, imu_on=False, compass_on=False)
+    assert eng.rejected["compass: silent"] == 2
+    rest = FusionEngine(FusionSettings(), GEO)
+    rest.handle(COMPASS, compass(0.0, 90.0))
+    for k in range(10):
+        rest.handle(GPS, gps(float(k), 0.0, 0.0))
+    assert rest.rejected["compass: silent"] == 1 and rest.details()["heading_source"] == "none"
+
+
+@pytest.mark.parametrize(("name", "value"), [
+    ("magnetic_variation_deg", math.nan), ("magnetic_variation_deg", 200.0),
+    ("gate_sigma", math.nan), ("gate_sigma", math.inf), ("max_accel_mps2", math.nan),
+    ("max_accel_mps2", 0.0), ("min_course_speed_mps", math.nan), ("min_course_speed_mps", -1.0),
+    ("resync_after", 0), ("gate_reset_after", 0), ("max_lead_s", math.inf)])
+def test_settings_out_of_range_refused(name: str, value) -> None:
+    with pytest.raises(ValueError, match=name):
+        FusionSettings(**{name: value})
+
+
+def test_a_predict_that_would_overflow_is_skipped_counted_and_restarts() -> None:
+    """A velocity variance near the float limit: the next predict overflows P; it is skipped and
+    counted, x and P stay finite, and the next fix restarts the filter."""
+    eng = FusionEngine(FusionSettings(init_vel_std_mps=1e154), GEO)
+    eng.handle(GPS, gps(0.0, 0.0, 0.0))
+    before = eng.kf.snapshot()
+    assert eng.handle(IMU, imu(2.0)) == []
+    assert eng.rejected["filter: non-finite predict"] == 1
+    assert (eng.kf.x == before[0]).all() and (eng.kf.P == before[1]).all()
+    out = eng.handle(GPS, gps(3.0, 1.0, 0.0))
+    assert eng.events["reinits"] == 1 and out[0][1]["east_m"] == pytest.approx(1.0)
+    assert np.isfinite(eng.kf.P).all()
+
+
+def test_cr_messages_carry_what_checks_each_delta() -> None:
+    """update and rejected CR messages: from μp, μm, μf and σp, σm alone a reader recomputes
+    ΔS(1..3) and their scales (METHOD eq. 7); every message validates against its schema."""
+    from usv.codec import validate
+    eng = FusionEngine(FusionSettings(gate_reset_after=3), GEO)
+    crs = _crs(_straight(eng, 0, 20)) + _crs(_straight(eng, 20.02, 25, offset=(60.0, 0.0)))
+    crs += _crs(_straight(eng, 25.02, 35, gps_on=lambda t: False))
+    assert {m["mode"] for m in crs} == {"update", "rejected", "outage"}
+    for m in crs:
+        validate("confidence_rate", m)
+        if m["mode"] == "outage":
+            assert "predicted_m" not in m
+            continue
+        p, z, f = (np.array(m[k]) for k in ("predicted_m", "measured_m", "fused_m"))
+        sp, sm = m["sigma_p_m"], m["sigma_m_m"]
+        deltas = [np.hypot(*(p - z)), np.hypot(*(p - f)), np.hypot(*(z - f))]
+        assert [c["delta_m"] for c in m["components"]] == pytest.approx(deltas, abs=1e-9)
+        assert [c["scale_m"] for c in m["components"]] == pytest.approx(
+            [math.hypot(sp, sm), sp, sm], abs=1e-9)
+        if m["mode"] == "rejected":
+            assert m["mahalanobis"] > 5.0
+        elif m["mahalanobis"] > 5.0:  # the gate reset: re-anchored on the fix
+            assert (f == z).all()
