@@ -132,3 +132,21 @@ def test_gpsd_magnetic_heading_gets_the_latest_tpv_magvar() -> None:
            if t.name == "compass"]
     assert [(m["reference"], m["variation_deg"]) for m in out] == [
         ("magnetic", -1.6), ("true", None), ("magnetic", -1.5)]
+
+
+def test_gpsd_fixes_recover_from_one_wrong_time() -> None:
+    # one TPV from 2060, then the receiver runs on in 2024: refused until five fixes in a row
+    # behind the wrong one re-anchor the stamps (the rule the NMEA decoder shares)
+    rejected: list[str] = []
+    d = GpsdDecoder(reject=lambda what, _why: rejected.append(what))
+
+    def tpv(t: str) -> str:
+        return json.dumps({"class": "TPV", "mode": 3, "time": t, "lat": 50.0, "lon": -4.0})
+
+    times = ["2024-05-01T10:00:00.000Z", "2060-05-01T10:00:01.000Z",
+             *[f"2024-05-01T10:00:{s:02d}.000Z" for s in range(2, 10)]]
+    stamps = [m["stamp_ns"] for t in times for _, m in d.feed(tpv(t), 0.0)]
+    assert rejected == ["gps_fix: time went backwards"] * 4
+    assert d.reanchors == 1
+    assert stamps[0] == parse_time_ns(times[0]) and stamps[1] == parse_time_ns(times[1])
+    assert stamps[2:] == [parse_time_ns(t) for t in times[6:]]

@@ -26,7 +26,7 @@ class GpsdDriver(Driver):
 
     def details(self) -> dict[str, Any]:
         return {"source": f"gpsd {self.source.describe}", "reports": dict(self.decoder.classes),
-                "reconnects": self.link.reconnects}
+                "reconnects": self.link.reconnects, "reanchors": self.decoder.reanchors}
 
     def run(self) -> None:
         self.link.run(self._open, self._serve, self.source.close)

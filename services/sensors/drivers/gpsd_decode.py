@@ -18,6 +18,7 @@ from collections import Counter
 from collections.abc import Callable
 
 from schemas.registry import COMPASS, GPS, Topic
+from services.sensors.drivers.reanchor import Reanchor
 
 Reject = Callable[[str, str], None]
 # gpsd TPV "status" (gps.h STATUS_*) → GGA fix quality of the gps_fix schema: FIX 1 → GPS,
@@ -49,6 +50,7 @@ class GpsdDecoder:
         self._time_ref: tuple[int, float] | None = None
         self.magvar: float | None = None  # latest TPV magvar, deg E: for mheading without one
         self._last: dict[str, int] = {}
+        self._reanchor = Reanchor()
         self.classes: Counter[str] = Counter()
 
     def feed(self, line: str, recv_s: float) -> list[tuple[Topic, dict]]:
@@ -75,11 +77,22 @@ class GpsdDecoder:
         return []
 
     def _increasing(self, topic: Topic, ns: int) -> bool:
-        if ns <= self._last.get(topic.name, -1):
+        last = self._last.get(topic.name, -1)
+        if ns > last:
+            if topic is GPS:
+                self._reanchor.ahead()
+        elif topic is GPS and self._reanchor.behind(ns):  # the last fix's time was the odd one
+            self._last.pop(COMPASS.name, None)
+        else:
             self._reject(f"{topic.schema}: time went backwards", f"gpsd {topic.name} at {ns}")
             return False
         self._last[topic.name] = ns
         return True
+
+    @property
+    def reanchors(self) -> int:
+        """Times the fix stamps were re-anchored after a jump (reanchor.py)."""
+        return self._reanchor.count
 
     def _tpv(self, r: dict, recv_s: float) -> list[tuple[Topic, dict]]:
         out: list[tuple[Topic, dict]] = []

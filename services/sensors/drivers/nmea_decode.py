@@ -23,7 +23,7 @@ Stamping (docs/sensors.md, "Stamping"):
   sentence and of that one. Before the first timed sentence with a date it is skipped.
 - stamps on each topic strictly increase: a fix that would go back is rejected; a heading that
   would (receive-time jitter) is moved to 1 microsecond after the previous one and counted;
-  except that REANCHOR_FIXES fixes in a row behind the last one re-anchor both (``reanchors``).
+  except that a run of fixes behind the last one re-anchors both (``reanchors``, reanchor.py).
 
 Rejected inputs (bus.stats.reject reasons) are reported through the ``reject`` callback.
 """
@@ -38,16 +38,13 @@ from dataclasses import dataclass, field, replace
 import pynmea2
 
 from schemas.registry import COMPASS, GPS, Topic
+from services.sensors.drivers.reanchor import Reanchor
 
 KNOT_MPS = 1852.0 / 3600.0
 _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 POSITION_TYPES = ("RMC", "GGA", "GLL")
 HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
 CYCLE_TOLERANCE_S = 0.01  # times of day closer than this are one cycle (gpsd's 10 ms)
-# fixes in a row, each at most REANCHOR_GAP_NS after the one before, that are all behind the last
-# published fix: that fix's time was wrong, and stamps re-anchor on them (docs/sensors.md)
-REANCHOR_FIXES = 5
-REANCHOR_GAP_NS = 60 * 10**9
 # dates taken from RMC/ZDA; outside: rejected (GPS time starts 1980; 2100 is far enough)
 DATE_RANGE = (dt.date(1980, 1, 1), dt.date(2100, 12, 31))
 
@@ -131,8 +128,7 @@ class NmeaDecoder:
         self._time_ref_is_host = False  # no timed sentence in the stream: host clock base
         self._first_recv: float | None = None
         self._last_stamp: dict[str, int] = {}
-        self._behind: list[int] = []  # stamps of the consecutive fixes behind the last fix
-        self.reanchors = 0  # times the fix stamps were re-anchored after a jump
+        self._reanchor = Reanchor()  # a run of fixes behind the last one (reanchor.py)
         self.last_reanchor = ""  # "from -> to" of the latest (for the driver's log)
         self.ignored: Counter[str] = Counter()  # valid sentences we have no use for, per type
         self.clamped = 0  # headings moved forward to keep stamps increasing
@@ -424,6 +420,11 @@ class NmeaDecoder:
         self._merge(ep, "VTG", apply)
         return self._after("VTG", False)
 
+    @property
+    def reanchors(self) -> int:
+        """Times the fix stamps were re-anchored after a jump."""
+        return self._reanchor.count
+
     def _emit(self, ep: _Epoch) -> list[tuple[Topic, dict]]:
         ns = self._stamp_ns(ep.tod_s)
         if ns is None:
@@ -431,11 +432,13 @@ class NmeaDecoder:
             return []
         last = self._last_stamp.get(GPS.name, -1)
         if ns <= last:
-            if not self._reanchor(ns, last):
+            if not self._reanchor.behind(ns):
                 self._reject("gps_fix: time went backwards", f"fix at {ep.tod_s:.3f} s of day")
                 return []
+            self.last_reanchor = f"{_iso(last)} -> {_iso(ns)}"
+            self._last_stamp.pop(COMPASS.name, None)  # headings were held at the wrong time too
         else:
-            self._behind.clear()
+            self._reanchor.ahead()
         self._last_stamp[GPS.name] = ns
         speed = ep.speed if ep.speed is not None and ep.speed >= 0 else None
         msg = {"stamp_ns": ns, "source": _source(self.source, ep.talker),
@@ -445,22 +448,6 @@ class NmeaDecoder:
                "accuracy_m": ep.accuracy, "speed_mps": speed,
                "course_deg": ep.course if ep.course is None or ep.course < 360 else 0.0}
         return [(GPS, msg)]
-
-    def _reanchor(self, ns: int, last: int) -> bool:
-        """A fix behind the last one: True if it is the REANCHOR_FIXES-th in a row behind it,
-        each a little after the one before (a receiver that runs on normally after one wrong
-        date or time): then the last fix was the odd one, and the stamps start again here."""
-        run = self._behind
-        if run and not 0 < ns - run[-1] <= REANCHOR_GAP_NS:
-            run.clear()
-        run.append(ns)
-        if len(run) < REANCHOR_FIXES:
-            return False
-        run.clear()
-        self.reanchors += 1
-        self.last_reanchor = f"{_iso(last)} -> {_iso(ns)}"
-        self._last_stamp.pop(COMPASS.name, None)  # headings were held at the wrong time too
-        return True
 
     # --- heading -----------------------------------------------------------------------------
     def _heading(self, st: str, m: pynmea2.NMEASentence, recv_s: float) -> list:
