@@ -14,6 +14,7 @@ Files: ``<log_dir>/<prefix>_<UTC start>_<pid>_<part>.mcap``, a new part on size 
 
 from __future__ import annotations
 
+import errno
 import io
 import json
 import logging
@@ -179,7 +180,7 @@ class Recorder:
     def _fail(self, msg: str) -> None:
         first = self.error is None
         self.error = msg
-        # the file is abandoned: what was not flushed is lost, though counted as written
+        # the file is abandoned: what was not flushed is lost, so it moves to dropped
         self.written -= self._unflushed
         self.dropped += self._unflushed
         self._unflushed = 0
@@ -240,9 +241,14 @@ class Recorder:
             self._file.flush()
             if self.cfg.fsync:
                 try:
-                    os.fsync(self._file.fileno())
+                    fd = self._file.fileno()
                 except (OSError, ValueError, AttributeError):  # not a real file: nothing to do
-                    pass
+                    return
+                try:
+                    os.fsync(fd)
+                except OSError as exc:  # EIO, ENOSPC...: the data may not be on disk: a failure
+                    if exc.errno != errno.EINVAL:  # EINVAL: this file cannot be synced at all
+                        raise
 
     def flush(self) -> None:
         if self._writer is None:

@@ -205,6 +205,21 @@ def test_disk_filling_mid_file_counts_the_lost_chunk_as_dropped(tmp_path) -> Non
     assert rec.written == len(found), (rec.written, len(found), rec.dropped)
 
 
+def test_a_failing_fsync_is_a_failed_flush(tmp_path, monkeypatch) -> None:
+    rec, errors = make(tmp_path, retry_s=3600.0)
+    assert rec.open()
+    for i in range(10):
+        put(rec, i)
+
+    def eio(_fd: int) -> None:
+        raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(os, "fsync", eio)
+    rec.flush()
+    assert errors and "Input/output error" in errors[0]
+    assert rec.written + rec.dropped == 10 and rec.dropped == 10  # not on disk for sure
+
+
 def test_failed_open_leaves_no_empty_file(tmp_path) -> None:
     logs = tmp_path / "logs"
     rec = Recorder(RecorderConfig(log_dir=str(logs), retry_s=0.0), schema_body,
