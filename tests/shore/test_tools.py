@@ -127,6 +127,12 @@ def test_shore_tools_against_real_planner(shore_router: ShoreRouter, vessel, tmp
         assert "plan         #" in last and "(initial)" in last, out
         assert "risk grade   RA" in last, out
 
+        # a watch started now shows the plan in force at once (it asks the planner), although
+        # no new plan is published while it runs (no fused message comes)
+        res = usv(shore_router, "watch", "--duration", "2", "--period", "0.5")
+        assert res.returncode == 0, res.stderr
+        assert "plan         #" in res.stdout.strip().split("\n\n")[-1], res.stdout
+
         # now that the vessel has a position, a plan without --from starts there
         res = usv(shore_router, "plan", "--to", f"{goal[0]},{goal[1]}", "--no-waypoints")
         assert res.returncode == 0, res.stderr

@@ -10,7 +10,7 @@ import argparse
 import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from schemas.registry import ALERTS, CR, FUSED, PATH, RISK, Topic
@@ -19,6 +19,19 @@ from usv.shore import connect
 from usv.shore.views import WatchState, render_watch
 
 TOPICS = (FUSED, CR, RISK, PATH, ALERTS)
+
+
+def _fetch_latest_path(bus: Bus, on: Callable[[dict], None]) -> None:
+    """Ask the planner once for its latest path (a bare query on usv/plan/path)."""
+    try:
+        for reply in bus.session.get(bus.key(PATH), timeout=5.0):
+            if reply.ok is not None:
+                msg = bus.decode(PATH, reply.ok.payload.to_bytes())
+                if msg is not None:
+                    on(msg)
+                return
+    except Exception:  # the session closed (Ctrl-C) or no access: the subscription remains
+        return
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -49,11 +62,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         with lock:
             state.on(topic.name, msg)
 
+    def on_latest(msg: dict) -> None:  # a path that came on the subscription meanwhile wins
+        with lock:
+            if state.path is None or state.path["stamp_ns"] < msg["stamp_ns"]:
+                state.on(PATH.name, msg)
+
     bus = Bus(session, settings.namespace, "watch")
     tty = sys.stdout.isatty()
     try:
         for t in TOPICS:
             bus.subscribe(t, on, key=bus.key(t))
+        # the plan in force now, not only the next replan's (the planner answers a bare query)
+        threading.Thread(target=_fetch_latest_path, args=(bus, on_latest), name="watch-latest-path",
+                         daemon=True).start()
         waited = 0.0
         while not stop.wait(a.period):
             waited += a.period
