@@ -151,9 +151,13 @@ class FusionEngine:
         late and so never counts against the others."""
         if self._max_lead_ns <= 0 or topic.name not in self._handlers:
             return None
-        since = self._accepted.get(topic.name, (0, 0))[1]
-        newest = max((stamp for name, (stamp, seq) in self._accepted.items()
-                      if name != topic.name and seq > since), default=None)
+        name = topic.name
+        mine = self._accepted.get(name)
+        since = mine[1] if mine is not None else 0
+        newest = None
+        for other, (stamp, seq) in self._accepted.items():  # a loop: this runs per message
+            if seq > since and other != name and (newest is None or stamp > newest):
+                newest = stamp
         if newest is None or t - newest <= self._max_lead_ns:
             return None
         return t - newest
@@ -229,14 +233,20 @@ class FusionEngine:
         if st.t_kf is None or t <= st.t_kf:
             return
         sigma_a = self.s.accel_noise_mps2 if u is not None else self.s.cv_accel_noise_mps2
-        if not self.kf.predict(t - st.t_kf, u, sigma_a, self._q_density):
-            # skipped, state as before; every later step would overflow too: restart at a fix
-            self._reject("filter: non-finite predict", "x or P would overflow; skipped, the "
-                         "filter restarts at the next fix")
-            st.reinit = True
-            return
+        self.kf.predict(t - st.t_kf, u, sigma_a, self._q_density)
         st.t_kf = t
         st.predicts += 1
+
+    def _state_finite(self) -> bool:
+        """x and P finite? Checked where the state is used (published, or a fix fused), not at
+        every predict (the hot path). If not, an overflow: the filter restarts at the next fix,
+        since every later step from this state would overflow too."""
+        if self.kf.finite():
+            return True
+        self._reject("filter: non-finite state", "x or P overflowed in a predict; the filter "
+                     "restarts at the next fix")
+        self.st.reinit = True
+        return False
 
     def _imu_fresh(self, t: int) -> bool:
         st = self.st
@@ -326,11 +336,16 @@ class FusionEngine:
     def _after_predict(self, t: int) -> list[Output]:
         st = self.st
         out: list[Output] = []
-        if t >= st.next_fused_ns:
+        fused_due = t >= st.next_fused_ns
+        outage_due = (st.fix_ns is not None and st.outage_ref is not None
+                      and t - st.fix_ns >= self.s.outage_after_s * NS
+                      and t >= st.next_outage_ns)
+        if (fused_due or outage_due) and not self._state_finite():
+            return out
+        if fused_due:
             out.append(self._fused())
             st.next_fused_ns = self._next_slot(t)
-        if (st.fix_ns is not None and st.outage_ref is not None
-                and t - st.fix_ns >= self.s.outage_after_s * NS and t >= st.next_outage_ns):
+        if outage_due:
             out.append(self._outage_cr(t))
             st.next_outage_ns = t + int(self.s.outage_cr_period_s * NS)
         return out
@@ -373,7 +388,7 @@ class FusionEngine:
             self._note_imu_stopped()
         u = st.u if fresh else None  # hold the last IMU acceleration up to the fix
         self._predict_to(t, u)
-        if st.reinit:  # the predict to this fix overflowed: restart on it
+        if not self._state_finite():  # the predicts up to this fix overflowed: restart on it
             self._start(msg, t, z, r)
             return [self._fused()]
         res = self.kf.fix(z, r, self.s.gate_sigma)

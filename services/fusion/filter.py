@@ -96,26 +96,20 @@ class PositionFilter:
     def P(self) -> np.ndarray:  # noqa: N802 - the filter's own name
         return self.kf.P
 
-    def _finite(self) -> bool:
+    def finite(self) -> bool:
         return bool(np.isfinite(self.kf.x).all() and np.isfinite(self.kf.P).all())
 
     def predict(self, dt_ns: int, u: tuple[float, float] | None, accel_sigma: float,
-                q_per_s: QDensity | None = None) -> bool:
-        """x⁻ = F x + B u, P⁻ = F P Fᵀ + Q (METHOD §1); u None: constant velocity. Returns
-        False, the state untouched, when the result would not be finite (an overflow)."""
+                q_per_s: QDensity | None = None) -> None:
+        """x⁻ = F x + B u, P⁻ = F P Fᵀ + Q (METHOD §1); u None: constant velocity. Unchecked
+        (the hot path): the engine checks ``finite()`` where the state is used."""
         if dt_ns <= 0:
-            return True
+            return
         f, b, q = _models(dt_ns, accel_sigma, q_per_s)
-        prior = self.snapshot()
-        with np.errstate(all="ignore"):  # an overflow is detected below, not warned about
-            if u is None:
-                self.kf.predict(F=f, Q=q)
-            else:
-                self.kf.predict(u=np.array([[u[0]], [u[1]]]), B=b, F=f, Q=q)
-        if self._finite():
-            return True
-        self.restore(prior)
-        return False
+        if u is None:
+            self.kf.predict(F=f, Q=q)
+        else:
+            self.kf.predict(u=np.array([[u[0]], [u[1]]]), B=b, F=f, Q=q)
 
     def fix(self, z: np.ndarray, r: np.ndarray, gate_sigma: float) -> FixResult:
         """Gate and (if accepted) fuse position fix ``z`` with covariance ``r``."""
@@ -139,7 +133,7 @@ class PositionFilter:
             with np.errstate(all="ignore"):
                 self.kf.update(z, R=r)
             mu_f, cov_f = self.kf.x[:2, 0].copy(), self.kf.P[:2, :2].copy()
-            if not self._finite():
+            if not self.finite():
                 self.restore(prior)
                 accepted = finite = False
         else:  # what the update would have given, for the CR; the filter is not touched

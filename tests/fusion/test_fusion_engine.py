@@ -270,18 +270,28 @@ def test_settings_out_of_range_refused(name: str, value) -> None:
         FusionSettings(**{name: value})
 
 
-def test_a_predict_that_would_overflow_is_skipped_counted_and_restarts() -> None:
-    """A velocity variance near the float limit: the next predict overflows P; it is skipped and
-    counted, x and P stay finite, and the next fix restarts the filter."""
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy reports the overflow
+def test_a_predict_that_overflows_is_never_published_and_restarts() -> None:
+    """A velocity variance near the float limit: the next predict overflows P; nothing from that
+    state is published, it is counted, and the next fix restarts the filter."""
     eng = FusionEngine(FusionSettings(init_vel_std_mps=1e154), GEO)
     eng.handle(GPS, gps(0.0, 0.0, 0.0))
-    before = eng.kf.snapshot()
-    assert eng.handle(IMU, imu(2.0)) == []
-    assert eng.rejected["filter: non-finite predict"] == 1
-    assert (eng.kf.x == before[0]).all() and (eng.kf.P == before[1]).all()
+    assert eng.handle(IMU, imu(2.0)) == []  # a fused message was due
+    assert eng.rejected["filter: non-finite state"] == 1
+    assert eng.handle(IMU, imu(2.1)) == []  # waiting for a fix, quietly
+    assert eng.rejected["filter: non-finite state"] == 1
     out = eng.handle(GPS, gps(3.0, 1.0, 0.0))
     assert eng.events["reinits"] == 1 and out[0][1]["east_m"] == pytest.approx(1.0)
     assert np.isfinite(eng.kf.P).all()
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy reports the overflow
+def test_a_fix_after_an_overflowing_predict_restarts_the_filter_on_it() -> None:
+    eng = FusionEngine(FusionSettings(init_vel_std_mps=1e154), GEO)
+    eng.handle(GPS, gps(0.0, 0.0, 0.0))
+    out = eng.handle(GPS, gps(2.0, 1.0, 0.0))  # no IMU: the predict to the fix overflows
+    assert eng.rejected["filter: non-finite state"] == 1 and eng.events["reinits"] == 1
+    assert out[0][1]["east_m"] == pytest.approx(1.0) and np.isfinite(eng.kf.P).all()
 
 
 def test_cr_messages_carry_what_checks_each_delta() -> None:
