@@ -98,6 +98,7 @@ class FusionEngine:
         # the future rule; about arrivals, so outside the replay checkpoints
         self._accepted: dict[str, tuple[int, int]] = {}
         self._arrivals = 0
+        self._last_accept: tuple[str, int] = ("", 0)  # (topic, its newest stamp) of the latest
         # fixes rejected by the time base (late, future): decided on arrival, never replayed, so
         # kept outside the checkpoints (a replay restoring one must not lose them); added at output
         self._fixes_refused_on_arrival = 0
@@ -152,6 +153,11 @@ class FusionEngine:
         if self._max_lead_ns <= 0 or topic.name not in self._handlers:
             return None
         name = topic.name
+        last_name, last_stamp = self._last_accept
+        # the latest accepted message of all is evidence by itself: if it is this topic's own,
+        # no other topic was accepted since; if it is within max_lead_s, neither is the newest
+        if last_name == name or t - last_stamp <= self._max_lead_ns:
+            return None
         mine = self._accepted.get(name)
         since = mine[1] if mine is not None else 0
         newest = None
@@ -165,8 +171,9 @@ class FusionEngine:
     def _note_accepted(self, topic: Topic, t: int) -> None:
         if topic.name in self._handlers:
             prev = self._accepted.get(topic.name)
-            self._accepted[topic.name] = (t if prev is None else max(prev[0], t),
-                                          self._arrivals)
+            newest = t if prev is None else max(prev[0], t)
+            self._accepted[topic.name] = (newest, self._arrivals)
+            self._last_accept = (topic.name, newest)
 
     def _process(self, topic: Topic, msg: dict, t: int) -> list[Output]:
         handler = self._handlers.get(topic.name)
@@ -218,6 +225,7 @@ class FusionEngine:
         self._history.clear()
         self._late_run = 0
         self._accepted.clear()  # stamps of the old time base
+        self._last_accept = ("", 0)
         self._fixes_refused_on_arrival = 0  # the counts restart with the state
 
     def _reject(self, what: str, reason: str) -> None:
