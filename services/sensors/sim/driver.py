@@ -141,7 +141,9 @@ class SimDriver(Driver):
             self.ctx.set_status("running", lockstep_waiting_for=missing)
             if time.monotonic() - last_log > 5.0:
                 last_log = time.monotonic()
-                log.warning("lockstep: waiting for %s before t = 0", ", ".join(missing))
+                # a planner warming up takes seconds: only a long wait is worth a warning
+                level = logging.WARNING if last_log - t0 > 30.0 else logging.INFO
+                log.log(level, "lockstep: waiting for %s before t = 0", ", ".join(missing))
             self.ctx.wait(0.2)
         return False
 
