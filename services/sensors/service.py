@@ -9,6 +9,7 @@ the simulated vessel reads usv/plan/path. The ``driver`` setting picks where dat
 from __future__ import annotations
 
 import logging
+import re
 
 from schemas.registry import Topic
 from services.sensors.drivers import registry
@@ -23,13 +24,23 @@ NAME = "sensors"
 log = logging.getLogger(__name__)
 
 
+def service_name(instance: str) -> str:
+    """``sensors``, or ``sensors-<instance>`` for one of several sensors services on a boat."""
+    if not instance:
+        return NAME
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", instance):  # a key chunk: no "/", "*", "$"...
+        raise ValueError(f"instance {instance!r}: letters, digits, '_' and '-' only")
+    return f"{NAME}-{instance}"
+
+
 def main(settings: SensorsSettings, zs: ZenohSettings) -> int:
     try:
+        name = service_name(settings.instance)
         driver_cls = registry.resolve(settings.driver)
     except (ValueError, ImportError) as exc:
         log.error("%s", exc)
         return 2
-    with ServiceRuntime(NAME, zs) as rt:
+    with ServiceRuntime(name, zs) as rt:
         pubs: dict[str, Publisher] = {}
 
         def emit(topic: Topic, msg: dict) -> bool:

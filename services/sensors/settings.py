@@ -19,6 +19,10 @@ class SensorsSettings:
     driver: str = "sim"
     # Free-form options for a user driver (TOML table [sensors.driver_options]; file only).
     driver_options: dict[str, Any] = field(default_factory=dict)
+    # This process's name when a boat runs several sensors services, one per device (a GPS and
+    # a compass on two serial ports): its health and liveliness are then sensors-<instance>.
+    # Letters, digits, "_" and "-"; empty: "sensors".
+    instance: str = ""
 
     # --- simulated vessel ----------------------------------------------------------------------
     chart: str = "default"  # chart image with a .json sidecar, or "default" (usv.chart.load)

@@ -121,3 +121,28 @@ def test_unencodable_driver_messages_are_counted_not_a_crash_loop(router, tmp_pa
     finally:
         procs.stop(p)
         session.close()
+
+
+def test_several_sensors_services_by_instance(router, tmp_path) -> None:
+    """A GPS and a compass on two devices: two sensors processes, told apart by `instance` on
+    the health and liveliness keys (usv status, the monitor's service_lost alerts)."""
+    session = open_session(ZenohSettings(connect=[router]))
+    bus = Bus(session)
+    health: dict[str, dict] = {}
+    bus.subscribe(HEALTH, lambda _t, m: health.__setitem__(m["service"], m))
+    running = [procs.spawn_service("sensors", router, extra=["--instance", name],
+                                   log=tmp_path / f"{name}.log") for name in ("gps", "compass")]
+    bad = procs.spawn_service("sensors", router, extra=["--instance", "a/b"],
+                              log=tmp_path / "bad.log")
+    try:
+        names = {"sensors-gps", "sensors-compass"}
+        assert wait_until(lambda: names <= set(bus.alive_services(0.5)), 30), (
+            (tmp_path / "gps.log").read_text())
+        assert wait_until(lambda: names <= set(health), 10), health.keys()
+        assert "sensors" not in bus.alive_services(0.5)
+        assert bad.wait(30) == 2  # not a key chunk: a clear error, no service
+        assert "letters, digits" in (tmp_path / "bad.log").read_text()
+    finally:
+        procs.stop_all([*running, bad])
+        bus.close()
+        session.close()
