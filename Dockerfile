@@ -17,7 +17,11 @@ COPY pyproject.toml /tmp/pyproject.toml
 COPY docker/wheels /wheels
 RUN python3 -c "import tomllib; d = tomllib.load(open('/tmp/pyproject.toml', 'rb')); \
 print('\n'.join(d['project']['dependencies']))" >/tmp/requirements.txt \
- && /opt/venv/bin/pip install $PIP_ARGS --requirement /tmp/requirements.txt
+ && /opt/venv/bin/pip install $PIP_ARGS --requirement /tmp/requirements.txt \
+ && find /opt/venv/lib -depth -type d -name tests -path '*/site-packages/*' -exec rm -rf {} + \
+ && /opt/venv/bin/python -m pip uninstall --yes --quiet pip
+# ^ the packages' own test suites (~70 MB: numba, scipy, matplotlib...) and pip: a service
+#   needs neither; the compose smoke test runs every service on this image
 
 # --- the image: base + venv + the project's source, run as an unprivileged user
 FROM ${BASE}
