@@ -22,8 +22,9 @@ class RiskParams:
     def __post_init__(self) -> None:
         if not self.a_pct > 0:
             raise ValueError("A must be positive")
-        if not (0 <= self.alpha_small and 0 <= self.alpha_large):
-            raise ValueError("alpha_small and alpha_large must be non-negative")
+        # alpha is a fraction of d_ref (eq. 14): 1 already slows all water, as plan_request's
+        if not (0 <= self.alpha_small <= 1 and 0 <= self.alpha_large <= 1):
+            raise ValueError("alpha_small and alpha_large must be in [0, 1]")
 
 
 @dataclass(frozen=True)

@@ -71,3 +71,6 @@ def test_bad_inputs() -> None:
         risk.assess(50.0, 1.0, 0.0, P)
     with pytest.raises(ValueError):
         risk.RiskParams(a_pct=0)
+    for bad in ({"alpha_small": -0.1}, {"alpha_large": 1.5}, {"alpha_large": float("nan")}):
+        with pytest.raises(ValueError, match=r"\[0, 1\]"):
+            risk.RiskParams(**bad)
