@@ -136,6 +136,8 @@ class Recorder:
             f.flush()
         except OSError as exc:
             self._fail(f"cannot open {path}: {exc}")
+            if self.path == path:  # it failed after the writer started: that file is gone below
+                self.path = None
             if f is not None:  # we made it and it holds no message: no empty file per retry
                 try:
                     f.close()
