@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 
@@ -215,3 +216,37 @@ def test_a_service_without_a_router_says_so_in_one_line() -> None:
     assert out.returncode == 1
     assert "fusion: cannot open a Zenoh session" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_usv_up_killed_takes_its_vessel_with_it(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    port = procs.free_port()
+    up = subprocess.Popen([sys.executable, "-m", "usv", "up", "--port", str(port), "--quiet",
+                           "--log-dir", str(tmp_path)], start_new_session=True,
+                          env=procs.child_env(None), stdout=subprocess.DEVNULL,
+                          stderr=subprocess.STDOUT)
+    pids: list[int] = []
+    try:
+        procs.wait_for_port(port, 30)
+        session = open_session(ZenohSettings(connect=[procs.loopback_endpoint(port)]))
+        try:
+            bus = Bus(session)
+            assert wait_until(lambda: set(bus.alive_services()) >= set(procs.SERVICE_MODULES),
+                              60)
+        finally:
+            session.close()
+        pids = [int(line.split()[0]) for line in subprocess.run(
+            ["ps", "-o", "pid=,ppid=", "-A"], capture_output=True, text=True).stdout.splitlines()
+            if int(line.split()[1]) == up.pid]
+        assert len(pids) == 5
+        up.kill()  # no chance to stop its children itself
+        up.wait(timeout=10)
+        assert wait_until(lambda: not any(procs.group_alive(p) for p in pids), 10), [
+            p for p in pids if procs.group_alive(p)]
+    finally:
+        procs.stop(up)
+        for p in pids:
+            if procs.group_alive(p):
+                os.killpg(p, signal.SIGKILL)

@@ -3,14 +3,18 @@ SIGTERM and, after a grace period, SIGKILL. Used by ``usv up``, the tests and th
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -38,6 +42,27 @@ def child_env(extra: dict[str, str] | None) -> dict[str, str]:
     env.setdefault("PYTHONUNBUFFERED", "1")
     env.update(extra or {})
     return env
+
+
+PARENT_ENV = "USV_EXIT_WITH_PARENT"  # usv up sets it to its pid: its children stop without it
+
+
+def exit_with_parent(stop: threading.Event) -> None:
+    """Started by ``usv up`` (PARENT_ENV holds its pid)? Then set ``stop`` once that process is
+    gone, e.g. SIGKILLed: each child has its own session, so nothing else would stop it and the
+    whole vessel would run on, orphaned. Checked every second on a daemon thread."""
+    pid = os.environ.get(PARENT_ENV, "")
+    if not pid.isdigit():
+        return
+
+    def watch() -> None:
+        while not stop.wait(1.0):
+            if os.getppid() != int(pid):  # reparented: the parent has died
+                log.warning("usv up (pid %s) is gone: stopping", pid)
+                stop.set()
+                return
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def spawn(args: Sequence[str], *, env: dict[str, str] | None = None, log: Path | None = None,

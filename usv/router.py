@@ -20,6 +20,7 @@ from typing import Any
 
 import zenoh
 
+from usv import procs
 from usv.entry import setup_logging
 from usv.session import DEFAULT_ROUTER
 
@@ -54,6 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    procs.exit_with_parent(stop)
     conf = router_config(listen, args.zenoh_config)
     session = zenoh.open(conf)
     log.info("router listening on %s", ", ".join(listen) or "(from config)")

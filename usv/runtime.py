@@ -28,6 +28,7 @@ from typing import Any
 import zenoh
 
 from schemas.registry import HEALTH
+from usv import procs
 from usv.bus import Bus
 from usv.session import ZenohSettings, open_session
 
@@ -66,6 +67,7 @@ class ServiceRuntime:
                              f"{self.zs.connect or 'from the config'}): {exc}") from None
         self.bus = Bus(self.session, self.zs.namespace, self.name)
         self._health_pub = self.bus.publisher(HEALTH, service=self.name)
+        procs.exit_with_parent(self.stop)
         self._thread = threading.Thread(target=self._heartbeat, name=f"{self.name}-health",
                                         daemon=True)
         self._thread.start()

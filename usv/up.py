@@ -97,7 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         extra += ["--settings", str(Path(args.settings).resolve())]
     if args.namespace:
         extra += ["--namespace", args.namespace]
-    env = {"USV_MONITOR_LOG_DIR": str(log_dir)}  # where the monitor records
+    env = {"USV_MONITOR_LOG_DIR": str(log_dir),  # where the monitor records
+           procs.PARENT_ENV: str(os.getpid())}  # the children stop if this process is killed
     only = [s.strip() for s in args.only.split(",") if s.strip()]
     if not args.free_running and "USV_SENSORS_LOCKSTEP_WITH" not in os.environ:
         # the simulated vessel starts when the others are alive and keeps pace with the planner
@@ -113,7 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     rc = 0
     children: list[tuple[str, Any]] = []
-    router = procs.spawn_router(args.port, log=log_dir / "router.log")
+    router = procs.spawn_router(args.port, log=log_dir / "router.log", env=env)
     children.append(("router", router))
     session = None
     try:
