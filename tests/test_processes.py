@@ -250,3 +250,17 @@ def test_usv_up_killed_takes_its_vessel_with_it(tmp_path) -> None:
         for p in pids:
             if procs.group_alive(p):
                 os.killpg(p, signal.SIGKILL)
+
+
+def test_usv_up_refuses_a_vessel_table_typo(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    f = tmp_path / "typo.toml"
+    f.write_text('[vessel]\nchrat = "default"\n')
+    out = subprocess.run([sys.executable, "-m", "usv", "up", "--port", str(procs.free_port()),
+                          "--quiet", "--settings", str(f), "--log-dir", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60, env=procs.child_env(None))
+    assert out.returncode == 2, out
+    assert "[vessel] has 'chrat', which no service has" in out.stderr
+    assert not (tmp_path / "router.log").exists()

@@ -69,3 +69,22 @@ def test_tables_are_settings_file_only(tmp_path) -> None:
     f = tmp_path / "s.toml"
     f.write_text("[t]\noptions = {a = 1}\n[[t.episodes]]\nx = 2.0\n")
     assert settings.load(WithTables, "t", file=f, env={}) == WithTables({"a": 1}, [{"x": 2.0}])
+
+
+def test_unknown_vessel_keys_are_found(tmp_path) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text('[vessel]\nrate_hz = 2.0\nnames = ["a"]\nchrat = "x.png"\n')
+    assert settings.unknown_vessel_keys(f, [Demo, WithTables]) == ["chrat"]
+    assert settings.unknown_vessel_keys(f, [Demo]) == ["chrat", "names"]
+
+
+def test_the_projects_settings_files_have_no_unknown_vessel_keys() -> None:
+    from pathlib import Path
+
+    from usv import up
+
+    root = Path(__file__).resolve().parents[1]
+    files = [*sorted((root / "scenarios").glob("*.toml")), root / "docker/config/vessel.toml"]
+    assert len(files) > 3
+    for f in files:
+        assert settings.unknown_vessel_keys(f, up._settings_classes()) == [], f

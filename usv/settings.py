@@ -16,7 +16,7 @@ import os
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -115,6 +115,13 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
         if name in names and v is not None:
             values[name] = _convert(hints[name], v, f"--{name.replace('_', '-')}")
     return cls(**values)
+
+
+def unknown_vessel_keys(path: str | os.PathLike, classes: Sequence[type]) -> list[str]:
+    """Keys of the file's [vessel] table that no settings class of ``classes`` has: a service
+    only takes the [vessel] keys it knows, so a typo there would otherwise pass unnoticed."""
+    known = {f.name for cls in classes for f in dataclasses.fields(cls)}
+    return sorted(k for k in read_file(path, SHARED) if k.replace("-", "_") not in known)
 
 
 def add_flags(parser: argparse.ArgumentParser, cls: type) -> None:

@@ -8,6 +8,7 @@ everything on Ctrl-C or SIGTERM. Each service's output goes to ``--log-dir``.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import signal
 import sys
@@ -21,6 +22,7 @@ import zenoh
 
 from schemas.registry import ALL_KEYS, CR, FUSED, PATH, RISK, TRUTH
 from usv import procs
+from usv import settings as settings_mod
 from usv.bus import Bus
 from usv.entry import setup_logging
 from usv.session import ZenohSettings, open_session
@@ -69,6 +71,16 @@ class Status:
         return " | ".join(parts)
 
 
+def _settings_classes() -> list[type]:
+    """Every service's settings class (each services/<name>/settings.py holds one)."""
+    out = []
+    for name in SERVICES:
+        mod = importlib.import_module(f"services.{name}.settings")
+        out += [c for c in vars(mod).values() if isinstance(c, type) and
+                c.__module__ == mod.__name__ and c.__name__.endswith("Settings")]
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="usv up", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -94,6 +106,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     endpoint = procs.loopback_endpoint(args.port)
     extra: list[str] = []
     if args.settings:
+        try:
+            unknown = settings_mod.unknown_vessel_keys(args.settings, _settings_classes())
+        except (OSError, ValueError) as exc:  # missing file, bad TOML
+            print(f"usv up: {args.settings}: {exc}", file=sys.stderr)
+            return 2
+        if unknown:
+            print(f"usv up: {args.settings}: [vessel] has {', '.join(map(repr, unknown))}, which "
+                  "no service has (a typo?)", file=sys.stderr)
+            return 2
         extra += ["--settings", str(Path(args.settings).resolve())]
     if args.namespace:
         extra += ["--namespace", args.namespace]
