@@ -99,6 +99,8 @@ class FusionEngine:
         self._accepted: dict[str, tuple[int, int]] = {}
         self._arrivals = 0
         self._last_accept: tuple[str, int] = ("", 0)  # (topic, its newest stamp) of the latest
+        # topic -> (arrival, its stamp, the others' newest) at its last refusal as ahead
+        self._refused: dict[str, tuple[int, int, int]] = {}
         # fixes rejected by the time base (late, future): decided on arrival, never replayed, so
         # kept outside the checkpoints (a replay restoring one must not lose them); added at output
         self._fixes_refused_on_arrival = 0
@@ -116,7 +118,9 @@ class FusionEngine:
         t = int(msg["stamp_ns"])
         self._arrivals += 1
         lead = self._lead_ns(topic, t)
-        if lead is not None:  # neither moves t_last nor resets _late_run
+        if lead is None:
+            self._refused.pop(topic.name, None)
+        else:  # neither moves t_last nor resets _late_run
             if topic is GPS:
                 self._fixes_refused_on_arrival += 1
             self._reject(f"{topic.name}: future", f"stamp {lead / NS:.3f} s ahead of the other "
@@ -149,7 +153,10 @@ class FusionEngine:
         """How far ``t`` is ahead of the other topics, if beyond max_lead_s, else None. Only
         topics accepted since this one's last accepted message are evidence (they are alive and
         on the time base): silent ones say nothing, and a topic whose clock lags is rejected as
-        late and so never counts against the others."""
+        late and so never counts against the others. While a topic is refused, only topics
+        accepted since its last refusal are evidence; when none has been for max_lead_s of its
+        own stamps, the others are taken for gone and it is accepted (after a pause of every
+        sensor, the first to speak again would otherwise be refused for ever)."""
         if self._max_lead_ns <= 0 or topic.name not in self._handlers:
             return None
         name = topic.name
@@ -160,13 +167,21 @@ class FusionEngine:
             return None
         mine = self._accepted.get(name)
         since = mine[1] if mine is not None else 0
+        refused = self._refused.get(name)
+        if refused is not None:
+            since = max(since, refused[0])
         newest = None
         for other, (stamp, seq) in self._accepted.items():  # a loop: this runs per message
             if seq > since and other != name and (newest is None or stamp > newest):
                 newest = stamp
-        if newest is None or t - newest <= self._max_lead_ns:
-            return None
-        return t - newest
+        if newest is not None:
+            if t - newest <= self._max_lead_ns:
+                return None
+            self._refused[name] = (self._arrivals, t, newest)
+            return t - newest
+        if refused is not None and t - refused[1] < self._max_lead_ns:
+            return t - refused[2]  # no word from the others since: wait before calling them gone
+        return None
 
     def _note_accepted(self, topic: Topic, t: int) -> None:
         if topic.name in self._handlers:
@@ -226,6 +241,7 @@ class FusionEngine:
         self._late_run = 0
         self._accepted.clear()  # stamps of the old time base
         self._last_accept = ("", 0)
+        self._refused.clear()
         self._fixes_refused_on_arrival = 0  # the counts restart with the state
 
     def _reject(self, what: str, reason: str) -> None:

@@ -191,6 +191,43 @@ def test_sensor_clock_ahead_is_rejected_as_future_and_the_others_keep_being_fuse
     assert eng.rejected["gps: future"] == 0
 
 
+def test_after_a_pause_of_every_sensor_the_ones_that_return_are_fused() -> None:
+    """IMU, compass and GPS for 30 s, all quiet for 10 s, then compass and GPS only: the IMU's
+    last message is no evidence against them for ever; at most max_lead_s of their own time is
+    refused while fusion waits for the others."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 30)
+    eng.handle(IMU, imu(30.02))  # the last word before the pause is the IMU's, which never returns
+    out = []
+    for k in range(400, 1001):  # 40.0 .. 100.0 s, compass 10 Hz, GPS 1 Hz
+        t = k / 10
+        out += eng.handle(COMPASS, compass(t, 90.0))
+        if k % 10 == 0:
+            out += eng.handle(GPS, gps(t, 2.0 * t, 0.0))
+    refused = eng.rejected["compass: future"] + eng.rejected["gps: future"]
+    assert 0 < refused <= 2 * 10 + 2  # at most max_lead_s (2 s) of each
+    assert eng.time_ns == 100 * NS
+    assert sum(topic is FUSED for topic, _ in out) > 500
+    assert eng.kf.x[0, 0] == pytest.approx(200.0, abs=5.0)
+
+
+def test_an_nmea_boat_keeps_its_headings_after_a_link_gap() -> None:
+    """Compass 10 Hz and GPS 1 Hz (no IMU), a 10 s gap, then headings only (no fix): they are
+    fused after at most max_lead_s, and the outage CR reports the missing fixes."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    for k in range(0, 301):
+        t = k / 10
+        eng.handle(COMPASS, compass(t, 90.0))
+        if k % 10 == 0:
+            eng.handle(GPS, gps(t, 2.0 * t, 0.0, speed_mps=2.0, course_deg=90.0))
+    out = []
+    for k in range(400, 701):
+        out += eng.handle(COMPASS, compass(k / 10, 90.0))
+    assert 0 < eng.rejected["compass: future"] <= 20
+    assert eng.time_ns == 70 * NS
+    assert any(topic is CR and m["mode"] == "outage" for topic, m in out)
+
+
 def _moored(eng: FusionEngine, t0: float, t1: float) -> list:
     """A moored boat at the datum: IMU 50 Hz and compass 10 Hz at rest, GPS 1 Hz, speed 0."""
     out = []
