@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
+from usv import paths
 from usv.geo import GeoReference
 
 DEFAULT = "default"
@@ -102,7 +103,7 @@ def load(path: str | Path) -> Chart:
 
         image, sidecar = default_harbour.generate()
         return from_image(DEFAULT, image, sidecar)
-    path = Path(path)
+    path = paths.resolve(path)  # from the working directory, else the repository root
     sidecar_path = path.with_suffix(".json")
     if not path.is_file():
         raise FileNotFoundError(f"no chart image at {path}")

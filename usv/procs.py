@@ -14,9 +14,11 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from usv import paths
+
 log = logging.getLogger(__name__)
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = paths.ROOT
 
 SERVICE_MODULES = {
     "sensors": "services.sensors",

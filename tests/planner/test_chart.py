@@ -72,3 +72,14 @@ def test_chart_with_land_logs_no_warning(caplog) -> None:
     with caplog.at_level(logging.WARNING, logger="usv.chart"):
         c = chart_mod.from_image("island", img, sidecar)
     assert c.free.sum() == 12 * 8 - 4 and not caplog.text
+
+
+def test_a_project_relative_chart_loads_from_any_directory(shared, tmp_path, monkeypatch) -> None:
+    # scenarios/plymouth.toml says chart = "../shared/..."; usv up may run anywhere
+    from usv import paths
+
+    rel = "../shared/data/plymouth/plymouth_500.png"
+    if not (paths.ROOT / rel).is_file():
+        pytest.skip("the shared data is not beside the repository")
+    monkeypatch.chdir(tmp_path)
+    assert chart_mod.load(rel).name == "plymouth_500"

@@ -7,21 +7,11 @@ to the whole vessel with ``--settings``) or bare ``[[degradation]]`` tables.
 from __future__ import annotations
 
 import tomllib
-from pathlib import Path
 
 from services.sensors.settings import SensorsSettings
 from services.sensors.sim.degradation import Episode, parse
 from usv import chart as chart_mod
-
-ROOT = Path(__file__).resolve().parents[3]
-
-
-def resolve(path: str) -> Path:
-    """A relative path is tried from the working directory, then from the repository root."""
-    p = Path(path)
-    if p.is_absolute() or p.exists():
-        return p
-    return ROOT / p
+from usv.paths import resolve
 
 
 def episodes(s: SensorsSettings) -> list[Episode]:
@@ -34,9 +24,7 @@ def episodes(s: SensorsSettings) -> list[Episode]:
 
 
 def load_chart(s: SensorsSettings) -> chart_mod.Chart:
-    if s.chart == chart_mod.DEFAULT:
-        return chart_mod.load(s.chart)
-    return chart_mod.load(resolve(s.chart))
+    return chart_mod.load(s.chart)  # "default", or a path resolved as usv/paths.py says
 
 
 def start_cell(s: SensorsSettings, chart: chart_mod.Chart) -> tuple[float, float]:
