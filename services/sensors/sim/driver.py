@@ -52,6 +52,7 @@ class SimDriver(Driver):
         self.lag_resets = 0
         self.lockstep_timeouts = 0
         self.late_plans = 0
+        self.lost_plans = 0  # announced by the planner's progress, never received
         self.finished = False
         self._map_warned = False
         # one subscriber: a path arrives before the progress message that covers it
@@ -64,6 +65,7 @@ class SimDriver(Driver):
         return {**self.sim.details(), "speed_factor": self.ctx.settings.speed_factor,
                 "lockstep_with": self.lockstep, "planner_progress_s": self._progress_ns / 1e9,
                 "lockstep_timeouts": self.lockstep_timeouts, "late_plans": self.late_plans,
+                "lost_plans": self.lost_plans,
                 "lag_resets": self.lag_resets, "finished": self.finished}
 
     # --- inputs --------------------------------------------------------------------------------
@@ -149,22 +151,35 @@ class SimDriver(Driver):
 
     def _wait_for_planner(self) -> bool:
         """Block until the planner's progress lets the next step run; False if stopped. After
-        lockstep_timeout_s of wall time without progress: warn, count and run on until the
-        planner's progress moves again (a stalled planner must not freeze the vessel)."""
+        lockstep_timeout_s of wall time in which progress did not move: warn, count and run on
+        until it moves again (a stalled planner must not freeze the vessel); if progress moved
+        but names a plan that never arrived, that plan is counted lost and the wait goes on."""
+        timeout = self.ctx.settings.lockstep_timeout_s
         t0 = time.monotonic()
-        deadline, next_alive_check = t0 + self.ctx.settings.lockstep_timeout_s, t0 + 1.0
+        deadline, next_alive_check, seen = t0 + timeout, t0 + 1.0, self._progress_ns
         while self._ahead():
             if self.ctx.stop.is_set():
                 return False
             now = time.monotonic()
+            if self._progress_ns != seen:  # a slow planner that moves is waited for
+                deadline, seen = now + timeout, self._progress_ns
             if now > next_alive_check:  # a planner that is gone will not catch up: do not wait
                 next_alive_check = now + 1.0
                 if PLANNER not in self.ctx.alive():
                     self._run_on("the planner's liveliness token is gone")
                     break
             if now > deadline:
-                self._run_on(f"no planner progress for {self.ctx.settings.lockstep_timeout_s:.0f}"
-                             " s of wall time")
+                plan = self._progress_plan
+                if plan is not None and plan > self._last_plan_id:
+                    # progress names a plan that never came (lost on the way): stop waiting
+                    # for it, keep the lockstep
+                    self.lost_plans += 1
+                    log.warning("lockstep: plan %s announced by the planner never arrived; "
+                                "going on without it", plan)
+                    self._last_plan_id = plan
+                    deadline = now + timeout
+                    continue
+                self._run_on(f"no planner progress for {timeout:.0f} s of wall time")
                 break
             self._drain(timeout=0.05)
         return True
