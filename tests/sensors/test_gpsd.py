@@ -111,9 +111,10 @@ def test_gpsd_not_running_is_degraded_and_retried() -> None:
 
 
 @pytest.mark.parametrize("status, quality", [(None, 1), (0, 1), (1, 1), (2, 2), (3, 4), (4, 5),
-                                             (5, 6), (6, 6), (7, 7), (8, 8), (9, 3)])
+                                             (5, 6), (6, 1), (7, 7), (8, 8), (9, 3)])
 def test_gpsd_status_maps_to_gga_fix_quality(status, quality) -> None:
-    # gps.h: 5 STATUS_DR, 6 STATUS_GNSSDR (both dead reckoning), 8 STATUS_SIM (simulated)
+    # gps.h: 5 STATUS_DR (dead reckoning alone: fusion refuses it), 6 STATUS_GNSSDR (a GNSS fix
+    # aided by dead reckoning: a fix), 8 STATUS_SIM (simulated)
     tpv = {"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.000Z", "lat": 50.0,
            "lon": -4.0}
     if status is not None:

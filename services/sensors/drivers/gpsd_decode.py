@@ -22,10 +22,11 @@ from services.sensors.drivers.reanchor import Reanchor
 
 Reject = Callable[[str, str], None]
 # gpsd TPV "status" (gps.h STATUS_*) → GGA fix quality of the gps_fix schema: FIX 1 → GPS,
-# DGPS_FIX 2 → DGPS, RTK_FIX 3 → RTK fixed, RTK_FLT 4 → RTK float, DR 5 and GNSSDR 6 → dead
-# reckoning, TIME 7 (surveyed in, manual) → manual input, SIM 8 → simulation, PPS_FIX 9
-# (Precise Positioning Service) → PPS; anything else (0 unknown, missing) → GPS
-_QUALITY = {1: 1, 2: 2, 3: 4, 4: 5, 5: 6, 6: 6, 7: 7, 8: 8, 9: 3}
+# DGPS_FIX 2 → DGPS, RTK_FIX 3 → RTK fixed, RTK_FLT 4 → RTK float, DR 5 (dead reckoning alone)
+# → dead reckoning, GNSSDR 6 (a GNSS fix aided by dead reckoning, e.g. u-blox "GPS + DR") → GPS,
+# TIME 7 (surveyed in, manual) → manual input, SIM 8 → simulation, PPS_FIX 9 (Precise
+# Positioning Service) → PPS; anything else (0 unknown, missing) → GPS
+_QUALITY = {1: 1, 2: 2, 3: 4, 4: 5, 5: 6, 6: 1, 7: 7, 8: 8, 9: 3}
 
 
 def parse_time_ns(s: str) -> int:
