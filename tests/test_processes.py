@@ -193,15 +193,20 @@ def test_usv_up_refuses_a_port_in_use(tmp_path) -> None:
     assert not (tmp_path / "router.log").exists()  # nothing was started
 
 
-def test_usv_up_exits_nonzero_when_a_service_dies(tmp_path) -> None:
+def _up_with_settings(tmp_path, toml: str):
+    """``usv up`` with a settings file holding ``toml``, run until it exits by itself."""
     import subprocess
     import sys
 
-    bad = tmp_path / "bad.toml"
-    bad.write_text('[fusion]\nno_such_setting = 1\n')
-    out = subprocess.run([sys.executable, "-m", "usv", "up", "--port", str(procs.free_port()),
-                          "--quiet", "--settings", str(bad), "--log-dir", str(tmp_path)],
-                         capture_output=True, text=True, timeout=90, env=procs.child_env(None))
+    f = tmp_path / "settings.toml"
+    f.write_text(toml)
+    return subprocess.run([sys.executable, "-m", "usv", "up", "--port", str(procs.free_port()),
+                           "--quiet", "--settings", str(f), "--log-dir", str(tmp_path)],
+                          capture_output=True, text=True, timeout=90, env=procs.child_env(None))
+
+
+def test_usv_up_exits_nonzero_when_a_service_dies(tmp_path) -> None:
+    out = _up_with_settings(tmp_path, '[fusion]\nno_such_setting = 1\n')
     assert out.returncode == 1, out
     assert "exited: " in out.stdout and "fusion" in out.stdout
 
@@ -253,14 +258,7 @@ def test_usv_up_killed_takes_its_vessel_with_it(tmp_path) -> None:
 
 
 def test_usv_up_refuses_a_vessel_table_typo(tmp_path) -> None:
-    import subprocess
-    import sys
-
-    f = tmp_path / "typo.toml"
-    f.write_text('[vessel]\nchrat = "default"\n')
-    out = subprocess.run([sys.executable, "-m", "usv", "up", "--port", str(procs.free_port()),
-                          "--quiet", "--settings", str(f), "--log-dir", str(tmp_path)],
-                         capture_output=True, text=True, timeout=60, env=procs.child_env(None))
+    out = _up_with_settings(tmp_path, '[vessel]\nchrat = "default"\n')
     assert out.returncode == 2, out
     assert "[vessel] has 'chrat', which no service has" in out.stderr
     assert not (tmp_path / "router.log").exists()
