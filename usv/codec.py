@@ -79,9 +79,17 @@ def validate(schema: str, msg: Any) -> dict:
     return msg
 
 
+class PackError(MessageError):
+    """A valid message that msgpack cannot hold (e.g. an integer beyond 64 bits)."""
+
+
 def encode(schema: str, msg: dict) -> bytes:
-    """Validate and pack a message."""
-    return msgpack.packb(validate(schema, msg), use_bin_type=True)
+    """Validate and pack a message; ``MessageError`` (``PackError``) if it cannot be."""
+    msg = validate(schema, msg)
+    try:
+        return msgpack.packb(msg, use_bin_type=True)
+    except (OverflowError, ValueError, TypeError) as exc:
+        raise PackError(schema, f"cannot pack: {exc!r}") from None
 
 
 def decode(schema: str, payload: bytes) -> dict:

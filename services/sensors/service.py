@@ -16,7 +16,7 @@ from services.sensors.drivers import registry
 from services.sensors.drivers.base import Driver, DriverContext, backoff
 from services.sensors.settings import SensorsSettings
 from usv.bus import Handler, Publisher
-from usv.codec import MessageError
+from usv.codec import MessageError, PackError
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
 
@@ -49,13 +49,10 @@ def main(settings: SensorsSettings, zs: ZenohSettings) -> int:
                 pub = pubs[topic.name] = rt.bus.publisher(topic)
             try:
                 pub.put(msg)
-            except MessageError as exc:  # a driver bug: count it, keep going
-                rt.bus.stats.reject(f"{topic.schema}: invalid from driver", exc.reason)
-                return False
-            except (OverflowError, ValueError, TypeError) as exc:
-                # valid but not packable (e.g. an int msgpack cannot hold): raised out of
-                # run() it would restart the driver on every later message too
-                rt.bus.stats.reject(f"{topic.schema}: unencodable from driver", repr(exc))
+            except MessageError as exc:  # a driver bug: count it, keep going (never raise it
+                # out of run(): that would restart the driver on every later message too)
+                kind = "unencodable" if isinstance(exc, PackError) else "invalid"
+                rt.bus.stats.reject(f"{topic.schema}: {kind} from driver", exc.reason)
                 return False
             rt.sim_time_ns = max(rt.sim_time_ns, int(msg["stamp_ns"]))
             return True

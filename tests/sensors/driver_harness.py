@@ -10,7 +10,7 @@ from collections import Counter
 from schemas.registry import Topic
 from services.sensors.drivers.base import Driver, DriverContext
 from services.sensors.settings import SensorsSettings
-from usv.codec import MessageError, encode
+from usv.codec import MessageError, PackError, encode
 
 
 class Collected:
@@ -27,11 +27,8 @@ class Collected:
     def _emit(self, topic: Topic, msg: dict) -> bool:
         try:
             encode(topic.schema, msg)  # the service's path: what it cannot pack fails here too
-        except MessageError as exc:
-            self.invalid.append(str(exc))
-            return False
-        except (OverflowError, ValueError, TypeError) as exc:  # as service.emit counts them
-            self.invalid.append(f"{topic.schema}: unencodable: {exc!r}")
+        except MessageError as exc:  # as service.emit counts them
+            self.invalid.append(("unencodable: " if isinstance(exc, PackError) else "") + str(exc))
             return False
         with self._lock:
             self.msgs.append((topic.name, msg))
