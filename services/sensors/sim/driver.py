@@ -16,6 +16,7 @@ The offline generator applies its path at t = 0.
 
 from __future__ import annotations
 
+import bisect
 import logging
 import queue
 import time
@@ -42,6 +43,7 @@ class SimDriver(Driver):
             raise ValueError("lockstep_timeout_s must be > 0")
         self.sim = Simulation(s)
         self.lockstep = sorted(set(s.lockstep_with))
+        self._paced = PLANNER in self.lockstep  # keep pace with the planner's progress
         self._delay_ns = int(round(s.plan_delay_s * 1e9))
         self._inbox: queue.SimpleQueue[tuple[Topic, dict]] = queue.SimpleQueue()
         self._pending: list[dict] = []  # lockstep: paths waiting for stamp + plan_delay_s
@@ -94,36 +96,34 @@ class SimDriver(Driver):
             self._map_warned = True
             log.warning("path planned on map %r, simulating on %r: check both use the same "
                         "chart", msg.get("map_id"), self.sim.chart.map_id)
-        if not self._planner_paced():
+        if not self._paced:
             self._apply(msg)
-        elif int(msg["stamp_ns"]) + self._delay_ns < self.sim.t_ns:  # only after a timeout
+        elif self._due(msg)[0] < self.sim.t_ns:  # only after a timeout
             self.late_plans += 1
             log.warning("plan %s arrived %.2f s of sim time late: applied now", msg["plan_id"],
                         (self.sim.t_ns - int(msg["stamp_ns"]) - self._delay_ns) / 1e9)
             self._apply(msg)
-        else:
-            self._pending.append(msg)
+        else:  # kept in the order they fall due (the planner sends them in it anyway)
+            bisect.insort(self._pending, msg, key=self._due)
 
     def _apply(self, msg: dict) -> None:
         self.sim.set_path(msg["en_m"])
         log.info("following plan %s (%d waypoints) from t=%.1f s", msg.get("plan_id"),
                  len(msg["en_m"]), self.sim.t_ns / 1e9)
 
+    def _due(self, msg: dict) -> tuple[int, int]:
+        """(sim time the path falls due, its plan_id): the order paths are applied in."""
+        return int(msg["stamp_ns"]) + self._delay_ns, int(msg["plan_id"])
+
     def _apply_due(self) -> None:
-        due = [m for m in self._pending if int(m["stamp_ns"]) + self._delay_ns <= self.sim.t_ns]
-        if due:
-            self._pending = [m for m in self._pending if m not in due]
-            for msg in sorted(due, key=lambda m: (int(m["stamp_ns"]), int(m["plan_id"]))):
-                self._apply(msg)
+        while self._pending and self._due(self._pending[0])[0] <= self.sim.t_ns:
+            self._apply(self._pending.pop(0))
 
     # --- lockstep --------------------------------------------------------------------------------
-    def _planner_paced(self) -> bool:
-        return PLANNER in self.lockstep
-
     def _ahead(self) -> bool:
         """Would the next step run more than plan_delay_s ahead of the planner's progress (or
         of a plan it has announced but that has not arrived yet)?"""
-        if self._free or not self._planner_paced():
+        if self._free or not self._paced:
             return False
         plan = self._progress_plan
         known = self._progress_ns if plan is None or plan <= self._last_plan_id else -1
@@ -201,7 +201,7 @@ class SimDriver(Driver):
         wall0, sim0 = time.monotonic(), sim.t_ns
         while not stop.is_set():
             self._drain()
-            if self._planner_paced() and not self._wait_for_planner():
+            if self._paced and not self._wait_for_planner():
                 return
             self._apply_due()
             if end_ns is not None and sim.t_ns > end_ns:
