@@ -29,11 +29,13 @@ def _latlon(text: str) -> tuple[float, float]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def query_plan(bus: Bus, request: dict, timeout_s: float) -> tuple[dict | None, str | None]:
+def query_plan(bus: Bus, request: dict | None, timeout_s: float
+               ) -> tuple[dict | None, str | None]:
     """(plan_path, None), (None, why it failed), or (None, None) when nobody answered (an
-    error reply that is not a plan_error counts as no answer)."""
-    replies = bus.session.get(bus.key(PATH), payload=encode("plan_request", request),
-                              timeout=timeout_s)
+    error reply that is not a plan_error counts as no answer). ``request`` None: the planner's
+    latest path (a query without payload)."""
+    payload = None if request is None else encode("plan_request", request)
+    replies = bus.session.get(bus.key(PATH), payload=payload, timeout=timeout_s)
     for reply in replies:
         if reply.ok is not None:
             try:

@@ -16,22 +16,20 @@ from typing import Any
 from schemas.registry import ALERTS, CR, FUSED, PATH, RISK, Topic
 from usv.bus import Bus
 from usv.shore import connect
+from usv.shore.plan import query_plan
 from usv.shore.views import WatchState, render_watch
 
 TOPICS = (FUSED, CR, RISK, PATH, ALERTS)
 
 
 def _fetch_latest_path(bus: Bus, on: Callable[[dict], None]) -> None:
-    """Ask the planner once for its latest path (a bare query on usv/plan/path)."""
+    """Ask the planner once for its latest path (usv plan's query, without a request)."""
     try:
-        for reply in bus.session.get(bus.key(PATH), timeout=5.0):
-            if reply.ok is not None:
-                msg = bus.decode(PATH, reply.ok.payload.to_bytes())
-                if msg is not None:
-                    on(msg)
-                return
+        path, _error = query_plan(bus, None, 5.0)
     except Exception:  # the session closed (Ctrl-C) or no access: the subscription remains
         return
+    if path is not None:
+        on(path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
