@@ -10,7 +10,8 @@ Rules (docs/monitor.md has the reasoning):
 - low_cr: CR drops below the tolerant value A (Table III) -> warning; cleared (info) once CR is
   back at A + hysteresis.
 - stale: in sensor time, newest sensor stamp - newest fused (or plan) stamp > limit -> warning,
-  info when it comes back; in wall time, no sensor message for ``silence_s`` -> error.
+  info when it comes back; in wall time, no sensor message for ``silence_s`` (before the first
+  one: ``startup_silence_s``) -> error.
 - service_lost / service_back: a liveliness token disappears (error; info when the service's last
   health said ``stopping``: a clean shutdown) / reappears (info).
 - rejections: a service's total of rejected inputs rises (warning), at most once per interval.
@@ -44,6 +45,7 @@ class AlertConfig:
     stale_fused_s: float = 5.0  # sensor-time limit without nav/fused
     stale_plan_s: float = 60.0  # sensor-time limit without plan/path
     silence_s: float = 5.0  # wall-time limit without any sensor message
+    startup_silence_s: float = 30.0  # the same limit before the first sensor message
     rejection_alert_interval_s: float = 10.0  # wall time between rejection alerts per service
 
 
@@ -133,13 +135,17 @@ class AlertRules:
         """Wall-clock rules: the silence watchdog and delayed rejection alerts."""
         out: list[Alert] = []
         quiet_s = wall_s - self._last_sensor_wall_s
-        if not self._silent and quiet_s > self.cfg.silence_s:
+        # a vessel starting up is quiet for a while: in lockstep the simulation waits for the
+        # planner's kernels, a receiver for its first fix
+        started = self.sensor_ns is not None
+        limit_s = self.cfg.silence_s if started else self.cfg.startup_silence_s
+        if not self._silent and quiet_s > limit_s:
             self._silent = True
-            what = "since start" if self.sensor_ns is None else "for"
+            what = "for" if started else "since start"
             out.append(Alert("error", "stale",
                              f"no sensor data {what} {quiet_s:.1f} s of wall time",
                              {"stream": "sensors", "wall_s": round(quiet_s, 3),
-                              "limit_s": self.cfg.silence_s}, self.now_ns))
+                              "limit_s": limit_s}, self.now_ns))
         for service in sorted(self._rej):
             out += self._rejection_alert(service, wall_s)
         return out

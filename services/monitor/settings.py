@@ -50,5 +50,8 @@ class MonitorSettings:
     stale_plan_s: float = 60.0
     # No sensor message at all for this many wall-clock seconds: stale (total silence).
     silence_s: float = 5.0
+    # The same limit before the first sensor message: a vessel starting up is quiet for a while
+    # (in lockstep the simulation waits for the planner's kernels; a receiver for its first fix).
+    startup_silence_s: float = 30.0
     # At most one rejections alert per service per this many wall-clock seconds.
     rejection_alert_interval_s: float = 10.0

@@ -91,6 +91,19 @@ def test_silence_watchdog_on_wall_clock() -> None:
     assert (back.kind, back.level) == ("stale", "info")
 
 
+def test_startup_has_its_own_silence_limit() -> None:
+    # a vessel in lockstep is quiet until the planner is up: not an error at 5 s
+    r = rules(silence_s=5.0, startup_silence_s=30.0)
+    assert r.tick(29.0) == []
+    [a] = r.tick(31.0)
+    assert (a.reason, a.values["limit_s"]) == ("no sensor data since start 31.0 s of wall time",
+                                               30.0)
+    r.on_sensor(0, wall_s=32.0)
+    assert r.tick(36.0) == []
+    [b] = r.tick(37.5)  # after the first message, the normal limit
+    assert b.values["limit_s"] == 5.0
+
+
 def test_service_lost_and_back() -> None:
     r = rules()
     assert r.on_liveliness("fusion", True) == []
