@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from schemas.registry import PLAN_ERROR, load_schema
 from services.planner import constrained_map, descent, fmstar
 from usv.chart import Chart
 
-ERROR_CODES = ("malformed_request", "off_map", "start_on_land", "goal_on_land", "unreachable",
-               "no_position", "no_plan", "busy", "internal")
+ERROR_CODES = tuple(load_schema(PLAN_ERROR.schema)["properties"]["code"]["enum"])
 
 
 class PlanError(Exception):

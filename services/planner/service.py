@@ -269,7 +269,8 @@ class PlannerService:
                     continue
                 self._answer(planner, query)
             except Aborted:
-                self._reply_error(query, PlanError("internal", "planner shutting down"))
+                self._reply_error(query, PlanError("unavailable",
+                                                   "planner shutting down: ask again"))
             except Exception as exc:  # a bug answers "internal", never kills the worker
                 log.exception("query failed")
                 self._reply_error(query, PlanError("internal", repr(exc)))

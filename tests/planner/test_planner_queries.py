@@ -12,6 +12,7 @@ import pytest
 import zenoh
 
 from schemas.registry import ALL_KEYS, PATH, PLAN_ERROR, example, family
+from services.planner.planning import Aborted
 from services.planner.service import PlannerService
 from services.planner.settings import PlannerSettings
 from tests.conftest import wait_until
@@ -105,6 +106,24 @@ def test_request_older_than_the_deadline_is_not_planned(make_svc) -> None:
     assert (kind, err["code"]) == ("err", "busy") and "query_deadline_s" in err["message"]
     assert fresh.result()[0] == "ok"
     assert svc.state.query_errors == {"busy": 1}
+
+
+def test_a_query_cut_short_by_shutdown_replies_unavailable(make_svc, monkeypatch) -> None:
+    # a shore tool must tell "ask again" from a bug: Aborted is what the march raises once the
+    # service's abort flag is set (a march checks it every 65,536 cells: more than this chart)
+    svc = make_svc()
+    svc.state.vessel.cell = (20.5, 20.5)
+
+    def aborted(*_args) -> None:
+        raise Aborted("march aborted after 65536 cells")
+
+    monkeypatch.setattr(svc, "_answer", aborted)
+    q = FakeQuery(request({"cell": [180, 180]}))
+    svc._on_query(q)
+    run_worker(svc, [q])
+    kind, err = q.result()
+    assert (kind, err["code"]) == ("err", "unavailable") and "shutting down" in err["message"]
+    assert q.dropped
 
 
 def test_full_queue_replies_busy(make_svc) -> None:
