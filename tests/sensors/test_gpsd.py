@@ -146,8 +146,10 @@ def test_gpsd_fixes_recover_from_one_wrong_time() -> None:
 
     times = ["2024-05-01T10:00:00.000Z", "2060-05-01T10:00:01.000Z",
              *[f"2024-05-01T10:00:{s:02d}.000Z" for s in range(2, 10)]]
-    stamps = [m["stamp_ns"] for t in times for _, m in d.feed(tpv(t), 0.0)]
+    # gpsd reports each cycle three times here (a TPV after each sentence): the repeats are
+    # neither fixes nor rejections, and do not break the run of fixes that re-anchors
+    stamps = [m["stamp_ns"] for t in times for _ in range(3) for _, m in d.feed(tpv(t), 0.0)]
     assert rejected == ["gps_fix: time went backwards"] * 4
-    assert d.reanchors == 1
+    assert d.reanchors == 1 and d.repeats == 2 * len(times)
     assert stamps[0] == parse_time_ns(times[0]) and stamps[1] == parse_time_ns(times[1])
     assert stamps[2:] == [parse_time_ns(t) for t in times[6:]]

@@ -26,7 +26,8 @@ class GpsdDriver(Driver):
 
     def details(self) -> dict[str, Any]:
         return {"source": f"gpsd {self.source.describe}", "reports": dict(self.decoder.classes),
-                "reconnects": self.link.reconnects, "reanchors": self.decoder.reanchors}
+                "reconnects": self.link.reconnects, "reanchors": self.decoder.reanchors,
+                "tpv_repeats": self.decoder.repeats}
 
     def run(self) -> None:
         self.link.run(self._open, self._serve, self.source.close)

@@ -1,12 +1,16 @@
 """gpsd JSON reports → gps_fix and compass_heading messages. Pure: lines in, messages out.
 
-TPV (mode 2 or 3) → a fix stamped with its ``time``. Accuracy: gpsd's epx/epy are 95%
-estimates, so accuracy_m = rms(epx, epy) / 1.96; with only eph (2-D, 95%), eph / 2.45.
+TPV (mode 2 or 3) → a fix stamped with its ``time``. gpsd reports a TPV after several sentences
+of one receiver cycle, all with the cycle's time (gpsd 3.22 sends ~17 a second for the B&G log):
+the first of a time gives the fix, at once; the rest are counted (``repeats``), neither fixes
+nor rejections, and do not count towards re-anchoring. Accuracy: gpsd's epx/epy are 95%
+estimates, so accuracy_m = rms(epx, epy) / 1.96; with only eph (2-D, 95%), eph / 2.45. hdop and
+num_sats come from the latest SKY report (``uSat``, else the satellites marked ``used``).
 ATT (or TPV in gpsd versions that carry it) ``heading`` → a true heading; ``mheading`` → a
 magnetic one, with the report's ``magvar``, else the latest TPV's. An ATT without ``time`` is
 stamped like an untimed NMEA sentence: the latest TPV time plus the receive time since it
 (docs/sensors.md, "Stamping").
-Other classes (VERSION, DEVICES, WATCH, SKY, ...) are ignored; bad JSON is rejected.
+Other classes (VERSION, DEVICES, WATCH, ...) are ignored; bad JSON is rejected.
 """
 
 from __future__ import annotations
@@ -52,6 +56,10 @@ class GpsdDecoder:
         self.magvar: float | None = None  # latest TPV magvar, deg E: for mheading without one
         self._last: dict[str, int] = {}
         self._reanchor = Reanchor()
+        self._tpv_ns: int | None = None  # time of the latest TPV, taken or not
+        self.repeats = 0  # TPVs with the same time as the one before: the same cycle again
+        self.hdop: float | None = None  # from the latest SKY
+        self.used_sats: int | None = None
         self.classes: Counter[str] = Counter()
 
     def feed(self, line: str, recv_s: float) -> list[tuple[Topic, dict]]:
@@ -73,6 +81,8 @@ class GpsdDecoder:
                 return self._tpv(rep, recv_s)
             if cls == "ATT":
                 return self._heading(rep, recv_s)
+            if cls == "SKY":
+                self._sky(rep)
         except (ValueError, TypeError, OverflowError) as exc:
             self._reject(f"gpsd: bad {cls}", str(exc))
         return []
@@ -103,9 +113,15 @@ class GpsdDecoder:
         ns = parse_time_ns(r["time"])
         if ns < 0:
             raise ValueError(f"time before 1970: {r['time']}")
-        self._time_ref = (ns, recv_s)
         if _num(r, "magvar") is not None:
             self.magvar = _num(r, "magvar")
+        if ns == self._tpv_ns:  # the same cycle reported again after another sentence
+            self.repeats += 1
+            if ("heading" in r or "mheading" in r) and ns > self._last.get(COMPASS.name, -1):
+                out += self._heading(r, recv_s)  # a heading the cycle's first TPV lacked
+            return out
+        self._tpv_ns = ns
+        self._time_ref = (ns, recv_s)
         if "heading" in r or "mheading" in r:
             out += self._heading(r, recv_s)
         mode = r.get("mode")
@@ -133,10 +149,22 @@ class GpsdDecoder:
         out.append((GPS, {
             "stamp_ns": ns, "source": self.source, "lat_deg": lat, "lon_deg": lon,
             "alt_m": alt, "fix_quality": _QUALITY.get(status, 1) if isinstance(status, int) else 1,
-            "num_sats": None, "hdop": None, "accuracy_m": acc if acc and acc > 0 else None,
+            "num_sats": self.used_sats, "hdop": self.hdop,
+            "accuracy_m": acc if acc and acc > 0 else None,
             "speed_mps": speed if speed is not None and speed >= 0 else None,
             "course_deg": (track % 360.0) if track is not None else None}))
         return out
+
+    def _sky(self, r: dict) -> None:
+        hdop = _num(r, "hdop")
+        if hdop is not None and hdop >= 0:
+            self.hdop = hdop
+        used = r.get("uSat")
+        sats = r.get("satellites")
+        if not (isinstance(used, int) and not isinstance(used, bool)) and isinstance(sats, list):
+            used = sum(1 for x in sats if isinstance(x, dict) and x.get("used") is True)
+        if isinstance(used, int) and not isinstance(used, bool) and used >= 0:
+            self.used_sats = used
 
     def _variation(self, r: dict, ref: str) -> float | None:
         """A magnetic heading needs the variation to be made true: its own report's, else the
