@@ -78,7 +78,7 @@ def test_gpsd_driver_end_to_end() -> None:
     finally:
         assert r.close() < 2.0  # the 2 s stop budget
         gpsd.close()
-    assert gpsd.watch[0].startswith('?WATCH={"enable":true,"json":true}')
+    assert gpsd.watch[0].startswith('?WATCH={"enable":true,"json":true,"nmea":true}')
     assert drv.link.reconnects >= 1 and "degraded" in col.states
     fixes = col.of("gps")[:2]  # the second connection sends the same reports: all too old
     assert [f["stamp_ns"] for f in fixes] == [parse_time_ns("2024-05-01T10:00:01Z"),
@@ -153,3 +153,37 @@ def test_gpsd_fixes_recover_from_one_wrong_time() -> None:
     assert d.reanchors == 1 and d.repeats == 2 * len(times)
     assert stamps[0] == parse_time_ns(times[0]) and stamps[1] == parse_time_ns(times[1])
     assert stamps[2:] == [parse_time_ns(t) for t in times[6:]]
+
+
+def _nmea(body: str) -> str:
+    """A sentence with its checksum (XOR of the characters between $ and *)."""
+    x = 0
+    for ch in body[1:]:
+        x ^= ord(ch)
+    return f"{body}*{x:02X}"
+
+
+def test_gpsd_relayed_nmea_headings_until_gpsd_sends_att() -> None:
+    rejected: list[str] = []
+    d = GpsdDecoder(reject=lambda what, _why: rejected.append(what))
+    tpv = {"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.000Z", "lat": 50.0,
+           "lon": -4.0, "magvar": -1.5}
+    feed = [(0.0, _nmea("$HEHDT,100.0,T")),  # before any time: skipped
+            (0.1, json.dumps(tpv)),
+            (0.2, _nmea("$HEHDT,100.5,T")), (0.2, _nmea("$SDHDG,229.8,1.0,W,1.3,E")),
+            (0.3, _nmea("$HCHDM,59.0,M")),
+            (0.3, _nmea("$GPGGA,100001.00,5000.0,N,00400.0,W,1,9,1.0,,M,,M,,")),
+            (0.4, _nmea("$HEHDT,101.0,T")[:-2] + "00"),  # bad checksum
+            (0.5, json.dumps({"class": "ATT", "heading": 102.0})),
+            (0.6, _nmea("$HEHDT,103.0,T"))]  # gpsd reports headings itself now: not used
+    out = [m for recv, line in feed for t, m in d.feed(line, recv) if t.name == "compass"]
+    t1 = parse_time_ns("2024-05-01T10:00:01Z")
+    assert [(m["heading_deg"], m["reference"], m["variation_deg"], m["stamp_ns"] - t1)
+            for m in out] == [
+        (100.5, "true", None, 100_000_000),
+        (228.8, "magnetic", 1.3, 100_001_000),  # deviation 1.0 W applied; same read: +1 µs
+        (59.0, "magnetic", -1.5, 200_000_000),  # no variation of its own: the TPV's
+        (102.0, "true", None, 400_000_000)]
+    assert out[0]["source"] == "gpsd.HE" and d.clamped == 1
+    assert rejected == ["gpsd: heading before any time", "gpsd: bad NMEA"]
+    assert d.classes["NMEA"] == 7

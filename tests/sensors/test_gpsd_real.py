@@ -1,6 +1,7 @@
 """The gpsd driver against a real gpsd (Debian's package; `.ci/run` installs it), fed the B&G
 Zeus log over TCP on loopback: every cycle gpsd reports becomes one fix with gpsd's own time and
-position, and nothing in a normal stream is counted as a rejection. Skipped where gpsd is not
+position, every heading sentence gpsd relays one heading, and nothing in a normal stream is
+counted as a rejection. Skipped where gpsd is not
 installed, unless USV_REQUIRE_GPSD=1 (CI), which makes a missing gpsd a failure."""
 
 from __future__ import annotations
@@ -118,7 +119,18 @@ def test_fixes_from_a_real_gpsd_are_its_cycles(shared, tmp_path) -> None:
     # gpsd sends several TPVs a cycle (one after each sentence): repeats, not rejections
     n_tpv = sum(1 for t in reports if t.get("class") == "TPV" and "time" in t)
     assert drv.decoder.repeats == n_tpv - len(fixes) > len(fixes)
-    assert set(col.rejected) <= {"gpsd: TPV without time"}, col.rejected  # before any date
+    # before gpsd has a date: its first TPVs have no time, and headings cannot be stamped yet
+    assert set(col.rejected) <= {"gpsd: TPV without time", "gpsd: heading before any time"}
+    # headings: gpsd 3.22 makes no ATT of the plotter's HDG; the driver reads gpsd's copy of the
+    # sentences: every HDG of the log, in order, magnetic with its own variation (1.3 E)
+    hdg = [float(ln.split(b",")[1]) for ln in log.lines if ln[3:6] == b"HDG"]
+    heads = col.of("compass")
+    skipped = col.rejected["gpsd: heading before any time"]
+    assert len(heads) > 1000 and [h["heading_deg"] for h in heads] == hdg[skipped:]
+    assert {(h["reference"], h["variation_deg"]) for h in heads} == {("magnetic", 1.3)}
+    stamps = [h["stamp_ns"] for h in heads]
+    assert stamps == sorted(set(stamps))
+    assert fixes[0]["stamp_ns"] <= stamps[0] and stamps[-1] < fixes[-1]["stamp_ns"] + 2 * 10**9
     # hdop and satellites used from gpsd's SKY, once it has sent one
     sky = next(s for s in reports if s.get("class") == "SKY" and "hdop" in s)
     assert fixes[-1]["hdop"] is not None and fixes[-1]["num_sats"] is not None

@@ -1,5 +1,6 @@
 """gpsd driver: connect to gpsd's JSON socket (``gpsd_host``:``gpsd_port``), ask it to WATCH,
-and turn its TPV and ATT reports into usv/sensors/gps and usv/sensors/compass (gpsd_decode.py).
+and turn its TPV and ATT reports, and the headings among the raw sentences it relays, into
+usv/sensors/gps and usv/sensors/compass (gpsd_decode.py).
 A lost connection is retried with back-off and reported as "degraded" on the health message.
 """
 
@@ -13,7 +14,9 @@ from services.sensors.drivers.gpsd_decode import GpsdDecoder
 from services.sensors.drivers.line_sources import TcpSource
 
 log = logging.getLogger(__name__)
-WATCH = b'?WATCH={"enable":true,"json":true};\n'
+# json: the reports; nmea: gpsd's copy of the raw sentences too, for the headings it does not
+# report (gpsd 3.22 makes no ATT of HDT/HDG)
+WATCH = b'?WATCH={"enable":true,"json":true,"nmea":true};\n'
 
 
 class GpsdDriver(Driver):
@@ -27,7 +30,7 @@ class GpsdDriver(Driver):
     def details(self) -> dict[str, Any]:
         return {"source": f"gpsd {self.source.describe}", "reports": dict(self.decoder.classes),
                 "reconnects": self.link.reconnects, "reanchors": self.decoder.reanchors,
-                "tpv_repeats": self.decoder.repeats}
+                "tpv_repeats": self.decoder.repeats, "clamped": self.decoder.clamped}
 
     def run(self) -> None:
         self.link.run(self._open, self._serve, self.source.close)

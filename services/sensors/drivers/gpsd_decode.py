@@ -7,9 +7,12 @@ nor rejections, and do not count towards re-anchoring. Accuracy: gpsd's epx/epy 
 estimates, so accuracy_m = rms(epx, epy) / 1.96; with only eph (2-D, 95%), eph / 2.45. hdop and
 num_sats come from the latest SKY report (``uSat``, else the satellites marked ``used``).
 ATT (or TPV in gpsd versions that carry it) ``heading`` → a true heading; ``mheading`` → a
-magnetic one, with the report's ``magvar``, else the latest TPV's. An ATT without ``time`` is
-stamped like an untimed NMEA sentence: the latest TPV time plus the receive time since it
-(docs/sensors.md, "Stamping").
+magnetic one, with the report's ``magvar``, else the latest TPV's. gpsd 3.22 makes no ATT of an
+NMEA compass's HDT/HDG, so the driver also asks for gpsd's copy of the raw sentences and takes
+HDT/THS/HDG/HDM from them (nmea_decode.heading_of), until gpsd sends an ATT heading of its own.
+A heading without ``time`` (ATT, NMEA) is stamped like an untimed NMEA sentence: the latest TPV
+time plus the receive time since it (docs/sensors.md, "Stamping"); when two would share a stamp
+the later is moved 1 µs on (``clamped``), as in the NMEA decoder.
 Other classes (VERSION, DEVICES, WATCH, ...) are ignored; bad JSON is rejected.
 """
 
@@ -21,7 +24,10 @@ import math
 from collections import Counter
 from collections.abc import Callable
 
+import pynmea2
+
 from schemas.registry import COMPASS, GPS, Topic
+from services.sensors.drivers.nmea_decode import HEADING_TYPES, NoHeading, heading_of
 from services.sensors.drivers.reanchor import Reanchor
 
 Reject = Callable[[str, str], None]
@@ -60,12 +66,16 @@ class GpsdDecoder:
         self.repeats = 0  # TPVs with the same time as the one before: the same cycle again
         self.hdop: float | None = None  # from the latest SKY
         self.used_sats: int | None = None
-        self.classes: Counter[str] = Counter()
+        self.classes: Counter[str] = Counter()  # reports by class; raw sentences as "NMEA"
+        self.att_headings = False  # gpsd sends headings itself: its raw NMEA ones are not used
+        self.clamped = 0
 
     def feed(self, line: str, recv_s: float) -> list[tuple[Topic, dict]]:
         line = line.strip()
         if not line:
             return []
+        if line[0] in "$!":
+            return self._nmea(line, recv_s)
         try:
             rep = json.loads(line)
         except ValueError as exc:
@@ -166,6 +176,41 @@ class GpsdDecoder:
         if isinstance(used, int) and not isinstance(used, bool) and used >= 0:
             self.used_sats = used
 
+    def _nmea(self, line: str, recv_s: float) -> list[tuple[Topic, dict]]:
+        """gpsd's copy of a raw sentence: only headings are used (positions come as TPV)."""
+        self.classes["NMEA"] += 1
+        st = line[3:6]
+        if st not in HEADING_TYPES or self.att_headings:
+            return []
+        try:
+            m = pynmea2.parse(line, check=True)
+            h, ref, variation = heading_of(st, m)
+        except NoHeading as exc:
+            self._reject(f"gpsd: {exc.what}", exc.why)
+            return []
+        except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
+            self._reject("gpsd: bad NMEA", f"{line[:40]!r}: {exc}")
+            return []
+        if self._time_ref is None:
+            self._reject("gpsd: heading before any time", f"{st} skipped")
+            return []
+        if ref == "magnetic" and variation is None:
+            variation = self.magvar
+        ns = self._untimed_ns(recv_s)
+        last = self._last.get(COMPASS.name, -1)
+        if ns <= last:  # receive-time jitter: two sentences read at once
+            ns = last + 1000
+            self.clamped += 1
+        self._last[COMPASS.name] = ns
+        h = h % 360.0
+        return [(COMPASS, {"stamp_ns": ns, "source": f"{self.source}.{m.talker}",
+                           "heading_deg": 0.0 if h >= 360.0 else h, "reference": ref,
+                           "variation_deg": variation, "accuracy_deg": None})]
+
+    def _untimed_ns(self, recv_s: float) -> int:
+        assert self._time_ref is not None
+        return self._time_ref[0] + int(round(max(0.0, recv_s - self._time_ref[1]) * 1e9))
+
     def _variation(self, r: dict, ref: str) -> float | None:
         """A magnetic heading needs the variation to be made true: its own report's, else the
         latest TPV's. A true heading keeps its report's, for information."""
@@ -178,10 +223,12 @@ class GpsdDecoder:
             h, ref = _num(r, "mheading"), "magnetic"
         if h is None:
             return []
+        if r.get("class") == "ATT":
+            self.att_headings = True
         if isinstance(r.get("time"), str):
             ns = parse_time_ns(r["time"])
         elif self._time_ref is not None:
-            ns = self._time_ref[0] + int(round(max(0.0, recv_s - self._time_ref[1]) * 1e9))
+            ns = self._untimed_ns(recv_s)
         else:
             self._reject("gpsd: heading before any time", "ATT without time")
             return []

@@ -73,6 +73,36 @@ def _source(base: str, talker: str) -> str:
     return f"{base}.{talker}" if talker else base
 
 
+class NoHeading(Exception):
+    """A heading sentence that gives no heading: ``what`` names the rejection."""
+
+    def __init__(self, what: str, why: str) -> None:
+        super().__init__(f"{what}: {why}")
+        self.what, self.why = what, why
+
+
+def heading_of(st: str, m: pynmea2.NMEASentence) -> tuple[float, str, float | None]:
+    """An HDT/THS/HDG/HDM sentence → (heading deg, "true" | "magnetic", its own variation deg
+    east or None); HDG's deviation is applied. Raises NoHeading."""
+    h = _f(m.heading)
+    if h is None:
+        raise NoHeading("empty heading", f"{st} without a value")
+    variation: float | None = None
+    if st == "HDG":
+        dev = _f(m.deviation)
+        if dev is not None:
+            h += dev if (m.dev_dir or "E") == "E" else -dev
+        var = _f(m.variation)
+        if var is not None:
+            variation = var if (m.var_dir or "E") == "E" else -var
+        return h, "magnetic", variation
+    if st == "HDM":
+        return h, "magnetic", None
+    if st == "THS" and getattr(m, "status", "A") not in ("A", "E"):
+        raise NoHeading("heading not valid", f"THS status {m.status}")
+    return h, "true", None
+
+
 def _wrap360(a: float) -> float:
     a = a % 360.0
     return 0.0 if a >= 360.0 else a
@@ -451,26 +481,11 @@ class NmeaDecoder:
 
     # --- heading -----------------------------------------------------------------------------
     def _heading(self, st: str, m: pynmea2.NMEASentence, recv_s: float) -> list:
-        h = _f(m.heading)
-        if h is None:
-            self._reject("nmea: empty heading", f"{st} without a value")
+        try:
+            h, reference, variation = heading_of(st, m)
+        except NoHeading as exc:
+            self._reject(f"nmea: {exc.what}", exc.why)
             return []
-        variation: float | None = None
-        if st == "HDG":
-            dev = _f(m.deviation)
-            if dev is not None:
-                h += dev if (m.dev_dir or "E") == "E" else -dev
-            var = _f(m.variation)
-            if var is not None:
-                variation = var if (m.var_dir or "E") == "E" else -var
-            reference = "magnetic"
-        elif st == "HDM":
-            reference = "magnetic"
-        else:
-            if st == "THS" and getattr(m, "status", "A") not in ("A", "E"):
-                self._reject("nmea: heading not valid", f"THS status {m.status}")
-                return []
-            reference = "true"
         if reference == "magnetic" and variation is None:
             variation = self.variation  # fusion needs it to make the heading true
         if self._time_ref is None:
