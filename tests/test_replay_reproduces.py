@@ -2,15 +2,18 @@
 their outputs.
 
 Record: router, monitor, fusion, planner and the simulated sensors (20x, 40 s of sim time) as
-real processes. Replay: ``usv log replay --keys 'usv/sensors/**'`` of that file, as fast as
-possible, into a fresh fusion and planner under the namespace ``replay`` on the same router. Fusion
+real processes. Replay: ``usv log replay --keys 'usv/sensors/**'`` of that file, at 10x, into a
+fresh fusion and planner under the namespace ``replay`` on the same router. Fusion
 takes every sensor key through one subscriber, so its output is a function of the input order,
 which the file keeps (one wildcard subscriber in the monitor) and the replay keeps (one session,
 congestion control BLOCK): the replayed usv/nav/fused and usv/nav/cr must equal the recorded ones,
 stamp for stamp. The planner decides to replan per fused message in publication order (whatever
 the batching of its inbox), so its usv/plan/path and usv/plan/risk must equal the recorded ones
-too, except ``compute_ms`` (wall-clock compute time), although the replay runs as fast as
-possible, unlike the 20x recording.
+too, except ``compute_ms`` (wall-clock compute time), although the replay runs at half the
+recording's speed. Not as fast as possible: once, in a full test run on a loaded machine, that
+replay made 8 paths of 9 (not reproduced alone, nor beside two busy loops). The likely cause:
+fusion then publishes thousands of messages a second, and Zenoh may drop samples (congestion
+control "drop", right for live data) for a planner that is busy in a replan.
 """
 
 from __future__ import annotations
@@ -80,7 +83,7 @@ def test_replayed_sensors_reproduce_fusion_and_planner_outputs(router, tmp_path)
     try:
         assert wait_until(lambda: seen.ready("fusion", "planner"), 60), seen.health
         out = subprocess.run(
-            [sys.executable, "-m", "usv", "log", "replay", str(tmp_path / "rec"), "--speed", "0",
+            [sys.executable, "-m", "usv", "log", "replay", str(tmp_path / "rec"), "--speed", "10",
              "--connect", router, "--namespace", "replay", "--keys", "usv/sensors/**"],
             capture_output=True, text=True, timeout=120, cwd=procs.ROOT, env=procs.child_env(None))
         assert out.returncode == 0, out.stderr
