@@ -17,6 +17,7 @@ left open), so a service exits well within 2 s.
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import logging
 import signal
@@ -33,6 +34,9 @@ from usv.bus import Bus
 from usv.session import ZenohSettings, open_session
 
 log = logging.getLogger(__name__)
+# A service still stopping this long after the signal writes every thread's stack to stderr
+# (its log): a rare shutdown hang then says where it was (one seen in CI, not reproduced).
+STUCK_STACKS_S = 1.5
 
 
 class ServiceRuntime:
@@ -54,6 +58,8 @@ class ServiceRuntime:
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
         log.info("%s: %s, stopping", self.name, signal.Signals(signum).name)
+        if not self.stop.is_set():
+            faulthandler.dump_traceback_later(STUCK_STACKS_S, exit=False)
         self.stop.set()
 
     def __enter__(self) -> ServiceRuntime:
@@ -127,4 +133,5 @@ class ServiceRuntime:
             self.bus.close()
         finally:
             self.session.close()
+            faulthandler.cancel_dump_traceback_later()
         log.info("%s: stopped", self.name)

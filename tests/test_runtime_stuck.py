@@ -1,0 +1,60 @@
+"""A service whose shutdown hangs says where: every thread's stack in its log once it is still
+stopping STUCK_STACKS_S after the signal (usv/runtime.py). One such hang was seen in CI and not
+reproduced; this is what would show its cause next time."""
+
+from __future__ import annotations
+
+import signal
+import textwrap
+
+from usv import procs
+
+STUCK = textwrap.dedent("""
+    import logging, sys, time
+    from usv.runtime import ServiceRuntime
+    from usv.session import ZenohSettings
+    logging.basicConfig(level=logging.INFO)
+
+    def closing_forever():
+        time.sleep(4.0)  # a close that does not return: what a hang looks like
+
+    with ServiceRuntime("stuck", ZenohSettings(connect=[sys.argv[1]])) as rt:
+        rt.ready()
+        while not rt.stop.is_set():
+            rt.wait(0.05)
+        closing_forever()
+""")
+
+
+def test_a_stuck_shutdown_writes_every_threads_stack(router, tmp_path) -> None:
+    script = tmp_path / "stuck.py"
+    script.write_text(STUCK)
+    log = tmp_path / "stuck.log"
+    p = procs.spawn([str(script), router], log=log)
+    try:
+        assert procs.wait_until(lambda: "stuck: up" in log.read_text(), 20), log.read_text()
+        p.send_signal(signal.SIGTERM)
+        p.wait(10)
+    finally:
+        procs.stop(p)
+    text = log.read_text()
+    assert "SIGTERM, stopping" in text
+    assert "most recent call first" in text and "closing_forever" in text, text[-2000:]
+    assert "stuck: stopped" in text  # only a report: the service still stops by itself
+
+
+def test_a_clean_shutdown_writes_no_stacks(router, tmp_path) -> None:
+    script = tmp_path / "clean.py"
+    # closes at once, then the process lives on past STUCK_STACKS_S: a dump not cancelled by
+    # the runtime's exit would be in the log
+    script.write_text(STUCK.replace("time.sleep(4.0)", "pass") + "time.sleep(2.5)\n")
+    log = tmp_path / "clean.log"
+    p = procs.spawn([str(script), router], log=log)
+    try:
+        assert procs.wait_until(lambda: "stuck: up" in log.read_text(), 20), log.read_text()
+        p.send_signal(signal.SIGTERM)
+        p.wait(10)
+    finally:
+        procs.stop(p)
+    text = log.read_text()
+    assert "stuck: stopped" in text and "most recent call first" not in text
