@@ -26,35 +26,30 @@ STUCK = textwrap.dedent("""
 """)
 
 
-def test_a_stuck_shutdown_writes_every_threads_stack(router, tmp_path) -> None:
-    script = tmp_path / "stuck.py"
-    script.write_text(STUCK)
-    log = tmp_path / "stuck.log"
-    p = procs.spawn([str(script), router], log=log)
+def _log_of_sigterm(script: str, router: str, tmp_path) -> str:
+    """Run ``script`` as a process, SIGTERM it once it is up; its log after it exited."""
+    path, log = tmp_path / "svc.py", tmp_path / "svc.log"
+    path.write_text(script)
+    p = procs.spawn([str(path), router], log=log)
     try:
         assert procs.wait_until(lambda: "stuck: up" in log.read_text(), 20), log.read_text()
         p.send_signal(signal.SIGTERM)
         p.wait(10)
     finally:
         procs.stop(p)
-    text = log.read_text()
+    return log.read_text()
+
+
+def test_a_stuck_shutdown_writes_every_threads_stack(router, tmp_path) -> None:
+    text = _log_of_sigterm(STUCK, router, tmp_path)
     assert "SIGTERM, stopping" in text
     assert "most recent call first" in text and "closing_forever" in text, text[-2000:]
     assert "stuck: stopped" in text  # only a report: the service still stops by itself
 
 
 def test_a_clean_shutdown_writes_no_stacks(router, tmp_path) -> None:
-    script = tmp_path / "clean.py"
     # closes at once, then the process lives on past STUCK_STACKS_S: a dump not cancelled by
     # the runtime's exit would be in the log
-    script.write_text(STUCK.replace("time.sleep(4.0)", "pass") + "time.sleep(2.5)\n")
-    log = tmp_path / "clean.log"
-    p = procs.spawn([str(script), router], log=log)
-    try:
-        assert procs.wait_until(lambda: "stuck: up" in log.read_text(), 20), log.read_text()
-        p.send_signal(signal.SIGTERM)
-        p.wait(10)
-    finally:
-        procs.stop(p)
-    text = log.read_text()
+    text = _log_of_sigterm(STUCK.replace("time.sleep(4.0)", "pass") + "time.sleep(2.5)\n",
+                           router, tmp_path)
     assert "stuck: stopped" in text and "most recent call first" not in text
