@@ -76,7 +76,9 @@ class Recorder:
             self.buf += data
 
     def reports(self) -> list[dict]:
-        return [json.loads(ln) for ln in self.buf.decode().splitlines() if ln.startswith("{")]
+        """The complete lines so far (the last may still be arriving)."""
+        lines = self.buf.decode().split("\n")[:-1]
+        return [json.loads(ln) for ln in lines if ln.startswith("{")]
 
 
 def test_fixes_from_a_real_gpsd_are_its_cycles(shared, tmp_path) -> None:
