@@ -90,8 +90,12 @@ def test_replayed_sensors_reproduce_fusion_and_planner_outputs(router, tmp_path)
         assert f"replayed {n_sensor} messages" in out.stdout, out.stdout
         for t in (FUSED, PATH):
             want = len(recorded[t.key])
+            # on a failure, what the replay's fusion published and its planner received say
+            # whether samples were lost on the way (Zenoh's congestion control "drop")
             assert wait_until(lambda t=t, want=want: seen.count(t) >= want, 60), (
-                t.key, seen.count(t), want)
+                t.key, seen.count(t), want,
+                {s: seen.health.get(s, {}).get(k) for s, k in (("fusion", "published"),
+                                                               ("planner", "received"))})
         time.sleep(1.0)  # nothing more may come
     finally:
         procs.stop_all(fresh)
