@@ -34,9 +34,10 @@ from usv.bus import Bus
 from usv.session import ZenohSettings, open_session
 
 log = logging.getLogger(__name__)
-# A service still stopping this long after the signal writes every thread's stack to stderr
-# (its log): a rare shutdown hang then says where it was (one seen in CI, not reproduced).
-STUCK_STACKS_S = 1.5
+# A service still stopping this long after the signal, at the edge of its 2 s budget (the
+# monitor's drain alone may take 1.2 s), writes every thread's stack to stderr (its log): a
+# rare shutdown hang then says where it was (one seen in CI, not reproduced).
+STUCK_STACKS_S = 1.9
 
 
 class ServiceRuntime:

@@ -7,11 +7,13 @@ import json
 import socket
 import threading
 
+import pynmea2
 import pytest
 from driver_harness import Collected, Running
 
 from services.sensors.drivers.gpsd import GpsdDriver
 from services.sensors.drivers.gpsd_decode import GpsdDecoder, parse_time_ns
+from services.sensors.drivers.nmea_decode import NoHeading, heading_of
 from services.sensors.settings import SensorsSettings
 from usv.procs import wait_until
 
@@ -187,3 +189,11 @@ def test_gpsd_relayed_nmea_headings_until_gpsd_sends_att() -> None:
     assert out[0]["source"] == "gpsd.HE" and d.clamped == 1
     assert rejected == ["gpsd: heading before any time", "gpsd: bad NMEA"]
     assert d.classes["NMEA"] == 7
+
+
+def test_non_finite_heading_fields_count_as_empty() -> None:
+    # shared by the NMEA and gpsd decoders: "nan" is no heading, an "inf" variation no variation
+    with pytest.raises(NoHeading):
+        heading_of("HDT", pynmea2.parse(_nmea("$HEHDT,nan,T")))
+    hdg = pynmea2.parse(_nmea("$HCHDG,10.0,1.0,E,inf,E"))
+    assert heading_of("HDG", hdg) == (11.0, "magnetic", None)

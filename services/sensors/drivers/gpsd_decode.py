@@ -2,8 +2,9 @@
 
 TPV (mode 2 or 3) → a fix stamped with its ``time``. gpsd reports a TPV after several sentences
 of one receiver cycle, all with the cycle's time (gpsd 3.22 sends ~17 a second for the B&G log):
-the first of a time gives the fix, at once; the rest are counted (``repeats``), neither fixes
-nor rejections, and do not count towards re-anchoring. Accuracy: gpsd's epx/epy are 95%
+the first of a time gives the fix, at once (not a cycle later; it may lack what later
+sentences add, e.g. GGA's altitude); the rest are counted (``repeats``), neither fixes nor
+rejections, and do not count towards re-anchoring. Accuracy: gpsd's epx/epy are 95%
 estimates, so accuracy_m = rms(epx, epy) / 1.96; with only eph (2-D, 95%), eph / 2.45. hdop and
 num_sats come from the latest SKY report (``uSat``, else the satellites marked ``used``).
 ATT (or TPV in gpsd versions that carry it) ``heading`` → a true heading; ``mheading`` → a

@@ -31,6 +31,7 @@ Rejected inputs (bus.stats.reject reasons) are reported through the ``reject`` c
 from __future__ import annotations
 
 import datetime as dt
+import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -59,13 +60,14 @@ class THS(pynmea2.TalkerSentence):
 
 
 def _f(v: object) -> float | None:
-    """A numeric field, or None when empty."""
+    """A numeric field, or None when empty or not a finite number ("nan", "inf")."""
     if v is None or v == "":
         return None
     try:
-        return float(v)  # type: ignore[arg-type]
+        x = float(v)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         return None
+    return x if math.isfinite(x) else None
 
 
 def _source(base: str, talker: str) -> str:
