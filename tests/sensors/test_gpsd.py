@@ -177,6 +177,7 @@ def test_gpsd_relayed_nmea_headings_until_gpsd_sends_att() -> None:
             (0.3, _nmea("$GPGGA,100001.00,5000.0,N,00400.0,W,1,9,1.0,,M,,M,,")),
             (0.4, _nmea("$HEHDT,101.0,T")[:-2] + "00"),  # bad checksum
             (0.5, json.dumps({"class": "ATT", "heading": 102.0})),
+            (0.5, json.dumps({"class": "ATT", "heading": 102.5})),  # an untimed ATT: same rule
             (0.6, _nmea("$HEHDT,103.0,T"))]  # gpsd reports headings itself now: not used
     out = [m for recv, line in feed for t, m in d.feed(line, recv) if t.name == "compass"]
     t1 = parse_time_ns("2024-05-01T10:00:01Z")
@@ -185,8 +186,8 @@ def test_gpsd_relayed_nmea_headings_until_gpsd_sends_att() -> None:
         (100.5, "true", None, 100_000_000),
         (228.8, "magnetic", 1.3, 100_001_000),  # deviation 1.0 W applied; same read: +1 µs
         (59.0, "magnetic", -1.5, 200_000_000),  # no variation of its own: the TPV's
-        (102.0, "true", None, 400_000_000)]
-    assert out[0]["source"] == "gpsd.HE" and d.clamped == 1
+        (102.0, "true", None, 400_000_000), (102.5, "true", None, 400_001_000)]
+    assert out[0]["source"] == "gpsd.HE" and d.clamped == 2
     assert rejected == ["gpsd: heading before any time", "gpsd: bad NMEA"]
     assert d.classes["NMEA"] == 7
 

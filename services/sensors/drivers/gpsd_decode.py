@@ -12,8 +12,8 @@ magnetic one, with the report's ``magvar``, else the latest TPV's. gpsd 3.22 mak
 NMEA compass's HDT/HDG, so the driver also asks for gpsd's copy of the raw sentences and takes
 HDT/THS/HDG/HDM from them (nmea_decode.heading_of), until gpsd sends an ATT heading of its own.
 A heading without ``time`` (ATT, NMEA) is stamped like an untimed NMEA sentence: the latest TPV
-time plus the receive time since it (docs/sensors.md, "Stamping"); when two would share a stamp
-the later is moved 1 µs on (``clamped``), as in the NMEA decoder.
+time plus the receive time since it (docs/sensors.md, "Stamping"); one not after the previous
+heading is moved 1 µs past it (``clamped``), as in the NMEA decoder.
 Other classes (VERSION, DEVICES, WATCH, ...) are ignored; bad JSON is rejected.
 """
 
@@ -28,7 +28,7 @@ from collections.abc import Callable
 import pynmea2
 
 from schemas.registry import COMPASS, GPS, Topic
-from services.sensors.drivers.nmea_decode import HEADING_TYPES, NoHeading, heading_of
+from services.sensors.drivers.nmea_decode import HEADING_TYPES, NoHeading, heading_of, wrap360
 from services.sensors.drivers.reanchor import Reanchor
 
 Reject = Callable[[str, str], None]
@@ -63,7 +63,6 @@ class GpsdDecoder:
         self.magvar: float | None = None  # latest TPV magvar, deg E: for mheading without one
         self._last: dict[str, int] = {}
         self._reanchor = Reanchor()
-        self._tpv_ns: int | None = None  # time of the latest TPV, taken or not
         self.repeats = 0  # TPVs with the same time as the one before: the same cycle again
         self.hdop: float | None = None  # from the latest SKY
         self.used_sats: int | None = None
@@ -126,13 +125,12 @@ class GpsdDecoder:
             raise ValueError(f"time before 1970: {r['time']}")
         if _num(r, "magvar") is not None:
             self.magvar = _num(r, "magvar")
-        if ns == self._tpv_ns:  # the same cycle reported again after another sentence
+        if self._time_ref is not None and ns == self._time_ref[0]:  # the same cycle again
             self.repeats += 1
             if ("heading" in r or "mheading" in r) and ns > self._last.get(COMPASS.name, -1):
                 out += self._heading(r, recv_s)  # a heading the cycle's first TPV lacked
             return out
-        self._tpv_ns = ns
-        self._time_ref = (ns, recv_s)
+        self._time_ref = (ns, recv_s)  # the latest TPV's time, taken as a fix or not
         if "heading" in r or "mheading" in r:
             out += self._heading(r, recv_s)
         mode = r.get("mode")
@@ -170,9 +168,8 @@ class GpsdDecoder:
         hdop = _num(r, "hdop")
         if hdop is not None and hdop >= 0:
             self.hdop = hdop
-        used = r.get("uSat")
-        sats = r.get("satellites")
-        if not (isinstance(used, int) and not isinstance(used, bool)) and isinstance(sats, list):
+        used, sats = r.get("uSat"), r.get("satellites")
+        if (isinstance(used, bool) or not isinstance(used, int)) and isinstance(sats, list):
             used = sum(1 for x in sats if isinstance(x, dict) and x.get("used") is True)
         if isinstance(used, int) and not isinstance(used, bool) and used >= 0:
             self.used_sats = used
@@ -192,25 +189,32 @@ class GpsdDecoder:
         except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
             self._reject("gpsd: bad NMEA", f"{line[:40]!r}: {exc}")
             return []
-        if self._time_ref is None:
-            self._reject("gpsd: heading before any time", f"{st} skipped")
+        ns = self._untimed_ns(recv_s, st)
+        if ns is None:
             return []
         if ref == "magnetic" and variation is None:
             variation = self.magvar
-        ns = self._untimed_ns(recv_s)
+        return [self._compass(ns, f"{self.source}.{m.talker}", h, ref, variation)]
+
+    def _untimed_ns(self, recv_s: float, what: str) -> int | None:
+        """A heading without a time of its own: the latest TPV time plus the receive time since
+        it, moved 1 µs past the last heading if not after it (receive-time jitter: two read at
+        once), as the NMEA decoder does; None (rejected) before any TPV time."""
+        if self._time_ref is None:
+            self._reject("gpsd: heading before any time", f"{what} skipped")
+            return None
+        ns = self._time_ref[0] + int(round(max(0.0, recv_s - self._time_ref[1]) * 1e9))
         last = self._last.get(COMPASS.name, -1)
-        if ns <= last:  # receive-time jitter: two sentences read at once
+        if ns <= last:
             ns = last + 1000
             self.clamped += 1
         self._last[COMPASS.name] = ns
-        h = h % 360.0
-        return [(COMPASS, {"stamp_ns": ns, "source": f"{self.source}.{m.talker}",
-                           "heading_deg": 0.0 if h >= 360.0 else h, "reference": ref,
-                           "variation_deg": variation, "accuracy_deg": None})]
+        return ns
 
-    def _untimed_ns(self, recv_s: float) -> int:
-        assert self._time_ref is not None
-        return self._time_ref[0] + int(round(max(0.0, recv_s - self._time_ref[1]) * 1e9))
+    def _compass(self, ns: int, source: str, h: float, ref: str,
+                 variation: float | None) -> tuple[Topic, dict]:
+        return (COMPASS, {"stamp_ns": ns, "source": source, "heading_deg": wrap360(h),
+                          "reference": ref, "variation_deg": variation, "accuracy_deg": None})
 
     def _variation(self, r: dict, ref: str) -> float | None:
         """A magnetic heading needs the variation to be made true: its own report's, else the
@@ -228,15 +232,11 @@ class GpsdDecoder:
             self.att_headings = True
         if isinstance(r.get("time"), str):
             ns = parse_time_ns(r["time"])
-        elif self._time_ref is not None:
-            ns = self._untimed_ns(recv_s)
+            if not self._increasing(COMPASS, ns):
+                return []
         else:
-            self._reject("gpsd: heading before any time", "ATT without time")
-            return []
-        if not self._increasing(COMPASS, ns):
-            return []
-        h = h % 360.0
-        return [(COMPASS, {"stamp_ns": ns, "source": self.source,
-                           "heading_deg": 0.0 if h >= 360.0 else h, "reference": ref,
-                           "variation_deg": self._variation(r, ref),
-                           "accuracy_deg": None})]
+            untimed = self._untimed_ns(recv_s, f"{r.get('class')} without time")
+            if untimed is None:
+                return []
+            ns = untimed
+        return [self._compass(ns, self.source, h, ref, self._variation(r, ref))]

@@ -105,7 +105,8 @@ def heading_of(st: str, m: pynmea2.NMEASentence) -> tuple[float, str, float | No
     return h, "true", None
 
 
-def _wrap360(a: float) -> float:
+def wrap360(a: float) -> float:
+    """Degrees in [0, 360)."""
     a = a % 360.0
     return 0.0 if a >= 360.0 else a
 
@@ -512,7 +513,7 @@ class NmeaDecoder:
             self.clamped += 1
         self._last_stamp[COMPASS.name] = ns
         return [(COMPASS, {"stamp_ns": ns, "source": _source(self.source, m.talker),
-                           "heading_deg": _wrap360(h),
+                           "heading_deg": wrap360(h),
                            "reference": reference, "variation_deg": variation,
                            "accuracy_deg": None})]
 
