@@ -72,13 +72,24 @@ class _State:
 
 
 class _Entry(NamedTuple):
-    """A processed message and the checkpoint taken just before it."""
+    """A processed message."""
 
     stamp: int
     topic: Topic
     msg: dict
+
+
+# Messages per checkpoint: a replay re-runs at most this many more than the late message needs,
+# where a checkpoint before every message cost a fifth of the service's time per message.
+CHECKPOINT_EVERY = 8
+
+
+class _Segment(NamedTuple):
+    """Messages processed in a row, and the checkpoint taken just before the first of them."""
+
     state: _State
     kf: tuple
+    entries: list[_Entry]
 
 
 class FusionEngine:
@@ -92,7 +103,7 @@ class FusionEngine:
         self.events: Counter[str] = Counter()  # non-rejection happenings (replays, resets...)
         self._on_reject = on_reject
         self._quiet = False  # replaying: rejections were counted the first time
-        self._history: deque[_Entry] = deque()
+        self._history: deque[_Segment] = deque()  # in stamp order
         self._late_run = 0
         # per topic: (newest accepted stamp, arrival number of its last accepted message), for
         # the future rule; about arrivals, so outside the replay checkpoints
@@ -134,7 +145,7 @@ class FusionEngine:
         if t < last - self._window_ns:
             self._late_run += 1
             if self._late_run >= self.s.resync_after:  # the clock went back for good
-                self.events["time_reset"] += 1
+                self._event("time_reset")
                 self._reject("time: reset", f"{self._late_run} messages older than processed "
                              "time in a row; restarting on the new time base")
                 self._restart()
@@ -196,43 +207,59 @@ class FusionEngine:
             self._reject(f"{topic.name}: unexpected", "fusion does not read this topic")
             return []
         if self._window_ns > 0:
-            self._history.append(_Entry(t, topic, msg, self.st.clone(), self.kf.snapshot()))
-            while self._history and self._history[0].stamp < t - self._window_ns:
-                self._history.popleft()
+            self._remember(topic, msg, t)
         st = self.st
         if st.t_last is not None and t - st.t_last > self.s.reinit_gap_s * NS and (
                 st.fix_ns is not None):
-            self.events["gap_reinit"] += 1
+            self._event("gap_reinit")
             self._reject("time: gap", f"{(t - st.t_last) / NS:.1f} s without any message; "
                          "filter restarts at the next fix")
             st.reinit = True
         st.t_last = t if st.t_last is None else max(st.t_last, t)
         return handler(msg, t)
 
+    def _remember(self, topic: Topic, msg: dict, t: int) -> None:
+        """Keep the message for replays; a segment whose every message is older than the window
+        goes (a late message inside it sorts after them all, so the next checkpoint serves)."""
+        h = self._history
+        if not h or len(h[-1].entries) >= CHECKPOINT_EVERY:
+            h.append(_Segment(self.st.clone(), self.kf.snapshot(), []))
+        h[-1].entries.append(_Entry(t, topic, msg))
+        while len(h) > 1 and h[0].entries[-1].stamp < t - self._window_ns:
+            h.popleft()
+
     def _replay(self, topic: Topic, msg: dict, t: int) -> list[Output]:
-        """A late message inside the window: rewind to the checkpoint before it, fuse it, replay
-        what came after. Published: the late fix's CR, then the resulting current state."""
-        stamps = [e.stamp for e in self._history]
-        i = bisect_right(stamps, t)
-        if i >= len(self._history):  # cannot happen: t < t_last; be safe
+        """A late message inside the window: rewind to the last checkpoint before it, re-run the
+        messages from there up to its stamp, fuse it, replay what came after (the re-runs
+        quietly: they were counted the first time). Published: the late fix's CR, then the
+        resulting current state."""
+        h = self._history
+        if not h:  # cannot happen: t < t_last; be safe
             return self._process(topic, msg, t)
-        later = list(self._history)[i:]
-        for _ in range(len(self._history) - i):
-            self._history.pop()
-        self.st = later[0].state.clone()
-        self.kf.restore(later[0].kf)
-        self.events["replays"] += 1
+        k = max(bisect_right([seg.entries[0].stamp for seg in h], t) - 1, 0)
+        segments = list(h)[k:]
+        for _ in segments:
+            h.pop()
+        later = [e for seg in segments for e in seg.entries]
+        self.st = segments[0].state.clone()
+        self.kf.restore(segments[0].kf)
+        self._event("replays")
+        n_before = bisect_right([e.stamp for e in later], t)  # same stamp: it came after them
+        self._rerun(later[:n_before])
         # a late fix's own CR is published (it still has its say on the CR; its stamp is the
         # fix's); its fused state is stale by now, and what the replay recomputes was published
         # once already
         out = [o for o in self._process(topic, msg, t) if o[0] is CR and topic is GPS]
+        self._rerun(later[n_before:])
+        return out + ([self._fused()] if self.kf.initialized else [])
+
+    def _rerun(self, entries: list[_Entry]) -> None:
         self._quiet = True
         try:
-            for e in later:
+            for e in entries:
                 self._process(e.topic, e.msg, e.stamp)
         finally:
             self._quiet = False
-        return out + ([self._fused()] if self.kf.initialized else [])
 
     def _restart(self) -> None:
         self.kf = PositionFilter()
@@ -250,6 +277,10 @@ class FusionEngine:
         self.rejected[what] += 1
         if self._on_reject is not None:
             self._on_reject(what, reason)
+
+    def _event(self, what: str) -> None:
+        if not self._quiet:  # as rejections: counted when a message is first processed
+            self.events[what] += 1
 
     # ---------------------------------------------------------------- prediction
     def _predict_to(self, t: int, u: tuple[float, float] | None) -> None:
@@ -325,7 +356,7 @@ class FusionEngine:
             st.u = u
         if not st.imu_active:
             st.imu_active = True
-            self.events["imu_started"] += 1
+            self._event("imu_started")
         st.imu_ns = t
         return [] if st.reinit else self._after_predict(t)
 
@@ -430,12 +461,12 @@ class FusionEngine:
                 st.gated_since_ns = t
             st.gated_run += 1
             if st.gated_run >= self.s.gate_reset_after:  # ArduPilot-style reset to GPS
-                self.events["gate_resets"] += 1
+                self._event("gate_resets")
                 if self._reset_holds():  # our rule: a reset is evidence of inconsistency
                     st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
                 vel = None
                 if st.reset_unconfirmed:  # the position alone did not help: the velocity is wrong
-                    self.events["velocity_resets"] += 1
+                    self._event("velocity_resets")
                     vel = self._fix_velocity(msg)
                 self.kf.reset_position(z, r, vel, self.s.init_vel_std_mps)
                 st.reset_unconfirmed = True
@@ -515,7 +546,7 @@ class FusionEngine:
         st = self.st
         self.kf.init(z, r, self._fix_velocity(msg), self.s.init_vel_std_mps)
         if st.reinit:
-            self.events["reinits"] += 1
+            self._event("reinits")
         st.reinit = False
         st.reset_unconfirmed = False
         st.t_kf = st.fix_ns = t
