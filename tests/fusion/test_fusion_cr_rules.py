@@ -143,3 +143,24 @@ def test_outage_method_cr_is_before_the_window_and_the_hold() -> None:
     assert first["cr_method_pct"] == min(fixes[-1]["cr_method_pct"],
                                          first["components"][0]["cr_pct"])
     assert first["cr_method_pct"] > 80.0
+
+
+def test_a_replay_over_a_gate_reset_counts_it_once_and_equals_in_order() -> None:
+    """A late compass reading stamped just before the reset fix rewinds past it: the re-run
+    makes the same reset, which is not counted again, and the state is the in-order one."""
+    s = FusionSettings(gate_sigma=5.0, gate_reset_after=3)
+    late = (COMPASS, compass(22.99, 90.0))
+    ordered, shuffled = FusionEngine(s, GEO), FusionEngine(s, GEO)
+    for eng in (ordered, shuffled):
+        _straight(eng, 0, 20)
+    _straight(ordered, 20.02, 22.98, offset=(60.0, 0.0))
+    ordered.handle(*late)
+    _straight(ordered, 23.0, 23.5, offset=(60.0, 0.0))
+    _straight(shuffled, 20.02, 22.98, offset=(60.0, 0.0))
+    _straight(shuffled, 23.0, 23.5, offset=(60.0, 0.0))  # the reset fix at 23 s
+    assert shuffled.events["gate_resets"] == 1
+    shuffled.handle(*late)
+    assert shuffled.events["replays"] == 1
+    assert shuffled.events["gate_resets"] == ordered.events["gate_resets"] == 1
+    np.testing.assert_allclose(shuffled.kf.x, ordered.kf.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(shuffled.kf.P, ordered.kf.P, rtol=0, atol=1e-9)
