@@ -92,3 +92,35 @@ def test_stamps_stop_at_int64(name: str) -> None:
     msg["stamp_ns"] = 2**64
     with pytest.raises(MessageError, match="stamp_ns"):
         encode(name, msg)
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("single", [False, True], ids=["float64", "float32"])
+def test_non_finite_is_refused_in_either_float_width_and_nullable_fields(value: float,
+                                                                         single: bool) -> None:
+    """The wire check reads msgpack's float tags; a producer may send 32-bit floats. alt_m may
+    be null, and the validator alone would read NaN as null."""
+    payload = msgpack.packb({**_example("gps_fix"), "alt_m": value}, use_single_float=single)
+    with pytest.raises(MessageError, match="non-finite number at /alt_m"):
+        decode("gps_fix", payload)
+    with pytest.raises(MessageError, match="non-finite number at /alt_m"):
+        encode("gps_fix", {**_example("gps_fix"), "alt_m": value})
+    with pytest.raises(MessageError, match="non-finite number at /lat_deg"):  # not nullable
+        encode("gps_fix", {**_example("gps_fix"), "lat_deg": value})
+
+
+def test_bytes_that_look_like_a_non_finite_float_are_not_one() -> None:
+    # 0xcb 0x7f 0xf8 opens NaN's float64 encoding; inside a 64-bit integer it is just digits
+    msg = {**_example("gps_fix"), "stamp_ns": 0x00CB7FF800000000}
+    assert b"\xcb\x7f\xf8" in msgpack.packb(msg)
+    assert decode("gps_fix", encode("gps_fix", msg)) == msg
+
+
+def test_numpy_numbers_are_judged_as_the_plain_numbers_they_travel_as() -> None:
+    np = pytest.importorskip("numpy")
+    msg = {**_example("gps_fix"), "lat_deg": np.float64(50.3)}
+    assert decode("gps_fix", encode("gps_fix", msg))["lat_deg"] == 50.3
+    with pytest.raises(MessageError, match="lat_deg"):
+        encode("gps_fix", {**msg, "lat_deg": np.float64(91.0)})
+    with pytest.raises(MessageError, match="non-finite"):
+        encode("gps_fix", {**msg, "lat_deg": np.float64(math.nan)})

@@ -7,11 +7,11 @@ A bad payload raises ``MessageError`` carrying the schema name and the reason.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import re
 from functools import cache
 from typing import Any
 
-import fastjsonschema
+import jsonschema_rs
 import msgpack
 
 from schemas.registry import load_schema
@@ -27,8 +27,8 @@ class MessageError(ValueError):
 
 
 @cache
-def _validator(schema: str) -> Callable[[Any], Any]:
-    return fastjsonschema.compile(load_schema(schema))
+def _validator(schema: str) -> Any:
+    return jsonschema_rs.validator_for(load_schema(schema))
 
 
 def _all_finite(obj: Any) -> bool:
@@ -65,17 +65,61 @@ def _first_non_finite(obj: Any, path: str = "") -> str | None:
     return None
 
 
-def validate(schema: str, msg: Any) -> dict:
-    """Check ``msg`` against ``schema``; return it, or raise ``MessageError``."""
+# A msgpack float64 (0xcb) or float32 (0xca) whose exponent bits are all ones: NaN or ±inf.
+# Every float on the wire carries one of these tags, so a payload with no match holds none; a
+# match inside a string or an integer is a false alarm that the walk over the message settles.
+_MAYBE_NON_FINITE = re.compile(rb"\xcb[\x7f\xff][\xf0-\xff]|\xca[\x7f\xff][\x80-\xff]")
+
+
+def _check_map(schema: str, msg: Any) -> None:
     if not isinstance(msg, dict):
         raise MessageError(schema, f"expected a map, got {type(msg).__name__}")
+
+
+def _check_finite(schema: str, msg: Any) -> None:
     bad = None if _all_finite(msg) else _first_non_finite(msg)
     if bad:
         raise MessageError(schema, f"non-finite number at {bad}")
+
+
+def _schema_error(validator: Any, msg: Any) -> str | None:
     try:
-        _validator(schema)(msg)
-    except fastjsonschema.JsonSchemaValueException as exc:
-        raise MessageError(schema, exc.message) from None
+        if validator.is_valid(msg):
+            return None
+        validator.validate(msg)
+    except jsonschema_rs.ValidationError as exc:
+        where = "/" + "/".join(str(p) for p in exc.instance_path)
+        return f"{where}: {exc.message}"
+    except ValueError as exc:  # a Python type the validator has no JSON word for
+        return f"not a JSON value: {exc}"
+    return "invalid"  # unreachable: is_valid and validate disagree
+
+
+def check_schema(schema: str, msg: Any) -> None:
+    """``MessageError`` unless ``msg`` (finite, or checked elsewhere) is valid for ``schema``."""
+    v = _validator(schema)
+    reason = _schema_error(v, msg)
+    if reason is None:
+        return
+    if reason.startswith("not a JSON value"):
+        # a float or int subclass (numpy's float64) travels as its plain value: judge that
+        try:
+            wire = msgpack.unpackb(msgpack.packb(msg, use_bin_type=True), raw=False)
+        except (OverflowError, ValueError, TypeError):
+            wire = None
+        if wire is not None:
+            reason = _schema_error(v, wire)
+            if reason is None:
+                return
+    _check_finite(schema, msg)  # the validator reads NaN as null: name it for what it is
+    raise MessageError(schema, reason)
+
+
+def validate(schema: str, msg: Any) -> dict:
+    """Check ``msg`` against ``schema``; return it, or raise ``MessageError``."""
+    _check_map(schema, msg)
+    _check_finite(schema, msg)
+    check_schema(schema, msg)
     return msg
 
 
@@ -85,11 +129,15 @@ class PackError(MessageError):
 
 def encode(schema: str, msg: dict) -> bytes:
     """Validate and pack a message; ``MessageError`` (``PackError``) if it cannot be."""
-    msg = validate(schema, msg)
+    _check_map(schema, msg)
+    check_schema(schema, msg)
     try:
-        return msgpack.packb(msg, use_bin_type=True)
+        payload = msgpack.packb(msg, use_bin_type=True)
     except (OverflowError, ValueError, TypeError) as exc:
         raise PackError(schema, f"cannot pack: {exc!r}") from None
+    if _MAYBE_NON_FINITE.search(payload):  # the walk only when the bytes say it may be needed
+        _check_finite(schema, msg)
+    return payload
 
 
 def decode(schema: str, payload: bytes) -> dict:
@@ -99,4 +147,8 @@ def decode(schema: str, payload: bytes) -> dict:
     except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError,
             TypeError) as exc:
         raise MessageError(schema, f"not msgpack: {exc}") from None
-    return validate(schema, msg)
+    _check_map(schema, msg)
+    if _MAYBE_NON_FINITE.search(payload):
+        _check_finite(schema, msg)
+    check_schema(schema, msg)
+    return msg

@@ -9,22 +9,13 @@ monitor's cost per message.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
-from functools import cache
 from typing import Any
 
-import fastjsonschema
 import msgpack
 
-from schemas.registry import load_schema
-from usv.codec import MessageError
+from usv.codec import MessageError, check_schema
 
 _ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode
-
-
-@cache
-def _validator(schema: str) -> Callable[[Any], Any]:
-    return fastjsonschema.compile(load_schema(schema))
 
 
 def to_json(msg: dict[str, Any]) -> bytes:
@@ -41,10 +32,7 @@ def decode_to_json(schema: str, payload: bytes) -> tuple[dict[str, Any], bytes]:
         raise MessageError(schema, f"not msgpack: {exc}") from None
     if not isinstance(msg, dict):
         raise MessageError(schema, f"expected a map, got {type(msg).__name__}")
-    try:
-        _validator(schema)(msg)
-    except fastjsonschema.JsonSchemaValueException as exc:
-        raise MessageError(schema, exc.message) from None
+    check_schema(schema, msg)
     try:
         return msg, to_json(msg)
     except ValueError:

@@ -6,7 +6,7 @@ import base64
 import json
 
 import cv2
-import fastjsonschema
+import jsonschema_rs
 import numpy as np
 import pytest
 
@@ -20,7 +20,7 @@ def example(name: str) -> dict:
 
 
 def check(schema: str, msg: dict) -> dict:
-    fastjsonschema.compile(SCHEMAS[schema])(msg)
+    jsonschema_rs.validator_for(SCHEMAS[schema]).validate(msg)
     json.dumps(msg, allow_nan=False)
     return msg
 
