@@ -198,3 +198,15 @@ def test_non_finite_heading_fields_count_as_empty() -> None:
         heading_of("HDT", pynmea2.parse(_nmea("$HEHDT,nan,T")))
     hdg = pynmea2.parse(_nmea("$HCHDG,10.0,1.0,E,inf,E"))
     assert heading_of("HDG", hdg) == (11.0, "magnetic", None)
+
+
+def test_a_tpv_heading_also_ends_the_relayed_ones() -> None:
+    d = GpsdDecoder()
+    tpv = {"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.000Z", "lat": 50.0,
+           "lon": -4.0}
+    feed = [(0.1, json.dumps(tpv)), (0.2, _nmea("$HEHDT,100.5,T")),
+            (1.1, json.dumps({**tpv, "time": "2024-05-01T10:00:02.000Z", "heading": 101.0})),
+            (1.2, _nmea("$HEHDT,101.5,T"))]  # gpsd's own headings now: not used
+    out = [m["heading_deg"] for recv, line in feed for t, m in d.feed(line, recv)
+           if t.name == "compass"]
+    assert out == [100.5, 101.0]

@@ -10,7 +10,8 @@ num_sats come from the latest SKY report (``uSat``, else the satellites marked `
 ATT (or TPV in gpsd versions that carry it) ``heading`` → a true heading; ``mheading`` → a
 magnetic one, with the report's ``magvar``, else the latest TPV's. gpsd 3.22 makes no ATT of an
 NMEA compass's HDT/HDG, so the driver also asks for gpsd's copy of the raw sentences and takes
-HDT/THS/HDG/HDM from them (nmea_decode.heading_of), until gpsd sends an ATT heading of its own.
+HDT/THS/HDG/HDM from them (nmea_decode.heading_of), until gpsd reports a heading of its own
+(ATT or TPV).
 A heading without ``time`` (ATT, NMEA) is stamped like an untimed NMEA sentence: the latest TPV
 time plus the receive time since it (docs/sensors.md, "Stamping"); one not after the previous
 heading is moved 1 µs past it (``clamped``), as in the NMEA decoder.
@@ -67,7 +68,7 @@ class GpsdDecoder:
         self.hdop: float | None = None  # from the latest SKY
         self.used_sats: int | None = None
         self.classes: Counter[str] = Counter()  # reports by class; raw sentences as "NMEA"
-        self.att_headings = False  # gpsd sends headings itself: its raw NMEA ones are not used
+        self.own_headings = False  # gpsd reports headings (ATT, TPV): raw NMEA ones not used
         self.clamped = 0
 
     def feed(self, line: str, recv_s: float) -> list[tuple[Topic, dict]]:
@@ -178,7 +179,7 @@ class GpsdDecoder:
         """gpsd's copy of a raw sentence: only headings are used (positions come as TPV)."""
         self.classes["NMEA"] += 1
         st = line[3:6]
-        if st not in HEADING_TYPES or self.att_headings:
+        if st not in HEADING_TYPES or self.own_headings:
             return []
         try:
             m = pynmea2.parse(line, check=True)
@@ -228,8 +229,7 @@ class GpsdDecoder:
             h, ref = _num(r, "mheading"), "magnetic"
         if h is None:
             return []
-        if r.get("class") == "ATT":
-            self.att_headings = True
+        self.own_headings = True  # an ATT's or a TPV's: two streams would interleave
         if isinstance(r.get("time"), str):
             ns = parse_time_ns(r["time"])
             if not self._increasing(COMPASS, ns):
