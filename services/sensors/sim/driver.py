@@ -108,8 +108,11 @@ class SimDriver(Driver):
 
     def _apply(self, msg: dict) -> None:
         self.sim.set_path(msg["en_m"])
-        log.info("following plan %s (%d waypoints) from t=%.1f s", msg.get("plan_id"),
-                 len(msg["en_m"]), self.sim.t_ns / 1e9)
+        # the planner's routine replan comes every replan_interval_s (also after arrival): at
+        # INFO it was 720 lines an hour; a first plan, a grade change, a shore request stay INFO
+        level = logging.DEBUG if msg.get("reason") == "interval" else logging.INFO
+        log.log(level, "following plan %s (%s, %d waypoints) from t=%.1f s", msg.get("plan_id"),
+                msg.get("reason"), len(msg["en_m"]), self.sim.t_ns / 1e9)
 
     def _due(self, msg: dict) -> tuple[int, int]:
         """(sim time the path falls due, its plan_id): the order paths are applied in."""
