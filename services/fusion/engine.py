@@ -89,6 +89,7 @@ class _Segment(NamedTuple):
 
     state: _State
     kf: tuple
+    events: Counter[str]
     entries: list[_Entry]
 
 
@@ -100,7 +101,10 @@ class FusionEngine:
         self.kf = PositionFilter()
         self.st = _State()
         self.rejected: Counter[str] = Counter()
-        self.events: Counter[str] = Counter()  # non-rejection happenings (replays, resets...)
+        # non-rejection happenings: of the filter's processing (resets, restarts...), checkpointed
+        # so a replay recounts them as in time order; of arrivals (replays, time resets), not
+        self._events: Counter[str] = Counter()
+        self._arrival_events: Counter[str] = Counter()
         self._on_reject = on_reject
         self._quiet = False  # replaying: rejections were counted the first time
         self._history: deque[_Segment] = deque()  # in stamp order
@@ -145,7 +149,7 @@ class FusionEngine:
         if t < last - self._window_ns:
             self._late_run += 1
             if self._late_run >= self.s.resync_after:  # the clock went back for good
-                self._event("time_reset")
+                self._arrival_events["time_reset"] += 1
                 self._reject("time: reset", f"{self._late_run} messages older than processed "
                              "time in a row; restarting on the new time base")
                 self._restart()
@@ -223,16 +227,16 @@ class FusionEngine:
         goes (a late message inside it sorts after them all, so the next checkpoint serves)."""
         h = self._history
         if not h or len(h[-1].entries) >= CHECKPOINT_EVERY:
-            h.append(_Segment(self.st.clone(), self.kf.snapshot(), []))
+            h.append(_Segment(self.st.clone(), self.kf.snapshot(), self._events.copy(), []))
         h[-1].entries.append(_Entry(t, topic, msg))
         while len(h) > 1 and h[0].entries[-1].stamp < t - self._window_ns:
             h.popleft()
 
     def _replay(self, topic: Topic, msg: dict, t: int) -> list[Output]:
         """A late message inside the window: rewind to the last checkpoint before it, re-run the
-        messages from there up to its stamp, fuse it, replay what came after (the re-runs
-        quietly: they were counted the first time). Published: the late fix's CR, then the
-        resulting current state."""
+        messages from there up to its stamp, fuse it, replay what came after (their rejections
+        not counted again: they were decided on arrival; events are recounted from the
+        checkpoint's). Published: the late fix's CR, then the resulting current state."""
         h = self._history
         if not h:  # cannot happen: t < t_last; be safe
             return self._process(topic, msg, t)
@@ -243,7 +247,8 @@ class FusionEngine:
         later = [e for seg in segments for e in seg.entries]
         self.st = segments[0].state.clone()
         self.kf.restore(segments[0].kf)
-        self._event("replays")
+        self._events = segments[0].events.copy()
+        self._arrival_events["replays"] += 1
         n_before = bisect_right([e.stamp for e in later], t)  # same stamp: it came after them
         self._rerun(later[:n_before])
         # a late fix's own CR is published (it still has its say on the CR; its stamp is the
@@ -279,8 +284,7 @@ class FusionEngine:
             self._on_reject(what, reason)
 
     def _event(self, what: str) -> None:
-        if not self._quiet:  # as rejections: counted when a message is first processed
-            self.events[what] += 1
+        self._events[what] += 1  # checkpointed: a re-run recounts it, so counts are in-order's
 
     # ---------------------------------------------------------------- prediction
     def _predict_to(self, t: int, u: tuple[float, float] | None) -> None:
@@ -598,6 +602,10 @@ class FusionEngine:
     def fixes_rejected(self) -> int:
         """Fixes rejected: by the filter's rules (checkpointed) and on arrival (not)."""
         return self.st.fixes_rejected + self._fixes_refused_on_arrival
+
+    @property
+    def events(self) -> Counter[str]:
+        return self._arrival_events + self._events
 
     @property
     def time_ns(self) -> int:

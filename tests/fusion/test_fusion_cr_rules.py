@@ -145,22 +145,63 @@ def test_outage_method_cr_is_before_the_window_and_the_hold() -> None:
     assert first["cr_method_pct"] > 80.0
 
 
-def test_a_replay_over_a_gate_reset_counts_it_once_and_equals_in_order() -> None:
-    """A late compass reading stamped just before the reset fix rewinds past it: the re-run
-    makes the same reset, which is not counted again, and the state is the in-order one."""
-    s = FusionSettings(gate_sigma=5.0, gate_reset_after=3)
-    late = (COMPASS, compass(22.99, 90.0))
+
+class _Recorder:
+    """Stands in for an engine to collect the messages ``_straight`` makes, in time order."""
+
+    def __init__(self) -> None:
+        self.msgs: list = []
+
+    def handle(self, topic, msg) -> list:
+        self.msgs.append((topic, msg))
+        return []
+
+
+def _jumpy_run() -> list:
+    """A vessel with an IMU start after the first fix, a 60 m jump (gate resets) and an outage."""
+    rec = _Recorder()
+    rec.handle(COMPASS, compass(0.0, 90.0))
+    rec.handle(GPS, gps(0.0, 0.0, 0.0, speed_mps=2.0, course_deg=90.0))
+    _straight(rec, 0.02, 20)
+    _straight(rec, 20.02, 30, offset=(60.0, 0.0))
+    _straight(rec, 30.02, 40, gps_on=lambda t: t > 36)
+    return rec.msgs
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_replays_give_the_in_order_state_and_event_counts(seed: int) -> None:
+    """Every fix and a tenth of the rest, delayed at random (up to 0.6 s, inside the 1.5 s
+    window), arrive after later ones: state, fused counts and events (gate resets, IMU start)
+    equal in-order processing. The code before counted a re-run's events again (gate resets
+    3 for 2), then only on first processing (the IMU start lost)."""
+    s = FusionSettings(gate_sigma=5.0, gate_reset_after=2)
+    msgs = _jumpy_run()
+    rng = np.random.default_rng(seed)
+    arrival = [m["stamp_ns"] + (int(rng.uniform(0, 0.6) * 1e9)
+                                if topic is GPS or rng.random() < 0.1 else 0)
+               for topic, m in msgs]
+    shuffled_msgs = [msgs[i] for i in sorted(range(len(msgs)), key=lambda i: (arrival[i], i))]
     ordered, shuffled = FusionEngine(s, GEO), FusionEngine(s, GEO)
-    for eng in (ordered, shuffled):
-        _straight(eng, 0, 20)
-    _straight(ordered, 20.02, 22.98, offset=(60.0, 0.0))
-    ordered.handle(*late)
-    _straight(ordered, 23.0, 23.5, offset=(60.0, 0.0))
-    _straight(shuffled, 20.02, 22.98, offset=(60.0, 0.0))
-    _straight(shuffled, 23.0, 23.5, offset=(60.0, 0.0))  # the reset fix at 23 s
-    assert shuffled.events["gate_resets"] == 1
-    shuffled.handle(*late)
-    assert shuffled.events["replays"] == 1
-    assert shuffled.events["gate_resets"] == ordered.events["gate_resets"] == 1
+    for topic, m in msgs:
+        ordered.handle(topic, m)
+    for topic, m in shuffled_msgs:
+        shuffled.handle(topic, m)
+    assert shuffled.events["replays"] > 0 and not shuffled.rejected.get("gps: late")
+    events = {k: v for k, v in shuffled.events.items() if k != "replays"}
+    assert events == dict(ordered.events) and ordered.events["gate_resets"] >= 1
+    assert shuffled.st.fixes_used == ordered.st.fixes_used
     np.testing.assert_allclose(shuffled.kf.x, ordered.kf.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(shuffled.kf.P, ordered.kf.P, rtol=0, atol=1e-9)
+
+
+def test_an_event_that_only_a_replay_brings_about_is_counted() -> None:
+    """The fix at 21 s (the first after a 60 m jump) arrives after the one at 22 s: only the
+    re-run of 22 s, the second gated fix in a row, makes the gate reset."""
+    s = FusionSettings(gate_sigma=5.0, gate_reset_after=2)
+    eng = FusionEngine(s, GEO)
+    _straight(eng, 0, 20)
+    late = gps(21.0, 102.0, 0.0, speed_mps=2.0, course_deg=90.0)
+    _straight(eng, 20.02, 22.0, offset=(60.0, 0.0), gps_on=lambda t: t != 21.0)
+    assert eng.events["gate_resets"] == 0
+    eng.handle(GPS, late)
+    assert eng.events["replays"] == 1 and eng.events["gate_resets"] == 1
