@@ -9,7 +9,7 @@ import msgpack
 import pytest
 
 from schemas.registry import PUBLISHED, TOPICS, load_schema, schema_names
-from usv.codec import MessageError, decode, encode
+from usv.codec import MessageError, PackError, decode, encode
 
 NAMES = schema_names()
 
@@ -124,3 +124,17 @@ def test_numpy_numbers_are_judged_as_the_plain_numbers_they_travel_as() -> None:
         encode("gps_fix", {**msg, "lat_deg": np.float64(91.0)})
     with pytest.raises(MessageError, match="non-finite"):
         encode("gps_fix", {**msg, "lat_deg": np.float64(math.nan)})
+
+
+def test_values_json_or_msgpack_cannot_carry_are_named_in_the_error() -> None:
+    np = pytest.importorskip("numpy")
+    with pytest.raises(PackError, match="/lon_deg: cannot pack"):  # float32: no msgpack format
+        encode("gps_fix", {**_example("gps_fix"), "lat_deg": np.float64(5.0),
+                           "lon_deg": np.float32(5.0)})
+    with pytest.raises(PackError, match="/stamp_ns: cannot pack"):
+        encode("gps_fix", {**_example("gps_fix"), "stamp_ns": np.int64(5)})
+    with pytest.raises(PackError, match="/details/n/1: cannot pack"):  # untyped, beyond 64 bits
+        encode("service_health", {**_example("service_health"), "details": {"n": [1, 2**70]}})
+    with pytest.raises(MessageError, match="/source: not a JSON value"):
+        decode("gps_fix", msgpack.packb({**_example("gps_fix"), "source": b"gps"},
+                                        use_bin_type=True))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from functools import cache
 from typing import Any
 
@@ -24,6 +25,10 @@ class MessageError(ValueError):
         super().__init__(f"{schema}: {reason}")
         self.schema = schema
         self.reason = reason
+
+
+class PackError(MessageError):
+    """A valid message that msgpack cannot hold (e.g. an integer beyond 64 bits)."""
 
 
 @cache
@@ -82,35 +87,65 @@ def _check_finite(schema: str, msg: Any) -> None:
         raise MessageError(schema, f"non-finite number at {bad}")
 
 
-def _schema_error(validator: Any, msg: Any) -> str | None:
+_JSON_TYPES = (dict, list, tuple, str, int, float, bool, type(None))  # what the validator reads
+_PACKABLE = (dict, list, tuple, str, bytes, int, float, type(None))  # subclasses too, for msgpack
+
+
+def _first_odd(obj: Any, ok: Callable[[Any], bool], path: str = "") -> str | None:
+    """The path of the first value (or map key) that ``ok`` refuses, for an error message."""
+    if type(obj) is dict:
+        for k, v in obj.items():
+            where = f"{path}/{k}"
+            bad = where if not ok(k) else _first_odd(v, ok, where)
+            if bad:
+                return bad
+    elif type(obj) in (list, tuple):
+        for i, v in enumerate(obj):
+            bad = _first_odd(v, ok, f"{path}/{i}")
+            if bad:
+                return bad
+    elif not ok(obj):
+        return path or "/"
+    return None
+
+
+def _unpackable_at(msg: Any) -> str:
+    """Where msgpack fails: a type it has no format for, else (an integer beyond 64 bits) "/"."""
+    def ok(v: Any) -> bool:
+        return isinstance(v, _PACKABLE) and not (type(v) is int and not -2**63 <= v < 2**64)
+    return _first_odd(msg, ok) or "/"
+
+
+def _schema_error(validator: Any, msg: Any) -> tuple[str | None, bool]:
+    """(why ``msg`` is invalid or None, whether it holds a type the validator cannot read)."""
     try:
         if validator.is_valid(msg):
-            return None
+            return None, False
         validator.validate(msg)
     except jsonschema_rs.ValidationError as exc:
         where = "/" + "/".join(str(p) for p in exc.instance_path)
-        return f"{where}: {exc.message}"
-    except ValueError as exc:  # a Python type the validator has no JSON word for
-        return f"not a JSON value: {exc}"
-    return "invalid"  # unreachable: is_valid and validate disagree
+        return f"{where}: {exc.message}", False
+    except ValueError as exc:  # e.g. numpy's float64, bytes: no JSON word for them
+        where = _first_odd(msg, lambda v: type(v) in _JSON_TYPES) or "/"
+        return f"{where}: not a JSON value ({exc})", True
+    return "invalid", False  # unreachable: is_valid and validate disagree
 
 
 def check_schema(schema: str, msg: Any) -> None:
-    """``MessageError`` unless ``msg`` (finite, or checked elsewhere) is valid for ``schema``."""
+    """``MessageError`` unless ``msg`` (finite, or checked elsewhere) is valid for ``schema``;
+    ``PackError`` if it holds a value msgpack cannot carry."""
     v = _validator(schema)
-    reason = _schema_error(v, msg)
+    reason, foreign = _schema_error(v, msg)
     if reason is None:
         return
-    if reason.startswith("not a JSON value"):
-        # a float or int subclass (numpy's float64) travels as its plain value: judge that
+    if foreign:  # numpy's scalars travel as the plain numbers msgpack makes of them: judge those
         try:
             wire = msgpack.unpackb(msgpack.packb(msg, use_bin_type=True), raw=False)
-        except (OverflowError, ValueError, TypeError):
-            wire = None
-        if wire is not None:
-            reason = _schema_error(v, wire)
-            if reason is None:
-                return
+        except (OverflowError, ValueError, TypeError) as exc:
+            raise PackError(schema, f"{_unpackable_at(msg)}: cannot pack: {exc!r}") from None
+        reason, _ = _schema_error(v, wire)
+        if reason is None:
+            return
     _check_finite(schema, msg)  # the validator reads NaN as null: name it for what it is
     raise MessageError(schema, reason)
 
@@ -123,10 +158,6 @@ def validate(schema: str, msg: Any) -> dict:
     return msg
 
 
-class PackError(MessageError):
-    """A valid message that msgpack cannot hold (e.g. an integer beyond 64 bits)."""
-
-
 def encode(schema: str, msg: dict) -> bytes:
     """Validate and pack a message; ``MessageError`` (``PackError``) if it cannot be."""
     _check_map(schema, msg)
@@ -134,7 +165,7 @@ def encode(schema: str, msg: dict) -> bytes:
     try:
         payload = msgpack.packb(msg, use_bin_type=True)
     except (OverflowError, ValueError, TypeError) as exc:
-        raise PackError(schema, f"cannot pack: {exc!r}") from None
+        raise PackError(schema, f"{_unpackable_at(msg)}: cannot pack: {exc!r}") from None
     if _MAYBE_NON_FINITE.search(payload):  # the walk only when the bytes say it may be needed
         _check_finite(schema, msg)
     return payload
