@@ -89,7 +89,7 @@ class _Segment(NamedTuple):
 
     state: _State
     kf: tuple
-    events: Counter[str]
+    events: dict[str, int]
     entries: list[_Entry]
 
 
@@ -227,7 +227,7 @@ class FusionEngine:
         goes (a late message inside it sorts after them all, so the next checkpoint serves)."""
         h = self._history
         if not h or len(h[-1].entries) >= CHECKPOINT_EVERY:
-            h.append(_Segment(self.st.clone(), self.kf.snapshot(), self._events.copy(), []))
+            h.append(_Segment(self.st.clone(), self.kf.snapshot(), dict(self._events), []))
         h[-1].entries.append(_Entry(t, topic, msg))
         while len(h) > 1 and h[0].entries[-1].stamp < t - self._window_ns:
             h.popleft()
@@ -247,7 +247,7 @@ class FusionEngine:
         later = [e for seg in segments for e in seg.entries]
         self.st = segments[0].state.clone()
         self.kf.restore(segments[0].kf)
-        self._events = segments[0].events.copy()
+        self._events = Counter(segments[0].events)
         self._arrival_events["replays"] += 1
         n_before = bisect_right([e.stamp for e in later], t)  # same stamp: it came after them
         self._rerun(later[:n_before])
