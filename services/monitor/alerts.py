@@ -7,8 +7,9 @@ operational rules (silence watchdog, rejection rate limit); it returns the alert
 Rules (docs/monitor.md has the reasoning):
 - risk_grade_change: RA differs from the previous RA (the first RA is compared with 0).
   Level: error when it reaches 3, warning when it rises, info when it falls.
-- low_cr: CR drops below the tolerant value A (Table III) -> warning; cleared (info) once CR is
-  back at A + hysteresis.
+- low_cr: CR drops below the tolerant value A (Table III) -> warning; cleared (info) once CR has
+  stayed at A + hysteresis or above for ``cr_clear_s`` of sensor time (a CR that dips at every
+  other fix near land is one episode, not an alert pair per fix).
 - stale: in sensor time, newest sensor stamp - newest fused (or plan) stamp > limit -> warning,
   info when it comes back; in wall time, no sensor message for ``silence_s`` (before the first
   one: ``startup_silence_s``) -> error.
@@ -42,6 +43,7 @@ class Alert:
 class AlertConfig:
     cr_tolerant_pct: float = 75.0  # A, percent (Table III)
     cr_hysteresis_pct: float = 2.0  # CR must reach A + this to clear low_cr
+    cr_clear_s: float = 30.0  # ...and stay there this long in sensor time (0: at once)
     stale_fused_s: float = 5.0  # sensor-time limit without nav/fused
     stale_plan_s: float = 60.0  # sensor-time limit without plan/path
     silence_s: float = 5.0  # wall-time limit without any sensor message
@@ -77,6 +79,8 @@ class AlertRules:
                          "plan": _Stream("plan", cfg.stale_plan_s)}
         self.ra: int | None = None
         self.cr_low = False
+        self._cr_ok_since_ns: int | None = None  # while low: start of the run at A + hysteresis
+        self._cr_dips, self._cr_min = 0, 100.0  # while low: readings below A, the lowest
         self.alive: set[str] = set()
         self.lost: set[str] = set()
         self._rej: dict[str, _Rejections] = {}
@@ -165,15 +169,31 @@ class AlertRules:
               ) -> list[Alert]:
         a = self.cfg.cr_tolerant_pct
         values = {"cr_pct": cr_pct, "a_pct": a, **(extra or {})}
-        if not self.cr_low and cr_pct < a:
+        if not self.cr_low:
+            if cr_pct >= a:
+                return []
             self.cr_low = True
-            return [Alert("warning", "low_cr", f"CR {cr_pct:.1f}% below A = {a:g}%", values,
-                          stamp_ns)]
-        if self.cr_low and cr_pct >= a + self.cfg.cr_hysteresis_pct:
-            self.cr_low = False
-            return [Alert("info", "low_cr", f"CR {cr_pct:.1f}% back above A = {a:g}%", values,
-                          stamp_ns)]
-        return []
+            self._cr_ok_since_ns = None
+            self._cr_dips, self._cr_min = 0, cr_pct
+        if cr_pct < a:
+            self._cr_dips += 1
+            self._cr_min = min(self._cr_min, cr_pct)
+            if self._cr_dips == 1:
+                return [Alert("warning", "low_cr", f"CR {cr_pct:.1f}% below A = {a:g}%", values,
+                              stamp_ns)]
+        if cr_pct < a + self.cfg.cr_hysteresis_pct:
+            self._cr_ok_since_ns = None
+            return []
+        if self._cr_ok_since_ns is None:
+            self._cr_ok_since_ns = stamp_ns
+        if stamp_ns - self._cr_ok_since_ns < self.cfg.cr_clear_s * NS:
+            return []
+        self.cr_low = False
+        # the episode in one alert: how often CR was below A, and how low it went
+        values.update(below_a_count=self._cr_dips, min_cr_pct=self._cr_min)
+        return [Alert("info", "low_cr", f"CR {cr_pct:.1f}% back above A = {a:g}% for "
+                      f"{self.cfg.cr_clear_s:g} s ({self._cr_dips} readings below it, lowest "
+                      f"{self._cr_min:.1f}%)", values, stamp_ns)]
 
     # --- services --------------------------------------------------------------------------
 

@@ -127,6 +127,7 @@ def recorder_config(s: MonitorSettings) -> RecorderConfig:
 
 def alert_config(s: MonitorSettings) -> AlertConfig:
     return AlertConfig(cr_tolerant_pct=s.cr_tolerant_pct, cr_hysteresis_pct=s.cr_hysteresis_pct,
+                       cr_clear_s=s.cr_clear_s,
                        stale_fused_s=s.stale_fused_s, stale_plan_s=s.stale_plan_s,
                        silence_s=s.silence_s, startup_silence_s=s.startup_silence_s,
                        rejection_alert_interval_s=s.rejection_alert_interval_s)

@@ -44,6 +44,9 @@ class MonitorSettings:
     cr_tolerant_pct: float = 75.0
     # CR must climb back to A + this before low_cr is cleared, percent (stops chatter).
     cr_hysteresis_pct: float = 2.0
+    # ...and stay there this long in sensor time, seconds (0: at once): a CR dipping below A at
+    # every other fix (multipath near land) is one low_cr episode, not an alert pair per fix.
+    cr_clear_s: float = 30.0
     # No nav/fused for this long in sensor time (newest sensor stamp - newest fused stamp): stale.
     stale_fused_s: float = 5.0
     # No plan/path for this long in sensor time: stale.

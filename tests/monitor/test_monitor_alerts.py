@@ -30,13 +30,27 @@ def test_first_grade_above_zero_alerts() -> None:
 
 
 def test_cr_below_a_then_back_with_hysteresis() -> None:
-    r = rules(cr_tolerant_pct=75.0, cr_hysteresis_pct=2.0)
+    r = rules(cr_tolerant_pct=75.0, cr_hysteresis_pct=2.0, cr_clear_s=0.0)
     script = [90, 80, 74.9, 60, 76, 74, 76.9, 77.0, 90, 70]
     got = []
     for i, cr in enumerate(script):
         got += [(i, a.level, a.values["cr_pct"]) for a in r.on_cr(i * S, cr)]
     # below A at 74.9; 76 and 76.9 are inside the hysteresis band; cleared at 77; low again at 70
     assert got == [(2, "warning", 74.9), (7, "info", 77.0), (9, "warning", 70)]
+
+
+def test_a_cr_dipping_at_every_other_fix_is_one_episode() -> None:
+    """Multipath near land: CR below A at every other 1 Hz fix for a minute, then good. One
+    warning; cleared after 10 s of sensor time at A + 2 or above, summing the episode up."""
+    r = rules(cr_tolerant_pct=75.0, cr_hysteresis_pct=2.0, cr_clear_s=10.0)
+    script = [60.0 if i % 2 else 95.0 for i in range(60)] + [76.0] + [95.0] * 15
+    got = []
+    for i, cr in enumerate(script):
+        got += [(i, a) for a in r.on_cr(i * S, cr)]
+    assert [(i, a.level) for i, a in got] == [(1, "warning"), (71, "info")]  # 61 + 10 s
+    assert got[1][1].values["below_a_count"] == 30 and got[1][1].values["min_cr_pct"] == 60.0
+    assert "30 readings below it" in got[1][1].reason
+    assert r.on_cr(80 * S, 70.0)[0].level == "warning"  # a new episode warns again
 
 
 def test_a_is_configurable() -> None:

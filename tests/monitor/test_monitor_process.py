@@ -154,7 +154,9 @@ def test_unwritable_log_dir_degrades_but_keeps_running(router, session, tmp_path
 
 def test_scripted_alerts_are_published_and_recorded(router, session, tmp_path) -> None:
     watcher = Watcher(session)
-    mon, log_dir = spawn_monitor(router, tmp_path, "--cr-tolerant-pct", "80")
+    # CR must stay at A + 2 for 10 ms of sensor time (one step of the script) to clear low_cr
+    mon, log_dir = spawn_monitor(router, tmp_path, "--cr-tolerant-pct", "80", "--cr-clear-s",
+                                 "0.01")
     fusion = procs.spawn_service("fusion", router, log=tmp_path / "fusion.log")
     try:
         assert wait_until(watcher.ready, 20)
@@ -162,7 +164,7 @@ def test_scripted_alerts_are_published_and_recorded(router, session, tmp_path) -
         pubs = publishers(session, [RISK, CR])
         for i, ra in enumerate([0, 1, 2, 3, 2, 0]):
             put(pubs[RISK.name], RISK, dict(example(RISK, i), ra=ra))
-        for i, cr in enumerate([90.0, 85.0, 70.0, 60.0, 81.0, 95.0]):
+        for i, cr in enumerate([90.0, 85.0, 70.0, 60.0, 81.0, 95.0, 96.0]):
             put(pubs[CR.name], CR, dict(example(CR, i), cr_pct=cr))
         procs.stop(fusion, signal.SIGKILL)  # its liveliness token goes with its session
         assert wait_until(lambda: any(a["kind"] == "service_lost" for a in watcher.alerts), 20)
@@ -175,7 +177,8 @@ def test_scripted_alerts_are_published_and_recorded(router, session, tmp_path) -
               if a["kind"] == "risk_grade_change"]
     assert grades == [(0, 1), (1, 2), (2, 3), (3, 2), (2, 0)]
     cr = [(a["level"], a["values"]["cr_pct"]) for a in watcher.alerts if a["kind"] == "low_cr"]
-    assert cr == [("warning", 70.0), ("info", 95.0)]  # 81 is inside the hysteresis band
+    # 81 is inside the hysteresis band; 95 starts the 10 ms at A + 2, which 96 completes
+    assert cr == [("warning", 70.0), ("info", 96.0)]
     [lost] = [a for a in watcher.alerts if a["kind"] == "service_lost"]
     assert lost["values"] == {"service": "fusion", "clean": False}  # SIGKILL: not clean
     assert lost["level"] == "error"
