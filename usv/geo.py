@@ -24,6 +24,12 @@ from pathlib import Path
 import pymap3d
 
 R_EARTH_M = 6378137.0
+
+
+def wrap360(deg: float) -> float:
+    """Degrees in [0, 360): ``-1e-17 % 360`` is 360.0 in floating point, which no schema takes."""
+    a = deg % 360.0
+    return 0.0 if a >= 360.0 else a
 PROJECTIONS = ("tangent_sphere", "enu_wgs84")
 
 

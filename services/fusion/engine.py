@@ -22,17 +22,11 @@ from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
 from services.fusion import confidence
 from services.fusion.filter import FixResult, PositionFilter
 from services.fusion.settings import FusionSettings
-from usv.geo import GeoReference
+from usv.geo import GeoReference, wrap360
 
 Output = tuple[Topic, dict]
 RejectFn = Callable[[str, str], None]
 NS = 1_000_000_000
-
-
-def wrap360(deg: float) -> float:
-    """Degrees in [0, 360): ``-1e-17 % 360`` is 360.0 in floating point, which no schema takes."""
-    a = deg % 360.0
-    return 0.0 if a >= 360.0 else a
 
 
 @dataclass

@@ -10,9 +10,10 @@ import pytest
 from fusion_msgs import GEO, NS, compass, gps, imu
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU
-from services.fusion.engine import FusionEngine, wrap360
+from services.fusion.engine import FusionEngine
 from services.fusion.settings import FusionSettings
 from usv.codec import MessageError, decode
+from usv.geo import wrap360
 
 
 def _straight(eng: FusionEngine, t0: float, t1: float, *, gps_on=lambda t: True, imu_on=True,

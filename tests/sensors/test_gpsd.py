@@ -210,3 +210,12 @@ def test_a_tpv_heading_also_ends_the_relayed_ones() -> None:
     out = [m["heading_deg"] for recv, line in feed for t, m in d.feed(line, recv)
            if t.name == "compass"]
     assert out == [100.5, 101.0]
+
+
+def test_a_track_a_hair_below_zero_is_a_course_of_zero() -> None:
+    # -1e-17 % 360 is 360.0, which gps_fix's course_deg (< 360) refuses: the whole fix was lost
+    d = GpsdDecoder()
+    tpv = {"class": "TPV", "mode": 2, "time": "2024-05-01T10:00:01.000Z", "lat": 50.0,
+           "lon": -4.0, "track": -1e-17, "speed": 1.0}
+    [(_, fix)] = d.feed(json.dumps(tpv), 0.0)
+    assert fix["course_deg"] == 0.0

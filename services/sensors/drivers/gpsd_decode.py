@@ -29,8 +29,15 @@ from collections.abc import Callable
 import pynmea2
 
 from schemas.registry import COMPASS, GPS, Topic
-from services.sensors.drivers.nmea_decode import HEADING_TYPES, NoHeading, heading_of, wrap360
+from services.sensors.drivers.nmea_decode import (
+    HEADING_TYPES,
+    NoHeading,
+    compass_msg,
+    heading_of,
+    untimed_stamp_ns,
+)
 from services.sensors.drivers.reanchor import Reanchor
+from usv.geo import wrap360
 
 Reject = Callable[[str, str], None]
 # gpsd TPV "status" (gps.h STATUS_*) → GGA fix quality of the gps_fix schema: FIX 1 → GPS,
@@ -162,7 +169,7 @@ class GpsdDecoder:
             "num_sats": self.used_sats, "hdop": self.hdop,
             "accuracy_m": acc if acc and acc > 0 else None,
             "speed_mps": speed if speed is not None and speed >= 0 else None,
-            "course_deg": (track % 360.0) if track is not None else None}))
+            "course_deg": wrap360(track) if track is not None else None}))
         return out
 
     def _sky(self, r: dict) -> None:
@@ -195,7 +202,7 @@ class GpsdDecoder:
             return []
         if ref == "magnetic" and variation is None:
             variation = self.magvar
-        return [self._compass(ns, f"{self.source}.{m.talker}", h, ref, variation)]
+        return [compass_msg(ns, f"{self.source}.{m.talker}", h, ref, variation)]
 
     def _untimed_ns(self, recv_s: float, what: str) -> int | None:
         """A heading without a time of its own: the latest TPV time plus the receive time since
@@ -204,18 +211,10 @@ class GpsdDecoder:
         if self._time_ref is None:
             self._reject("gpsd: heading before any time", f"{what} skipped")
             return None
-        ns = self._time_ref[0] + int(round(max(0.0, recv_s - self._time_ref[1]) * 1e9))
-        last = self._last.get(COMPASS.name, -1)
-        if ns <= last:
-            ns = last + 1000
-            self.clamped += 1
+        ns, moved = untimed_stamp_ns(self._time_ref, recv_s, self._last.get(COMPASS.name, -1))
+        self.clamped += moved
         self._last[COMPASS.name] = ns
         return ns
-
-    def _compass(self, ns: int, source: str, h: float, ref: str,
-                 variation: float | None) -> tuple[Topic, dict]:
-        return (COMPASS, {"stamp_ns": ns, "source": source, "heading_deg": wrap360(h),
-                          "reference": ref, "variation_deg": variation, "accuracy_deg": None})
 
     def _variation(self, r: dict, ref: str) -> float | None:
         """A magnetic heading needs the variation to be made true: its own report's, else the
@@ -239,4 +238,4 @@ class GpsdDecoder:
             if untimed is None:
                 return []
             ns = untimed
-        return [self._compass(ns, self.source, h, ref, self._variation(r, ref))]
+        return [compass_msg(ns, self.source, h, ref, self._variation(r, ref))]

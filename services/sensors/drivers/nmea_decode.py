@@ -40,6 +40,7 @@ import pynmea2
 
 from schemas.registry import COMPASS, GPS, Topic
 from services.sensors.drivers.reanchor import Reanchor
+from usv.geo import wrap360
 
 KNOT_MPS = 1852.0 / 3600.0
 _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
@@ -105,10 +106,19 @@ def heading_of(st: str, m: pynmea2.NMEASentence) -> tuple[float, str, float | No
     return h, "true", None
 
 
-def wrap360(a: float) -> float:
-    """Degrees in [0, 360)."""
-    a = a % 360.0
-    return 0.0 if a >= 360.0 else a
+def untimed_stamp_ns(time_ref: tuple[int, float], recv_s: float, last_ns: int
+                     ) -> tuple[int, bool]:
+    """(stamp, moved) of a heading without a time of its own: the reference time plus the
+    receive time since it, moved 1 µs past ``last_ns`` if not after it (receive-time jitter:
+    two sentences read at once share a receive time). Shared with the gpsd decoder."""
+    ns = time_ref[0] + int(round(max(0.0, recv_s - time_ref[1]) * 1e9))
+    return (ns, False) if ns > last_ns else (last_ns + 1000, True)
+
+
+def compass_msg(ns: int, source: str, heading: float, reference: str,
+                variation: float | None) -> tuple[Topic, dict]:
+    return (COMPASS, {"stamp_ns": ns, "source": source, "heading_deg": wrap360(heading),
+                      "reference": reference, "variation_deg": variation, "accuracy_deg": None})
 
 
 def _tod_s(t: dt.time) -> float:
@@ -433,7 +443,7 @@ class NmeaDecoder:
             if sog is not None:
                 ep.speed = sog * KNOT_MPS
             if cog is not None:
-                ep.course = cog % 360.0
+                ep.course = wrap360(cog)
 
     def _vtg(self, m: pynmea2.NMEASentence) -> list[tuple[Topic, dict]]:
         ep = self._epoch
@@ -448,7 +458,7 @@ class NmeaDecoder:
             elif kmh is not None:
                 e.speed = kmh / 3.6
             if _f(m.true_track) is not None:
-                e.course = float(m.true_track) % 360.0
+                e.course = wrap360(float(m.true_track))
 
         self._merge(ep, "VTG", apply)
         return self._after("VTG", False)
@@ -505,17 +515,11 @@ class NmeaDecoder:
                 base = dt.datetime.now(dt.UTC)
             self._time_ref = (int((base - _EPOCH).total_seconds() * 1e9), recv_s)
             self._time_ref_is_host = True
-        t_ns, t_recv = self._time_ref
-        ns = t_ns + int(round(max(0.0, recv_s - t_recv) * 1e9))
-        last = self._last_stamp.get(COMPASS.name, -1)
-        if ns <= last:
-            ns = last + 1000
-            self.clamped += 1
+        ns, moved = untimed_stamp_ns(self._time_ref, recv_s,
+                                     self._last_stamp.get(COMPASS.name, -1))
+        self.clamped += moved
         self._last_stamp[COMPASS.name] = ns
-        return [(COMPASS, {"stamp_ns": ns, "source": _source(self.source, m.talker),
-                           "heading_deg": wrap360(h),
-                           "reference": reference, "variation_deg": variation,
-                           "accuracy_deg": None})]
+        return [compass_msg(ns, _source(self.source, m.talker), h, reference, variation)]
 
 
 def _iso(ns: int) -> str:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.sensors.sim.degradation import Effects
+from usv.geo import wrap360
 
 G_MPS2 = 9.80665
 
@@ -67,7 +68,7 @@ class GpsModel:
             "east_m": east_m + err[0] + fx.gps_offset_en_m[0],
             "north_m": north_m + err[1] + fx.gps_offset_en_m[1],
             "speed_mps": sog,
-            "course_deg": (math.degrees(math.atan2(ve, vn)) % 360.0) if sog > 0.1 else None,
+            "course_deg": wrap360(math.degrees(math.atan2(ve, vn))) if sog > 0.1 else None,
             "accuracy_m": max(accuracy, 0.01),
             # HDOP as a receiver would derive it from a user range error of about 1.5 m
             "hdop": round(max(accuracy, 0.01) / 1.5, 2),
@@ -112,7 +113,4 @@ class CompassModel:
         n = self.rng.standard_normal(2)
         h = heading_deg + self.p.bias_deg + n[0] * self.p.noise_deg + fx.compass_offset_deg + \
             n[1] * fx.compass_noise_deg
-        h = h % 360.0
-        if h >= 360.0:  # -1e-17 % 360 == 360.0
-            h = 0.0
-        return h, max(self.p.noise_deg, 0.01)
+        return wrap360(h), max(self.p.noise_deg, 0.01)
