@@ -171,14 +171,20 @@ def encode(schema: str, msg: dict) -> bytes:
     return payload
 
 
-def decode(schema: str, payload: bytes) -> dict:
-    """Unpack and validate a message; ``MessageError`` if it is not one."""
+def unpack_map(schema: str, payload: bytes) -> dict:
+    """Unpack a payload that must be a msgpack map; ``MessageError`` if it is not one."""
     try:
         msg = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError,
             TypeError) as exc:
         raise MessageError(schema, f"not msgpack: {exc}") from None
     _check_map(schema, msg)
+    return msg
+
+
+def decode(schema: str, payload: bytes) -> dict:
+    """Unpack and validate a message; ``MessageError`` if it is not one."""
+    msg = unpack_map(schema, payload)
     if _MAYBE_NON_FINITE.search(payload):
         _check_finite(schema, msg)
     check_schema(schema, msg)

@@ -11,9 +11,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-import msgpack
-
-from usv.codec import MessageError, check_schema
+from usv.codec import MessageError, check_schema, unpack_map
 
 _ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode
 
@@ -25,13 +23,7 @@ def to_json(msg: dict[str, Any]) -> bytes:
 
 def decode_to_json(schema: str, payload: bytes) -> tuple[dict[str, Any], bytes]:
     """(message, its JSON) or ``MessageError``."""
-    try:
-        msg = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-    except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError,
-            TypeError) as exc:
-        raise MessageError(schema, f"not msgpack: {exc}") from None
-    if not isinstance(msg, dict):
-        raise MessageError(schema, f"expected a map, got {type(msg).__name__}")
+    msg = unpack_map(schema, payload)
     check_schema(schema, msg)
     try:
         return msg, to_json(msg)
