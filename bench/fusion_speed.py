@@ -16,7 +16,8 @@ the latency from a GPS message arriving to usv/nav/fused leaving, through a real
     reports, in its health, each fix's time from arriving (before decoding) to its outputs
     leaving: the goal's own definition. Baseline: the same against bench/loopback_echo.py, a
     service of the same shape and output traffic without the engine; and fusion with
-    dispatch = "callback" (on Zenoh's thread) beside the default "inbox".
+    dispatch = "inbox" (every message handed to the main thread) and "callback" (every message
+    on Zenoh's thread) beside the default "gps_inline".
     Goal: p99 <= 2 ms.
 
     python bench/fusion_speed.py [--steps 60000] [--fixes 300] [--speed 1] [--gps-hz 10]
@@ -121,7 +122,7 @@ def latency(endpoint: str, service: str, msgs: list, n_fixes: int, speed: float,
     """Seconds from each GPS put to the nav_fused of its stamp arriving back; the stream is
     played once, in order, at ``speed`` x real time; the first fixes warm up and are not kept.
     Also returns the service's own gps_latency summary from its last health message (None when
-    it reports none)."""
+    it reports none), with how many of its fixes it handled on Zenoh's thread (``dispatch``)."""
     session = open_session(ZenohSettings(connect=[endpoint]))
     bus = Bus(session)
     sent: dict[int, float] = {}
@@ -130,8 +131,10 @@ def latency(endpoint: str, service: str, msgs: list, n_fixes: int, speed: float,
     health: dict = {}
 
     def on_health(_t, m: dict) -> None:
-        if m["service"] == service:
-            health["last"] = m["details"].get("gps_latency")
+        if m["service"] == service and m["details"].get("gps_latency"):
+            health["last"] = {**m["details"]["gps_latency"],
+                              "inline": m["details"].get("inline_handled"),
+                              "fixes": m["received"].get("gps_fix", 0)}
 
     def on_fused(_t, m: dict) -> None:
         # the fix a fused state last took in: its own stamp (gps_age 0), or an earlier one when
@@ -229,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, service, args in (
                 ("echo", "echo", ["-m", "bench.loopback_echo", "--connect", ep]),
                 ("fusion", "fusion", fusion),
+                ("f.inbox", "fusion", [*fusion, "--dispatch", "inbox"]),
                 ("f.callbk", "fusion", [*fusion, "--dispatch", "callback"])):
             proc = procs.spawn(args)
             try:
@@ -241,13 +245,19 @@ def main(argv: list[str] | None = None) -> int:
           "real time, loopback through a router:")
     print("    round trip = GPS put -> nav_fused of that fix back here (2 hops each way)")
     print("    in service = its own health: fix arriving (before decoding) -> outputs put")
-    print(f"    {'':8}{'':12}{'n':>6}{'median ms':>11}{'p90 ms':>9}{'p99 ms':>9}{'max ms':>9}")
+    print(f"    {'':8}{'':12}{'n':>6}{'median ms':>11}{'p90 ms':>9}{'p99 ms':>9}{'max ms':>9}"
+          f"{'fixes on':>10}")
+    print(f"    {'':8}{'':12}{'':>6}{'':>11}{'':>9}{'':>9}{'':>9}{'Zenoh thr.':>11}")
     for name, (xs, own) in results.items():
         print(f"    {name:8}{'round trip':12}{len(xs):>6}{statistics.median(xs) * 1e3:>11.3f}"
               f"{pct(xs, 90) * 1e3:>9.3f}{pct(xs, 99) * 1e3:>9.3f}{max(xs) * 1e3:>9.3f}")
         if own and own["window"]:
+            inline = ""
+            if own.get("inline") is not None and own["fixes"]:  # callback: every message
+                share = own["inline"] / own["fixes"]
+                inline = f"{share:>10.0%}" if share <= 1 else f"{'all':>10}"
             print(f"    {'':8}{'in service':12}{own['window']:>6}{own['p50_ms']:>11.3f}"
-                  f"{own['p90_ms']:>9.3f}{own['p99_ms']:>9.3f}{own['max_ms']:>9.3f}")
+                  f"{own['p90_ms']:>9.3f}{own['p99_ms']:>9.3f}{own['max_ms']:>9.3f}{inline}")
     f99, e99 = pct(results["fusion"][0], 99), pct(results["echo"][0], 99)
     own = results["fusion"][1]
     print(f"    round trip p99, fusion / echo: {f99 / e99:.2f}x "

@@ -9,7 +9,7 @@ import logging
 import queue
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from typing import Any
 
@@ -88,6 +88,76 @@ class Inbox:
 
     def qsize(self) -> int:
         return self._q.qsize()
+
+
+class InlineWhenIdle:
+    """Hands ``(topic, msg, *extra)`` to ``handle`` in arrival order, one at a time. A message of
+    an ``inline`` topic runs on the caller's (Zenoh's) thread when nothing is running, after the
+    messages queued ahead of it (at most ``max_ahead``, else it is queued too); everything else is
+    queued for ``run_once`` on the service's own thread.
+
+    Why: the latency-critical message (a GPS fix) then skips the thread hand-off, which is most of
+    its time in the service, while the high-rate stream (IMU) holds up Zenoh's reading of the link
+    only for the few samples a fix must wait for anyway. Order is kept because a message runs
+    inline only together with everything that arrived before it.
+    """
+
+    def __init__(self, handle: Callable[..., None], inline: tuple[Topic, ...],
+                 maxsize: int = 100_000, max_ahead: int = 32) -> None:
+        self._handle, self._maxsize, self._max_ahead = handle, maxsize, max_ahead
+        self._inline = frozenset(t.key for t in inline)
+        self._cv = threading.Condition()
+        self._q: deque[tuple[Any, ...]] = deque()
+        self._busy = False
+        self.dropped = 0
+        self.inlined = 0  # inline messages handled on the caller's thread (not those ahead)
+
+    def put(self, topic: Topic, msg: dict, *extra: Any) -> None:
+        item = (topic, msg, *extra)
+        with self._cv:
+            if (self._busy or len(self._q) > self._max_ahead
+                    or topic.key not in self._inline):
+                if len(self._q) >= self._maxsize:
+                    self.dropped += 1
+                else:
+                    self._q.append(item)
+                    self._cv.notify()
+                return
+            self._busy = True
+            items = [*self._q, item]
+            self._q.clear()
+            self.inlined += 1
+        self._run(items)
+
+    def run_once(self, timeout: float) -> bool:
+        """Handle the oldest queued message, waiting up to ``timeout`` s; False if none."""
+        with self._cv:
+            if not self._cv.wait_for(lambda: self._q and not self._busy, timeout):
+                return False
+            item = self._q.popleft()
+            self._busy = True
+        self._run([item])
+        return True
+
+    def _run(self, items: list[tuple[Any, ...]]) -> None:
+        err: Exception | None = None
+        try:
+            for item in items:
+                try:
+                    self._handle(*item)
+                except Exception as exc:  # the rest still run, in order; the first is raised
+                    err = err or exc
+        finally:
+            with self._cv:
+                self._busy = False
+                if self._q:
+                    self._cv.notify()
+        if err is not None:
+            raise err
+
+    def qsize(self) -> int:
+        with self._cv:
+            return len(self._q)
 
 
 class Bus:

@@ -3,10 +3,11 @@ confidence rate on usv/nav/cr.
 
 Reads usv/sensors/gps, usv/sensors/imu, usv/sensors/compass; writes usv/nav/fused, usv/nav/cr.
 Thin adapter around FusionEngine (engine.py), whose rejections are counted in the bus's stats
-(published in health). Messages are handled one at a time under a lock, either directly on
-Zenoh's delivering thread (``dispatch = "callback"``: no thread hand-off on the GPS -> fused
-path) or through one inbox drained by the main thread (``"inbox"``). Health reports each GPS
-fix's wall time from arriving (before decoding) to its outputs leaving: ``gps_latency``.
+(published in health). Messages are handled one at a time in arrival order by an
+``InlineWhenIdle`` dispatcher: by default a GPS fix on Zenoh's delivering thread when nothing is
+queued or running (no thread hand-off on the GPS -> fused path) and everything else through the
+queue drained by the main thread (``dispatch``: "gps_inline", "inbox", "callback"). Health reports
+each GPS fix's wall time from arriving (before decoding) to its outputs leaving: ``gps_latency``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
 from services.fusion.engine import FusionEngine
 from services.fusion.settings import FusionSettings
 from usv import chart
-from usv.bus import Bus, Inbox
+from usv.bus import Bus, InlineWhenIdle
 from usv.codec import MessageError
 from usv.latency import LatencyWindow
 from usv.runtime import ServiceRuntime
@@ -70,19 +71,20 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
     # IMU samples; Python's default 5 ms switch interval would be the latency tail.
     sys.setswitchinterval(settings.switch_interval_s)
     geo = chart.load(settings.chart).geo
-    inbox = Inbox()
     with ServiceRuntime(NAME, zs) as rt:
         engine = FusionEngine(settings, geo, on_reject=rt.bus.stats.reject)
         handle = _Handler(engine, rt.bus, rt)
+        # "inbox" and "callback" are the two ends of the same dispatcher: nothing / all inline
+        inline = {"gps_inline": (GPS,), "inbox": (), "callback": (GPS, IMU, COMPASS)}
+        inbox = InlineWhenIdle(handle, inline[settings.dispatch])
+        sink = inbox.put
         rt.details = lambda: {**engine.details(), "inbox_dropped": inbox.dropped,
+                              "inline_handled": inbox.inlined,
                               "input_silent_s": handle.silent_s(),
                               "gps_latency": handle.gps_latency.summary()}
-        sink = handle if settings.dispatch == "callback" else inbox.put
         # one subscriber: keeps sensor order
         rt.bus.subscribe_group((GPS, IMU, COMPASS), sink, timed=True)
         rt.ready()
         while not rt.stop.is_set():
-            item = inbox.get(timeout=0.2)
-            if item is not None:
-                handle(*item)
+            inbox.run_once(timeout=0.2)
     return 0

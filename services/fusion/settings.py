@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+DISPATCH = ("gps_inline", "inbox", "callback")  # the service's dispatch modes (see `dispatch`)
+
 # Defaults of the CR settings left None, per cr_profile (docs/fusion.md, "CR profiles").
 CR_PROFILES: dict[str, dict[str, float | bool | None]] = {
     # METHOD §2 exactly (outage_k None: the same k as eq. 8)
@@ -138,10 +140,12 @@ class FusionSettings:
     fused_rate_hz: float = 10.0
     # Name put in the "source" field of published messages.
     source: str = "fusion"
-    # Where messages are handled: "inbox" (queued to the service's main thread, the foundation's
-    # pattern) or "callback" (on Zenoh's delivering thread, under a lock: no hand-off, lower
-    # latency in bench/RESULTS.md's 1x run, but a slow message holds up Zenoh's reading).
-    dispatch: str = "inbox"
+    # Where messages are handled, always in arrival order: "gps_inline" (a GPS fix on Zenoh's
+    # delivering thread when nothing is queued or running, everything else queued to the main
+    # thread: no hand-off on the GPS -> fused path, and the IMU stream never holds up Zenoh's
+    # reading), "inbox" (all queued to the main thread, the foundation's pattern) or "callback"
+    # (all on Zenoh's thread, under a lock). Latencies of each: bench/RESULTS.md.
+    dispatch: str = "gps_inline"
     # Python's GIL switch interval in the service process (sys.setswitchinterval), wall seconds:
     # bounds how long a fix waits for the GIL behind the loop (Python's default is 0.005).
     switch_interval_s: float = 0.0005
@@ -165,8 +169,8 @@ class FusionSettings:
         for name in ("cr_reset_hold_s", "cr_window_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
-        if self.dispatch not in ("callback", "inbox"):
-            raise ValueError("dispatch: 'callback' or 'inbox'")
+        if self.dispatch not in DISPATCH:
+            raise ValueError(f"dispatch: one of {', '.join(DISPATCH)}")
         if self.outage_reference not in ("measurement", "fused"):
             raise ValueError("outage_reference: 'measurement' or 'fused'")
         self._check_process_noise()

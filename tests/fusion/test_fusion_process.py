@@ -14,7 +14,7 @@ from usv.bus import Bus
 from usv.procs import wait_until
 
 
-@pytest.mark.parametrize("dispatch", ["inbox", "callback"])
+@pytest.mark.parametrize("dispatch", ["gps_inline", "inbox", "callback"])
 def test_service_fuses_messages_over_zenoh(router, client, tmp_path, dispatch) -> None:
     log = tmp_path / "fusion.log"
     bus = Bus(client)
@@ -52,5 +52,13 @@ def test_service_fuses_messages_over_zenoh(router, client, tmp_path, dispatch) -
         lat = health["fusion"]["details"]["gps_latency"]  # its own arrival -> output times
         assert lat["n"] >= 3 and 0 < lat["p50_ms"] <= lat["p99_ms"] <= lat["max_ms"]
         assert wait_until(lambda: health["fusion"]["details"]["input_silent_s"] > 0.5, 5)
+        h = health["fusion"]
+        inlined, fixes = h["details"]["inline_handled"], h["received"]["gps_fix"]
+        if dispatch == "inbox":
+            assert inlined == 0
+        elif dispatch == "gps_inline":  # only fixes, and only when nothing was queued
+            assert inlined <= fixes
+        else:
+            assert inlined >= fixes
     finally:
         procs.stop(p)

@@ -1,0 +1,95 @@
+"""usv.bus.InlineWhenIdle: one message at a time, in arrival order; an inline topic runs on the
+caller's thread only when nothing is queued or running."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from schemas.registry import GPS, IMU
+from usv.bus import InlineWhenIdle
+
+
+class _Recorder:
+    def __init__(self) -> None:
+        self.seen: list[tuple[str, int, str]] = []  # (topic, n, thread name)
+        self.hold = threading.Event()
+        self.hold.set()
+        self.entered = threading.Event()
+
+    def __call__(self, topic, msg, *extra) -> None:
+        self.entered.set()
+        self.hold.wait(5)
+        self.seen.append((topic.name, msg["n"], threading.current_thread().name))
+
+
+def test_inline_topic_runs_on_the_callers_thread_after_what_is_queued_ahead() -> None:
+    rec = _Recorder()
+    d = InlineWhenIdle(rec, (GPS,))
+    me = threading.current_thread().name
+    d.put(GPS, {"n": 1})
+    assert rec.seen == [("gps", 1, me)] and d.inlined == 1
+    d.put(IMU, {"n": 2})
+    d.put(IMU, {"n": 3})
+    assert len(rec.seen) == 1 and d.qsize() == 2  # other topics wait for the main thread
+    d.put(GPS, {"n": 4})  # runs here, after the two samples that arrived before it
+    assert rec.seen[1:] == [("imu", 2, me), ("imu", 3, me), ("gps", 4, me)]
+    assert d.qsize() == 0 and d.inlined == 2
+    assert not d.run_once(0.01)  # nothing left: returns after the timeout
+
+
+def test_a_fix_behind_a_long_backlog_is_queued() -> None:
+    rec = _Recorder()
+    d = InlineWhenIdle(rec, (GPS,), max_ahead=3)
+    for n in range(4):
+        d.put(IMU, {"n": n})
+    d.put(GPS, {"n": 4})  # 4 ahead > max_ahead: not on this thread
+    assert rec.seen == [] and d.qsize() == 5 and d.inlined == 0
+    while d.run_once(0.01):
+        pass
+    assert [n for _, n, _ in rec.seen] == [0, 1, 2, 3, 4]
+
+
+def test_a_fix_arriving_while_the_main_thread_works_is_queued_not_run_beside_it() -> None:
+    rec = _Recorder()
+    d = InlineWhenIdle(rec, (GPS,))
+    d.put(IMU, {"n": 1})
+    rec.hold.clear()
+    worker = threading.Thread(target=d.run_once, args=(1.0,), name="main-loop")
+    worker.start()
+    assert rec.entered.wait(5)  # the IMU sample is being handled
+    d.put(GPS, {"n": 2})  # must not run now, on this thread, beside it
+    assert rec.seen == [] and d.qsize() == 1
+    rec.hold.set()
+    worker.join(5)
+    assert d.run_once(1.0)
+    assert [(t, n) for t, n, _ in rec.seen] == [("imu", 1), ("gps", 2)]
+    assert rec.seen[1][2] == threading.current_thread().name and d.inlined == 0
+
+
+def test_no_inline_topics_queue_everything_and_a_full_queue_counts_drops() -> None:
+    rec = _Recorder()
+    d = InlineWhenIdle(rec, (), maxsize=2)
+    for n in range(3):
+        d.put(GPS, {"n": n})
+    assert rec.seen == [] and d.qsize() == 2 and d.dropped == 1
+    while d.run_once(0.01):
+        pass
+    assert [n for _, n, _ in rec.seen] == [0, 1]
+
+
+def test_a_failing_handler_does_not_leave_the_dispatcher_busy() -> None:
+    calls = []
+
+    def handle(topic, msg) -> None:
+        calls.append(msg["n"])
+        if msg["n"] == 0:
+            raise RuntimeError("boom")
+
+    d = InlineWhenIdle(handle, (GPS,))
+    d.put(IMU, {"n": 0})
+    with pytest.raises(RuntimeError):
+        d.put(GPS, {"n": 1})  # the sample ahead fails; the fix still runs, then the error
+    d.put(GPS, {"n": 2})  # inline again: the failure released it
+    assert calls == [0, 1, 2] and d.inlined == 2
