@@ -1,5 +1,5 @@
 """usv.bus.InlineWhenIdle: one message at a time, in arrival order; an inline topic runs on the
-caller's thread only when nothing is queued or running."""
+caller's thread, after what is queued ahead of it, only when nothing is running."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def test_no_inline_topics_queue_everything_and_a_full_queue_counts_drops() -> No
     assert [n for _, n, _ in rec.seen] == [0, 1]
 
 
-def test_a_failing_handler_does_not_leave_the_dispatcher_busy() -> None:
+def test_a_failing_handler_is_logged_and_counted_and_the_rest_still_run(caplog) -> None:
     calls = []
 
     def handle(topic, msg) -> None:
@@ -89,7 +89,63 @@ def test_a_failing_handler_does_not_leave_the_dispatcher_busy() -> None:
 
     d = InlineWhenIdle(handle, (GPS,))
     d.put(IMU, {"n": 0})
-    with pytest.raises(RuntimeError):
-        d.put(GPS, {"n": 1})  # the sample ahead fails; the fix still runs, then the error
+    d.put(GPS, {"n": 1})  # the sample ahead fails; the fix still runs
     d.put(GPS, {"n": 2})  # inline again: the failure released it
-    assert calls == [0, 1, 2] and d.inlined == 2
+    assert calls == [0, 1, 2] and d.inlined == 2 and d.errors == 1
+    assert "handler for imu failed" in caplog.text
+
+
+def test_an_interrupted_run_puts_the_rest_back_in_order() -> None:
+    calls = []
+
+    def handle(topic, msg) -> None:
+        calls.append(msg["n"])
+        if msg["n"] == 1 and calls.count(1) == 1:
+            raise KeyboardInterrupt
+
+    d = InlineWhenIdle(handle, (GPS,))
+    d.put(IMU, {"n": 0})
+    d.put(IMU, {"n": 1})
+    d.put(IMU, {"n": 2})
+    with pytest.raises(KeyboardInterrupt):
+        d.put(GPS, {"n": 3})
+    assert d.qsize() == 3  # 1 (interrupted), 2, 3: not lost
+    d.put(GPS, {"n": 4})
+    assert calls == [0, 1, 1, 2, 3, 4]
+
+
+def test_exactly_max_ahead_queued_still_runs_inline() -> None:
+    rec = _Recorder()
+    d = InlineWhenIdle(rec, (GPS,), max_ahead=3)
+    for n in range(3):
+        d.put(IMU, {"n": n})
+    d.put(GPS, {"n": 3})
+    assert [n for _, n, _ in rec.seen] == [0, 1, 2, 3] and d.inlined == 1
+
+
+def test_a_waiting_main_thread_is_woken_by_a_queued_message() -> None:
+    rec = _Recorder()
+    d = InlineWhenIdle(rec, (GPS,))
+    worker = threading.Thread(target=d.run_once, args=(30.0,))
+    worker.start()
+    d.put(IMU, {"n": 0})
+    worker.join(10)  # without the wake-up it would sleep its whole 30 s timeout
+    assert not worker.is_alive() and [n for _, n, _ in rec.seen] == [0]
+
+
+def test_a_waiting_main_thread_does_not_run_beside_an_inline_run() -> None:
+    rec = _Recorder()
+    d = InlineWhenIdle(rec, (GPS,))
+    worker = threading.Thread(target=d.run_once, args=(30.0,), name="main-loop")
+    worker.start()
+    rec.hold.clear()
+    fix = threading.Thread(target=d.put, args=(GPS, {"n": 0}), name="zenoh-1")
+    fix.start()
+    assert rec.entered.wait(5)  # the fix is being handled inline
+    rec.entered.clear()
+    d.put(IMU, {"n": 1})  # queued, and the waiting main thread is notified...
+    assert not rec.entered.wait(0.3)  # ...but must not start it beside the fix
+    rec.hold.set()
+    fix.join(5)
+    worker.join(10)
+    assert [(n, th) for _, n, th in rec.seen] == [(0, "zenoh-1"), (1, "main-loop")]

@@ -92,14 +92,15 @@ class Inbox:
 
 class InlineWhenIdle:
     """Hands ``(topic, msg, *extra)`` to ``handle`` in arrival order, one at a time. A message of
-    an ``inline`` topic runs on the caller's (Zenoh's) thread when nothing is running, after the
-    messages queued ahead of it (at most ``max_ahead``, else it is queued too); everything else is
-    queued for ``run_once`` on the service's own thread.
+    an ``inline`` topic runs on the caller's (Zenoh's) thread when nothing is running and at most
+    ``max_ahead`` messages are queued, right after those (they arrived first); otherwise, and for
+    every other topic, it is queued for ``run_once`` on the service's own thread.
 
     Why: the latency-critical message (a GPS fix) then skips the thread hand-off, which is most of
     its time in the service, while the high-rate stream (IMU) holds up Zenoh's reading of the link
     only for the few samples a fix must wait for anyway. Order is kept because a message runs
-    inline only together with everything that arrived before it.
+    inline only together with everything that arrived before it. A handler that raises is logged
+    and counted in ``errors``; the messages after it still run.
     """
 
     def __init__(self, handle: Callable[..., None], inline: tuple[Topic, ...],
@@ -109,8 +110,9 @@ class InlineWhenIdle:
         self._cv = threading.Condition()
         self._q: deque[tuple[Any, ...]] = deque()
         self._busy = False
-        self.dropped = 0
-        self.inlined = 0  # inline messages handled on the caller's thread (not those ahead)
+        self.dropped = 0  # lost to a full queue
+        self.inlined = 0  # messages of the inline topics handled on a caller's thread
+        self.errors = 0
 
     def put(self, topic: Topic, msg: dict, *extra: Any) -> None:
         item = (topic, msg, *extra)
@@ -126,7 +128,7 @@ class InlineWhenIdle:
             self._busy = True
             items = [*self._q, item]
             self._q.clear()
-            self.inlined += 1
+            self.inlined += sum(1 for it in items if it[0].key in self._inline)
         self._run(items)
 
     def run_once(self, timeout: float) -> bool:
@@ -140,20 +142,22 @@ class InlineWhenIdle:
         return True
 
     def _run(self, items: list[tuple[Any, ...]]) -> None:
-        err: Exception | None = None
+        done = 0
         try:
             for item in items:
                 try:
                     self._handle(*item)
-                except Exception as exc:  # the rest still run, in order; the first is raised
-                    err = err or exc
+                except Exception:
+                    self.errors += 1
+                    log.exception("handler for %s failed", item[0].name)
+                done += 1
         finally:
             with self._cv:
                 self._busy = False
+                if done < len(items):  # interrupted (KeyboardInterrupt...): back, in order
+                    self._q.extendleft(reversed(items[done:]))
                 if self._q:
                     self._cv.notify()
-        if err is not None:
-            raise err
 
     def qsize(self) -> int:
         with self._cv:

@@ -4,9 +4,10 @@ confidence rate on usv/nav/cr.
 Reads usv/sensors/gps, usv/sensors/imu, usv/sensors/compass; writes usv/nav/fused, usv/nav/cr.
 Thin adapter around FusionEngine (engine.py), whose rejections are counted in the bus's stats
 (published in health). Messages are handled one at a time in arrival order by an
-``InlineWhenIdle`` dispatcher: by default a GPS fix on Zenoh's delivering thread when nothing is
-queued or running (no thread hand-off on the GPS -> fused path) and everything else through the
-queue drained by the main thread (``dispatch``: "gps_inline", "inbox", "callback"). Health reports
+``InlineWhenIdle`` dispatcher: by default a GPS fix on Zenoh's delivering thread, after the few
+messages queued ahead of it, when the main thread is idle (no thread hand-off on the GPS -> fused
+path), and everything else through the queue drained by the main thread (``dispatch``:
+"gps_inline", "inbox", "callback"). Health reports
 each GPS fix's wall time from arriving (before decoding) to its outputs leaving: ``gps_latency``.
 """
 

@@ -141,10 +141,11 @@ class FusionSettings:
     # Name put in the "source" field of published messages.
     source: str = "fusion"
     # Where messages are handled, always in arrival order: "gps_inline" (a GPS fix on Zenoh's
-    # delivering thread when nothing is queued or running, everything else queued to the main
-    # thread: no hand-off on the GPS -> fused path, and the IMU stream never holds up Zenoh's
-    # reading), "inbox" (all queued to the main thread, the foundation's pattern) or "callback"
-    # (all on Zenoh's thread, under a lock). Latencies of each: bench/RESULTS.md.
+    # delivering thread, after the messages queued ahead of it, when the main thread is idle and
+    # at most 32 are queued; everything else queued to the main thread: no hand-off on the
+    # GPS -> fused path, and the IMU stream holds up Zenoh's reading only for the samples a fix
+    # waits for anyway), "inbox" (all queued to the main thread, the foundation's pattern) or
+    # "callback" (all on Zenoh's thread). Latencies of each: bench/RESULTS.md.
     dispatch: str = "gps_inline"
     # Python's GIL switch interval in the service process (sys.setswitchinterval), wall seconds:
     # bounds how long a fix waits for the GIL behind the loop (Python's default is 0.005).

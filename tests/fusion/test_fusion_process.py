@@ -32,11 +32,11 @@ def test_service_fuses_messages_over_zenoh(router, client, tmp_path, dispatch) -
         while time.monotonic() < deadline and not (len(crs) >= 3 and len(fused) >= 20):
             for k in range(50):  # one sensor second: IMU 50 Hz, compass 10 Hz, GPS 1 Hz
                 ts = t + k / 50
+                if k == 0:
+                    pub["gps"].put(gps(ts, 2.0 * ts, 0.0))
                 if k % 5 == 0:
                     pub["compass"].put(compass(ts, 90.0))
                 pub["imu"].put(imu(ts))
-                if k == 0:
-                    pub["gps"].put(gps(ts, 2.0 * ts, 0.0))
             t += 1.0
             time.sleep(0.05)
         assert len(crs) >= 3 and len(fused) >= 20, log.read_text()
@@ -56,8 +56,8 @@ def test_service_fuses_messages_over_zenoh(router, client, tmp_path, dispatch) -
         inlined, fixes = h["details"]["inline_handled"], h["received"]["gps_fix"]
         if dispatch == "inbox":
             assert inlined == 0
-        elif dispatch == "gps_inline":  # only fixes, and only when nothing was queued
-            assert inlined <= fixes
+        elif dispatch == "gps_inline":  # only fixes (each put after a pause: the loop idle)
+            assert 0 < inlined <= fixes
         else:
             assert inlined >= fixes
     finally:
