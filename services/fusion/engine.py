@@ -463,7 +463,12 @@ class FusionEngine:
                 if self._reset_holds():  # our rule: a reset is evidence of inconsistency
                     st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
                 vel = None
-                if st.reset_unconfirmed:  # the position alone did not help: the velocity is wrong
+                # the position alone did not help, or dead reckoning drifted it off: the velocity
+                # is what is wrong
+                if st.reset_unconfirmed or (self.s.reset_velocity_after_outage
+                                            and self._refused_after_outage()
+                                            and msg.get("speed_mps") is not None
+                                            and msg.get("course_deg") is not None):
                     self._event("velocity_resets")
                     vel = self._fix_velocity(msg)
                 self.kf.reset_position(z, r, vel, self.s.init_vel_std_mps)
@@ -515,12 +520,17 @@ class FusionEngine:
         not when the refused fixes began after an outage (the first came more than
         outage_after_s after the last fused fix): the GPS correcting dead-reckoning drift, which
         the outage CR already reported, rather than a jump inside a continuous stream."""
-        st = self.st
         if not self.s.cr_reset_hold_s > 0:
             return False
-        if self.s.cr_hold_after_outage or st.fix_ns is None or st.gated_since_ns is None:
-            return True
-        return st.gated_since_ns - st.fix_ns <= self.s.outage_after_s * NS
+        return self.s.cr_hold_after_outage or not self._refused_after_outage()
+
+    def _refused_after_outage(self) -> bool:
+        """Did the run of gated fixes begin after an outage (its first fix more than
+        outage_after_s after the last fused one)?"""
+        st = self.st
+        if st.fix_ns is None or st.gated_since_ns is None:
+            return False
+        return st.gated_since_ns - st.fix_ns > self.s.outage_after_s * NS
 
     def _cap(self, t: int) -> float | None:
         hold = self.st.hold_until_ns

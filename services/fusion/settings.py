@@ -60,6 +60,11 @@ class FusionSettings:
     # After this many consecutive gated fixes the filter is re-anchored on the fix (ArduPilot's
     # reset to GPS): a real, persistent position jump must not be ignored forever. At least 1.
     gate_reset_after: int = 5
+    # Whether a gate reset whose refused fixes began after a GPS outage (the first more than
+    # outage_after_s after the last fused fix) restarts the velocity from the fix's speed and
+    # course too (when it has them), not only the position: the dead-reckoned velocity is what
+    # drifted the position off, and kept would drift it off again.
+    reset_velocity_after_outage: bool = True
 
     # --- confidence rate (METHOD §2; reconstruction, all configurable) ---
     # Which defaults the CR settings left unset (None) take (docs/fusion.md, "CR profiles"):

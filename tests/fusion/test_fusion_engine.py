@@ -17,18 +17,19 @@ from usv.geo import wrap360
 
 
 def _straight(eng: FusionEngine, t0: float, t1: float, *, gps_on=lambda t: True, imu_on=True,
-              compass_on=True, offset=(0.0, 0.0)) -> list:
-    """Vessel heading 90° (east) at 2 m/s; IMU 50 Hz, compass 10 Hz, GPS 1 Hz."""
+              compass_on=True, offset=(0.0, 0.0), accel_bias=0.0, course=True) -> list:
+    """Vessel heading 90° (east) at 2 m/s; IMU 50 Hz (reading ``accel_bias`` forward), compass
+    10 Hz, GPS 1 Hz (with speed and course unless ``course`` is false)."""
     out = []
     for k in range(round(t0 * 50), round(t1 * 50) + 1):
         t = k / 50
         if compass_on and k % 5 == 0:
             out += eng.handle(COMPASS, compass(t, 90.0))
         if imu_on:
-            out += eng.handle(IMU, imu(t))
+            out += eng.handle(IMU, imu(t, accel_bias))
         if k % 50 == 0 and gps_on(t):
-            out += eng.handle(GPS, gps(t, 2.0 * t + offset[0], offset[1], speed_mps=2.0,
-                                       course_deg=90.0))
+            vel = {"speed_mps": 2.0, "course_deg": 90.0} if course else {}
+            out += eng.handle(GPS, gps(t, 2.0 * t + offset[0], offset[1], **vel))
     return out
 
 
@@ -255,6 +256,28 @@ def test_wrong_first_speed_does_not_keep_the_filter_resetting(speed: float) -> N
     assert eng.events["gate_resets"] <= 2
     assert eng.events["velocity_resets"] == (0 if speed > 30 else 1)
     assert crs[-1]["mode"] == "update" and crs[-1]["cr_pct"] > 80.0
+
+
+@pytest.mark.parametrize(("rule", "course"), [(True, True), (False, True), (True, False)])
+def test_the_reset_after_an_outage_restarts_the_velocity_from_the_fix(rule, course) -> None:
+    """60 s without GPS while the IMU reads 0.05 m/s^2 too much forward: dead reckoning ends
+    ~90 m ahead at 5 m/s, its velocity claimed to 0.36 m/s. The returning fixes are gated, then
+    the filter is reset on one; with the rule (and a course in the fix) its velocity is the fix's
+    2 m/s and the next fixes agree at once; kept, the 5 m/s drifts the estimate off again (on the
+    simulated vessel, past the gate: a second reset, and its CR hold, on a healthy estimate)."""
+    eng = FusionEngine(FusionSettings(reset_velocity_after_outage=rule), GEO)
+    _straight(eng, 0, 30, course=course)
+    _straight(eng, 30.02, 90, gps_on=lambda t: False, accel_bias=0.05, course=course)
+    assert eng.kf.x[2, 0] > 4.5 and eng.kf.P[2, 2] ** 0.5 < 0.5  # drifted, and sure of it
+    crs = _crs(_straight(eng, 90.02, 100, course=course))
+    assert eng.events["gate_resets"] == 1
+    after = [c["mahalanobis"] for c in crs if c["stamp_ns"] > 95 * NS and c["mode"] == "update"]
+    if rule and course:
+        assert eng.events["velocity_resets"] == 1 and abs(eng.kf.x[2, 0] - 2.0) < 0.3
+        assert max(after) < 0.5  # 96-100 s
+    else:
+        assert eng.events["velocity_resets"] == 0 and eng.kf.x[2, 0] > 3.0
+        assert max(after) > 1.5
 
 
 def test_a_single_gate_reset_keeps_the_velocity() -> None:
