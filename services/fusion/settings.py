@@ -39,7 +39,9 @@ class FusionSettings:
 
     # --- process noise Q = sigma_a² B Bᵀ (white acceleration noise through METHOD §1's B) ---
     # Error of the IMU's horizontal acceleration once rotated, 1-sigma, m/s²: Q when predicting
-    # with IMU input.
+    # with IMU input. Per sample, so what it allows per second scales with the IMU period (the
+    # velocity sigma grows as sigma_a * sqrt(T * dt): 0.33 m/s after 60 s at 50 Hz, 0.23 at
+    # 100 Hz); chosen at 50 Hz: retune for another rate, or add process_noise_per_s.
     accel_noise_mps2: float = 0.3
     # Unmodelled acceleration of the constant-velocity model (no IMU, or IMU unusable), m/s².
     cv_accel_noise_mps2: float = 0.15
