@@ -467,8 +467,7 @@ class FusionEngine:
                 # is what is wrong
                 if st.reset_unconfirmed or (self.s.reset_velocity_after_outage
                                             and self._refused_after_outage()
-                                            and msg.get("speed_mps") is not None
-                                            and msg.get("course_deg") is not None):
+                                            and self._has_velocity(msg)):
                     self._event("velocity_resets")
                     vel = self._fix_velocity(msg)
                 self.kf.reset_position(z, r, vel, self.s.init_vel_std_mps)
@@ -535,6 +534,12 @@ class FusionEngine:
     def _cap(self, t: int) -> float | None:
         hold = self.st.hold_until_ns
         return self.s.cr_worst_pct if hold is not None and t < hold else None
+
+    def _has_velocity(self, msg: dict) -> bool:
+        """Does the fix carry a speed and course _fix_velocity would take?"""
+        spd = msg.get("speed_mps")
+        return (spd is not None and msg.get("course_deg") is not None
+                and float(spd) <= self.s.max_speed_mps)
 
     def _fix_velocity(self, msg: dict) -> np.ndarray:
         """East/north velocity from the fix's speed and course; zero without them or when the

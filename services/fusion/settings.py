@@ -64,8 +64,9 @@ class FusionSettings:
     gate_reset_after: int = 5
     # Whether a gate reset whose refused fixes began after a GPS outage (the first more than
     # outage_after_s after the last fused fix) restarts the velocity from the fix's speed and
-    # course too (when it has them), not only the position: the dead-reckoned velocity is what
-    # drifted the position off, and kept would drift it off again.
+    # course too (when it has them, the speed at most max_speed_mps), not only the position:
+    # the dead-reckoned velocity is what drifted the position off, and kept would drift it off
+    # again.
     reset_velocity_after_outage: bool = True
 
     # --- confidence rate (METHOD §2; reconstruction, all configurable) ---

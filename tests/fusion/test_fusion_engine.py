@@ -258,6 +258,16 @@ def test_wrong_first_speed_does_not_keep_the_filter_resetting(speed: float) -> N
     assert crs[-1]["mode"] == "update" and crs[-1]["cr_pct"] > 80.0
 
 
+def test_the_reset_after_an_outage_keeps_the_velocity_when_the_fix_speed_is_a_glitch() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 30)
+    _straight(eng, 30.02, 90, gps_on=lambda t: False, accel_bias=0.05)
+    for k in range(91, 97):  # back, but each fix says 50 m/s (above max_speed_mps)
+        eng.handle(GPS, gps(k, 2.0 * k, 0.0, speed_mps=50.0, course_deg=90.0))
+    assert eng.events["gate_resets"] == 1 and eng.events["velocity_resets"] == 0
+    assert eng.kf.x[2, 0] > 3.0  # dead reckoning's, not the glitch's 0
+
+
 @pytest.mark.parametrize(("rule", "course"), [(True, True), (False, True), (True, False)])
 def test_the_reset_after_an_outage_restarts_the_velocity_from_the_fix(rule, course) -> None:
     """60 s without GPS while the IMU reads 0.05 m/s^2 too much forward: dead reckoning ends
