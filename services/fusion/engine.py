@@ -462,14 +462,13 @@ class FusionEngine:
                 self._event("gate_resets")
                 if self._reset_holds():  # our rule: a reset is evidence of inconsistency
                     st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
-                vel = None
-                # the position alone did not help, or dead reckoning drifted it off: the velocity
-                # is what is wrong
-                if st.reset_unconfirmed or (self.s.reset_velocity_after_outage
-                                            and self._refused_after_outage()
-                                            and self._has_velocity(msg)):
-                    self._event("velocity_resets")
+                vel = None  # kept; restarted when it is what is wrong:
+                if st.reset_unconfirmed:  # the position alone did not help
                     vel = self._fix_velocity(msg)
+                elif self.s.reset_velocity_after_outage and self._refused_after_outage():
+                    vel = self._velocity_of(msg)  # dead reckoning drifted it off (None: kept)
+                if vel is not None:
+                    self._event("velocity_resets")
                 self.kf.reset_position(z, r, vel, self.s.init_vel_std_mps)
                 st.reset_unconfirmed = True
                 st.gated_run = 0
@@ -535,25 +534,26 @@ class FusionEngine:
         hold = self.st.hold_until_ns
         return self.s.cr_worst_pct if hold is not None and t < hold else None
 
-    def _has_velocity(self, msg: dict) -> bool:
-        """Does the fix carry a speed and course _fix_velocity would take?"""
-        spd = msg.get("speed_mps")
-        return (spd is not None and msg.get("course_deg") is not None
-                and float(spd) <= self.s.max_speed_mps)
+    def _velocity_of(self, msg: dict) -> np.ndarray | None:
+        """East/north velocity from the fix's speed and course; None without them or when the
+        speed is above max_speed_mps (a receiver's glitch)."""
+        spd, course = msg.get("speed_mps"), msg.get("course_deg")
+        if spd is None or course is None or float(spd) > self.s.max_speed_mps:
+            return None
+        c = math.radians(float(course))
+        return np.array([float(spd) * math.sin(c), float(spd) * math.cos(c)])
 
     def _fix_velocity(self, msg: dict) -> np.ndarray:
-        """East/north velocity from the fix's speed and course; zero without them or when the
-        speed is above max_speed_mps (counted: a receiver's glitch must not start the filter)."""
-        spd, course = msg.get("speed_mps"), msg.get("course_deg")
-        if spd is None or course is None:
-            return np.zeros(2)
-        spd = float(spd)
-        if spd > self.s.max_speed_mps:
-            self._reject("gps: speed", f"speed {spd:.1f} m/s above {self.s.max_speed_mps}; "
-                         "velocity starts at 0")
-            return np.zeros(2)
-        c = math.radians(float(course))
-        return np.array([spd * math.sin(c), spd * math.cos(c)])
+        """The fix's velocity, else zero (a speed above max_speed_mps counted: a receiver's
+        glitch must not start the filter)."""
+        v = self._velocity_of(msg)
+        if v is not None:
+            return v
+        spd = msg.get("speed_mps")
+        if spd is not None and float(spd) > self.s.max_speed_mps:
+            self._reject("gps: speed", f"speed {float(spd):.1f} m/s above "
+                         f"{self.s.max_speed_mps}; velocity starts at 0")
+        return np.zeros(2)
 
     def _start(self, msg: dict, t: int, z: np.ndarray, r: np.ndarray) -> None:
         st = self.st

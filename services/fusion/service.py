@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import logging
 import sys
-import threading
 import time
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
@@ -33,13 +32,12 @@ log = logging.getLogger(__name__)
 
 
 class _Handler:
-    """One message in, outputs published; serialised by a lock (Zenoh may call from several
-    threads), never raising."""
+    """One message in, outputs published, never raising; one at a time (the dispatcher's
+    guarantee, InlineWhenIdle)."""
 
     def __init__(self, engine: FusionEngine, bus: Bus, rt: ServiceRuntime) -> None:
         self.engine, self.bus, self.rt = engine, bus, rt
         self.pubs = {FUSED.name: bus.publisher(FUSED), CR.name: bus.publisher(CR)}
-        self.lock = threading.Lock()
         self.last_input: float | None = None  # wall (monotonic) time of the last message
         self.gps_latency = LatencyWindow()
 
@@ -50,19 +48,18 @@ class _Handler:
 
     def __call__(self, topic: Topic, msg: dict, t_in: float | None = None) -> None:
         self.last_input = time.monotonic()
-        with self.lock:
+        try:
+            outputs = self.engine.handle(topic, msg)
+        except Exception:  # a bug on one message must not stop navigation
+            log.exception("fusion failed on a %s message", topic.name)
+            self.bus.stats.reject(f"{topic.name}: engine error", "see traceback")
+            return
+        for out_topic, out in outputs:
             try:
-                outputs = self.engine.handle(topic, msg)
-            except Exception:  # a bug on one message must not stop navigation
-                log.exception("fusion failed on a %s message", topic.name)
-                self.bus.stats.reject(f"{topic.name}: engine error", "see traceback")
-                return
-            for out_topic, out in outputs:
-                try:
-                    self.pubs[out_topic.name].put(out)
-                except MessageError as exc:  # e.g. a diverged filter far off the globe
-                    self.bus.stats.reject(f"{out_topic.name}: invalid output", exc.reason)
-            self.rt.sim_time_ns = self.engine.time_ns
+                self.pubs[out_topic.name].put(out)
+            except MessageError as exc:  # e.g. a diverged filter far off the globe
+                self.bus.stats.reject(f"{out_topic.name}: invalid output", exc.reason)
+        self.rt.sim_time_ns = self.engine.time_ns
         if t_in is not None and topic is GPS:
             self.gps_latency.add(time.perf_counter() - t_in)
 
@@ -77,15 +74,14 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
         handle = _Handler(engine, rt.bus, rt)
         # "inbox" and "callback" are the two ends of the same dispatcher: nothing / all inline
         inline = {"gps_inline": (GPS,), "inbox": (), "callback": (GPS, IMU, COMPASS)}
-        inbox = InlineWhenIdle(handle, inline[settings.dispatch])
-        sink = inbox.put
-        rt.details = lambda: {**engine.details(), "inbox_dropped": inbox.dropped,
-                              "inline_handled": inbox.inlined,
+        dispatch = InlineWhenIdle(handle, inline[settings.dispatch])
+        rt.details = lambda: {**engine.details(), "inbox_dropped": dispatch.dropped,
+                              "inline_handled": dispatch.inlined,
                               "input_silent_s": handle.silent_s(),
                               "gps_latency": handle.gps_latency.summary()}
         # one subscriber: keeps sensor order
-        rt.bus.subscribe_group((GPS, IMU, COMPASS), sink, timed=True)
+        rt.bus.subscribe_group((GPS, IMU, COMPASS), dispatch.put, timed=True)
         rt.ready()
         while not rt.stop.is_set():
-            inbox.run_once(timeout=0.2)
+            dispatch.run_once(timeout=0.2)
     return 0
