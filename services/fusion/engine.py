@@ -48,6 +48,8 @@ class _State:
     cr_last_method: float = 100.0  # its METHOD §2 CR alone
     cr_recent: tuple[tuple[int, float], ...] = ()  # (stamp, per-fix CR) inside cr_window_s
     hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
+    hold_shift: tuple[np.ndarray, np.ndarray] | None = None  # last hold-starting reset's
+    # shift (fix minus prediction) and innovation covariance, until the next gate reset
     gated_run: int = 0  # consecutive gated fixes
     gated_since_ns: int | None = None  # stamp of the first of them
     reinit: bool = False  # restart the filter at the next fix
@@ -460,8 +462,15 @@ class FusionEngine:
             st.gated_run += 1
             if st.gated_run >= self.s.gate_reset_after:  # ArduPilot-style reset to GPS
                 self._event("gate_resets")
-                if self._reset_holds():  # our rule: a reset is evidence of inconsistency
+                shift, s_cov = z - res.mu_p, res.cov_p + res.cov_m
+                if self._undoes_hold_shift(shift, s_cov):  # our rule: back on the old track
+                    self._event("cr_hold_releases")
+                    st.hold_until_ns, st.hold_shift = None, None
+                elif self._reset_holds():  # our rule: a reset is evidence of inconsistency
                     st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
+                    st.hold_shift = (shift, s_cov)
+                else:
+                    st.hold_shift = None
                 vel = None  # kept; restarted when it is what is wrong:
                 if st.reset_unconfirmed:  # the position alone did not help
                     vel = self._fix_velocity(msg)
@@ -521,6 +530,19 @@ class FusionEngine:
         if not self.s.cr_reset_hold_s > 0:
             return False
         return self.s.cr_hold_after_outage or not self._refused_after_outage()
+
+    def _undoes_hold_shift(self, shift: np.ndarray, s_cov: np.ndarray) -> bool:
+        """Does this gate reset's shift cancel the last hold-starting reset's (Mahalanobis
+        distance of their sum, against their summed innovation covariances, within gate_sigma)?"""
+        last = self.st.hold_shift
+        if not self.s.cr_release_on_return or last is None:
+            return False
+        d, cov = shift + last[0], s_cov + last[1]
+        try:
+            m2 = float(d @ np.linalg.solve(cov, d))
+        except np.linalg.LinAlgError:
+            return False
+        return m2 <= self.s.gate_sigma ** 2
 
     def _refused_after_outage(self) -> bool:
         """Did the run of gated fixes begin after an outage (its first fix more than

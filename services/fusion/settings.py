@@ -13,10 +13,11 @@ DISPATCH = ("gps_inline", "inbox", "callback")  # the service's dispatch modes (
 CR_PROFILES: dict[str, dict[str, float | bool | None]] = {
     # METHOD §2 exactly (outage_k None: the same k as eq. 8)
     "paper": {"cr_k": 1.0, "cr_reset_hold_s": 0.0, "cr_hold_after_outage": False,
-              "cr_window_s": 0.0, "outage_k": None},
+              "cr_release_on_return": False, "cr_window_s": 0.0, "outage_k": None},
     # k: Rayleigh 90 % quantile, sqrt(-2 ln(1 - 0.9)); hold and window: docs/fusion.md
     "calibrated": {"cr_k": math.sqrt(-2.0 * math.log(0.1)), "cr_reset_hold_s": 60.0,
-                   "cr_hold_after_outage": False, "cr_window_s": 5.0, "outage_k": 1.0},
+                   "cr_hold_after_outage": False, "cr_release_on_return": True,
+                   "cr_window_s": 5.0, "outage_k": 1.0},
 }
 
 
@@ -87,6 +88,12 @@ class FusionSettings:
     # already reported by the outage CR) starts the hold too. None: from cr_profile (paper: no
     # hold at all; calibrated false).
     cr_hold_after_outage: bool | None = None
+    # Whether a gate reset that undoes the last hold-starting one (its shift, fix minus
+    # prediction, cancels that reset's shift within gate_sigma of the two innovations' summed
+    # covariance) ends the hold instead of starting one: the fixes came back to the track they
+    # left, so that track was right and the fixes between were the anomaly. None: from
+    # cr_profile (paper false: no hold; calibrated true).
+    cr_release_on_return: bool | None = None
     # The published CR of a fix is the mean of the per-fix METHOD §2 CRs of the fixes in the last
     # this many sensor seconds (the current one included); 0: off (each fix's own CR).
     # None: from cr_profile (paper 0; calibrated 5).

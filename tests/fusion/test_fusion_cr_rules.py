@@ -18,11 +18,12 @@ from services.fusion.settings import FusionSettings
 def test_profiles_fill_unset_settings_and_explicit_ones_win() -> None:
     p = FusionSettings(cr_profile="paper")
     assert (p.cr_k, p.cr_reset_hold_s, p.cr_window_s, p.outage_k) == (1.0, 0.0, 0.0, 1.0)
-    assert p.cr_hold_after_outage is False
+    assert p.cr_hold_after_outage is False and p.cr_release_on_return is False
     assert FusionSettings(cr_profile="paper", cr_k=1.5).outage_k == 1.5  # METHOD has one k
     c = FusionSettings()
     assert c.cr_profile == "calibrated"
     assert (c.cr_reset_hold_s, c.cr_window_s, c.outage_k) == (60.0, 5.0, 1.0)
+    assert c.cr_release_on_return is True
     # k: P(good | consistent) = Rayleigh CDF at k = 1 - exp(-k²/2) = 0.9
     assert 1.0 - math.exp(-c.cr_k ** 2 / 2.0) == pytest.approx(0.9)
     assert FusionSettings(cr_k=1.2, cr_window_s=0).cr_k == 1.2
@@ -73,6 +74,51 @@ def test_gate_reset_holds_cr_at_worst_then_releases() -> None:
     assert held[-1]["cr_method_pct"] > 80.0  # the METHOD CR alone sees a consistent track
     assert after and after[-1]["cap_pct"] is None and after[-1]["cr_pct"] > 80.0
     assert min(m["cr_pct"] for m in good[3:]) > 80.0
+
+
+def _jump(settings: FusionSettings, second: tuple[float, float], length_s: float = 15.0
+          ) -> tuple[FusionEngine, list[dict]]:
+    """Fixes jump 60 m east at 20 s; after ``length_s`` they move to ``second`` (back on the
+    truth: (0, 0)); the update CRs from then to 40 s after it."""
+    eng = FusionEngine(settings, GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 20 + length_s, offset=(60.0, 0.0))
+    t1 = 20 + length_s
+    out = _crs(_straight(eng, t1 + 0.02, t1 + 40, offset=second))
+    return eng, [m for m in out if m["mode"] == "update"]
+
+
+@pytest.mark.parametrize("rule", [True, False])
+def test_a_reset_back_onto_the_old_track_ends_the_hold(rule: bool) -> None:
+    """The jump ends: the gate refuses the returning fixes and resets again, by the opposite of
+    the first reset's shift. With cr_release_on_return that reset ends the hold (the fixes came
+    back to the track they left) instead of starting a new one on a healthy estimate."""
+    s = FusionSettings(gate_reset_after=3, cr_release_on_return=rule)
+    eng, fixes = _jump(s, (0.0, 0.0))
+    assert eng.events["gate_resets"] == 2
+    assert eng.events["cr_hold_releases"] == (1 if rule else 0)
+    late = [m for m in fixes if m["stamp_ns"] >= 50 * 10**9]  # 10 s after the return reset
+    if rule:
+        assert all(m["cap_pct"] is None and m["cr_pct"] > 80.0 for m in late)
+    else:
+        assert all(m["cap_pct"] == 20.0 and m["cr_pct"] == 20.0 for m in late)
+
+
+def test_a_reset_that_does_not_undo_the_last_one_holds_again() -> None:
+    """The fixes jump a second time, to 60 m north of the truth: not back on the old track (the
+    shifts (+60, 0) and (-60, +60) do not cancel), so the second reset holds anew."""
+    eng, fixes = _jump(FusionSettings(gate_reset_after=3), (0.0, 60.0))
+    assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 0
+    assert all(m["cap_pct"] == 20.0 for m in fixes[-10:])
+
+
+def test_a_return_after_the_hold_ran_out_starts_no_new_hold() -> None:
+    """A jump longer than the hold: the hold ends while the fixes are still off (nothing in the
+    filter can tell), and the reset that brings them back still counts as the return."""
+    s = FusionSettings(gate_reset_after=3, cr_reset_hold_s=20.0)
+    eng, fixes = _jump(s, (0.0, 0.0), length_s=40.0)
+    assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 1
+    assert all(m["cap_pct"] is None for m in fixes) and fixes[-1]["cr_pct"] > 80.0
 
 
 def test_paper_profile_has_no_reset_hold() -> None:
