@@ -29,6 +29,17 @@ RejectFn = Callable[[str, str], None]
 NS = 1_000_000_000
 
 
+class _TrackLeft(NamedTuple):
+    """A gate reset (cr_release_on_return): the track it left is the current one minus its
+    shift and the later resets' shifts."""
+
+    shift: np.ndarray  # fix minus prediction, east/north m
+    cov: np.ndarray  # its innovation covariance, Σp + Σm
+    stamp: int
+    holds: bool  # it started a hold: a return to the track it left ends that
+    hold_until_before: int | None  # the hold in force before it, restored when it is undone
+
+
 @dataclass
 class _State:
     """Everything that changes per message, so a checkpoint can restore it exactly."""
@@ -48,8 +59,7 @@ class _State:
     cr_last_method: float = 100.0  # its METHOD §2 CR alone
     cr_recent: tuple[tuple[int, float], ...] = ()  # (stamp, per-fix CR) inside cr_window_s
     hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
-    hold_shift: tuple[np.ndarray, np.ndarray] | None = None  # last hold-starting reset's
-    # shift (fix minus prediction) and innovation covariance, until the next gate reset
+    tracks_left: tuple[_TrackLeft, ...] = ()  # gate resets in cr_return_window_s, oldest first
     gated_run: int = 0  # consecutive gated fixes
     gated_since_ns: int | None = None  # stamp of the first of them
     reinit: bool = False  # restart the filter at the next fix
@@ -462,15 +472,7 @@ class FusionEngine:
             st.gated_run += 1
             if st.gated_run >= self.s.gate_reset_after:  # ArduPilot-style reset to GPS
                 self._event("gate_resets")
-                shift, s_cov = z - res.mu_p, res.cov_p + res.cov_m
-                if self._undoes_hold_shift(shift, s_cov):  # our rule: back on the old track
-                    self._event("cr_hold_releases")
-                    st.hold_until_ns, st.hold_shift = None, None
-                elif self._reset_holds():  # our rule: a reset is evidence of inconsistency
-                    st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
-                    st.hold_shift = (shift, s_cov)
-                else:
-                    st.hold_shift = None
+                self._hold_at_reset(t, z - res.mu_p, res.cov_p + res.cov_m)
                 vel = None  # kept; restarted when it is what is wrong:
                 if st.reset_unconfirmed:  # the position alone did not help
                     vel = self._fix_velocity(msg)
@@ -531,18 +533,44 @@ class FusionEngine:
             return False
         return self.s.cr_hold_after_outage or not self._refused_after_outage()
 
-    def _undoes_hold_shift(self, shift: np.ndarray, s_cov: np.ndarray) -> bool:
-        """Does this gate reset's shift cancel the last hold-starting reset's (Mahalanobis
-        distance of their sum, against their summed innovation covariances, within gate_sigma)?"""
-        last = self.st.hold_shift
-        if not self.s.cr_release_on_return or last is None:
-            return False
-        d, cov = shift + last[0], s_cov + last[1]
-        try:
-            m2 = float(d @ np.linalg.solve(cov, d))
-        except np.linalg.LinAlgError:
-            return False
-        return m2 <= self.s.gate_sigma ** 2
+    def _hold_at_reset(self, t: int, shift: np.ndarray, cov: np.ndarray) -> None:
+        """The CR hold at a gate reset (our rules, docs/fusion.md): a reset back onto the track
+        that a hold-starting reset left (cr_release_on_return) ends the holds since, restoring
+        the one in force before that reset; otherwise it holds unless _reset_holds says not."""
+        st = self.st
+        before = st.hold_until_ns if self._cap(t) is not None else None
+        if self.s.cr_release_on_return:
+            lo = t - int(self.s.cr_return_window_s * NS)
+            left = tuple(e for e in st.tracks_left if e.stamp >= lo)
+            back = self._track_returned_to(left, shift, cov)
+            if back is not None:
+                self._event("cr_hold_releases")
+                st.hold_until_ns = left[back].hold_until_before
+                st.tracks_left = left[:back]
+                return
+        holds = self._reset_holds()  # a reset is evidence of inconsistency
+        if holds:
+            st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
+        if self.s.cr_release_on_return:
+            st.tracks_left = left + (_TrackLeft(shift, cov, t, holds, before),)
+
+    def _track_returned_to(self, left: tuple[_TrackLeft, ...], shift: np.ndarray,
+                           cov: np.ndarray) -> int | None:
+        """Index of the latest hold-starting entry of ``left`` whose track this reset's shift
+        returns to: it cancels the sum of that reset's and every later reset's shifts
+        (Mahalanobis distance against the summed innovation covariances within gate_sigma)."""
+        d, c = shift, cov
+        for i in range(len(left) - 1, -1, -1):
+            d, c = d + left[i].shift, c + left[i].cov
+            if not left[i].holds:
+                continue
+            try:
+                m2 = float(d @ np.linalg.solve(c, d))
+            except np.linalg.LinAlgError:
+                continue
+            if m2 <= self.s.gate_sigma ** 2:
+                return i
+        return None
 
     def _refused_after_outage(self) -> bool:
         """Did the run of gated fixes begin after an outage (its first fix more than
@@ -584,6 +612,7 @@ class FusionEngine:
             self._event("reinits")
         st.reinit = False
         st.reset_unconfirmed = False
+        st.tracks_left = ()  # shifts of the old filter's track, which this one may not share
         st.t_kf = st.fix_ns = t
         st.outage_ref = r
         st.gated_run = 0

@@ -88,12 +88,16 @@ class FusionSettings:
     # already reported by the outage CR) starts the hold too. None: from cr_profile (paper: no
     # hold at all; calibrated false).
     cr_hold_after_outage: bool | None = None
-    # Whether a gate reset that undoes the last hold-starting one (its shift, fix minus
-    # prediction, cancels that reset's shift within gate_sigma of the two innovations' summed
-    # covariance) ends the hold instead of starting one: the fixes came back to the track they
-    # left, so that track was right and the fixes between were the anomaly. None: from
-    # cr_profile (paper false: no hold; calibrated true).
+    # Whether a gate reset back onto the track a hold-starting reset left ends the holds since
+    # (restoring the one before) instead of starting one: its shift (fix minus prediction)
+    # cancels the sum of the shifts of the resets since, within gate_sigma of their summed
+    # innovation covariances; the fixes came back, so that track was right and the fixes
+    # between were the anomaly (docs/fusion.md). None: from cr_profile (paper false: no hold;
+    # calibrated true).
     cr_release_on_return: bool | None = None
+    # How long gate resets are kept for that, sensor seconds: a policy bounding how long the
+    # track before a hold-starting reset is taken as the right one (docs/fusion.md).
+    cr_return_window_s: float = 300.0
     # The published CR of a fix is the mean of the per-fix METHOD §2 CRs of the fixes in the last
     # this many sensor seconds (the current one included); 0: off (each fix's own CR).
     # None: from cr_profile (paper 0; calibrated 5).
@@ -182,7 +186,7 @@ class FusionSettings:
                 setattr(self, name, v)
         if self.outage_k is None:
             self.outage_k = self.cr_k
-        for name in ("cr_reset_hold_s", "cr_window_s"):
+        for name in ("cr_reset_hold_s", "cr_window_s", "cr_return_window_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
         if self.dispatch not in DISPATCH:

@@ -121,6 +121,85 @@ def test_a_return_after_the_hold_ran_out_starts_no_new_hold() -> None:
     assert all(m["cap_pct"] is None for m in fixes) and fixes[-1]["cr_pct"] > 80.0
 
 
+@pytest.mark.parametrize(("off_m", "released"), [(12.0, True), (18.0, True), (30.0, False)])
+def test_a_return_is_judged_on_both_shifts_uncertainty(off_m: float, released: bool) -> None:
+    """The fixes come back 12, 18 or 30 m east of the truth: the two shifts' sum, against their
+    summed innovation covariances (about 4 m per axis here), is 3, 4.4 or 7 sigma: within
+    gate_sigma (5) is a return, beyond it a new hold. (18 m is 6 sigma of one shift's
+    covariance: a return is judged on both.)"""
+    eng, fixes = _jump(FusionSettings(gate_reset_after=3), (off_m, 0.0))
+    assert eng.events["gate_resets"] == 2
+    assert eng.events["cr_hold_releases"] == (1 if released else 0)
+    assert all((m["cap_pct"] is None) == released for m in fixes[-10:])
+
+
+def test_a_return_to_the_middle_track_keeps_the_first_jumps_hold() -> None:
+    """Jump 60 m east, then 60 m north of that, then back to the first jump's track: that undoes
+    the second reset only, so the first one's hold (still in force) is restored; the return to
+    the truth then undoes the first."""
+    eng = FusionEngine(FusionSettings(gate_reset_after=3), GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 35, offset=(60.0, 0.0))
+    _straight(eng, 35.02, 50, offset=(60.0, 60.0))
+    middle = [m for m in _crs(_straight(eng, 50.02, 65, offset=(60.0, 0.0)))
+              if m["mode"] == "update"]
+    assert eng.events["gate_resets"] == 3 and eng.events["cr_hold_releases"] == 1
+    assert all(m["cap_pct"] == 20.0 for m in middle)
+    back = [m for m in _crs(_straight(eng, 65.02, 90)) if m["mode"] == "update"]
+    assert eng.events["gate_resets"] == 4 and eng.events["cr_hold_releases"] == 2
+    assert all(m["cap_pct"] is None for m in back) and back[-1]["cr_pct"] > 80.0
+
+
+def test_a_reset_after_an_outage_counts_towards_the_return() -> None:
+    """Jump 60 m east; an outage; the fixes come back 30 m further north (a reset after the
+    outage: no hold of its own); then back on the truth: the sum of all three shifts cancels,
+    so that is the return to the track before the jump."""
+    eng = FusionEngine(FusionSettings(gate_reset_after=3), GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 30, offset=(60.0, 0.0))
+    _straight(eng, 30.02, 40, gps_on=lambda t: False)
+    _straight(eng, 40.02, 50, offset=(60.0, 30.0))
+    assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 0
+    back = [m for m in _crs(_straight(eng, 50.02, 75)) if m["mode"] == "update"]
+    assert eng.events["gate_resets"] == 3 and eng.events["cr_hold_releases"] == 1
+    assert all(m["cap_pct"] is None for m in back[-10:])
+
+
+def test_only_a_hold_starting_reset_can_be_returned_to() -> None:
+    """An outage; the fixes come back 30 m north (a reset after the outage, no hold), then jump
+    back 30 m south: that cancels the outage reset's shift, but that reset held nothing, so
+    this is a jump inside a continuous stream, and it holds."""
+    eng = FusionEngine(FusionSettings(gate_reset_after=3), GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 30, gps_on=lambda t: False)
+    _straight(eng, 30.02, 40, offset=(0.0, 30.0))
+    fixes = [m for m in _crs(_straight(eng, 40.02, 60)) if m["mode"] == "update"]
+    assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 0
+    assert all(m["cap_pct"] == 20.0 for m in fixes[-10:])
+
+
+def test_a_return_is_recognised_only_within_its_window() -> None:
+    s = FusionSettings(gate_reset_after=3, cr_return_window_s=10.0)
+    eng, fixes = _jump(s, (0.0, 0.0), length_s=15.0)
+    assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 0
+    assert all(m["cap_pct"] == 20.0 for m in fixes[-10:])
+
+
+def test_a_filter_restart_forgets_the_tracks_left() -> None:
+    """Jump 60 m east, then every sensor silent for 40 s (the filter restarts on the next fix,
+    on the truth), then a jump 60 m west: the opposite of the first shift, but of the old
+    filter's track, so it is a new jump and holds."""
+    eng = FusionEngine(FusionSettings(gate_reset_after=3), GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 40, offset=(60.0, 0.0))
+    _straight(eng, 80, 120)
+    assert eng.events["gap_reinit"] == 1
+    fixes = [m for m in _crs(_straight(eng, 120.02, 150, offset=(-60.0, 0.0)))
+             if m["mode"] == "update"]
+    assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 0
+    assert all(m["cap_pct"] == 20.0 for m in fixes[-10:])
+
+
 def test_paper_profile_has_no_reset_hold() -> None:
     eng = FusionEngine(FusionSettings(cr_profile="paper", gate_reset_after=3), GEO)
     _straight(eng, 0, 20)
