@@ -7,7 +7,7 @@ a naive baseline: confidence from the covariance trace alone (-sigma(P_pos)).
 Goal (issue 4): rho <= -0.6 and AUC >= 0.85.
 
     python bench/fusion_cr.py [--duration 600] [--seed 0 [1 2 ...]] [--set fusion_setting=value ...]
-        [--scenario scenarios/degraded_default.toml]
+        [--scenario scenarios/degraded_default.toml] [--spans]
 """
 
 from __future__ import annotations
@@ -130,6 +130,28 @@ def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
     return rho, auc, rho_n, auc_n
 
 
+def spans(t: np.ndarray, mask: np.ndarray, gap_s: float = 3.0) -> list[tuple[float, float, int]]:
+    """(first, last stamp, count) of each run of ``mask`` samples less than ``gap_s`` apart."""
+    out: list[tuple[float, float, int]] = []
+    for ti in t[mask]:
+        if out and ti - out[-1][1] < gap_s:
+            out[-1] = (out[-1][0], ti, out[-1][2] + 1)
+        else:
+            out.append((ti, ti, 1))
+    return out
+
+
+def print_spans(d: dict) -> None:
+    """Where the CR is wrong: bad samples at CR >= 50 (misses) and healthy ones below 50 (false
+    alarms), as spans of sim time."""
+    bad = d["err"] > 2.0 * d["nominal"]
+    for name, of, mask in (("misses (error > threshold, CR >= 50)", bad, d["cr"] >= 50),
+                           ("false alarms (error <= threshold, CR < 50)", ~bad, d["cr"] < 50)):
+        runs = spans(d["t"], of & mask)
+        text = " ".join(f"{a:.0f}-{b:.0f} s ({n})" for a, b, n in runs) or "none"
+        print(f"  {name}: {int((of & mask).sum())} of {int(of.sum())}: {text}")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--duration", type=float, default=600.0, help="sim seconds")
@@ -138,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="scenarios/degraded_default.toml")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a fusion setting, e.g. cr_k=1.5")
+    p.add_argument("--spans", action="store_true",
+                   help="also print where the CR misses and where it raises false alarms")
     a = p.parse_args(argv)
     fs = settings_mod.load(FusionSettings, "fusion", env={},
                            flags=dict(kv.split("=", 1) for kv in a.set))
@@ -146,7 +170,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{fs.cr_reset_hold_s}, cr_window_s {fs.cr_window_s}, outage_k {fs.outage_k:.3f}")
     for seed in a.seed:
         print(f"--- {a.scenario}, seed {seed}")
-        rows.append((seed, *report(collect(a.scenario, seed, a.duration, fs))))
+        d = collect(a.scenario, seed, a.duration, fs)
+        rows.append((seed, *report(d)))
+        if a.spans:
+            print_spans(d)
     if len(rows) > 1:
         print(f"summary {a.scenario} {' '.join(a.set)}")
         print(f"{'seed':>6}{'CR rho':>9}{'CR AUC':>9}{'naive rho':>11}{'naive AUC':>11}")
