@@ -138,3 +138,16 @@ def test_values_json_or_msgpack_cannot_carry_are_named_in_the_error() -> None:
     with pytest.raises(MessageError, match="/source: not a JSON value"):
         decode("gps_fix", msgpack.packb({**_example("gps_fix"), "source": b"gps"},
                                         use_bin_type=True))
+
+
+@pytest.mark.parametrize("key", [3, 2.5, True, None, (1, 2)])
+def test_a_key_that_is_not_a_string_is_refused_where_a_schema_leaves_keys_open(key) -> None:
+    """The validator reads every key as a string, so in an untyped map (health's details) a
+    non-string key passed it, was packed as it is, and then every decode refused the payload."""
+    msg = {**_example("service_health"), "details": {"ok": 1, "counts": {key: 1}}}
+    with pytest.raises(MessageError, match=r"/details/counts: map key .* is not a string"):
+        encode("service_health", msg)
+    with pytest.raises(MessageError):
+        decode("service_health", msgpack.packb(msg, use_bin_type=True))
+    with pytest.raises(MessageError):  # a typed map: an extra key, whatever its type
+        encode("gps_fix", {**_example("gps_fix"), key: 1})

@@ -131,9 +131,47 @@ def _schema_error(validator: Any, msg: Any) -> tuple[str | None, bool]:
     return "invalid", False  # unreachable: is_valid and validate disagree
 
 
+def _open_maps(node: Any) -> bool:
+    """Does this (sub)schema allow an object key it does not name?"""
+    if isinstance(node, dict):
+        if node.get("type") == "object" and node.get("additionalProperties") is not False:
+            return True
+        return any(_open_maps(v) for v in node.values())
+    if isinstance(node, list):
+        return any(_open_maps(v) for v in node)
+    return False
+
+
+@cache
+def _has_open_maps(schema: str) -> bool:
+    """Only where a schema leaves keys open can a non-string key pass: the validator reads every
+    key as a string, and msgpack packs it as it is, which every decode then refuses."""
+    return _open_maps(load_schema(schema))
+
+
+def _non_str_key_at(obj: Any, path: str = "") -> str | None:
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if type(k) is not str:
+                return f"{path or '/'}: map key {k!r} is not a string"
+            bad = _non_str_key_at(v, f"{path}/{k}")
+            if bad:
+                return bad
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            bad = _non_str_key_at(v, f"{path}/{i}")
+            if bad:
+                return bad
+    return None
+
+
 def check_schema(schema: str, msg: Any) -> None:
     """``MessageError`` unless ``msg`` (finite, or checked elsewhere) is valid for ``schema``;
     ``PackError`` if it holds a value msgpack cannot carry."""
+    if _has_open_maps(schema):
+        bad = _non_str_key_at(msg)
+        if bad:
+            raise MessageError(schema, bad)
     v = _validator(schema)
     reason, foreign = _schema_error(v, msg)
     if reason is None:
