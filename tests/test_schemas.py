@@ -151,3 +151,13 @@ def test_a_key_that_is_not_a_string_is_refused_where_a_schema_leaves_keys_open(k
         decode("service_health", msgpack.packb(msg, use_bin_type=True))
     with pytest.raises(MessageError):  # a typed map: an extra key, whatever its type
         encode("gps_fix", {**_example("gps_fix"), key: 1})
+
+
+def test_bytes_in_an_untyped_map_are_refused_both_ways() -> None:
+    """The validator does not look inside health's details: bytes there passed both ways, and the
+    monitor's JSON log could not hold them."""
+    msg = {**_example("service_health"), "details": {"blob": [b"abc"]}}
+    with pytest.raises(MessageError, match="/details/blob/0: bytes are not a JSON value"):
+        encode("service_health", msg)
+    with pytest.raises(MessageError, match="/details/blob/0: bytes are not a JSON value"):
+        decode("service_health", msgpack.packb(msg, use_bin_type=True))

@@ -144,24 +144,28 @@ def _open_maps(node: Any) -> bool:
 
 @cache
 def _has_open_maps(schema: str) -> bool:
-    """Only where a schema leaves keys open can a non-string key pass: the validator reads every
-    key as a string, and msgpack packs it as it is, which every decode then refuses."""
+    """Only where a schema leaves keys open does the validator let through what JSON has no word
+    for: it reads every key as a string (msgpack packs the key as it is, and every decode then
+    refuses it) and does not look at an untyped value (bytes, which no JSON log can hold)."""
     return _open_maps(load_schema(schema))
 
 
-def _non_str_key_at(obj: Any, path: str = "") -> str | None:
+def _not_json_at(obj: Any, path: str = "") -> str | None:
+    """Where the first non-string map key or bytes value is, with what it is; None if none."""
     if isinstance(obj, dict):
         for k, v in obj.items():
             if type(k) is not str:
                 return f"{path or '/'}: map key {k!r} is not a string"
-            bad = _non_str_key_at(v, f"{path}/{k}")
+            bad = _not_json_at(v, f"{path}/{k}")
             if bad:
                 return bad
     elif isinstance(obj, (list, tuple)):
         for i, v in enumerate(obj):
-            bad = _non_str_key_at(v, f"{path}/{i}")
+            bad = _not_json_at(v, f"{path}/{i}")
             if bad:
                 return bad
+    elif isinstance(obj, (bytes, bytearray, memoryview)):
+        return f"{path or '/'}: bytes are not a JSON value"
     return None
 
 
@@ -169,7 +173,7 @@ def check_schema(schema: str, msg: Any) -> None:
     """``MessageError`` unless ``msg`` (finite, or checked elsewhere) is valid for ``schema``;
     ``PackError`` if it holds a value msgpack cannot carry."""
     if _has_open_maps(schema):
-        bad = _non_str_key_at(msg)
+        bad = _not_json_at(msg)
         if bad:
             raise MessageError(schema, bad)
     v = _validator(schema)
