@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import copy
+import enum
 import math
 
 import msgpack
 import pytest
 
 from schemas.registry import PUBLISHED, TOPICS, load_schema, schema_names
+from usv import codec
 from usv.codec import MessageError, PackError, decode, encode
 
 NAMES = schema_names()
@@ -140,17 +142,51 @@ def test_values_json_or_msgpack_cannot_carry_are_named_in_the_error() -> None:
                                         use_bin_type=True))
 
 
-@pytest.mark.parametrize("key", [3, 2.5, True, None, (1, 2)])
+@pytest.mark.parametrize("key", [3, 2.5, True, None, (1, 2), b"k"])
 def test_a_key_that_is_not_a_string_is_refused_where_a_schema_leaves_keys_open(key) -> None:
-    """The validator reads every key as a string, so in an untyped map (health's details) a
-    non-string key passed it, was packed as it is, and then every decode refused the payload."""
+    """The validator does not look inside an untyped map (health's details, an alert's values),
+    so a non-string key there passed it and was packed as it is; every decode then refused the
+    payload (a bytes key, which msgpack's decode takes, no JSON log could hold)."""
     msg = {**_example("service_health"), "details": {"ok": 1, "counts": {key: 1}}}
     with pytest.raises(MessageError, match=r"/details/counts: map key .* is not a string"):
         encode("service_health", msg)
     with pytest.raises(MessageError):
         decode("service_health", msgpack.packb(msg, use_bin_type=True))
-    with pytest.raises(MessageError):  # a typed map: an extra key, whatever its type
+    with pytest.raises(MessageError, match=r"^service_health: /details: map key"):  # top level
+        encode("service_health", {**_example("service_health"), "details": {key: 1}})
+    alert = _example("monitor_alert")
+    with pytest.raises(MessageError, match=r"/values: map key .* is not a string"):
+        encode("monitor_alert", {**alert, "values": {**alert.get("values", {}), key: 1}})
+    # a typed map: the validator refuses it, and the error says the same
+    with pytest.raises(MessageError, match=r"^gps_fix: /: map key .* is not a string"):
         encode("gps_fix", {**_example("gps_fix"), key: 1})
+
+
+def test_string_subclass_keys_travel_as_the_strings_they_are() -> None:
+    class Key(enum.StrEnum):
+        A = "a"
+
+    msg = {**_example("service_health"), "details": {Key.A: 1}}
+    assert decode("service_health", encode("service_health", msg))["details"] == {"a": 1}
+
+
+def test_exactly_the_schemas_with_untyped_contents_are_walked() -> None:
+    """health's details and an alert's values are the only places the validator does not look;
+    what counts as such a place, on schemas made for the purpose."""
+    assert {n for n in schema_names() if codec._has_open_maps(n)} == {"monitor_alert",
+                                                                       "service_health"}
+    closed = {"type": "object", "additionalProperties": False,
+              "properties": {"a": {"type": "number"}, "b": {"type": "array",
+                                                           "items": {"type": "string"}}},
+              "examples": [{"type": "object"}]}
+    assert not codec._open_maps(closed, closed)
+    for sub in ({}, True, {"description": "anything"}, {"type": ["object", "null"]},
+                {"type": "array"}, {"type": "object", "additionalProperties": True}):
+        schema = {**closed, "properties": {**closed["properties"], "c": sub}}
+        assert codec._open_maps(schema, schema), sub
+    ref = {**closed, "properties": {"r": {"$ref": "#/definitions/x"}},
+           "definitions": {"x": {"type": "object"}}}
+    assert codec._open_maps(ref, ref)
 
 
 def test_bytes_in_an_untyped_map_are_refused_both_ways() -> None:

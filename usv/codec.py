@@ -131,40 +131,79 @@ def _schema_error(validator: Any, msg: Any) -> tuple[str | None, bool]:
     return "invalid", False  # unreachable: is_valid and validate disagree
 
 
-def _open_maps(node: Any) -> bool:
-    """Does this (sub)schema allow an object key it does not name?"""
-    if isinstance(node, dict):
-        if node.get("type") == "object" and node.get("additionalProperties") is not False:
-            return True
-        return any(_open_maps(v) for v in node.values())
-    if isinstance(node, list):
-        return any(_open_maps(v) for v in node)
-    return False
+_VALUE_KEYWORDS = ("properties", "patternProperties")  # maps of names to the values' schemas
+_BRANCHES = ("allOf", "anyOf", "oneOf", "if", "then", "else")  # more rules on the same value
+
+
+def _types(node: dict) -> set[str]:
+    t = node.get("type")
+    return {t} if isinstance(t, str) else set(t) if isinstance(t, list) else set()
+
+
+def _open_maps(node: Any, root: dict, seen: frozenset[str] = frozenset(),
+               branch: bool = False) -> bool:
+    """Does a value this (sub)schema describes reach contents the validator does not look at:
+    a map's keys it does not name (no ``additionalProperties: false``), an array's items with no
+    ``items``, or a value with no type (``{}``, ``true``)? ``branch``: a combinator's branch,
+    which adds rules to a value that its parent already types."""
+    if node is True:
+        return not branch
+    if not isinstance(node, dict):
+        return False
+    ref = node.get("$ref")
+    if isinstance(ref, str) and ref.startswith("#/"):
+        if ref in seen:
+            return False
+        target: Any = root
+        for part in ref[2:].split("/"):
+            target = target.get(part, {}) if isinstance(target, dict) else {}
+        return _open_maps(target, root, seen | {ref}, branch)
+    types = _types(node)
+    if not branch and not types and "enum" not in node and "const" not in node and not any(
+            k in node for k in _BRANCHES):
+        return True
+    if "object" in types and node.get("additionalProperties", True) is True:
+        return True
+    if "array" in types and "items" not in node:
+        return True
+    subs: list[tuple[Any, bool]] = [(v, False) for k in _VALUE_KEYWORDS
+                                    for v in node.get(k, {}).values()]
+    items = node.get("items")
+    subs += [(v, False) for v in (items if isinstance(items, list) else [items] if items else [])]
+    if isinstance(node.get("additionalProperties"), dict):
+        subs.append((node["additionalProperties"], False))
+    for k in _BRANCHES:
+        v = node.get(k)
+        subs += [(b, True) for b in (v if isinstance(v, list) else [v] if v else [])]
+    return any(_open_maps(v, root, seen, b) for v, b in subs)
 
 
 @cache
 def _has_open_maps(schema: str) -> bool:
-    """Only where a schema leaves keys open does the validator let through what JSON has no word
-    for: it reads every key as a string (msgpack packs the key as it is, and every decode then
-    refuses it) and does not look at an untyped value (bytes, which no JSON log can hold)."""
-    return _open_maps(load_schema(schema))
+    """Whether ``schema`` has contents the validator does not look at (``_open_maps``). Where it
+    looks it refuses a non-string key or bytes; inside an untyped value it does not, and msgpack
+    packs them as they are: a non-string key that every decode then refuses, bytes that no JSON
+    log can hold."""
+    root = load_schema(schema)
+    return _open_maps(root, root)
 
 
-def _not_json_at(obj: Any, path: str = "") -> str | None:
-    """Where the first non-string map key or bytes value is, with what it is; None if none."""
+def _not_json_at(obj: Any, path: str = "", values: bool = True) -> str | None:
+    """Where the first non-string map key (or, with ``values``, bytes value) is, with what it
+    is; None if none."""
     if isinstance(obj, dict):
         for k, v in obj.items():
-            if type(k) is not str:
+            if not isinstance(k, str):
                 return f"{path or '/'}: map key {k!r} is not a string"
-            bad = _not_json_at(v, f"{path}/{k}")
+            bad = _not_json_at(v, f"{path}/{k}", values)
             if bad:
                 return bad
     elif isinstance(obj, (list, tuple)):
         for i, v in enumerate(obj):
-            bad = _not_json_at(v, f"{path}/{i}")
+            bad = _not_json_at(v, f"{path}/{i}", values)
             if bad:
                 return bad
-    elif isinstance(obj, (bytes, bytearray, memoryview)):
+    elif values and isinstance(obj, (bytes, bytearray, memoryview)):
         return f"{path or '/'}: bytes are not a JSON value"
     return None
 
@@ -181,6 +220,9 @@ def check_schema(schema: str, msg: Any) -> None:
     if reason is None:
         return
     if foreign:  # numpy's scalars travel as the plain numbers msgpack makes of them: judge those
+        key = _not_json_at(msg, values=False)  # msgpack packs it; a decode refuses it or not
+        if key:
+            raise MessageError(schema, key)
         try:
             wire = msgpack.unpackb(msgpack.packb(msg, use_bin_type=True), raw=False)
         except (OverflowError, ValueError, TypeError) as exc:
