@@ -31,6 +31,7 @@ import zenoh
 from schemas.registry import HEALTH
 from usv import procs
 from usv.bus import Bus
+from usv.codec import MessageError
 from usv.session import ZenohSettings, open_session
 
 log = logging.getLogger(__name__)
@@ -111,8 +112,17 @@ class ServiceRuntime:
                 "details": details}
 
     def publish_health(self) -> None:
+        msg = self.health()
         try:
-            self._health_pub.put(self.health())
+            self._health_pub.put(msg)
+        except MessageError as exc:  # details the schema refuses: say so rather than go silent
+            log.error("%s: health refused (%s); published without its details", self.name, exc)
+            try:
+                state = "stopping" if msg["state"] == "stopping" else "degraded"
+                self._health_pub.put({**msg, "state": state,
+                                      "details": {"health_error": exc.reason}})
+            except Exception:
+                log.exception("%s: health not published", self.name)
         except Exception:
             log.exception("%s: health not published", self.name)
 
