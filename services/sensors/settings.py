@@ -85,7 +85,8 @@ class SensorsSettings:
     date_wait_s: float = 3.0  # NMEA seconds to wait for a date sentence before using nmea_date
     retry_max_s: float = 10.0  # longest back-off between reconnects of a lost device
     # Wall seconds without any byte from a serial or TCP source before it is reopened (a
-    # half-open connection, a dead device); 0 = no limit. Not for UDP or files.
+    # half-open connection, a dead device), or without a datagram on a UDP source before it is
+    # reported degraded (until one comes: nothing to reopen); 0 = no limit. Not for files.
     idle_timeout_s: float = 5.0
 
     # --- gpsd driver ---------------------------------------------------------------------------

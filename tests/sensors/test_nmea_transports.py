@@ -41,6 +41,27 @@ def test_udp() -> None:
     assert col.of("compass")[0]["heading_deg"] == 229.8
 
 
+def test_a_silent_udp_source_is_reported_degraded_until_data_comes() -> None:
+    port = procs.free_port()
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"udp:127.0.0.1:{port}",
+                                    idle_timeout_s=0.5))
+    drv = NmeaDriver(col.ctx)
+    r = Running(drv, col)
+    assert wait_until(lambda: "running" in col.states, 5.0)
+    assert wait_until(lambda: col.ctx.state == "degraded", 5.0)  # nothing sent yet
+    assert "no data for 0.5 s" in col.ctx.status["error"] and drv.silences == 1
+    assert drv.link.reconnects == 0  # a listener: nothing to reopen
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        def send() -> bool:
+            tx.sendto((RMC + "\r\n").encode(), ("127.0.0.1", port))
+            return col.ctx.state == "running"
+        assert wait_until(send, 5.0, 0.1)
+    assert drv.lines >= 1 and col.ctx.status == {}
+    assert wait_until(lambda: col.ctx.state == "degraded", 5.0)  # silent again
+    assert drv.silences == 2 and drv.details()["silences"] == 2
+    assert r.close() < 2.0
+
+
 def test_tcp_reconnects_after_the_server_goes() -> None:
     srv = socket.create_server(("127.0.0.1", 0))
     port = srv.getsockname()[1]

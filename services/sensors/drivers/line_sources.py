@@ -280,7 +280,8 @@ class FileSource(LineSource):
 def make_source(spec: str, *, baud: int = 4800, replay_speed: float = 1.0,
                 stop: threading.Event | None = None, idle_timeout_s: float = 0.0) -> LineSource:
     """``idle_timeout_s`` applies to serial and TCP: a UDP listener cannot tell a silent sender
-    from a gone one and reopening would not help; a file has no wall time."""
+    from a gone one and reopening would not help (the NMEA driver reports its silence); a file
+    has no wall time."""
     kind, _, rest = spec.partition(":")
     if kind == "serial" and rest:
         return SerialSource(rest, baud, idle_timeout_s)

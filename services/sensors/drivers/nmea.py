@@ -3,7 +3,8 @@ usv/sensors/compass. Decoding and stamping rules: nmea_decode.py; transports: li
 
 A device or connection that fails, or a serial line or TCP connection silent for
 ``idle_timeout_s``, is reopened with back-off (0.5 s doubling to ``retry_max_s``); meanwhile
-the service reports state "degraded" with the error on its health.
+the service reports state "degraded" with the error on its health. A UDP listener has nothing
+to reopen: silent for ``idle_timeout_s`` it reports "degraded" until a datagram comes.
 The end of a replayed file ends the driver (the service stays up, idle).
 """
 
@@ -11,10 +12,11 @@ from __future__ import annotations
 
 import datetime as dt
 import logging
+import time
 from typing import Any
 
 from services.sensors.drivers.base import Driver, DriverContext, Reconnector
-from services.sensors.drivers.line_sources import Silence, make_source
+from services.sensors.drivers.line_sources import Silence, UdpSource, make_source
 from services.sensors.drivers.nmea_decode import NmeaDecoder
 
 log = logging.getLogger(__name__)
@@ -39,6 +41,8 @@ class NmeaDriver(Driver):
         self.finished = False
         self._reanchors_logged = 0
         self.idle_timeouts = 0  # reopenings because the source sent nothing for too long
+        self.silences = 0  # a UDP source's: reported degraded, nothing to reopen
+        self._silence_s = s.idle_timeout_s if isinstance(self.source, UdpSource) else 0.0
 
     def details(self) -> dict[str, Any]:
         d = self.decoder
@@ -48,7 +52,7 @@ class NmeaDriver(Driver):
                 "headings_clamped": d.clamped, "date_fallback": d.date_is_fallback,
                 "reanchors": d.reanchors, "resynced_lines": d.resynced,
                 "reconnects": self.link.reconnects, "idle_timeouts": self.idle_timeouts,
-                "finished": self.finished}
+                "silences": self.silences, "finished": self.finished}
 
     def _emit_all(self, out: list) -> None:
         for topic, msg in out:
@@ -78,8 +82,23 @@ class NmeaDriver(Driver):
         return True
 
     def _read_until_stop(self) -> None:
+        last, silent = time.monotonic(), False  # wall time: this is about a live link
         while not self.ctx.stop.is_set():
-            for recv_s, line in self.source.read(READ_TIMEOUT_S):
+            lines = self.source.read(READ_TIMEOUT_S)
+            if lines:
+                last = time.monotonic()
+                if silent:
+                    silent = False
+                    self.ctx.set_status("running")
+                    log.info("%s: data again", self.source.describe)
+            elif self._silence_s > 0 and not silent and (
+                    time.monotonic() - last > self._silence_s):
+                silent = True
+                self.silences += 1
+                msg = f"{self.source.describe}: no data for {self._silence_s:g} s"
+                self.ctx.set_status("degraded", error=msg)
+                log.warning("%s", msg)
+            for recv_s, line in lines:
                 self.lines += 1
                 self._emit_all(self.decoder.feed(line, recv_s))
                 if self.ctx.stop.is_set():
