@@ -192,6 +192,19 @@ def test_gpsd_relayed_nmea_headings_until_gpsd_sends_att() -> None:
     assert d.classes["NMEA"] == 7
 
 
+def test_gpsd_relayed_sentence_behind_a_tag_block_is_read() -> None:
+    """NMEA 4 tag blocks (a multiplexer's source and time) ahead of a relayed sentence: the
+    sentence is read; it is not bad JSON."""
+    rejected: list[str] = []
+    d = GpsdDecoder(reject=lambda what, _why: rejected.append(what))
+    d.feed(json.dumps({"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.000Z",
+                       "lat": 50.0, "lon": -4.0}), 0.1)
+    out = d.feed("\\s:GP0001,c:1714557601*5A\\" + _nmea("$HEHDT,100.5,T"), 0.2)
+    assert [m["heading_deg"] for t, m in out if t.name == "compass"] == [100.5]
+    d.feed("\\s:broken", 0.3)  # no closing backslash: not a sentence, and not JSON either
+    assert rejected == ["gpsd: bad json"] and d.classes["NMEA"] == 1
+
+
 def test_non_finite_heading_fields_count_as_empty() -> None:
     # shared by the NMEA and gpsd decoders: "nan" is no heading, an "inf" variation no variation
     with pytest.raises(NoHeading):

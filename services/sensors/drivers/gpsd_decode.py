@@ -15,6 +15,7 @@ HDT/THS/HDG/HDM from them (nmea_decode.heading_of), until gpsd reports a heading
 A heading without ``time`` (ATT, NMEA) is stamped like an untimed NMEA sentence: the latest TPV
 time plus the receive time since it (docs/sensors.md, "Stamping"); one not after the previous
 heading is moved 1 µs past it (``clamped``), as in the NMEA decoder.
+A relayed sentence behind an NMEA 4 tag block is read without it (the block's time is not used).
 Other classes (VERSION, DEVICES, WATCH, ...) are ignored; bad JSON is rejected.
 """
 
@@ -82,6 +83,10 @@ class GpsdDecoder:
         line = line.strip()
         if not line:
             return []
+        if line[0] == "\\":  # an NMEA 4 tag block ahead of a sentence, as in \\s:src*hh\\$HEHDT
+            end = line.find("\\", 1)
+            if end > 0 and line[end + 1:end + 2] in ("$", "!"):
+                line = line[end + 1:]
         if line[0] in "$!":
             return self._nmea(line, recv_s)
         try:
