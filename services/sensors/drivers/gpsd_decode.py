@@ -83,7 +83,7 @@ class GpsdDecoder:
         line = line.strip()
         if not line:
             return []
-        if line[0] == "\\":  # an NMEA 4 tag block ahead of a sentence, as in \\s:src*hh\\$HEHDT
+        if line[0] == "\\":  # an NMEA 4 tag block ahead of a sentence, as in \s:src*hh\$HEHDT
             end = line.find("\\", 1)
             if end > 0 and line[end + 1:end + 2] in ("$", "!"):
                 line = line[end + 1:]
