@@ -262,3 +262,26 @@ def test_usv_up_refuses_a_vessel_table_typo(tmp_path) -> None:
     assert out.returncode == 2, out
     assert "[vessel] has 'chrat', which no service has" in out.stderr
     assert not (tmp_path / "router.log").exists()
+
+
+def test_a_router_spawned_by_a_killed_process_stops(tmp_path) -> None:
+    """A test run or benchmark killed mid-way (SIGKILL: no teardown) does not leave its router
+    running: procs.spawn tells each child its spawner's pid, and the child stops once that is
+    gone."""
+    import subprocess
+    import sys
+
+    port = procs.free_port()
+    script = ("import sys, time\nfrom usv import procs\n"
+              f"p = procs.spawn_router({port})\nprint(p.pid, flush=True)\ntime.sleep(60)\n")
+    parent = subprocess.Popen([sys.executable, "-c", script], cwd=procs.ROOT,
+                              env=procs.child_env(None), stdout=subprocess.PIPE, text=True)
+    try:
+        router_pid = int(parent.stdout.readline())
+        procs.wait_for_port(port, 30)
+        parent.kill()
+        parent.wait(10)
+        assert procs.group_alive(router_pid)  # orphaned, for now
+        assert wait_until(lambda: not procs.group_alive(router_pid), 10)
+    finally:
+        procs.stop(parent)

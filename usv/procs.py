@@ -46,13 +46,14 @@ def child_env(extra: dict[str, str] | None) -> dict[str, str]:
     return env
 
 
-PARENT_ENV = "USV_EXIT_WITH_PARENT"  # usv up sets it to its pid: its children stop without it
+PARENT_ENV = "USV_EXIT_WITH_PARENT"  # spawn sets it to its pid: its children stop without it
 
 
 def exit_with_parent(stop: threading.Event) -> None:
-    """Started by ``usv up`` (PARENT_ENV holds its pid)? Then set ``stop`` once that process is
-    gone, e.g. SIGKILLed: each child has its own session, so nothing else would stop it and the
-    whole vessel would run on, orphaned. Checked every second on a daemon thread."""
+    """Started by ``spawn`` (``usv up``, a test, a benchmark: PARENT_ENV holds the spawner's
+    pid)? Then set ``stop`` once that process is gone, e.g. SIGKILLed: each child has its own
+    session, so nothing else would stop it and the whole vessel (or a killed test run's router)
+    would run on, orphaned. Checked every second on a daemon thread."""
     pid = os.environ.get(PARENT_ENV, "")
     if not pid.isdigit():
         return
@@ -69,11 +70,14 @@ def exit_with_parent(stop: threading.Event) -> None:
 
 def spawn(args: Sequence[str], *, env: dict[str, str] | None = None, log: Path | None = None,
           cwd: Path | None = None) -> subprocess.Popen:
-    """Start ``python args...`` in a new process group, output to ``log`` (or inherited)."""
+    """Start ``python args...`` in a new process group, output to ``log`` (or inherited); a
+    router or service started so stops once this process is gone (``exit_with_parent``)."""
     out = open(log, "ab") if log else None  # noqa: SIM115 - closed by the child's exit
     try:
         # cwd: the caller's by default, so relative paths mean what they mean in its shell
-        return subprocess.Popen([sys.executable, *args], env=child_env(env), cwd=cwd,
+        return subprocess.Popen([sys.executable, *args],
+                                env=child_env({PARENT_ENV: str(os.getpid()), **(env or {})}),
+                                cwd=cwd,
                                 stdout=out, stderr=subprocess.STDOUT if out else None,
                                 stdin=subprocess.DEVNULL, start_new_session=True)
     finally:

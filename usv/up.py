@@ -118,8 +118,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         extra += ["--settings", str(Path(args.settings).resolve())]
     if args.namespace:
         extra += ["--namespace", args.namespace]
-    env = {"USV_MONITOR_LOG_DIR": str(log_dir),  # where the monitor records
-           procs.PARENT_ENV: str(os.getpid())}  # the children stop if this process is killed
+    env = {"USV_MONITOR_LOG_DIR": str(log_dir)}  # where the monitor records; the children
+    # stop if this process is killed (procs.spawn)
     only = [s.strip() for s in args.only.split(",") if s.strip()]
     if not args.free_running and "USV_SENSORS_LOCKSTEP_WITH" not in os.environ:
         # the simulated vessel starts when the others are alive and keeps pace with the planner
