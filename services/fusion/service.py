@@ -77,6 +77,7 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
         dispatch = InlineWhenIdle(handle, inline[settings.dispatch])
         rt.details = lambda: {**engine.details(), "inbox_dropped": dispatch.dropped,
                               "inline_handled": dispatch.inlined,
+                              "handler_errors": dispatch.errors,
                               "input_silent_s": handle.silent_s(),
                               "gps_latency": handle.gps_latency.summary()}
         # one subscriber: keeps sensor order

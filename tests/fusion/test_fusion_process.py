@@ -54,6 +54,7 @@ def test_service_fuses_messages_over_zenoh(router, client, tmp_path, dispatch) -
         assert wait_until(lambda: health["fusion"]["details"]["input_silent_s"] > 0.5, 5)
         h = health["fusion"]
         inlined, fixes = h["details"]["inline_handled"], h["received"]["gps_fix"]
+        assert h["details"]["handler_errors"] == 0
         if dispatch == "inbox":
             assert inlined == 0
         elif dispatch == "gps_inline":  # only fixes (each put after a pause: the loop idle)
