@@ -32,8 +32,11 @@ class PackError(MessageError):
 
 
 @cache
-def _validator(schema: str) -> Any:
-    return jsonschema_rs.validator_for(load_schema(schema))
+def _checker(schema: str) -> tuple[Any, bool]:
+    """The schema's validator, and whether it has contents that validator does not look at
+    (``_open_maps``): one cache lookup per message."""
+    root = load_schema(schema)
+    return jsonschema_rs.validator_for(root), _open_maps(root, root)
 
 
 def _all_finite(obj: Any) -> bool:
@@ -178,14 +181,12 @@ def _open_maps(node: Any, root: dict, seen: frozenset[str] = frozenset(),
     return any(_open_maps(v, root, seen, b) for v, b in subs)
 
 
-@cache
 def _has_open_maps(schema: str) -> bool:
     """Whether ``schema`` has contents the validator does not look at (``_open_maps``). Where it
     looks it refuses a non-string key or bytes; inside an untyped value it does not, and msgpack
     packs them as they are: a non-string key that every decode then refuses, bytes that no JSON
     log can hold."""
-    root = load_schema(schema)
-    return _open_maps(root, root)
+    return _checker(schema)[1]
 
 
 def _not_json_at(obj: Any, path: str = "", values: bool = True) -> str | None:
@@ -211,11 +212,11 @@ def _not_json_at(obj: Any, path: str = "", values: bool = True) -> str | None:
 def check_schema(schema: str, msg: Any) -> None:
     """``MessageError`` unless ``msg`` (finite, or checked elsewhere) is valid for ``schema``;
     ``PackError`` if it holds a value msgpack cannot carry."""
-    if _has_open_maps(schema):
+    v, open_maps = _checker(schema)
+    if open_maps:  # _has_open_maps
         bad = _not_json_at(msg)
         if bad:
             raise MessageError(schema, bad)
-    v = _validator(schema)
     reason, foreign = _schema_error(v, msg)
     if reason is None:
         return
