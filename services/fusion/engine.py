@@ -538,16 +538,15 @@ class FusionEngine:
         that a hold-starting reset left (cr_release_on_return) ends the holds since, restoring
         the one in force before that reset; otherwise it holds unless _reset_holds says not."""
         st = self.st
+        lo = t - int(self.s.cr_return_window_s * NS)
+        left = tuple(e for e in st.tracks_left if e.stamp >= lo)  # () with the rule off
+        back = self._track_returned_to(left, shift, cov)
+        if back is not None:
+            self._event("cr_hold_releases")
+            st.hold_until_ns = left[back].hold_until_before
+            st.tracks_left = left[:back]
+            return
         before = st.hold_until_ns if self._cap(t) is not None else None
-        if self.s.cr_release_on_return:
-            lo = t - int(self.s.cr_return_window_s * NS)
-            left = tuple(e for e in st.tracks_left if e.stamp >= lo)
-            back = self._track_returned_to(left, shift, cov)
-            if back is not None:
-                self._event("cr_hold_releases")
-                st.hold_until_ns = left[back].hold_until_before
-                st.tracks_left = left[:back]
-                return
         holds = self._reset_holds()  # a reset is evidence of inconsistency
         if holds:
             st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
