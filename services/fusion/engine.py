@@ -33,11 +33,19 @@ class _TrackLeft(NamedTuple):
     """A gate reset (cr_release_on_return): the track it left is the current one minus its
     shift and the later resets' shifts."""
 
-    shift: np.ndarray  # fix minus prediction, east/north m
-    cov: np.ndarray  # its innovation covariance, Σp + Σm
+    shift: np.ndarray  # its run's largest fix-to-fix step (cr_release_by_step) or fix minus
+    cov: np.ndarray  # prediction, east/north m; and that one's covariance
     stamp: int
     holds: bool  # it started a hold: a return to the track it left ends that
     hold_until_before: int | None  # the hold in force before it, restored when it is undone
+
+
+class _Step(NamedTuple):
+    """How a fix moved from the one before it, beyond what the filter's velocity explains."""
+
+    m2: float  # squared Mahalanobis distance of d under c
+    d: np.ndarray  # z - z_before - v dt, east/north m
+    c: np.ndarray  # R + R_before + dt² P_v
 
 
 @dataclass
@@ -62,6 +70,8 @@ class _State:
     tracks_left: tuple[_TrackLeft, ...] = ()  # gate resets in cr_return_window_s, oldest first
     gated_run: int = 0  # consecutive gated fixes
     gated_since_ns: int | None = None  # stamp of the first of them
+    run_step: _Step | None = None  # the largest of their steps from the fix before each
+    prev_fix: tuple[int, np.ndarray, np.ndarray] | None = None  # (stamp, z, R) of the last fix
     reinit: bool = False  # restart the filter at the next fix
     reset_unconfirmed: bool = False  # a gate reset with no fix accepted by the gate since
     next_fused_ns: int = 0
@@ -456,6 +466,8 @@ class FusionEngine:
         if not self._state_finite():  # the predicts up to this fix overflowed: restart on it
             self._start(msg, t, z, r)
             return [self._fused()]
+        step = self._step(t, z, r)
+        st.prev_fix = (t, z, r)
         res = self.kf.fix(z, r, self.s.gate_sigma)
         if not res.finite:
             st.fixes_rejected += 1
@@ -469,10 +481,16 @@ class FusionEngine:
         else:
             if st.gated_run == 0:
                 st.gated_since_ns = t
+                st.run_step = None
+            if step is not None and (st.run_step is None or step.m2 > st.run_step.m2):
+                st.run_step = step
             st.gated_run += 1
             if st.gated_run >= self.s.gate_reset_after:  # ArduPilot-style reset to GPS
                 self._event("gate_resets")
-                self._hold_at_reset(t, z - res.mu_p, res.cov_p + res.cov_m)
+                if self.s.cr_release_by_step and st.run_step is not None:
+                    self._hold_at_reset(t, st.run_step.d, st.run_step.c)
+                else:
+                    self._hold_at_reset(t, z - res.mu_p, res.cov_p + res.cov_m)
                 vel = None  # kept; restarted when it is what is wrong:
                 if st.reset_unconfirmed:  # the position alone did not help
                     vel = self._fix_velocity(msg)
@@ -524,6 +542,28 @@ class FusionEngine:
         cap = self._cap(t)
         return (cr if cap is None else min(cr, cap)), cap
 
+    def _step(self, t: int, z: np.ndarray, r: np.ndarray) -> _Step | None:
+        """This fix's step from the fix before it (any verdict), with the filter predicted to
+        t; None after a gap longer than outage_after_s (drift, not a step, is then expected).
+        Fix to fix, so an error both share (bias, slow multipath) and the filter's own position
+        error cancel: a jump of the GPS shows as one large step, a filter drifting off does not."""
+        prev = self.st.prev_fix
+        if prev is None or t - prev[0] > self.s.outage_after_s * NS:
+            return None
+        dt = (t - prev[0]) / NS
+        x, p = self.kf.x, self.kf.P
+        d = z - prev[1] - dt * x[2:4, 0]
+        c = r + prev[2] + dt * dt * p[2:4, 2:4]
+        try:
+            return _Step(float(d @ np.linalg.solve(c, d)), d, c)
+        except np.linalg.LinAlgError:
+            return None
+
+    def _run_stepped(self) -> bool:
+        """Did a fix of the current run of gated fixes step beyond gate_sigma?"""
+        step = self.st.run_step
+        return step is not None and step.m2 > self.s.gate_sigma ** 2
+
     def _reset_holds(self) -> bool:
         """Does this gate reset start the CR hold? Not when off; with cr_hold_after_outage false,
         not when the refused fixes began after an outage (the first came more than
@@ -531,7 +571,11 @@ class FusionEngine:
         the outage CR already reported, rather than a jump inside a continuous stream."""
         if not self.s.cr_reset_hold_s > 0:
             return False
-        return self.s.cr_hold_after_outage or not self._refused_after_outage()
+        after_outage = self._refused_after_outage()
+        if self.s.cr_hold_needs_step and not after_outage and (
+                not self._run_stepped() or self.st.reset_unconfirmed):
+            return False  # the fixes crept away, or the filter's velocity is what was wrong
+        return self.s.cr_hold_after_outage or not after_outage
 
     def _hold_at_reset(self, t: int, shift: np.ndarray, cov: np.ndarray) -> None:
         """The CR hold at a gate reset (our rules, docs/fusion.md): a reset back onto the track
@@ -546,10 +590,18 @@ class FusionEngine:
             st.hold_until_ns = left[back].hold_until_before
             st.tracks_left = left[:back]
             return
+        if self.s.cr_hold_needs_step and st.reset_unconfirmed and left and left[-1].holds:
+            # the last reset did not help, so its "step" was the filter's wrong velocity
+            self._event("cr_hold_withdrawals")
+            st.hold_until_ns = left[-1].hold_until_before
+            left = left[:-1]
         before = st.hold_until_ns if self._cap(t) is not None else None
         holds = self._reset_holds()  # a reset is evidence of inconsistency
         if holds:
-            st.hold_until_ns = t + int(self.s.cr_reset_hold_s * NS)
+            hold_s = self.s.cr_reset_hold_s
+            if self.s.cr_step_hold_to_return and self._run_stepped():
+                hold_s = max(hold_s, self.s.cr_return_window_s)  # until the GPS steps back
+            st.hold_until_ns = t + int(hold_s * NS)
         if self.s.cr_release_on_return:
             st.tracks_left = left + (_TrackLeft(shift, cov, t, holds, before),)
 
@@ -612,6 +664,7 @@ class FusionEngine:
         st.reinit = False
         st.reset_unconfirmed = False
         st.tracks_left = ()  # shifts of the old filter's track, which this one may not share
+        st.prev_fix = (t, z, r)
         st.t_kf = st.fix_ns = t
         st.outage_ref = r
         st.gated_run = 0

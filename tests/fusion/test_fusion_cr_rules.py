@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 from fusion_msgs import GEO, compass, gps
-from test_fusion_engine import _crs, _straight
+from test_fusion_engine import _crs, _moored, _straight
 
 from schemas.registry import COMPASS, CR, GPS
 from services.fusion.engine import FusionEngine
@@ -24,6 +24,8 @@ def test_profiles_fill_unset_settings_and_explicit_ones_win() -> None:
     assert c.cr_profile == "calibrated"
     assert (c.cr_reset_hold_s, c.cr_window_s, c.outage_k) == (60.0, 5.0, 1.0)
     assert c.cr_release_on_return is True
+    assert c.cr_hold_needs_step is True and c.cr_step_hold_to_return is True
+    assert p.cr_hold_needs_step is False and p.cr_step_hold_to_return is False
     # k: P(good | consistent) = Rayleigh CDF at k = 1 - exp(-k²/2) = 0.9
     assert 1.0 - math.exp(-c.cr_k ** 2 / 2.0) == pytest.approx(0.9)
     assert FusionSettings(cr_k=1.2, cr_window_s=0).cr_k == 1.2
@@ -60,7 +62,8 @@ def test_rayleigh_k_makes_good_mean_good_for_a_consistent_filter() -> None:
 
 
 def test_gate_reset_holds_cr_at_worst_then_releases() -> None:
-    s = FusionSettings(gate_sigma=5.0, gate_reset_after=3, cr_reset_hold_s=20.0)
+    s = FusionSettings(gate_sigma=5.0, gate_reset_after=3, cr_reset_hold_s=20.0,
+                       cr_step_hold_to_return=False)
     eng = FusionEngine(s, GEO)
     good = _crs(_straight(eng, 0, 20))
     jumped = _crs(_straight(eng, 20.02, 60, offset=(60.0, 0.0)))
@@ -112,10 +115,58 @@ def test_a_reset_that_does_not_undo_the_last_one_holds_again() -> None:
     assert all(m["cap_pct"] == 20.0 for m in fixes[-10:])
 
 
+@pytest.mark.parametrize("to_return", [True, False])
+def test_a_step_holds_until_the_fixes_step_back(to_return: bool) -> None:
+    """A 60 m jump lasting 90 s, longer than cr_reset_hold_s (60): with cr_step_hold_to_return
+    the hold lasts until the fixes step back; without, it runs out at 60 s, while the fixes are
+    still off."""
+    s = FusionSettings(gate_reset_after=3, cr_step_hold_to_return=to_return)
+    eng = FusionEngine(s, GEO)
+    _straight(eng, 0, 20)
+    jumped = [m for m in _crs(_straight(eng, 20.02, 110, offset=(60.0, 0.0)))
+              if m["mode"] == "update"]
+    late = [m for m in jumped if m["stamp_ns"] >= 90 * 10**9]
+    assert all((m["cap_pct"] == 20.0) == to_return for m in late)
+    back = [m for m in _crs(_straight(eng, 110.02, 140)) if m["mode"] == "update"]
+    assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 1
+    assert all(m["cap_pct"] is None for m in back) and back[-1]["cr_pct"] > 80.0
+
+
+@pytest.mark.parametrize("rule", [True, False])
+def test_a_reset_after_the_fixes_crept_away_holds_nothing(rule: bool) -> None:
+    """The IMU reads 0.3 m/s² too much forward: the filter drifts off fixes that move smoothly
+    (no fix steps from the one before), and the gate resets it again and again. With
+    cr_hold_needs_step those resets, which mend the filter, hold nothing; the METHOD CR alone
+    reports the drift between them."""
+    eng = FusionEngine(FusionSettings(gate_reset_after=3, cr_hold_needs_step=rule), GEO)
+    _straight(eng, 0, 30)
+    fixes = [m for m in _crs(_straight(eng, 30.02, 90, accel_bias=0.3, course=False))
+             if m["mode"] == "update"]
+    assert eng.events["gate_resets"] >= 5
+    if rule:
+        assert all(m["cap_pct"] is None for m in fixes)
+        assert 30.0 < min(m["cr_pct"] for m in fixes[-10:]) < 80.0
+    else:  # some of those resets hold (the others release), on an estimate that was mended
+        assert sum(m["cap_pct"] == 20.0 for m in fixes) >= 10
+
+
+def test_a_reset_that_did_not_help_withdraws_its_hold() -> None:
+    """The first fix says 25 m/s on a moored vessel: the next fixes step away from where that
+    velocity puts them, so the first reset holds; the position reset does not help, and the
+    second reset (restarting the velocity) shows the filter's velocity was what was wrong, so
+    the first reset's hold is withdrawn and the second holds nothing."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    eng.handle(GPS, gps(0.0, 0.0, 0.0, speed_mps=25.0, course_deg=90.0))
+    fixes = [m for m in _crs(_moored(eng, 0.02, 60)) if m["mode"] == "update"]
+    assert eng.events["gate_resets"] == 2 and eng.events["velocity_resets"] == 1
+    assert eng.events["cr_hold_withdrawals"] == 1
+    assert all(m["cap_pct"] is None for m in fixes[1:]) and fixes[-1]["cr_pct"] > 80.0
+
+
 def test_a_return_after_the_hold_ran_out_starts_no_new_hold() -> None:
     """A jump longer than the hold: the hold ends while the fixes are still off (nothing in the
     filter can tell), and the reset that brings them back still counts as the return."""
-    s = FusionSettings(gate_reset_after=3, cr_reset_hold_s=20.0)
+    s = FusionSettings(gate_reset_after=3, cr_reset_hold_s=20.0, cr_step_hold_to_return=False)
     eng, fixes = _jump(s, (0.0, 0.0), length_s=40.0)
     assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 1
     assert all(m["cap_pct"] is None for m in fixes) and fixes[-1]["cr_pct"] > 80.0
