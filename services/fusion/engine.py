@@ -475,6 +475,8 @@ class FusionEngine:
             return []
         mode = "update"
         if res.accepted:
+            if self.s.cr_release_by_step:  # the fixes may step back without a reset
+                self._release_at_accepted(t, step)
             st.gated_run = 0
             st.reset_unconfirmed = False
             st.fixes_used += 1
@@ -582,14 +584,9 @@ class FusionEngine:
         that a hold-starting reset left (cr_release_on_return) ends the holds since, restoring
         the one in force before that reset; otherwise it holds unless _reset_holds says not."""
         st = self.st
-        lo = t - int(self.s.cr_return_window_s * NS)
-        left = tuple(e for e in st.tracks_left if e.stamp >= lo)  # () with the rule off
-        back = self._track_returned_to(left, shift, cov)
-        if back is not None:
-            self._event("cr_hold_releases")
-            st.hold_until_ns = left[back].hold_until_before
-            st.tracks_left = left[:back]
+        if self._release_if_returned(t, shift, cov):
             return
+        left = st.tracks_left
         if self.s.cr_hold_needs_step and st.reset_unconfirmed and left and left[-1].holds:
             # the last reset did not help, so its "step" was the filter's wrong velocity
             self._event("cr_hold_withdrawals")
@@ -604,6 +601,31 @@ class FusionEngine:
             st.hold_until_ns = t + int(hold_s * NS)
         if self.s.cr_release_on_return:
             st.tracks_left = left + (_TrackLeft(shift, cov, t, holds, before),)
+
+    def _release_at_accepted(self, t: int, step: _Step | None) -> None:
+        """A fix the gate accepts, after a run of refused ones too short for a reset or none:
+        the largest step among them and it, if beyond gate_sigma, may be the return."""
+        st = self.st
+        if st.gated_run > 0 and st.run_step is not None and (
+                step is None or st.run_step.m2 > step.m2):
+            step = st.run_step
+        if step is not None and step.m2 > self.s.gate_sigma ** 2:
+            self._release_if_returned(t, step.d, step.c)
+
+    def _release_if_returned(self, t: int, shift: np.ndarray, cov: np.ndarray) -> bool:
+        """Drop the resets older than cr_return_window_s; if ``shift`` returns to the track a
+        hold-starting one left, end the holds since, restoring the one before it."""
+        st = self.st
+        lo = t - int(self.s.cr_return_window_s * NS)
+        left = tuple(e for e in st.tracks_left if e.stamp >= lo)  # () with the rule off
+        st.tracks_left = left
+        back = self._track_returned_to(left, shift, cov)
+        if back is None:
+            return False
+        self._event("cr_hold_releases")
+        st.hold_until_ns = left[back].hold_until_before
+        st.tracks_left = left[:back]
+        return True
 
     def _track_returned_to(self, left: tuple[_TrackLeft, ...], shift: np.ndarray,
                            cov: np.ndarray) -> int | None:

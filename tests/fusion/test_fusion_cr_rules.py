@@ -163,6 +163,21 @@ def test_a_reset_that_did_not_help_withdraws_its_hold() -> None:
     assert all(m["cap_pct"] is None for m in fixes[1:]) and fixes[-1]["cr_pct"] > 80.0
 
 
+@pytest.mark.parametrize("by_step", [True, False])
+def test_a_return_the_gate_lets_in_ends_the_hold(by_step: bool) -> None:
+    """A 20 m jump, reset onto after 12 refused fixes; the fixes step back and, the predicted
+    covariance having grown over the refused ones, the gate lets them in before another reset.
+    With cr_release_by_step that step back is the return; without, only a reset can be."""
+    s = FusionSettings(gate_reset_after=12, cr_release_by_step=by_step)
+    eng = FusionEngine(s, GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 40, offset=(20.0, 0.0))
+    back = [m for m in _crs(_straight(eng, 40.02, 70)) if m["mode"] == "update"]
+    assert eng.events["gate_resets"] == 1
+    assert eng.events["cr_hold_releases"] == (1 if by_step else 0)
+    assert back[-1]["cap_pct"] == (None if by_step else 20.0)
+
+
 def test_a_return_after_the_hold_ran_out_starts_no_new_hold() -> None:
     """A jump longer than the hold: the hold ends while the fixes are still off (nothing in the
     filter can tell), and the reset that brings them back still counts as the return."""
