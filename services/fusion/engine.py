@@ -30,22 +30,39 @@ NS = 1_000_000_000
 
 
 class _TrackLeft(NamedTuple):
-    """A gate reset (cr_release_on_return): the track it left is the current one minus its
-    shift and the later resets' shifts."""
+    """A step of the fixes kept for cr_release_on_return (a gate reset's, or one the gate let
+    in): the track it left is the current one minus its shift and the later entries' shifts."""
 
-    shift: np.ndarray  # its run's largest fix-to-fix step (cr_release_by_step) or fix minus
-    cov: np.ndarray  # prediction, east/north m; and that one's covariance
+    shift: np.ndarray  # the step (fix-to-fix, cr_release_by_step) or fix minus prediction
+    cov: np.ndarray  # its covariance
     stamp: int
     holds: bool  # it started a hold: a return to the track it left ends that
     hold_until_before: int | None  # the hold in force before it, restored when it is undone
+    returnable: bool  # a return to the track it left ends a hold it started, or holds nothing
+    # (a step of the fixes; not a shift across a gap, which also holds dead reckoning's drift)
 
 
 class _Step(NamedTuple):
-    """How a fix moved from the one before it, beyond what the filter's velocity explains."""
+    """How a fix moved from the one before it, beyond what the vessel's velocity explains."""
 
     m2: float  # squared Mahalanobis distance of d under c
     d: np.ndarray  # z - z_before - v dt, east/north m
     c: np.ndarray  # R + R_before + dt² P_v
+    by_filter: bool  # v is the filter's (the fixes carry no speed and course)
+
+
+def _plus(a: _Step | None, b: _Step) -> _Step:
+    if a is None:
+        return b
+    d, c = a.d + b.d, a.c + b.c
+    return _Step(_m2(d, c), d, c, a.by_filter or b.by_filter)
+
+
+def _m2(d: np.ndarray, c: np.ndarray) -> float:
+    try:
+        return float(d @ np.linalg.solve(c, d))
+    except np.linalg.LinAlgError:
+        return 0.0
 
 
 @dataclass
@@ -70,8 +87,13 @@ class _State:
     tracks_left: tuple[_TrackLeft, ...] = ()  # gate resets in cr_return_window_s, oldest first
     gated_run: int = 0  # consecutive gated fixes
     gated_since_ns: int | None = None  # stamp of the first of them
-    run_step: _Step | None = None  # the largest of their steps from the fix before each
-    prev_fix: tuple[int, np.ndarray, np.ndarray] | None = None  # (stamp, z, R) of the last fix
+    run_gap: bool = False  # the first of them came after a gap: no step measurable
+    run_largest: _Step | None = None  # the largest of their steps from the fix before each
+    run_steps: _Step | None = None  # the sum of those beyond gate_sigma (None: no step)
+    run_track_fixes: int = 0  # track_fixes when the run began
+    track_fixes: int = 0  # fixes accepted on the current track (since the start or a reset)
+    prev_fix: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None  # (stamp, z,
+    # R, the fix's own velocity) of the last fix
     reinit: bool = False  # restart the filter at the next fix
     reset_unconfirmed: bool = False  # a gate reset with no fix accepted by the gate since
     next_fused_ns: int = 0
@@ -466,8 +488,8 @@ class FusionEngine:
         if not self._state_finite():  # the predicts up to this fix overflowed: restart on it
             self._start(msg, t, z, r)
             return [self._fused()]
-        step = self._step(t, z, r)
-        st.prev_fix = (t, z, r)
+        step = self._step(t, z, r, msg)
+        st.prev_fix = (t, z, r, self._velocity_of(msg))
         res = self.kf.fix(z, r, self.s.gate_sigma)
         if not res.finite:
             st.fixes_rejected += 1
@@ -475,24 +497,27 @@ class FusionEngine:
             return []
         mode = "update"
         if res.accepted:
-            if self.s.cr_release_by_step:  # the fixes may step back without a reset
-                self._release_at_accepted(t, step)
+            if self.s.cr_release_by_step:  # the fixes may step without a reset
+                self._step_let_in(t, step)
             st.gated_run = 0
             st.reset_unconfirmed = False
+            st.track_fixes += 1
             st.fixes_used += 1
         else:
             if st.gated_run == 0:
                 st.gated_since_ns = t
-                st.run_step = None
-            if step is not None and (st.run_step is None or step.m2 > st.run_step.m2):
-                st.run_step = step
+                st.run_gap, st.run_largest, st.run_steps = step is None, None, None
+                st.run_track_fixes = st.track_fixes
+            if step is not None:
+                if st.run_largest is None or step.m2 > st.run_largest.m2:
+                    st.run_largest = step
+                if step.m2 > self.s.gate_sigma ** 2:
+                    st.run_steps = _plus(st.run_steps, step)
             st.gated_run += 1
             if st.gated_run >= self.s.gate_reset_after:  # ArduPilot-style reset to GPS
                 self._event("gate_resets")
-                if self.s.cr_release_by_step and st.run_step is not None:
-                    self._hold_at_reset(t, st.run_step.d, st.run_step.c)
-                else:
-                    self._hold_at_reset(t, z - res.mu_p, res.cov_p + res.cov_m)
+                self._hold_at_reset(t, *self._reset_record(z - res.mu_p, res.cov_p + res.cov_m))
+                st.track_fixes = 1
                 vel = None  # kept; restarted when it is what is wrong:
                 if st.reset_unconfirmed:  # the position alone did not help
                     vel = self._fix_velocity(msg)
@@ -544,27 +569,40 @@ class FusionEngine:
         cap = self._cap(t)
         return (cr if cap is None else min(cr, cap)), cap
 
-    def _step(self, t: int, z: np.ndarray, r: np.ndarray) -> _Step | None:
+    def _step(self, t: int, z: np.ndarray, r: np.ndarray, msg: dict) -> _Step | None:
         """This fix's step from the fix before it (any verdict), with the filter predicted to
         t; None after a gap longer than outage_after_s (drift, not a step, is then expected).
         Fix to fix, so an error both share (bias, slow multipath) and the filter's own position
-        error cancel: a jump of the GPS shows as one large step, a filter drifting off does not."""
+        error cancel: a jump of the GPS shows as one large step, a filter drifting off does not.
+        The vessel's motion is the two fixes' own velocity (Doppler: a jump does not move it,
+        and it does not share the filter's errors), else the filter's."""
         prev = self.st.prev_fix
         if prev is None or t - prev[0] > self.s.outage_after_s * NS:
             return None
         dt = (t - prev[0]) / NS
         x, p = self.kf.x, self.kf.P
-        d = z - prev[1] - dt * x[2:4, 0]
+        v_fix, v_prev = self._velocity_of(msg), prev[3]
+        by_filter = v_fix is None or v_prev is None
+        v = x[2:4, 0] if by_filter else 0.5 * (v_fix + v_prev)
+        d = z - prev[1] - dt * v
         c = r + prev[2] + dt * dt * p[2:4, 2:4]
-        try:
-            return _Step(float(d @ np.linalg.solve(c, d)), d, c)
-        except np.linalg.LinAlgError:
-            return None
+        return _Step(_m2(d, c), d, c, by_filter)
 
     def _run_stepped(self) -> bool:
         """Did a fix of the current run of gated fixes step beyond gate_sigma?"""
-        step = self.st.run_step
-        return step is not None and step.m2 > self.s.gate_sigma ** 2
+        return self.st.run_steps is not None
+
+    def _reset_record(self, shift: np.ndarray, cov: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """What a reset is kept with for the return test, and whether that is a step of the
+        fixes: with cr_release_by_step its run's steps beyond gate_sigma summed (else its
+        largest, for a return smaller than the gate); the shift (fix minus prediction) when
+        no step was measurable (after a gap) or without cr_release_by_step."""
+        st = self.st
+        if not self.s.cr_release_by_step:
+            return shift, cov, False  # only a hold-starting reset is returned to
+        step = None if st.run_gap else (st.run_steps or st.run_largest)
+        return (shift, cov, False) if step is None else (step.d, step.c, True)
 
     def _reset_holds(self) -> bool:
         """Does this gate reset start the CR hold? Not when off; with cr_hold_after_outage false,
@@ -573,48 +611,52 @@ class FusionEngine:
         the outage CR already reported, rather than a jump inside a continuous stream."""
         if not self.s.cr_reset_hold_s > 0:
             return False
+        st = self.st
         after_outage = self._refused_after_outage()
-        if self.s.cr_hold_needs_step and not after_outage and (
-                not self._run_stepped() or self.st.reset_unconfirmed):
-            return False  # the fixes crept away, or the filter's velocity is what was wrong
+        if self.s.cr_hold_needs_step and not after_outage and st.run_steps is None:
+            return False  # the fixes crept away: the filter drifted, and the reset mended it
         return self.s.cr_hold_after_outage or not after_outage
 
-    def _hold_at_reset(self, t: int, shift: np.ndarray, cov: np.ndarray) -> None:
+    def _hold_at_reset(self, t: int, shift: np.ndarray, cov: np.ndarray, step: bool) -> None:
         """The CR hold at a gate reset (our rules, docs/fusion.md): a reset back onto the track
-        that a hold-starting reset left (cr_release_on_return) ends the holds since, restoring
-        the one in force before that reset; otherwise it holds unless _reset_holds says not."""
+        an earlier step left (cr_release_on_return) ends the holds since, restoring the one in
+        force before that step, and starts none; otherwise it holds unless _reset_holds says
+        not. ``step``: the record is a step of the fixes, not a shift across a gap."""
         st = self.st
-        if self._release_if_returned(t, shift, cov):
+        if self._returned(t, shift, cov):
             return
         left = st.tracks_left
-        if self.s.cr_hold_needs_step and st.reset_unconfirmed and left and left[-1].holds:
-            # the last reset did not help, so its "step" was the filter's wrong velocity
-            self._event("cr_hold_withdrawals")
-            st.hold_until_ns = left[-1].hold_until_before
-            left = left[:-1]
         before = st.hold_until_ns if self._cap(t) is not None else None
         holds = self._reset_holds()  # a reset is evidence of inconsistency
         if holds:
             hold_s = self.s.cr_reset_hold_s
-            if self.s.cr_step_hold_to_return and self._run_stepped():
-                hold_s = max(hold_s, self.s.cr_return_window_s)  # until the GPS steps back
-            st.hold_until_ns = t + int(hold_s * NS)
+            if (self.s.cr_step_hold_to_return and self.s.cr_release_on_return
+                    and self._run_stepped()
+                    and st.run_track_fixes >= self.s.gate_reset_after):
+                # a step off a track that fixes had confirmed: until the GPS steps back
+                hold_s = max(hold_s, self.s.cr_return_window_s)
+            until = t + int(hold_s * NS)
+            st.hold_until_ns = until if before is None else max(until, before)
         if self.s.cr_release_on_return:
-            st.tracks_left = left + (_TrackLeft(shift, cov, t, holds, before),)
+            st.tracks_left = left + (_TrackLeft(shift, cov, t, holds, before, step),)
 
-    def _release_at_accepted(self, t: int, step: _Step | None) -> None:
+    def _step_let_in(self, t: int, step: _Step | None) -> None:
         """A fix the gate accepts, after a run of refused ones too short for a reset or none:
-        the largest step among them and it, if beyond gate_sigma, may be the return."""
+        their steps beyond gate_sigma and its own, summed (a fix out and back cancels), if
+        beyond gate_sigma too, are a step of the fixes: a return, or kept for a later one."""
         st = self.st
-        if st.gated_run > 0 and st.run_step is not None and (
-                step is None or st.run_step.m2 > step.m2):
-            step = st.run_step
+        cand = st.run_steps if st.gated_run > 0 else None
         if step is not None and step.m2 > self.s.gate_sigma ** 2:
-            self._release_if_returned(t, step.d, step.c)
+            cand = _plus(cand, step)
+        if cand is None or not cand.m2 > self.s.gate_sigma ** 2 or not self.s.cr_release_on_return:
+            return
+        if not self._returned(t, cand.d, cand.c):
+            st.tracks_left = st.tracks_left + (_TrackLeft(cand.d, cand.c, t, False, None, True),)
 
-    def _release_if_returned(self, t: int, shift: np.ndarray, cov: np.ndarray) -> bool:
-        """Drop the resets older than cr_return_window_s; if ``shift`` returns to the track a
-        hold-starting one left, end the holds since, restoring the one before it."""
+    def _returned(self, t: int, shift: np.ndarray, cov: np.ndarray) -> bool:
+        """Drop the entries older than cr_return_window_s; if ``shift`` returns to the track a
+        returnable one left, drop it and the later ones and end the holds they started
+        (event cr_hold_releases when one was in force)."""
         st = self.st
         lo = t - int(self.s.cr_return_window_s * NS)
         left = tuple(e for e in st.tracks_left if e.stamp >= lo)  # () with the rule off
@@ -622,26 +664,28 @@ class FusionEngine:
         back = self._track_returned_to(left, shift, cov)
         if back is None:
             return False
-        self._event("cr_hold_releases")
-        st.hold_until_ns = left[back].hold_until_before
+        held = [e for e in left[back:] if e.holds]
+        if held:
+            self._event("cr_hold_releases")
+            st.hold_until_ns = held[0].hold_until_before
         st.tracks_left = left[:back]
         return True
 
     def _track_returned_to(self, left: tuple[_TrackLeft, ...], shift: np.ndarray,
                            cov: np.ndarray) -> int | None:
-        """Index of the latest hold-starting entry of ``left`` whose track this reset's shift
-        returns to: it cancels the sum of that reset's and every later reset's shifts
-        (Mahalanobis distance against the summed innovation covariances within gate_sigma)."""
-        d, c = shift, cov
+        """Index of the latest returnable entry of ``left`` whose track ``shift`` returns to:
+        it cancels the sum of that entry's and every later one's shifts within gate_sigma
+        (Mahalanobis distance against the summed covariances), and (cr_release_by_step) that
+        sum is beyond gate_sigma of its own covariance: an offset a return can be told from (a
+        shift across a long gap, uncertain by the dead reckoning's drift, may not be)."""
+        g2 = self.s.gate_sigma ** 2
+        d, c, rest, c_rest = shift, cov, np.zeros(2), np.zeros((2, 2))
         for i in range(len(left) - 1, -1, -1):
-            d, c = d + left[i].shift, c + left[i].cov
-            if not left[i].holds:
+            e = left[i]
+            d, c, rest, c_rest = d + e.shift, c + e.cov, rest + e.shift, c_rest + e.cov
+            if not (e.holds or e.returnable):
                 continue
-            try:
-                m2 = float(d @ np.linalg.solve(c, d))
-            except np.linalg.LinAlgError:
-                continue
-            if m2 <= self.s.gate_sigma ** 2:
+            if _m2(d, c) <= g2 and (not self.s.cr_release_by_step or _m2(rest, c_rest) > g2):
                 return i
         return None
 
@@ -685,8 +729,12 @@ class FusionEngine:
             self._event("reinits")
         st.reinit = False
         st.reset_unconfirmed = False
+        held = [e.stamp for e in st.tracks_left if e.holds]
+        if held and st.hold_until_ns is not None:  # nothing can release it now: timed only
+            st.hold_until_ns = min(st.hold_until_ns, held[-1] + int(self.s.cr_reset_hold_s * NS))
         st.tracks_left = ()  # shifts of the old filter's track, which this one may not share
-        st.prev_fix = (t, z, r)
+        st.prev_fix = (t, z, r, self._velocity_of(msg))
+        st.track_fixes = 1
         st.t_kf = st.fix_ns = t
         st.outage_ref = r
         st.gated_run = 0

@@ -14,12 +14,14 @@ CR_PROFILES: dict[str, dict[str, float | bool | None]] = {
     # METHOD §2 exactly (outage_k None: the same k as eq. 8)
     "paper": {"cr_k": 1.0, "cr_reset_hold_s": 0.0, "cr_hold_after_outage": False,
               "cr_release_on_return": False, "cr_window_s": 0.0, "outage_k": None,
-              "cr_hold_needs_step": False, "cr_step_hold_to_return": False},
+              "cr_hold_needs_step": False, "cr_step_hold_to_return": False,
+              "cr_release_by_step": False},
     # k: Rayleigh 90 % quantile, sqrt(-2 ln(1 - 0.9)); hold and window: docs/fusion.md
     "calibrated": {"cr_k": math.sqrt(-2.0 * math.log(0.1)), "cr_reset_hold_s": 60.0,
                    "cr_hold_after_outage": False, "cr_release_on_return": True,
                    "cr_window_s": 5.0, "outage_k": 1.0,
-                   "cr_hold_needs_step": True, "cr_step_hold_to_return": True},
+                   "cr_hold_needs_step": True, "cr_step_hold_to_return": True,
+                   "cr_release_by_step": True},
 }
 
 
@@ -111,10 +113,11 @@ class FusionSettings:
     # which of the two tracks is right until then (docs/fusion.md). None: from cr_profile
     # (paper false; calibrated true).
     cr_step_hold_to_return: bool | None = None
-    # Whether cr_release_on_return compares each refused run's largest fix-to-fix step rather
-    # than the reset's shift (fix minus prediction): the step holds the GPS's jump alone, the
-    # shift also the filter's drift since (docs/fusion.md).
-    cr_release_by_step: bool = True
+    # Whether cr_release_on_return compares the refused runs' fix-to-fix steps rather than the
+    # resets' shifts (fix minus prediction), and also tests accepted fixes: a step holds the
+    # GPS's jump alone, a shift also the filter's drift since (docs/fusion.md). None: from
+    # cr_profile (paper false; calibrated true).
+    cr_release_by_step: bool | None = None
     # The published CR of a fix is the mean of the per-fix METHOD §2 CRs of the fixes in the last
     # this many sensor seconds (the current one included); 0: off (each fix's own CR).
     # None: from cr_profile (paper 0; calibrated 5).

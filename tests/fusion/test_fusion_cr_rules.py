@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 from fusion_msgs import GEO, compass, gps
-from test_fusion_engine import _crs, _moored, _straight
+from test_fusion_engine import _crs, _straight
 
 from schemas.registry import COMPASS, CR, GPS
-from services.fusion.engine import FusionEngine
+from services.fusion.engine import NS, FusionEngine
 from services.fusion.settings import FusionSettings
 
 
@@ -115,18 +115,22 @@ def test_a_reset_that_does_not_undo_the_last_one_holds_again() -> None:
     assert all(m["cap_pct"] == 20.0 for m in fixes[-10:])
 
 
-@pytest.mark.parametrize("to_return", [True, False])
-def test_a_step_holds_until_the_fixes_step_back(to_return: bool) -> None:
+@pytest.mark.parametrize(("to_return", "release"), [(True, True), (False, True), (True, False)])
+def test_a_step_holds_until_the_fixes_step_back(to_return: bool, release: bool) -> None:
     """A 60 m jump lasting 90 s, longer than cr_reset_hold_s (60): with cr_step_hold_to_return
-    the hold lasts until the fixes step back; without, it runs out at 60 s, while the fixes are
-    still off."""
-    s = FusionSettings(gate_reset_after=3, cr_step_hold_to_return=to_return)
+    the hold lasts until the fixes step back; without, or when no return can end it
+    (cr_release_on_return false), it runs out at 60 s, while the fixes are still off."""
+    to_return = to_return and release
+    s = FusionSettings(gate_reset_after=3, cr_step_hold_to_return=to_return,
+                       cr_release_on_return=release)
     eng = FusionEngine(s, GEO)
     _straight(eng, 0, 20)
     jumped = [m for m in _crs(_straight(eng, 20.02, 110, offset=(60.0, 0.0)))
               if m["mode"] == "update"]
     late = [m for m in jumped if m["stamp_ns"] >= 90 * 10**9]
     assert all((m["cap_pct"] == 20.0) == to_return for m in late)
+    if not release:
+        return
     back = [m for m in _crs(_straight(eng, 110.02, 140)) if m["mode"] == "update"]
     assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 1
     assert all(m["cap_pct"] is None for m in back) and back[-1]["cr_pct"] > 80.0
@@ -150,17 +154,82 @@ def test_a_reset_after_the_fixes_crept_away_holds_nothing(rule: bool) -> None:
         assert sum(m["cap_pct"] == 20.0 for m in fixes) >= 10
 
 
-def test_a_reset_that_did_not_help_withdraws_its_hold() -> None:
-    """The first fix says 25 m/s on a moored vessel: the next fixes step away from where that
-    velocity puts them, so the first reset holds; the position reset does not help, and the
-    second reset (restarting the velocity) shows the filter's velocity was what was wrong, so
-    the first reset's hold is withdrawn and the second holds nothing."""
+def _held(fixes: list[dict], t0: float, t1: float) -> list[bool]:
+    """Per update fix stamped in [t0, t1) s: whether the hold's cap was on it."""
+    return [m["cap_pct"] is not None for m in fixes if t0 * NS <= m["stamp_ns"] < t1 * NS]
+
+
+def _updates(out: list) -> list[dict]:
+    return [m for m in _crs(out) if m["mode"] == "update"]
+
+
+@pytest.mark.parametrize("two_steps", ["out", "back"])
+def test_a_jump_in_two_steps_is_one_jump(two_steps: str) -> None:
+    """60 m out and back, one of the two in two 30 m steps a second apart: the steps of a run
+    are summed, so the return still cancels the jump."""
     eng = FusionEngine(FusionSettings(), GEO)
-    eng.handle(GPS, gps(0.0, 0.0, 0.0, speed_mps=25.0, course_deg=90.0))
-    fixes = [m for m in _crs(_moored(eng, 0.02, 60)) if m["mode"] == "update"]
-    assert eng.events["gate_resets"] == 2 and eng.events["velocity_resets"] == 1
-    assert eng.events["cr_hold_withdrawals"] == 1
-    assert all(m["cap_pct"] is None for m in fixes[1:]) and fixes[-1]["cr_pct"] > 80.0
+    _straight(eng, 0, 99)
+    _straight(eng, 99.02, 100, offset=(30.0 if two_steps == "out" else 60.0, 0.0))
+    fixes = _updates(_straight(eng, 100.02, 159, offset=(60.0, 0.0)))
+    _straight(eng, 159.02, 160, offset=(30.0 if two_steps == "back" else 0.0, 0.0))
+    fixes += _updates(_straight(eng, 160.02, 200))
+    assert eng.events["cr_hold_releases"] == 1
+    assert all(_held(fixes, 110, 159)) and not any(_held(fixes, 170, 200))
+
+
+def test_the_second_stage_of_a_jump_keeps_the_hold() -> None:
+    """+60 m at 100 s, +85 m from 105 s (refused again right after the first reset), back at
+    250 s: held from the first reset to the return, which cancels both stages."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 100)
+    _straight(eng, 100.02, 105, offset=(60.0, 0.0))
+    fixes = _updates(_straight(eng, 105.02, 250, offset=(85.0, 0.0)))
+    fixes += _updates(_straight(eng, 250.02, 280))
+    assert eng.events["gate_resets"] == 3 and eng.events["cr_hold_releases"] == 1
+    assert all(_held(fixes, 110, 250)) and not any(_held(fixes, 260, 280))
+
+
+def test_one_true_fix_inside_a_jump_does_not_end_its_hold() -> None:
+    """A 60 m jump from 100 s to 250 s with one fix on the truth at 150 s: its step back is
+    undone by the next fix's, so the sum is no return."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 100)
+    fixes = _updates(_straight(eng, 100.02, 149, offset=(60.0, 0.0)))
+    fixes += _updates(_straight(eng, 149.02, 150))
+    fixes += _updates(_straight(eng, 150.02, 250, offset=(60.0, 0.0)))
+    assert eng.events["cr_hold_releases"] == 0
+    assert all(_held(fixes, 110, 250))
+
+
+def test_a_return_after_an_outage_ends_the_hold() -> None:
+    """Jump, a 10 s outage during it, and the fixes come back on the truth: no step can be
+    measured across the gap, so that reset is kept with its shift, which cancels the jump."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 100)
+    _straight(eng, 100.02, 130, offset=(60.0, 0.0))
+    _straight(eng, 130.02, 140, gps_on=lambda t: False)
+    fixes = _updates(_straight(eng, 140.02, 180))
+    assert eng.events["cr_hold_releases"] == 1 and not any(_held(fixes, 150, 180))
+
+
+def test_a_filter_restart_leaves_only_the_timed_hold() -> None:
+    """A jump, then every sensor silent for 40 s: the filter restarts, so no return can be
+    recognised any more; the hold ends where cr_reset_hold_s after its reset puts it."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 100)
+    _straight(eng, 100.02, 130, offset=(60.0, 0.0))
+    fixes = _updates(_straight(eng, 170, 200))
+    assert eng.events["gap_reinit"] == 1 and not any(_held(fixes, 170, 200))
+
+
+def test_a_step_off_an_unconfirmed_track_holds_only_the_timed_hold() -> None:
+    """The first fix is 80 m off, the next ones true: the track the reset leaves had one fix,
+    so nothing confirmed it; the hold is cr_reset_hold_s long, not until a return."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 0, offset=(80.0, 0.0))
+    fixes = _updates(_straight(eng, 0.02, 120))
+    assert eng.events["gate_resets"] == 1
+    assert any(_held(fixes, 5, 60)) and not any(_held(fixes, 70, 120))
 
 
 @pytest.mark.parametrize("by_step", [True, False])
