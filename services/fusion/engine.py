@@ -31,15 +31,19 @@ NS = 1_000_000_000
 
 class _TrackLeft(NamedTuple):
     """A step of the fixes kept for cr_release_on_return (a gate reset's, or one the gate let
-    in): the track it left is the current one minus its shift and the later entries' shifts."""
+    in): the track it left is the current one minus its and the later entries' shifts."""
 
-    shift: np.ndarray  # the step (fix-to-fix, cr_release_by_step) or fix minus prediction
-    cov: np.ndarray  # its covariance
+    shift: np.ndarray  # a reset's fix minus prediction (0 for a step the gate let in)
+    cov: np.ndarray  # its innovation covariance Σp + Σm
+    step: np.ndarray  # the fixes' step (cr_release_by_step; a shift across a gap)
+    step_cov: np.ndarray  # its covariance
     stamp: int
     holds: bool  # it started a hold: a return to the track it left ends that
     hold_until_before: int | None  # the hold in force before it, restored when it is undone
-    returnable: bool  # a return to the track it left ends a hold it started, or holds nothing
-    # (a step of the fixes; not a shift across a gap, which also holds dead reckoning's drift)
+    returnable: bool  # a step of the fixes, not a shift across a gap (dead reckoning's drift)
+
+
+_ZERO2, _ZERO22 = np.zeros(2), np.zeros((2, 2))
 
 
 class _Step(NamedTuple):
@@ -58,11 +62,12 @@ def _plus(a: _Step | None, b: _Step) -> _Step:
     return _Step(_m2(d, c), d, c, a.by_filter or b.by_filter)
 
 
-def _m2(d: np.ndarray, c: np.ndarray) -> float:
+def _m2(d: np.ndarray, c: np.ndarray, singular: float | None = 0.0) -> float:
+    """dᵀ c⁻¹ d; ``singular`` (None: infinity, never within a gate) when c is singular."""
     try:
         return float(d @ np.linalg.solve(c, d))
     except np.linalg.LinAlgError:
-        return 0.0
+        return math.inf if singular is None else singular
 
 
 @dataclass
@@ -90,8 +95,8 @@ class _State:
     run_gap: bool = False  # the first of them came after a gap: no step measurable
     run_largest: _Step | None = None  # the largest of their steps from the fix before each
     run_steps: _Step | None = None  # the sum of those beyond gate_sigma (None: no step)
-    run_track_fixes: int = 0  # track_fixes when the run began
-    track_fixes: int = 0  # fixes accepted on the current track (since the start or a reset)
+    run_track_s: float = 0.0  # how long the fixes had agreed with the track when it began
+    track_since_ns: int = 0  # the current track's first fix (start, reset, or after a gap)
     prev_fix: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None  # (stamp, z,
     # R, the fix's own velocity) of the last fix
     reinit: bool = False  # restart the filter at the next fix
@@ -488,7 +493,7 @@ class FusionEngine:
         if not self._state_finite():  # the predicts up to this fix overflowed: restart on it
             self._start(msg, t, z, r)
             return [self._fused()]
-        step = self._step(t, z, r, msg)
+        step = self._step(t, z, r, msg) if self.s.gate_sigma > 0 else None  # no gate: no reset
         st.prev_fix = (t, z, r, self._velocity_of(msg))
         res = self.kf.fix(z, r, self.s.gate_sigma)
         if not res.finite:
@@ -497,27 +502,29 @@ class FusionEngine:
             return []
         mode = "update"
         if res.accepted:
-            if self.s.cr_release_by_step:  # the fixes may step without a reset
+            if self.s.cr_release_by_step and self.s.gate_sigma > 0:  # steps without a reset
                 self._step_let_in(t, step)
             st.gated_run = 0
             st.reset_unconfirmed = False
-            st.track_fixes += 1
+            if st.fix_ns is not None and t - st.fix_ns > self.s.outage_after_s * NS:
+                st.track_since_ns = t  # after a gap the track is confirmed afresh
             st.fixes_used += 1
         else:
             if st.gated_run == 0:
                 st.gated_since_ns = t
                 st.run_gap, st.run_largest, st.run_steps = step is None, None, None
-                st.run_track_fixes = st.track_fixes
+                st.run_track_s = (t - st.track_since_ns) / NS
             if step is not None:
                 if st.run_largest is None or step.m2 > st.run_largest.m2:
                     st.run_largest = step
                 if step.m2 > self.s.gate_sigma ** 2:
                     st.run_steps = _plus(st.run_steps, step)
             st.gated_run += 1
+            st.track_since_ns = t  # a refused fix disputes the track: confirmed afresh after
             if st.gated_run >= self.s.gate_reset_after:  # ArduPilot-style reset to GPS
                 self._event("gate_resets")
-                self._hold_at_reset(t, *self._reset_record(z - res.mu_p, res.cov_p + res.cov_m))
-                st.track_fixes = 1
+                self._hold_at_reset(t, z - res.mu_p, res.cov_p + res.cov_m)
+                st.track_since_ns = t
                 vel = None  # kept; restarted when it is what is wrong:
                 if st.reset_unconfirmed:  # the position alone did not help
                     vel = self._fix_velocity(msg)
@@ -594,15 +601,14 @@ class FusionEngine:
 
     def _reset_record(self, shift: np.ndarray, cov: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray, bool]:
-        """What a reset is kept with for the return test, and whether that is a step of the
-        fixes: with cr_release_by_step its run's steps beyond gate_sigma summed (else its
-        largest, for a return smaller than the gate); the shift (fix minus prediction) when
-        no step was measurable (after a gap) or without cr_release_by_step."""
+        """A reset's step for the return test, and whether it can be returned to: its run's
+        steps beyond gate_sigma summed (a jump in two steps is one jump), else its largest (a
+        return smaller than the gate); the shift when no step was measurable (after a gap)."""
         st = self.st
-        if not self.s.cr_release_by_step:
-            return shift, cov, False  # only a hold-starting reset is returned to
         step = None if st.run_gap else (st.run_steps or st.run_largest)
-        return (shift, cov, False) if step is None else (step.d, step.c, True)
+        if step is None:  # across a gap: dead reckoning's drift as well, never returned to
+            return shift, cov, False
+        return step.d, step.c, True
 
     def _reset_holds(self) -> bool:
         """Does this gate reset start the CR hold? Not when off; with cr_hold_after_outage false,
@@ -617,51 +623,55 @@ class FusionEngine:
             return False  # the fixes crept away: the filter drifted, and the reset mended it
         return self.s.cr_hold_after_outage or not after_outage
 
-    def _hold_at_reset(self, t: int, shift: np.ndarray, cov: np.ndarray, step: bool) -> None:
+    def _hold_at_reset(self, t: int, shift: np.ndarray, cov: np.ndarray) -> None:
         """The CR hold at a gate reset (our rules, docs/fusion.md): a reset back onto the track
-        an earlier step left (cr_release_on_return) ends the holds since, restoring the one in
-        force before that step, and starts none; otherwise it holds unless _reset_holds says
-        not. ``step``: the record is a step of the fixes, not a shift across a gap."""
+        an earlier reset or step left (cr_release_on_return) ends the holds since, restoring
+        the one in force before them, and starts none; otherwise it holds unless _reset_holds
+        says not, until the return for a step off a confirmed track (cr_step_hold_to_return)."""
         st = self.st
-        if self._returned(t, shift, cov):
+        step, step_cov, returnable = (self._reset_record(shift, cov)
+                                      if self.s.cr_release_by_step else (_ZERO2, _ZERO22, False))
+        if self._returned(t, shift, cov, step, step_cov):
             return
-        left = st.tracks_left
         before = st.hold_until_ns if self._cap(t) is not None else None
         holds = self._reset_holds()  # a reset is evidence of inconsistency
         if holds:
             hold_s = self.s.cr_reset_hold_s
             if (self.s.cr_step_hold_to_return and self.s.cr_release_on_return
-                    and self._run_stepped()
-                    and st.run_track_fixes >= self.s.gate_reset_after):
-                # a step off a track that fixes had confirmed: until the GPS steps back
+                    and self._run_stepped() and st.run_track_s >= self.s.cr_reset_hold_s):
+                # a step off a track fixes had confirmed for a hold's length: until it steps back
                 hold_s = max(hold_s, self.s.cr_return_window_s)
             until = t + int(hold_s * NS)
             st.hold_until_ns = until if before is None else max(until, before)
         if self.s.cr_release_on_return:
-            st.tracks_left = left + (_TrackLeft(shift, cov, t, holds, before, step),)
+            st.tracks_left = st.tracks_left + (
+                _TrackLeft(shift, cov, step, step_cov, t, holds, before, returnable),)
 
     def _step_let_in(self, t: int, step: _Step | None) -> None:
         """A fix the gate accepts, after a run of refused ones too short for a reset or none:
         their steps beyond gate_sigma and its own, summed (a fix out and back cancels), if
         beyond gate_sigma too, are a step of the fixes: a return, or kept for a later one."""
         st = self.st
+        g2 = self.s.gate_sigma ** 2
         cand = st.run_steps if st.gated_run > 0 else None
-        if step is not None and step.m2 > self.s.gate_sigma ** 2:
+        if step is not None and step.m2 > g2:
             cand = _plus(cand, step)
-        if cand is None or not cand.m2 > self.s.gate_sigma ** 2 or not self.s.cr_release_on_return:
+        if cand is None or not cand.m2 > g2 or not self.s.cr_release_on_return:
             return
-        if not self._returned(t, cand.d, cand.c):
-            st.tracks_left = st.tracks_left + (_TrackLeft(cand.d, cand.c, t, False, None, True),)
+        if not self._returned(t, None, None, cand.d, cand.c):
+            st.tracks_left = st.tracks_left + (
+                _TrackLeft(_ZERO2, _ZERO22, cand.d, cand.c, t, False, None, True),)
 
-    def _returned(self, t: int, shift: np.ndarray, cov: np.ndarray) -> bool:
-        """Drop the entries older than cr_return_window_s; if ``shift`` returns to the track a
-        returnable one left, drop it and the later ones and end the holds they started
-        (event cr_hold_releases when one was in force)."""
+    def _returned(self, t: int, shift: np.ndarray | None, cov: np.ndarray | None,
+                  step: np.ndarray, step_cov: np.ndarray) -> bool:
+        """Drop the entries older than cr_return_window_s; if this reset (``shift``, None for
+        a step the gate let in) or step returns to the track an entry left, drop it and the
+        later ones and end the holds they started (event cr_hold_releases if one was on)."""
         st = self.st
         lo = t - int(self.s.cr_return_window_s * NS)
         left = tuple(e for e in st.tracks_left if e.stamp >= lo)  # () with the rule off
         st.tracks_left = left
-        back = self._track_returned_to(left, shift, cov)
+        back = self._track_returned_to(left, shift, cov, step, step_cov)
         if back is None:
             return False
         held = [e for e in left[back:] if e.holds]
@@ -671,21 +681,28 @@ class FusionEngine:
         st.tracks_left = left[:back]
         return True
 
-    def _track_returned_to(self, left: tuple[_TrackLeft, ...], shift: np.ndarray,
-                           cov: np.ndarray) -> int | None:
-        """Index of the latest returnable entry of ``left`` whose track ``shift`` returns to:
-        it cancels the sum of that entry's and every later one's shifts within gate_sigma
-        (Mahalanobis distance against the summed covariances), and (cr_release_by_step) that
-        sum is beyond gate_sigma of its own covariance: an offset a return can be told from (a
-        shift across a long gap, uncertain by the dead reckoning's drift, may not be)."""
+    def _track_returned_to(self, left: tuple[_TrackLeft, ...], shift: np.ndarray | None,
+                           cov: np.ndarray | None, step: np.ndarray, step_cov: np.ndarray
+                           ) -> int | None:
+        """Index of the latest entry of ``left`` whose track this returns to. By the resets'
+        shifts: a hold-starting reset whose and every later reset's shifts this reset's
+        cancels within gate_sigma (Mahalanobis distance against the summed covariances). Or
+        (cr_release_by_step) by the fixes' steps: a returnable entry whose and every later
+        one's steps this step cancels within gate_sigma, where that sum alone is beyond
+        gate_sigma of its own covariance (a return can be told from staying put)."""
         g2 = self.s.gate_sigma ** 2
-        d, c, rest, c_rest = shift, cov, np.zeros(2), np.zeros((2, 2))
+        by_step = self.s.cr_release_by_step
+        d_s, c_s = (_ZERO2, _ZERO22) if shift is None else (shift, cov)
+        d_t, c_t, rest, c_rest = step, step_cov, _ZERO2, _ZERO22
         for i in range(len(left) - 1, -1, -1):
             e = left[i]
-            d, c, rest, c_rest = d + e.shift, c + e.cov, rest + e.shift, c_rest + e.cov
-            if not (e.holds or e.returnable):
-                continue
-            if _m2(d, c) <= g2 and (not self.s.cr_release_by_step or _m2(rest, c_rest) > g2):
+            d_s, c_s = d_s + e.shift, c_s + e.cov
+            d_t, c_t = d_t + e.step, c_t + e.step_cov
+            rest, c_rest = rest + e.step, c_rest + e.step_cov
+            if shift is not None and e.holds and _m2(d_s, c_s, None) <= g2:
+                return i
+            if by_step and (e.holds or e.returnable) and _m2(d_t, c_t, None) <= g2 and (
+                    _m2(rest, c_rest, 0.0) > g2):
                 return i
         return None
 
@@ -734,7 +751,7 @@ class FusionEngine:
             st.hold_until_ns = min(st.hold_until_ns, held[-1] + int(self.s.cr_reset_hold_s * NS))
         st.tracks_left = ()  # shifts of the old filter's track, which this one may not share
         st.prev_fix = (t, z, r, self._velocity_of(msg))
-        st.track_fixes = 1
+        st.track_since_ns = t
         st.t_kf = st.fix_ns = t
         st.outage_ref = r
         st.gated_run = 0

@@ -20,7 +20,7 @@ CR_PROFILES: dict[str, dict[str, float | bool | None]] = {
     "calibrated": {"cr_k": math.sqrt(-2.0 * math.log(0.1)), "cr_reset_hold_s": 60.0,
                    "cr_hold_after_outage": False, "cr_release_on_return": True,
                    "cr_window_s": 5.0, "outage_k": 1.0,
-                   "cr_hold_needs_step": True, "cr_step_hold_to_return": True,
+                   "cr_hold_needs_step": False, "cr_step_hold_to_return": False,
                    "cr_release_by_step": True},
 }
 

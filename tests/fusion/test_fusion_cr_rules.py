@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from fusion_msgs import GEO, compass, gps
+from fusion_msgs import GEO, compass, gps, imu
 from test_fusion_engine import _crs, _straight
 
-from schemas.registry import COMPASS, CR, GPS
+from schemas.registry import COMPASS, CR, GPS, IMU
 from services.fusion.engine import NS, FusionEngine
 from services.fusion.settings import FusionSettings
 
@@ -24,7 +24,8 @@ def test_profiles_fill_unset_settings_and_explicit_ones_win() -> None:
     assert c.cr_profile == "calibrated"
     assert (c.cr_reset_hold_s, c.cr_window_s, c.outage_k) == (60.0, 5.0, 1.0)
     assert c.cr_release_on_return is True
-    assert c.cr_hold_needs_step is True and c.cr_step_hold_to_return is True
+    assert c.cr_hold_needs_step is False and c.cr_step_hold_to_return is False
+    assert c.cr_release_by_step is True and p.cr_release_by_step is False
     assert p.cr_hold_needs_step is False and p.cr_step_hold_to_return is False
     # k: P(good | consistent) = Rayleigh CDF at k = 1 - exp(-k²/2) = 0.9
     assert 1.0 - math.exp(-c.cr_k ** 2 / 2.0) == pytest.approx(0.9)
@@ -117,21 +118,22 @@ def test_a_reset_that_does_not_undo_the_last_one_holds_again() -> None:
 
 @pytest.mark.parametrize(("to_return", "release"), [(True, True), (False, True), (True, False)])
 def test_a_step_holds_until_the_fixes_step_back(to_return: bool, release: bool) -> None:
-    """A 60 m jump lasting 90 s, longer than cr_reset_hold_s (60): with cr_step_hold_to_return
-    the hold lasts until the fixes step back; without, or when no return can end it
-    (cr_release_on_return false), it runs out at 60 s, while the fixes are still off."""
+    """A 60 m jump lasting 90 s, longer than cr_reset_hold_s (60), off a track confirmed for
+    70 s: with cr_step_hold_to_return the hold lasts until the fixes step back; without, or
+    when no return can end it (cr_release_on_return false), it runs out at 60 s, while the
+    fixes are still off."""
     to_return = to_return and release
     s = FusionSettings(gate_reset_after=3, cr_step_hold_to_return=to_return,
                        cr_release_on_return=release)
     eng = FusionEngine(s, GEO)
-    _straight(eng, 0, 20)
-    jumped = [m for m in _crs(_straight(eng, 20.02, 110, offset=(60.0, 0.0)))
+    _straight(eng, 0, 70)
+    jumped = [m for m in _crs(_straight(eng, 70.02, 160, offset=(60.0, 0.0)))
               if m["mode"] == "update"]
-    late = [m for m in jumped if m["stamp_ns"] >= 90 * 10**9]
+    late = [m for m in jumped if m["stamp_ns"] >= 140 * 10**9]
     assert all((m["cap_pct"] == 20.0) == to_return for m in late)
     if not release:
         return
-    back = [m for m in _crs(_straight(eng, 110.02, 140)) if m["mode"] == "update"]
+    back = [m for m in _crs(_straight(eng, 160.02, 190)) if m["mode"] == "update"]
     assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 1
     assert all(m["cap_pct"] is None for m in back) and back[-1]["cr_pct"] > 80.0
 
@@ -179,8 +181,9 @@ def test_a_jump_in_two_steps_is_one_jump(two_steps: str) -> None:
 
 def test_the_second_stage_of_a_jump_keeps_the_hold() -> None:
     """+60 m at 100 s, +85 m from 105 s (refused again right after the first reset), back at
-    250 s: held from the first reset to the return, which cancels both stages."""
-    eng = FusionEngine(FusionSettings(), GEO)
+    250 s: with cr_step_hold_to_return held from the first reset to the return, which cancels
+    both stages."""
+    eng = FusionEngine(FusionSettings(cr_step_hold_to_return=True), GEO)
     _straight(eng, 0, 100)
     _straight(eng, 100.02, 105, offset=(60.0, 0.0))
     fixes = _updates(_straight(eng, 105.02, 250, offset=(85.0, 0.0)))
@@ -190,9 +193,10 @@ def test_the_second_stage_of_a_jump_keeps_the_hold() -> None:
 
 
 def test_one_true_fix_inside_a_jump_does_not_end_its_hold() -> None:
-    """A 60 m jump from 100 s to 250 s with one fix on the truth at 150 s: its step back is
-    undone by the next fix's, so the sum is no return."""
-    eng = FusionEngine(FusionSettings(), GEO)
+    """A 60 m jump from 100 s to 250 s (held until the return: cr_step_hold_to_return) with one
+    fix on the truth at 150 s: its step back is undone by the next fix's, so the sum is no
+    return."""
+    eng = FusionEngine(FusionSettings(cr_step_hold_to_return=True), GEO)
     _straight(eng, 0, 100)
     fixes = _updates(_straight(eng, 100.02, 149, offset=(60.0, 0.0)))
     fixes += _updates(_straight(eng, 149.02, 150))
@@ -220,6 +224,46 @@ def test_a_filter_restart_leaves_only_the_timed_hold() -> None:
     _straight(eng, 100.02, 130, offset=(60.0, 0.0))
     fixes = _updates(_straight(eng, 170, 200))
     assert eng.events["gap_reinit"] == 1 and not any(_held(fixes, 170, 200))
+
+
+def _ramp(eng: FusionEngine, t0: int, per_fix: float, n: int, t1: int) -> list[dict]:
+    """From t0, the fixes move ``per_fix`` m east per fix for n fixes, then stay off to t1."""
+    out = []
+    for k in range(n):
+        out += _updates(_straight(eng, t0 + k + 0.02, t0 + k + 1, offset=(per_fix * (k + 1), 0)))
+    return out + _updates(_straight(eng, t0 + n + 0.02, t1, offset=(per_fix * n, 0.0)))
+
+
+def test_a_jump_that_ramps_in_is_held_and_its_return_ends_the_hold() -> None:
+    """60 m over four fixes (a receiver smoothing the jump: no single step beyond the gate),
+    from 100 s to 160 s, back in one step: the reset onto it holds (for cr_reset_hold_s: it
+    is no step), and the return, which cancels the resets' shifts, starts no new hold."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    _straight(eng, 0, 100)
+    fixes = _ramp(eng, 100, 15.0, 4, 160)
+    fixes += _updates(_straight(eng, 160.02, 260))
+    assert any(_held(fixes, 105, 160)) and eng.events["cr_hold_releases"] == 1
+    assert not any(_held(fixes, 170, 260))
+
+
+@pytest.mark.parametrize("jump_m", [16.0, 18.0, 22.0])
+def test_a_jump_near_the_gate_is_held_and_released(jump_m: float) -> None:
+    """Jumps of about the gate's size, with white noise as reported (seeded): whichever of the
+    two steps crosses the step threshold, the jump is held and the return ends the hold."""
+    rng = np.random.default_rng(int(jump_m))
+    eng = FusionEngine(FusionSettings(), GEO)
+    fixes: list[dict] = []
+    for k in range(0, 260):
+        off = jump_m if 100 <= k < 160 else 0.0
+        e, n = rng.normal(0.0, 1.5, 2)
+        for j in range(50):
+            t = k + j / 50
+            if j % 5 == 0:
+                eng.handle(COMPASS, compass(t, 90.0))
+            eng.handle(IMU, imu(t))
+        fixes += _updates(eng.handle(GPS, gps(k + 1.0, 2.0 * (k + 1) + off + e, n, acc=1.5,
+                                              speed_mps=2.0, course_deg=90.0)))
+    assert not any(_held(fixes, 180, 260))
 
 
 def test_a_step_off_an_unconfirmed_track_holds_only_the_timed_hold() -> None:
@@ -300,17 +344,29 @@ def test_a_reset_after_an_outage_counts_towards_the_return() -> None:
     assert all(m["cap_pct"] is None for m in back[-10:])
 
 
-def test_only_a_hold_starting_reset_can_be_returned_to() -> None:
+@pytest.mark.parametrize("by_step", [True, False])
+def test_only_a_hold_starting_reset_or_a_step_can_be_returned_to(by_step: bool) -> None:
     """An outage; the fixes come back 30 m north (a reset after the outage, no hold), then jump
-    back 30 m south: that cancels the outage reset's shift, but that reset held nothing, so
-    this is a jump inside a continuous stream, and it holds."""
-    eng = FusionEngine(FusionSettings(gate_reset_after=3), GEO)
+    back 30 m south: that cancels the outage reset's shift, but that reset held nothing and
+    its shift across the gap holds dead reckoning's drift too (with its large covariance a
+    return to it would be judged loosely), so this is a jump inside a continuous stream, and
+    it holds."""
+    eng = FusionEngine(FusionSettings(gate_reset_after=3, cr_release_by_step=by_step), GEO)
     _straight(eng, 0, 20)
     _straight(eng, 20.02, 30, gps_on=lambda t: False)
     _straight(eng, 30.02, 40, offset=(0.0, 30.0))
     fixes = [m for m in _crs(_straight(eng, 40.02, 60)) if m["mode"] == "update"]
     assert eng.events["gate_resets"] == 2 and eng.events["cr_hold_releases"] == 0
     assert all(m["cap_pct"] == 20.0 for m in fixes[-10:])
+
+
+def test_without_a_gate_no_steps_are_kept() -> None:
+    """gate_sigma 0: no fix is refused, so no reset can happen and no step is kept (with the
+    gate off, keeping every accepted fix as a step made each fix search them all)."""
+    eng = FusionEngine(FusionSettings(gate_sigma=0.0), GEO)
+    _straight(eng, 0, 20)
+    _straight(eng, 20.02, 60, offset=(60.0, 0.0))
+    assert eng.st.tracks_left == () and eng.events["gate_resets"] == 0
 
 
 def test_a_return_is_recognised_only_within_its_window() -> None:
