@@ -52,14 +52,13 @@ class _Step(NamedTuple):
     m2: float  # squared Mahalanobis distance of d under c
     d: np.ndarray  # z - z_before - v dt, east/north m
     c: np.ndarray  # R + R_before + dt² P_v
-    by_filter: bool  # v is the filter's (the fixes carry no speed and course)
 
 
 def _plus(a: _Step | None, b: _Step) -> _Step:
     if a is None:
         return b
     d, c = a.d + b.d, a.c + b.c
-    return _Step(_m2(d, c), d, c, a.by_filter or b.by_filter)
+    return _Step(_m2(d, c), d, c)
 
 
 def _m2(d: np.ndarray, c: np.ndarray, singular: float | None = 0.0) -> float:
@@ -589,11 +588,10 @@ class FusionEngine:
         dt = (t - prev[0]) / NS
         x, p = self.kf.x, self.kf.P
         v_fix, v_prev = self._velocity_of(msg), prev[3]
-        by_filter = v_fix is None or v_prev is None
-        v = x[2:4, 0] if by_filter else 0.5 * (v_fix + v_prev)
+        v = x[2:4, 0] if v_fix is None or v_prev is None else 0.5 * (v_fix + v_prev)
         d = z - prev[1] - dt * v
         c = r + prev[2] + dt * dt * p[2:4, 2:4]
-        return _Step(_m2(d, c), d, c, by_filter)
+        return _Step(_m2(d, c), d, c)
 
     def _run_stepped(self) -> bool:
         """Did a fix of the current run of gated fixes step beyond gate_sigma?"""
@@ -687,9 +685,10 @@ class FusionEngine:
         """Index of the latest entry of ``left`` whose track this returns to. By the resets'
         shifts: a hold-starting reset whose and every later reset's shifts this reset's
         cancels within gate_sigma (Mahalanobis distance against the summed covariances). Or
-        (cr_release_by_step) by the fixes' steps: a returnable entry whose and every later
-        one's steps this step cancels within gate_sigma, where that sum alone is beyond
-        gate_sigma of its own covariance (a return can be told from staying put)."""
+        (cr_release_by_step) by the fixes' steps: a returnable entry (a step, not a shift
+        across a gap) whose and every later one's steps this step cancels within gate_sigma,
+        where that sum alone is beyond gate_sigma of its own covariance (a return can be told
+        from staying put)."""
         g2 = self.s.gate_sigma ** 2
         by_step = self.s.cr_release_by_step
         d_s, c_s = (_ZERO2, _ZERO22) if shift is None else (shift, cov)
@@ -701,7 +700,7 @@ class FusionEngine:
             rest, c_rest = rest + e.step, c_rest + e.step_cov
             if shift is not None and e.holds and _m2(d_s, c_s, None) <= g2:
                 return i
-            if by_step and (e.holds or e.returnable) and _m2(d_t, c_t, None) <= g2 and (
+            if by_step and e.returnable and _m2(d_t, c_t, None) <= g2 and (
                     _m2(rest, c_rest, 0.0) > g2):
                 return i
         return None
