@@ -62,11 +62,14 @@ def _plus(a: _Step | None, b: _Step) -> _Step:
 
 
 def _m2(d: np.ndarray, c: np.ndarray, singular: float | None = 0.0) -> float:
-    """dᵀ c⁻¹ d; ``singular`` (None: infinity, never within a gate) when c is singular."""
-    try:
-        return float(d @ np.linalg.solve(c, d))
-    except np.linalg.LinAlgError:
+    """dᵀ c⁻¹ d for a symmetric 2×2 c, in closed form (np.linalg.solve cost a tenth of a GPS
+    fix's handling); ``singular`` (None: infinity, never within a gate) when c is singular."""
+    x, y = float(d[0]), float(d[1])
+    a, b, e = float(c[0, 0]), float(c[0, 1]), float(c[1, 1])
+    det = a * e - b * b
+    if not det > 0.0:
         return math.inf if singular is None else singular
+    return (e * x * x - 2.0 * b * x * y + a * y * y) / det
 
 
 @dataclass
