@@ -171,6 +171,10 @@ class FusionEngine:
         self._fused_period_ns = int(NS / settings.fused_rate_hz)
         self._q_density = settings.q_density()
         self._handlers = {GPS.name: self._gps, IMU.name: self._imu, COMPASS.name: self._compass}
+        # the fixes' steps feed only these rules, and need the gate (no gate: no reset)
+        self._steps_used = settings.gate_sigma > 0 and bool(
+            settings.cr_release_by_step or settings.cr_hold_needs_step
+            or settings.cr_step_hold_to_return)
 
     # ---------------------------------------------------------------- time base
     def handle(self, topic: Topic, msg: dict) -> list[Output]:
@@ -495,8 +499,9 @@ class FusionEngine:
         if not self._state_finite():  # the predicts up to this fix overflowed: restart on it
             self._start(msg, t, z, r)
             return [self._fused()]
-        step = self._step(t, z, r, msg) if self.s.gate_sigma > 0 else None  # no gate: no reset
-        st.prev_fix = (t, z, r, self._velocity_of(msg))
+        v_fix = self._velocity_of(msg)
+        step = self._step(t, z, r, v_fix) if self._steps_used else None
+        st.prev_fix = (t, z, r, v_fix)
         res = self.kf.fix(z, r, self.s.gate_sigma)
         if not res.finite:
             st.fixes_rejected += 1
@@ -504,7 +509,7 @@ class FusionEngine:
             return []
         mode = "update"
         if res.accepted:
-            if self.s.cr_release_by_step and self.s.gate_sigma > 0:  # steps without a reset
+            if self.s.cr_release_by_step and self._steps_used:  # steps without a reset
                 self._step_let_in(t, step)
             st.gated_run = 0
             st.reset_unconfirmed = False
@@ -578,7 +583,8 @@ class FusionEngine:
         cap = self._cap(t)
         return (cr if cap is None else min(cr, cap)), cap
 
-    def _step(self, t: int, z: np.ndarray, r: np.ndarray, msg: dict) -> _Step | None:
+    def _step(self, t: int, z: np.ndarray, r: np.ndarray, v_fix: np.ndarray | None
+              ) -> _Step | None:
         """This fix's step from the fix before it (any verdict), with the filter predicted to
         t; None after a gap longer than outage_after_s (drift, not a step, is then expected).
         Fix to fix, so an error both share (bias, slow multipath) and the filter's own position
@@ -590,7 +596,7 @@ class FusionEngine:
             return None
         dt = (t - prev[0]) / NS
         x, p = self.kf.x, self.kf.P
-        v_fix, v_prev = self._velocity_of(msg), prev[3]
+        v_prev = prev[3]
         v = x[2:4, 0] if v_fix is None or v_prev is None else 0.5 * (v_fix + v_prev)
         d = z - prev[1] - dt * v
         c = r + prev[2] + dt * dt * p[2:4, 2:4]
