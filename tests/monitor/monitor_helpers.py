@@ -79,3 +79,12 @@ def read_all(log_dir: Path) -> tuple[list[Any], list[LogReader]]:
 
 def as_json(rec: Any) -> Any:
     return json.loads(rec.data)
+
+
+def log_tail(path: Path, lines: int = 40) -> str:
+    """The end of a service's log, for an assertion's message (a stuck exit dumps its stacks
+    there)."""
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError as exc:
+        return f"(no log: {exc})"

@@ -1,21 +1,24 @@
 """Monitor.close() on its own (in this process, on a real router): a queued backlog is written
 raw to its JSON channels once the fully handled part's time is up, and what cannot be written by
-the deadline is dropped, counted and logged, never silently."""
+the deadline is dropped, counted and logged, never silently; what still arrives after the stop
+is recorded while it keeps coming, up to the listening limit."""
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 
 import pytest
-from monitor_helpers import as_json, example, read_all
+from conftest import wait_until
+from monitor_helpers import as_json, example, publishers, read_all
 
 from schemas.registry import FUSED, IMU
 from services.monitor import service
 from services.monitor.settings import MonitorSettings
 from usv.codec import encode
 from usv.runtime import ServiceRuntime
-from usv.session import ZenohSettings
+from usv.session import ZenohSettings, open_session
 
 
 def _monitor_with_backlog(router: str, tmp_path, n: int):
@@ -62,3 +65,56 @@ def test_what_misses_the_deadline_is_counted_and_logged(router, tmp_path, monkey
     assert mon.queue_dropped == 500
     assert mon.details()["dropped_queue"] == 500
     assert "500 queued messages not written" in caplog.text
+
+
+def _publish_during_close(router: str, tmp_path, n: int, period_s: float):
+    """A monitor closed once the first of ``n`` IMU samples, published by another session
+    ``period_s`` apart, has come in; returns what was sent, what is in the file, close's
+    duration from the stop."""
+    rt = ServiceRuntime("monitor", ZenohSettings(connect=[router]), handle_signals=False)
+    rt.__enter__()
+    pub_session = open_session(ZenohSettings(connect=[router]))
+    sent: list[dict] = []
+    try:
+        mon = service.Monitor(MonitorSettings(log_dir=str(tmp_path / "logs")), rt)
+        mon.start()
+        pub = publishers(pub_session, [IMU])[IMU.name]
+
+        def publish() -> None:
+            for i in range(n):
+                m = example(IMU, i)
+                pub.put(encode(IMU.schema, m))
+                sent.append(m)
+                time.sleep(period_s)
+
+        t = threading.Thread(target=publish)
+        t.start()
+        assert wait_until(lambda: mon.received > 0, 10)  # the input is flowing at the stop
+        t0 = time.monotonic()
+        mon.close(stopped_at=t0)
+        took = time.monotonic() - t0
+        t.join()
+    finally:
+        rt.__exit__(None, None, None)
+        pub_session.close()
+    got = [as_json(r) for r in read_all(tmp_path / "logs")[0] if r.topic == IMU.key]
+    return sent, got, took
+
+
+def test_what_keeps_arriving_after_the_stop_is_recorded(router, tmp_path, monkeypatch) -> None:
+    # windows far wider than the publisher's 10 ms period: independent of the machine's load
+    monkeypatch.setattr(service, "SHUTDOWN_QUIET_S", 0.5)
+    monkeypatch.setattr(service, "SHUTDOWN_LISTEN_S", 30.0)
+    monkeypatch.setattr(service, "SHUTDOWN_DRAIN_S", 60.0)
+    sent, got, took = _publish_during_close(router, tmp_path, 100, 0.01)
+    assert got == sent  # all of it, in order: the monitor listened until the input was quiet
+    assert took >= 0.5  # and at least the quiet window after it
+
+
+def test_input_that_never_goes_quiet_is_cut_at_the_listening_limit(router, tmp_path,
+                                                                    monkeypatch) -> None:
+    monkeypatch.setattr(service, "SHUTDOWN_QUIET_S", 0.5)
+    monkeypatch.setattr(service, "SHUTDOWN_LISTEN_S", 0.3)
+    monkeypatch.setattr(service, "SHUTDOWN_DRAIN_S", 60.0)
+    sent, got, took = _publish_during_close(router, tmp_path, 300, 0.01)  # 3 s of input
+    assert 0 < len(got) < len(sent) and got == sent[:len(got)]  # a prefix: stopped listening
