@@ -53,6 +53,30 @@ def test_jump_offsets_fixes_by_its_vector_in_its_window() -> None:
     assert np.abs(err[~inside].mean(axis=0)).max() < 0.3
 
 
+def test_freeze_repeats_the_last_position_while_speed_stays_live() -> None:
+    # under way to a goal, so a live position changes from fix to fix
+    s = SensorsSettings(gps_bias_m=0.0, gps_noise_m=1.0, seed=11,
+                        degradation=[{"kind": "freeze", "start_s": 30, "end_s": 60}])
+    sim = Simulation(s)
+    goal = sim.geo.cell_to_en(160.5, 138.5)
+    fixes = [m for topic, m in run(s, 90.0, goal_en=goal, chart=sim.chart)
+             if topic.name == "gps"]
+    t = np.array([f["stamp_ns"] / 1e9 for f in fixes])
+    pos = [(f["lat_deg"], f["lon_deg"]) for f in fixes]
+    last_before = pos[int(np.flatnonzero(t < 30)[-1])]
+    inside = np.flatnonzero((t >= 30) & (t < 60))
+    assert len(inside) == 30 and all(pos[i] == last_before for i in inside)  # bit for bit
+    assert min(fixes[i]["speed_mps"] for i in inside) > 0.5  # Doppler still says "moving"
+    after = [pos[i] for i in np.flatnonzero(t >= 60)]
+    assert len(set(after)) == len(after) and last_before not in after  # live again
+    # the run outside the window is the run without the episode (same random draws)
+    plain = [(m["lat_deg"], m["lon_deg"]) for topic, m in
+             run(SensorsSettings(gps_bias_m=0.0, gps_noise_m=1.0, seed=11), 90.0, goal_en=goal,
+                 chart=sim.chart) if topic.name == "gps"]
+    assert [p for p, ti in zip(plain, t, strict=True) if not 30 <= ti < 60] == \
+        [p for p, ti in zip(pos, t, strict=True) if not 30 <= ti < 60]
+
+
 def test_multipath_grows_near_land_as_configured() -> None:
     probe = Simulation(SensorsSettings())
     ep = {"kind": "multipath", "range_m": 60.0, "extra_m": 8.0, "tau_s": 1.0}

@@ -3,7 +3,7 @@
 Pure. An episode is a TOML table (``[[sensors.degradation]]``) with a ``kind`` and optional
 limits in time and space; it is active while every limit given holds:
 
-    kind      "multipath" | "outage" | "jump" | "compass"
+    kind      "multipath" | "outage" | "jump" | "compass" | "freeze"
     start_s   sim time it starts (default 0)          end_s  sim time it ends (default never)
     region_xy [x0, y0, x1, y1] grid cells: only while the true position is inside this box
     within_m  only while the true position is closer than this to land (chart distance map)
@@ -15,6 +15,9 @@ Kind-specific fields:
     outage     (none): no GPS fix is produced
     jump       offset_en_m [east, north] (50, 0): added to every GPS fix (spoofing)
     compass    offset_deg (20): added to the heading; noise_deg (0): extra white noise, 1-sigma
+    freeze     (none): the receiver repeats the position of its last fix before the episode,
+               bit for bit, while its speed and course (Doppler) stay live: a receiver whose
+               position output stuck
 Any kind takes ``report = true`` to let the receiver's reported accuracy include the extra
 error (default false: like most receivers, the simulated one does not notice).
 """
@@ -26,13 +29,14 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-KINDS = ("multipath", "outage", "jump", "compass")
+KINDS = ("multipath", "outage", "jump", "compass", "freeze")
 _FIELDS = {
     "common": {"kind", "start_s", "end_s", "region_xy", "within_m", "report", "name"},
     "multipath": {"range_m", "extra_m", "tau_s"},
     "outage": set(),
     "jump": {"offset_en_m"},
     "compass": {"offset_deg", "noise_deg"},
+    "freeze": set(),
 }
 
 
@@ -101,6 +105,7 @@ class Effects:
     """What the active episodes do to the sensors at one instant."""
 
     gps_out: bool = False
+    gps_frozen: bool = False  # the position repeats the last one before the freeze
     gps_offset_en_m: tuple[float, float] = (0.0, 0.0)
     multipath_sigma_m: float = 0.0  # combined (root-sum-square) extra coloured noise
     multipath_tau_s: float = 5.0
@@ -121,6 +126,8 @@ def effects(episodes: Iterable[Episode], t_s: float, cell_xy: tuple[float, float
         names.append(ep.name or ep.kind)
         if ep.kind == "outage":
             fx.gps_out = True
+        elif ep.kind == "freeze":
+            fx.gps_frozen = True
         elif ep.kind == "jump":
             oe, on = oe + ep.offset_en_m[0], on + ep.offset_en_m[1]
             if ep.report:

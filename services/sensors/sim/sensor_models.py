@@ -39,6 +39,7 @@ class GpsModel:
         self.bias = rng.standard_normal(2) * p.bias_m  # start in the stationary distribution
         self.multipath = np.zeros(2)  # unit-variance coloured process, scaled by the episode
         self._t: float | None = None
+        self._last_en: tuple[float, float] | None = None  # the last fix's position (a freeze)
 
     def _advance(self, t_s: float, fx: Effects) -> None:
         dt = 0.0 if self._t is None else t_s - self._t
@@ -64,9 +65,13 @@ class GpsModel:
         ve, vn = vel_en[0] + vel_noise[0], vel_en[1] + vel_noise[1]
         sog = math.hypot(ve, vn)
         accuracy = math.sqrt(self.p.noise_m ** 2 + self.p.bias_m ** 2 + fx.reported_extra_m ** 2)
+        en = (east_m + err[0] + fx.gps_offset_en_m[0], north_m + err[1] + fx.gps_offset_en_m[1])
+        if fx.gps_frozen and self._last_en is not None:
+            en = self._last_en  # the noise above is still drawn: the rest of the run is the same
+        self._last_en = en
         return {
-            "east_m": east_m + err[0] + fx.gps_offset_en_m[0],
-            "north_m": north_m + err[1] + fx.gps_offset_en_m[1],
+            "east_m": en[0],
+            "north_m": en[1],
             "speed_mps": sog,
             "course_deg": wrap360(math.degrees(math.atan2(ve, vn))) if sog > 0.1 else None,
             "accuracy_m": max(accuracy, 0.01),
