@@ -86,6 +86,9 @@ class _State:
     imu_active: bool = False
     fix_ns: int | None = None  # last fused fix
     fix_seen_ns: int | None = None  # last fix of any verdict (duplicates)
+    same_pos: tuple[float, float] | None = None  # lat/lon of the last fix (a frozen receiver)
+    same_ns: int = 0  # stamp of the last fix with that position
+    same_motion_m: float = 0.0  # how far the vessel should have moved since it first came
     outage_ref: np.ndarray | None = None  # covariance scaling the outage boundaries
     cr_last: float = 100.0  # CR of the last fix, as published (window, hold)
     cr_last_method: float = 100.0  # its METHOD §2 CR alone
@@ -459,6 +462,22 @@ class FusionEngine:
         return out
 
     # ---------------------------------------------------------------- GPS
+    def _frozen(self, msg: dict, t: int) -> bool:
+        """True when the fix repeats the last fix's position bit for bit although the vessel
+        should have moved frozen_after_m since that position first came: by the fix's own
+        speed (Doppler, which a stuck position output does not stop), else the filter's."""
+        st = self.st
+        pos = (float(msg["lat_deg"]), float(msg["lon_deg"]))
+        if pos != st.same_pos:
+            st.same_pos, st.same_ns, st.same_motion_m = pos, t, 0.0
+            return False
+        spd = msg.get("speed_mps")
+        if spd is None:
+            spd = math.hypot(*self.kf.x[2:, 0]) if self.kf.initialized else 0.0
+        st.same_motion_m += min(float(spd), self.s.max_speed_mps) * (t - st.same_ns) / NS
+        st.same_ns = t
+        return self.s.frozen_after_m > 0 and st.same_motion_m >= self.s.frozen_after_m
+
     def _fix_std(self, msg: dict) -> float | None:
         acc = msg.get("accuracy_m")
         if not self.s.use_fix_accuracy or acc is None:
@@ -478,6 +497,12 @@ class FusionEngine:
         if st.fix_seen_ns is not None and t == st.fix_seen_ns:
             st.fixes_rejected += 1
             self._reject("gps: duplicate", "a second fix with the same stamp")
+            return []
+        if self._frozen(msg, t):
+            st.fix_seen_ns = t
+            st.fixes_rejected += 1
+            self._reject("gps: frozen", f"the position of {st.same_motion_m:.0f} m of motion "
+                         "ago, repeated exactly")
             return []
         std = self._fix_std(msg)
         if std is None:

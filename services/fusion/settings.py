@@ -168,6 +168,13 @@ class FusionSettings:
     compass_timeout_s: float = 2.0
     # Minimum fused speed for the velocity's course to stand in for a silent compass, m/s.
     min_course_speed_mps: float = 0.5
+    # A fix repeating the last fix's latitude and longitude exactly, when the vessel should
+    # have moved this far since that position first came (the fix's own speed, else the
+    # filter's, times the time since), is rejected (gps: frozen) until the position changes: the
+    # receiver's position output stuck while its Doppler speed did not. Above the position's
+    # resolution at a slow speed (NMEA's 4 decimals of a minute: 0.19 m; 2 decimals: 18 m);
+    # metres, 0: off.
+    frozen_after_m: float = 5.0
     # Horizontal specific force above this is not a boat's: the IMU sample is rejected, m/s².
     max_accel_mps2: float = 30.0
     # Magnetic variation applied to magnetic headings that do not carry their own, degrees east,
@@ -227,7 +234,7 @@ class FusionSettings:
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         for name in ("reorder_window_s", "max_lead_s", "imu_timeout_s", "compass_timeout_s",
-                     "reinit_gap_s", "outage_after_s", "min_course_speed_mps"):
+                     "reinit_gap_s", "outage_after_s", "min_course_speed_mps", "frozen_after_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")

@@ -1,0 +1,79 @@
+"""A receiver whose position output sticks (frozen_after_m): its repeated fixes are refused once
+the vessel should have moved that far, the CR falls as in an outage, and the live fixes after it
+are fused; a vessel at rest, or one slower than the position's resolution, is not refused."""
+
+from __future__ import annotations
+
+import pytest
+from fusion_msgs import GEO, compass, gps, imu
+
+from schemas.registry import COMPASS, CR, FUSED, GPS, IMU
+from services.fusion.engine import FusionEngine
+from services.fusion.settings import FusionSettings
+
+
+def _run(eng: FusionEngine, t1: float, *, speed: float = 2.0, frozen=(30.0, 60.0),
+         doppler: bool = True, resolution_m: float = 0.0) -> list:
+    """Heading east at ``speed`` m/s; IMU 50 Hz, compass 10 Hz, GPS 1 Hz whose position repeats
+    the last fix before ``frozen`` inside it (speed and course stay live). ``resolution_m``:
+    positions rounded down to a multiple of it (a coarse receiver)."""
+    out, last = [], None
+    for k in range(round(t1 * 50) + 1):
+        t = k / 50
+        if k % 5 == 0:
+            out += eng.handle(COMPASS, compass(t, 90.0))
+        out += eng.handle(IMU, imu(t))
+        if k % 50 == 0:
+            east = speed * t
+            if resolution_m:
+                east = resolution_m * (east // resolution_m)
+            vel = {"speed_mps": speed, "course_deg": 90.0} if doppler else {}
+            fix = gps(t, east, 0.0, **vel)
+            if frozen[0] <= t < frozen[1] and last is not None:
+                fix = {**fix, "lat_deg": last["lat_deg"], "lon_deg": last["lon_deg"]}
+            else:
+                last = fix
+            out += eng.handle(GPS, fix)
+    return out
+
+
+def _at(out: list, topic, t0: float, t1: float) -> list[dict]:
+    return [m for tp, m in out if tp is topic and t0 * 1e9 <= m["stamp_ns"] < t1 * 1e9]
+
+
+@pytest.mark.parametrize("doppler", [True, False])  # the fix's own speed, else the filter's
+def test_a_frozen_position_is_refused_and_the_cr_falls_as_in_an_outage(doppler: bool) -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    out = _run(eng, 90.0, doppler=doppler)
+    # 30 repeats of the 29 s fix; at 2 m/s those at 30 s and 31 s (2, 4 m of motion) pass
+    assert eng.rejected["gps: frozen"] == 28
+    crs = _at(out, CR, 33.0, 60.0)
+    assert crs and {m["mode"] for m in crs} == {"outage"} and crs[-1]["cr_pct"] == 20.0
+    last = _at(out, FUSED, 59.0, 60.0)[-1]
+    assert abs(last["east_m"] - 2.0 * last["stamp_ns"] / 1e9) < 10.0  # dead reckoned along
+    after = _at(out, CR, 70.0, 91.0)
+    assert all(m["mode"] == "update" for m in after) and after[-1]["cr_pct"] > 80.0
+    assert eng.rejected["gps: frozen"] == 28  # the live fixes after it are not refused
+
+
+def test_a_vessel_at_rest_repeating_its_position_is_not_refused() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    out = _run(eng, 60.0, speed=0.0, frozen=(0.0, 0.0), resolution_m=1.0)
+    assert eng.rejected["gps: frozen"] == 0
+    assert all(m["mode"] == "update" for m in _at(out, CR, 5.0, 61.0))
+
+
+def test_a_coarse_receiver_on_a_slow_vessel_is_not_refused() -> None:
+    # 0.5 m/s with positions on a 2 m grid: each repeats up to 4 times, 1.5 m of motion
+    eng = FusionEngine(FusionSettings(), GEO)
+    _run(eng, 60.0, speed=0.5, frozen=(0.0, 0.0), resolution_m=2.0)
+    assert eng.rejected["gps: frozen"] == 0
+
+
+def test_off_at_zero_and_configurable() -> None:
+    eng = FusionEngine(FusionSettings(frozen_after_m=0.0), GEO)
+    _run(eng, 70.0)
+    assert eng.rejected["gps: frozen"] == 0
+    eng = FusionEngine(FusionSettings(frozen_after_m=20.0), GEO)
+    _run(eng, 70.0)
+    assert eng.rejected["gps: frozen"] == 21  # from 20 m of motion (39 s) to the end (59 s)
