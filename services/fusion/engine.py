@@ -88,7 +88,7 @@ class _State:
     fix_seen_ns: int | None = None  # last fix of any verdict (duplicates)
     same_pos: tuple[float, float] | None = None  # lat/lon of the last fix (a frozen receiver)
     same_ns: int = 0  # stamp of the last fix with that position
-    same_motion_m: float = 0.0  # how far the vessel should have moved since it first came
+    same_moved_en: tuple[float, float] = (0.0, 0.0)  # how far its velocity says it moved since
     outage_ref: np.ndarray | None = None  # covariance scaling the outage boundaries
     cr_last: float = 100.0  # CR of the last fix, as published (window, hold)
     cr_last_method: float = 100.0  # its METHOD §2 CR alone
@@ -463,20 +463,24 @@ class FusionEngine:
 
     # ---------------------------------------------------------------- GPS
     def _frozen(self, msg: dict, t: int) -> bool:
-        """True when the fix repeats the last fix's position bit for bit although the vessel
-        should have moved frozen_after_m since that position first came: by the fix's own
-        speed (Doppler, which a stuck position output does not stop), else the filter's."""
+        """True when the fix repeats the last fix's position bit for bit although its own
+        velocity (speed and course: Doppler, which a stuck position output does not stop) says
+        the vessel moved frozen_after_m since that position first came. Only the fixes' own
+        velocity counts, each at least frozen_min_speed_mps: the filter's would feed on the
+        refusals (nothing corrects it then), and a moored boat's Doppler noise is not motion.
+        A fix without one (or slower, or a glitch above max_speed_mps) starts the sum afresh."""
         st = self.st
         pos = (float(msg["lat_deg"]), float(msg["lon_deg"]))
-        if pos != st.same_pos:
-            st.same_pos, st.same_ns, st.same_motion_m = pos, t, 0.0
+        v = self._velocity_of(msg)
+        if pos != st.same_pos or v is None or math.hypot(*v) < self.s.frozen_min_speed_mps:
+            st.same_pos, st.same_ns, st.same_moved_en = pos, t, (0.0, 0.0)
             return False
-        spd = msg.get("speed_mps")
-        if spd is None:
-            spd = math.hypot(*self.kf.x[2:, 0]) if self.kf.initialized else 0.0
-        st.same_motion_m += min(float(spd), self.s.max_speed_mps) * (t - st.same_ns) / NS
+        dt = (t - st.same_ns) / NS
+        st.same_moved_en = (st.same_moved_en[0] + float(v[0]) * dt,
+                            st.same_moved_en[1] + float(v[1]) * dt)
         st.same_ns = t
-        return self.s.frozen_after_m > 0 and st.same_motion_m >= self.s.frozen_after_m
+        return self.s.frozen_after_m > 0 and math.hypot(*st.same_moved_en) >= \
+            self.s.frozen_after_m
 
     def _fix_std(self, msg: dict) -> float | None:
         acc = msg.get("accuracy_m")
@@ -501,8 +505,8 @@ class FusionEngine:
         if self._frozen(msg, t):
             st.fix_seen_ns = t
             st.fixes_rejected += 1
-            self._reject("gps: frozen", f"the position of {st.same_motion_m:.0f} m of motion "
-                         "ago, repeated exactly")
+            self._reject("gps: frozen", f"the position of {math.hypot(*st.same_moved_en):.0f} m "
+                         "of motion ago, repeated exactly")
             return []
         std = self._fix_std(msg)
         if std is None:

@@ -168,13 +168,16 @@ class FusionSettings:
     compass_timeout_s: float = 2.0
     # Minimum fused speed for the velocity's course to stand in for a silent compass, m/s.
     min_course_speed_mps: float = 0.5
-    # A fix repeating the last fix's latitude and longitude exactly, when the vessel should
-    # have moved this far since that position first came (the fix's own speed, else the
-    # filter's, times the time since), is rejected (gps: frozen) until the position changes: the
-    # receiver's position output stuck while its Doppler speed did not. Above the position's
-    # resolution at a slow speed (NMEA's 4 decimals of a minute: 0.19 m; 2 decimals: 18 m);
-    # metres, 0: off.
+    # A fix repeating the last fix's latitude and longitude exactly, when the fixes' own speed
+    # and course (Doppler) say the vessel moved this far since that position first came, is
+    # rejected (gps: frozen) until the position changes: the receiver's position output stuck
+    # while its Doppler did not. Above the position's resolution, the step of its last digit
+    # (NMEA with 4 decimals of a minute: 0.19 m; 3: 1.9 m; 2: 18 m, where 25 m would do);
+    # metres, 0: off. Fixes without speed and course are never refused.
     frozen_after_m: float = 5.0
+    # Only fixes at least this fast count towards frozen_after_m; a slower one starts the sum
+    # afresh (a boat at its mooring: Doppler noise, surging), m/s.
+    frozen_min_speed_mps: float = 0.5
     # Horizontal specific force above this is not a boat's: the IMU sample is rejected, m/s².
     max_accel_mps2: float = 30.0
     # Magnetic variation applied to magnetic headings that do not carry their own, degrees east,
@@ -234,7 +237,8 @@ class FusionSettings:
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         for name in ("reorder_window_s", "max_lead_s", "imu_timeout_s", "compass_timeout_s",
-                     "reinit_gap_s", "outage_after_s", "min_course_speed_mps", "frozen_after_m"):
+                     "reinit_gap_s", "outage_after_s", "min_course_speed_mps", "frozen_after_m",
+                     "frozen_min_speed_mps"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")

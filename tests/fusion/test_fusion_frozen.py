@@ -1,8 +1,12 @@
 """A receiver whose position output sticks (frozen_after_m): its repeated fixes are refused once
-the vessel should have moved that far, the CR falls as in an outage, and the live fixes after it
-are fused; a vessel at rest, or one slower than the position's resolution, is not refused."""
+their own speed and course say the vessel moved that far, the CR falls as in an outage, and the
+live fixes after it are fused. Never refused: a vessel at rest or moored (Doppler noise, a speed
+glitch), a slow one with coarse positions, fixes without speed and course (the filter's own
+speed would feed on the refusals: a review's case ran 3 km off at rest)."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 from fusion_msgs import GEO, compass, gps, imu
@@ -13,21 +17,24 @@ from services.fusion.settings import FusionSettings
 
 
 def _run(eng: FusionEngine, t1: float, *, speed: float = 2.0, frozen=(30.0, 60.0),
-         doppler: bool = True, resolution_m: float = 0.0) -> list:
-    """Heading east at ``speed`` m/s; IMU 50 Hz, compass 10 Hz, GPS 1 Hz whose position repeats
-    the last fix before ``frozen`` inside it (speed and course stay live). ``resolution_m``:
-    positions rounded down to a multiple of it (a coarse receiver)."""
+         doppler: bool = True, resolution_m: float = 0.0, accel_bias: float = 0.0,
+         sog=None) -> list:
+    """Heading east at ``speed`` m/s; IMU 50 Hz (reading ``accel_bias`` forward), compass 10 Hz,
+    GPS 1 Hz whose position repeats the last fix before ``frozen`` inside it (speed and course
+    stay live). ``resolution_m``: positions rounded down to a multiple of it (a coarse
+    receiver). ``sog(t)``: the fixes' reported speed instead of ``speed``."""
     out, last = [], None
     for k in range(round(t1 * 50) + 1):
         t = k / 50
         if k % 5 == 0:
             out += eng.handle(COMPASS, compass(t, 90.0))
-        out += eng.handle(IMU, imu(t))
+        out += eng.handle(IMU, imu(t, accel_bias))
         if k % 50 == 0:
             east = speed * t
             if resolution_m:
                 east = resolution_m * (east // resolution_m)
-            vel = {"speed_mps": speed, "course_deg": 90.0} if doppler else {}
+            vel = {"speed_mps": speed if sog is None else sog(t), "course_deg": 90.0} \
+                if doppler else {}
             fix = gps(t, east, 0.0, **vel)
             if frozen[0] <= t < frozen[1] and last is not None:
                 fix = {**fix, "lat_deg": last["lat_deg"], "lon_deg": last["lon_deg"]}
@@ -41,10 +48,9 @@ def _at(out: list, topic, t0: float, t1: float) -> list[dict]:
     return [m for tp, m in out if tp is topic and t0 * 1e9 <= m["stamp_ns"] < t1 * 1e9]
 
 
-@pytest.mark.parametrize("doppler", [True, False])  # the fix's own speed, else the filter's
-def test_a_frozen_position_is_refused_and_the_cr_falls_as_in_an_outage(doppler: bool) -> None:
+def test_a_frozen_position_is_refused_and_the_cr_falls_as_in_an_outage() -> None:
     eng = FusionEngine(FusionSettings(), GEO)
-    out = _run(eng, 90.0, doppler=doppler)
+    out = _run(eng, 90.0)
     # 30 repeats of the 29 s fix; at 2 m/s those at 30 s and 31 s (2, 4 m of motion) pass
     assert eng.rejected["gps: frozen"] == 28
     crs = _at(out, CR, 33.0, 60.0)
@@ -54,6 +60,31 @@ def test_a_frozen_position_is_refused_and_the_cr_falls_as_in_an_outage(doppler: 
     after = _at(out, CR, 70.0, 91.0)
     assert all(m["mode"] == "update" for m in after) and after[-1]["cr_pct"] > 80.0
     assert eng.rejected["gps: frozen"] == 28  # the live fixes after it are not refused
+
+
+def test_fixes_without_speed_and_course_are_never_refused() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    _run(eng, 90.0, doppler=False)
+    assert eng.rejected["gps: frozen"] == 0
+
+
+@pytest.mark.parametrize("accel_bias", [0.0, 0.05])
+def test_at_rest_without_speed_nothing_is_refused_and_nothing_runs_away(accel_bias) -> None:
+    # a review's case: the filter's speed stood in for the fix's; with an IMU bias it was never
+    # 0, the refusals left it uncorrected, and the estimate ran 8.7 km off in 600 s
+    eng = FusionEngine(FusionSettings(), GEO)
+    out = _run(eng, 300.0, speed=0.0, frozen=(0.0, 0.0), doppler=False, accel_bias=accel_bias)
+    assert eng.rejected["gps: frozen"] == 0
+    assert abs(_at(out, FUSED, 299.0, 301.0)[-1]["east_m"]) < 5.0  # the bias's lag, no more
+
+
+@pytest.mark.parametrize("sog", [lambda t: 0.1, lambda t: 0.4 * abs(math.sin(t / 7)),
+                                 lambda t: 99.0 if t == 50 else 0.0])
+def test_a_moored_boat_is_not_refused(sog) -> None:
+    # Doppler noise, surging at the mooring, a speed glitch (above max_speed_mps: not used)
+    eng = FusionEngine(FusionSettings(), GEO)
+    _run(eng, 300.0, speed=0.0, frozen=(0.0, 0.0), sog=sog)
+    assert eng.rejected["gps: frozen"] == 0
 
 
 def test_a_vessel_at_rest_repeating_its_position_is_not_refused() -> None:
