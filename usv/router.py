@@ -13,16 +13,15 @@ import argparse
 import json
 import logging
 import os
-import signal
 import threading
 from collections.abc import Sequence
-from typing import Any
 
 import zenoh
 
 from usv import procs
 from usv.entry import setup_logging
 from usv.session import DEFAULT_ROUTER
+from usv.signals import stop_on_signals
 
 log = logging.getLogger(__name__)
 
@@ -49,12 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     setup_logging(args.log_level)
     listen = args.listen or ([] if args.zenoh_config else [DEFAULT_ROUTER])
     stop = threading.Event()
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop_on_signals(stop)
     procs.exit_with_parent(stop)
     conf = router_config(listen, args.zenoh_config)
     session = zenoh.open(conf)

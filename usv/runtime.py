@@ -33,11 +33,12 @@ from usv import procs
 from usv.bus import Bus
 from usv.codec import MessageError
 from usv.session import ZenohSettings, open_session
+from usv.signals import stop_on_signals
 
 log = logging.getLogger(__name__)
 # A service still stopping this long after the signal, at the edge of its 2 s budget (the
 # monitor's drain alone may take 1.2 s), writes every thread's stack to stderr (its log): a
-# rare shutdown hang then says where it was (one seen in CI, not reproduced).
+# rare shutdown hang then says where it was (so the deadlock usv/signals.py avoids was found).
 STUCK_STACKS_S = 1.9
 
 
@@ -58,16 +59,14 @@ class ServiceRuntime:
         self.bus: Bus = None  # type: ignore[assignment]
         self._token: Any = None
 
-    def _on_signal(self, signum: int, _frame: Any) -> None:
+    def _on_signal(self, signum: int) -> None:  # on usv.signals' relay thread, not in the handler
         log.info("%s: %s, stopping", self.name, signal.Signals(signum).name)
         if not self.stop.is_set():
             faulthandler.dump_traceback_later(STUCK_STACKS_S, exit=False)
-        self.stop.set()
 
     def __enter__(self) -> ServiceRuntime:
         if self._handle_signals and threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, self._on_signal)
-            signal.signal(signal.SIGINT, self._on_signal)
+            stop_on_signals(self.stop, on_signal=self._on_signal)
         try:
             self.session = open_session(self.zs)
         except zenoh.ZError as exc:  # no router there: one line, not a traceback

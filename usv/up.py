@@ -26,6 +26,7 @@ from usv import settings as settings_mod
 from usv.bus import Bus
 from usv.entry import setup_logging
 from usv.session import ZenohSettings, open_session
+from usv.signals import stop_on_signals
 
 SERVICES = ("monitor", "planner", "fusion", "sensors")  # consumers first, so nothing is missed
 
@@ -130,8 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "or pick --port", file=sys.stderr)
         return 2
     stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):  # SIGHUP: terminal closed
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop, (signal.SIGTERM, signal.SIGINT, signal.SIGHUP))  # HUP: terminal closed
 
     rc = 0
     children: list[tuple[str, Any]] = []

@@ -7,17 +7,16 @@ Ctrl-C (or --duration) stops it.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
-from typing import Any
 
 from schemas.registry import ALERTS, CR, FUSED, PATH, RISK, Topic
 from usv.bus import Bus
 from usv.shore import connect
 from usv.shore.plan import query_plan
 from usv.shore.views import WatchState, render_watch
+from usv.signals import stop_on_signals
 
 TOPICS = (FUSED, CR, RISK, PATH, ALERTS)
 
@@ -42,12 +41,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     connect.add_args(p)
     a = p.parse_args(argv)
     stop = threading.Event()
-
-    def on_signal(_signum: int, _frame: Any) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop_on_signals(stop)
     try:
         settings = connect.from_args(a)
         session = connect.open_session(settings)

@@ -1,0 +1,50 @@
+"""Stopping on SIGTERM / SIGINT without a deadlock.
+
+A Python signal handler runs in the main thread between two bytecodes, possibly while that
+thread holds a lock. ``Event.set()`` in the handler, while the main thread is inside
+``wait()`` on the same event (re-acquiring its condition's lock), blocks forever: the monitor
+hung so after SIGTERM, rarely (twice in CI, once in 60 runs on a loaded machine; its stack dump
+showed ``_on_signal`` -> ``Event.set`` inside ``Event.wait``). So the handler only writes the
+signal's number to a pipe, which is async-signal-safe, and a daemon thread reads it and does the
+rest: the caller's ``on_signal`` (logging, say), then ``stop.set()``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from collections.abc import Callable, Iterable
+
+DEFAULT_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+
+def stop_on_signals(stop: threading.Event, signals: Iterable[int] = DEFAULT_SIGNALS,
+                    on_signal: Callable[[int], None] | None = None) -> None:
+    """Set ``stop`` (after calling ``on_signal(signum)``) when one of ``signals`` arrives; call
+    from the main thread (Python installs handlers only there)."""
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+
+    def handler(signum: int, _frame: object) -> None:
+        try:
+            os.write(w, bytes([signum]))
+        except OSError:  # the pipe is full (a storm of signals): those queued are enough
+            pass
+
+    def relay() -> None:
+        while True:
+            try:
+                data = os.read(r, 64)
+            except OSError:
+                return
+            if not data:
+                return
+            for signum in data:
+                if on_signal is not None:
+                    on_signal(signum)
+                stop.set()
+
+    threading.Thread(target=relay, name="signal-relay", daemon=True).start()
+    for sig in signals:
+        signal.signal(sig, handler)
