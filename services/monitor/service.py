@@ -344,7 +344,7 @@ class Monitor:
         """Write everything received, finish the file.
 
         ``stopped_at``: monotonic time of the stop request. Until the input has been quiet for
-        SHUTDOWN_QUIET_S (at most SHUTDOWN_LISTEN_S), the monitor keeps its subscription, so
+        SHUTDOWN_QUIET_S since the stop (at most SHUTDOWN_LISTEN_S), it keeps its subscription, so
         messages already on their way to it (in Zenoh's buffers) are recorded too, then stops
         subscribing. Queued messages are fully handled for SHUTDOWN_FULL_S, then written raw
         (the raw path skips the Foxglove conversions and alert rules, a fused state's biggest
@@ -360,8 +360,10 @@ class Monitor:
             now = time.monotonic()
             if now >= deadline:
                 break
+            # quiet since the stop too: input on its way but held up (a loaded machine) has at
+            # least that long to come, even when the last message came well before the stop
             if self._subs and (now >= listen_until or (
-                    not q and now - self._last_rx >= SHUTDOWN_QUIET_S)):
+                    not q and now - max(self._last_rx, t0) >= SHUTDOWN_QUIET_S)):
                 self._unsubscribe()
             if q:
                 if now < full_until:
