@@ -59,9 +59,10 @@ STEP_S = 0.05  # wall seconds of handling between two checks of the stop event a
 # (counted, logged). The rest of the budget: finishing the file, closing the session, exiting.
 SHUTDOWN_FULL_S = 0.1
 SHUTDOWN_DRAIN_S = 1.2
-# input quiet this long: nothing more on its way, stop subscribing. Generous: on a loaded VM,
-# delivery from the router can pause for tens of ms (a CI run lost a burst's last 25 messages
-# with 50 ms here, or at the listening limit: the log that would say which was gone).
+# input quiet this long (counted from the stop at the earliest): nothing more on its way, stop
+# subscribing. Generous: on a loaded machine delivery from the router pauses for tens of ms (with
+# 50 ms, and counted from the last message only, a CI run lost a burst's last 25 messages and a
+# loaded local run all 5,500).
 SHUTDOWN_QUIET_S = 0.1
 SHUTDOWN_LISTEN_S = 0.4  # stop subscribing this long after the stop request at the latest
 _LOG_LEVEL = {"info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
