@@ -10,10 +10,12 @@ import math
 
 import pytest
 from fusion_msgs import GEO, compass, gps, imu
+from test_fusion_nmea_log import read
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU
 from services.fusion.engine import FusionEngine
 from services.fusion.settings import FusionSettings
+from usv.geo import GeoReference
 
 
 def _run(eng: FusionEngine, t1: float, *, speed: float = 2.0, frozen=(30.0, 60.0),
@@ -108,3 +110,21 @@ def test_off_at_zero_and_configurable() -> None:
     eng = FusionEngine(FusionSettings(frozen_after_m=20.0), GEO)
     _run(eng, 70.0)
     assert eng.rejected["gps: frozen"] == 21  # from 20 m of motion (39 s) to the end (59 s)
+
+
+def test_real_receivers_logs_have_no_frozen_fix(shared) -> None:
+    # gps.log repeats its position 164 times in 1,201 fixes, gofree-merrimac.log 66 in 142,
+    # skytraq-PX1172RH_DS.log 8 in 9: a vessel at rest or slow, none of them a stuck receiver
+    repeats = 0
+    for name in ("bundg_zeus_9.log", "gofree-merrimac.log", "gps.log", "rst39.log",
+                 "skytraq-PX1172RH_DS.log"):
+        msgs = read(shared / "data/nmea" / name)
+        fixes = [m for t, m in msgs if t is GPS]
+        repeats += sum((a["lat_deg"], a["lon_deg"]) == (b["lat_deg"], b["lon_deg"])
+                       for a, b in zip(fixes, fixes[1:], strict=False))
+        eng = FusionEngine(FusionSettings(), GeoReference(500, 500, 4.0, fixes[0]["lat_deg"],
+                                                          fixes[0]["lon_deg"]))
+        for topic, msg in msgs:
+            eng.handle(topic, msg)
+        assert eng.rejected["gps: frozen"] == 0, name
+    assert repeats == 238
