@@ -132,6 +132,8 @@ WRITE_KEYS = [t.key_for(service="fusion") for t in PUBLISHED]
 def _session_in_mode(s: connect.ShoreSettings, mode: str):
     conf = connect.zenoh_config(s)
     conf.insert_json5("mode", json.dumps(mode))
+    # a peer or router listens by default, on every address (a router on 7447): loopback only
+    conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
     return zenoh.open(conf)
 
 
