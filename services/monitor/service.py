@@ -301,8 +301,9 @@ class Monitor:
         return []
 
     def _on_risk(self, m: dict, recv_ns: int) -> list[Alert]:
+        # ra_assessed: not in logs recorded before it existed
         extra = {k: m[k] for k in ("alpha", "cr_pct", "w_cr", "w_obs", "min_dobs_cells",
-                                   "d_safe_cells")}
+                                   "d_safe_cells", "ra_assessed") if k in m}
         return self.rules.on_risk(m["stamp_ns"], m["ra"], extra)
 
     def _on_cr(self, m: dict, recv_ns: int) -> list[Alert]:

@@ -8,7 +8,7 @@ and the constraint safety factor alpha of the constrained map.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 
 @dataclass(frozen=True)
@@ -38,10 +38,13 @@ class Risk:
     ra: int
     alpha: float
     near_goal: bool
+    ra_assessed: int | None = None  # Table II's grade of these numbers, if ra is a held one
 
     def as_msg(self) -> dict:
         """The ``risk`` object of plan_path / the body of risk_assessment."""
-        return asdict(self)
+        m = asdict(self)
+        m["ra_assessed"] = self.ra if self.ra_assessed is None else self.ra_assessed
+        return m
 
 
 def w_obs(d_safe: float, min_dobs: float) -> float:
@@ -91,3 +94,19 @@ def assess(cr_pct: float, min_dobs_cells: float, d_safe_cells: float, p: RiskPar
     ra = grade(wcr, wobs, min_dobs_cells, d_safe_cells, p)
     return Risk(float(cr_pct), p.a_pct, wcr, float(min_dobs_cells), float(d_safe_cells), wobs,
                 ra, alpha_for(ra, wcr, wobs, p), near_goal)
+
+
+def hold_downgrade(raw: Risk, in_force: Risk | None, lower_since_ns: int | None,
+                   stamp_ns: int, clear_s: float) -> tuple[Risk, int | None]:
+    """The risk in force (ours; the paper's grade is instantaneous): a higher Table II grade
+    takes effect at once, a lower one only once it has been assessed for ``clear_s`` of sensor
+    time in a row, so a vessel running along d_safe does not flap 0 <-> I (an alert and a replan
+    each) at every fix. Meanwhile the grade and alpha in force stay; the weights and distances
+    are the current ones, ``ra_assessed`` the grade they give. Returns (risk in force, stamp the
+    lower grade was first assessed)."""
+    if in_force is None or raw.ra >= in_force.ra:
+        return raw, None
+    since = stamp_ns if lower_since_ns is None else lower_since_ns
+    if stamp_ns - since >= clear_s * 1e9:
+        return raw, None
+    return replace(raw, ra=in_force.ra, alpha=in_force.alpha, ra_assessed=raw.ra), since

@@ -94,6 +94,8 @@ class PlannerService:
         self.goal = messages.default_goal(self.chart, s.goal_cell, s.goal_lat_deg, s.goal_lon_deg)
         if not 0.0 <= s.heuristic_lambda <= 1.0:
             raise ValueError("heuristic_lambda must be in [0, 1]")
+        if not (math.isfinite(s.grade_clear_s) and s.grade_clear_s >= 0):
+            raise ValueError(f"grade_clear_s must be a number >= 0, got {s.grade_clear_s!r}")
         self.params = risk.RiskParams(s.a_pct, s.to_obs, s.to_cr, s.alpha_small, s.alpha_large)
         self.abort = np.zeros(1, dtype=np.uint8)  # set on shutdown: every planner's march ends
         self.planner = self._new_planner()
@@ -106,6 +108,7 @@ class PlannerService:
         self._map_alpha: float | None = None
         self._pooled = constrained_map.pool_min(self.planner.distance, s.map_max_side)
         self._last_plan_ns: int | None = None
+        self._lower_since_ns: int | None = None  # a lower grade assessed since (hold_downgrade)
         # replies go on the concrete key: a query on a wildcard (usv/**) must not be answered
         # on that wildcard
         self._path_key = bus.key(PATH)
@@ -203,8 +206,10 @@ class PlannerService:
         with self.state.lock:
             self.state.cr_is_stale = stale
             self.state.cr_stale += stale
-        r = self.assess(cell, cr)
         prev = self.state.risk
+        r, self._lower_since_ns = risk.hold_downgrade(self.assess(cell, cr), prev,
+                                                      self._lower_since_ns, stamp,
+                                                      self.s.grade_clear_s)
         if self._last_plan_ns is None:
             reason = "initial"
         elif prev is not None and r.ra != prev.ra:

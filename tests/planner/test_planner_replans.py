@@ -31,13 +31,22 @@ SCRIPT: list[tuple[str, float, object]] = [
     ("f", 10.0, NEAR),  # near the goal: d_safe 10 > 12 cells → RA 0
     ("f", 1.0, FAR), ("cr", 1.0, 50.0),  # out of order: rejected, counted
 ]
+# grade_clear_s 0: the paper's instantaneous grade, every change a replan
 EXPECTED = [(0.0, "initial", 2), (2.0, "interval", 2), (2.5, "grade_change", 3),
             (3.0, "grade_change", 2), (5.0, "interval", 2), (7.0, "interval", 2),
             (8.5, "grade_change", 3), (9.0, "grade_change", 2), (10.0, "grade_change", 0)]
+# grade_clear_s 2: a higher grade at once, a lower one once assessed for 2 s in a row. III from
+# 2.5 s stays in force (the 4.5 s interval plan too) until II has held from 3.0 to 5.0 s; the
+# II from 9.0 s, then 0 near the goal at 10.0 s, have not held 2 s when the script ends.
+EXPECTED_HOLD = [(0.0, "initial", 2), (2.0, "interval", 2), (2.5, "grade_change", 3),
+                 (4.5, "interval", 3), (5.0, "grade_change", 2), (7.0, "interval", 2),
+                 (8.5, "grade_change", 3)]
 
 
-@pytest.mark.parametrize("pace_s", [0.0, 0.03], ids=["burst", "paced"])
-def test_replans_at_rule_stamps(router, tmp_path, pace_s: float) -> None:
+@pytest.mark.parametrize(("pace_s", "clear_s"), [(0.0, 0.0), (0.03, 0.0), (0.0, 2.0)],
+                         ids=["burst", "paced", "burst-hold"])
+def test_replans_at_rule_stamps(router, tmp_path, pace_s: float, clear_s: float) -> None:
+    expected = EXPECTED_HOLD if clear_s else EXPECTED
     session = open_session(ZenohSettings(connect=[router]))
     bus = Bus(session)
     paths: list[dict] = []
@@ -50,7 +59,8 @@ def test_replans_at_rule_stamps(router, tmp_path, pace_s: float) -> None:
     p = procs.spawn_service("planner", router, log=log,
                             extra=["--chart", str(tmp_path / "lagoon.png"), "--goal-cell",
                                    "125,100", "--replan-interval-s", "2",
-                                   "--near-goal-radius-cells", "20", "--cr-max-age-s", "5"])
+                                   "--near-goal-radius-cells", "20", "--cr-max-age-s", "5",
+                                   "--grade-clear-s", str(clear_s)])
     try:
         assert wait_until(lambda: list(session.get(PATH.key, timeout=1.0)), 60), log.read_text()
         for kind, stamp, value in SCRIPT:
@@ -60,15 +70,20 @@ def test_replans_at_rule_stamps(router, tmp_path, pace_s: float) -> None:
                 pub_f.put(fused(geo, stamp, value))
             if pace_s:
                 time.sleep(pace_s)
-        assert wait_until(lambda: len(paths) >= len(EXPECTED), 20), (paths, log.read_text())
+        assert wait_until(lambda: len(paths) >= len(expected), 20), (paths, log.read_text())
         time.sleep(0.3)  # nothing more may come
         got = [(m["stamp_ns"] / 1e9, m["reason"], m["risk"]["ra"]) for m in paths]
-        assert got == EXPECTED, log.read_text()
+        assert got == expected, log.read_text()
         stale = paths[6]["risk"]
         assert stale["cr_pct"] == 0.0 and stale["w_cr"] == 1.0
-        near = paths[8]["risk"]
-        assert near["near_goal"] and near["d_safe_cells"] == 10.0 and near["alpha"] == 0.0
-        assert not paths[7]["risk"]["near_goal"] and paths[7]["risk"]["d_safe_cells"] == 40.0
+        if clear_s:  # held: grade III's alpha, today's CR (95 %: w(CR) below To_CR, i.e. II)
+            held = paths[3]["risk"]
+            assert held["alpha"] == 0.8 and held["cr_pct"] == 95.0 and held["w_cr"] < 0.5
+            assert (held["ra"], held["ra_assessed"]) == (3, 2)
+        else:
+            near = paths[8]["risk"]
+            assert near["near_goal"] and near["d_safe_cells"] == 10.0 and near["alpha"] == 0.0
+            assert not paths[7]["risk"]["near_goal"] and paths[7]["risk"]["d_safe_cells"] == 40.0
 
         def counted() -> bool:
             h = health[-1] if health else {"rejected": {}, "details": {}}
@@ -76,7 +91,7 @@ def test_replans_at_rule_stamps(router, tmp_path, pace_s: float) -> None:
                     and h["rejected"].get("confidence_rate: out of order") == 1
                     and h["details"].get("cr_stale") == 1)
         assert wait_until(counted, 5), health[-1:]
-        assert health[-1]["details"]["plans"] == len(EXPECTED)
+        assert health[-1]["details"]["plans"] == len(expected)
     finally:
         elapsed = procs.stop(p)
         session.close()

@@ -74,3 +74,23 @@ def test_bad_inputs() -> None:
     for bad in ({"alpha_small": -0.1}, {"alpha_large": 1.5}, {"alpha_large": float("nan")}):
         with pytest.raises(ValueError, match=r"\[0, 1\]"):
             risk.RiskParams(**bad)
+
+
+def _r(ra: int, alpha: float, cr: float = 90.0) -> risk.Risk:
+    return risk.Risk(cr, 75.0, (75.0 - cr) / 75.0, 30.0, 40.0, 0.25, ra, alpha, False)
+
+
+def test_a_higher_grade_at_once_a_lower_one_once_it_has_held() -> None:
+    s = 1_000_000_000
+    three = _r(3, 0.8)
+    assert risk.hold_downgrade(three, _r(1, 0.1), None, 10 * s, 5.0) == (three, None)  # rise
+    assert risk.hold_downgrade(_r(0, 0.0), None, None, 0, 5.0) == (_r(0, 0.0), None)  # first
+    got, since = risk.hold_downgrade(_r(2, 0.5, cr=95.0), three, None, 10 * s, 5.0)
+    assert (got.ra, got.alpha, got.cr_pct, since) == (3, 0.8, 95.0, 10 * s)  # held, today's CR
+    assert got.as_msg()["ra_assessed"] == 2 and three.as_msg()["ra_assessed"] == 3
+    got, since = risk.hold_downgrade(_r(0, 0.0), three, since, 14 * s, 5.0)
+    assert (got.ra, since) == (3, 10 * s)  # any lower grade: the wait goes on
+    assert risk.hold_downgrade(_r(0, 0.0), three, since, 15 * s, 5.0) == (_r(0, 0.0), None)
+    # back at the grade in force: the wait starts again next time
+    assert risk.hold_downgrade(_r(3, 0.8), three, since, 12 * s, 5.0) == (_r(3, 0.8), None)
+    assert risk.hold_downgrade(_r(0, 0.0), three, None, 12 * s, 0.0) == (_r(0, 0.0), None)

@@ -42,6 +42,10 @@ def test_format_path_shows_metadata_and_waypoints() -> None:
     assert "RA 0 (no collision risk), alpha 0.000, CR 90.0% (A 75%)" in text
     assert text.splitlines()[-2].split() == ["0", "50.361000", "-4.153800", "-434.0", "546.0"]
     assert "lat_deg" not in planfmt.format_path(example("plan_path"), waypoints=False)
+    assert "held" not in text
+    held = example("plan_path")
+    held["risk"] |= {"ra": 3, "alpha": 0.8, "ra_assessed": 1}
+    assert "RA 3 (" in (t := planfmt.format_path(held)) and "held (assessed RA 1)" in t
 
 
 def test_plan_error_shown_plainly() -> None:

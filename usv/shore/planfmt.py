@@ -56,7 +56,9 @@ def format_path(path: dict[str, Any], waypoints: bool = True) -> str:
         f"  risk        RA {r['ra']} ({RA_TEXT.get(r['ra'], '?')}), alpha {r['alpha']:.3f}, "
         f"CR {r['cr_pct']:.1f}% (A {r['a_pct']:.0f}%), "
         f"min d_obs {r['min_dobs_cells']:.1f} / d_safe {r['d_safe_cells']:.1f} cells"
-        + (", near goal" if r["near_goal"] else ""),
+        + (", near goal" if r["near_goal"] else "")
+        + (f", held (assessed RA {r['ra_assessed']})"
+           if r.get("ra_assessed", r["ra"]) != r["ra"] else ""),
         f"  lambda      {path['lambda']:g}",
         f"  computed    {path['compute_ms']:.1f} ms, {path['cells_visited']} cells visited",
     ]
