@@ -8,6 +8,8 @@ and the constraint safety factor alpha of the constrained map.
 from __future__ import annotations
 
 import math
+from collections import deque
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, replace
 
 
@@ -96,17 +98,39 @@ def assess(cr_pct: float, min_dobs_cells: float, d_safe_cells: float, p: RiskPar
                 ra, alpha_for(ra, wcr, wobs, p), near_goal)
 
 
-def hold_downgrade(raw: Risk, in_force: Risk | None, lower_since_ns: int | None,
-                   stamp_ns: int, clear_s: float) -> tuple[Risk, int | None]:
-    """The risk in force (ours; the paper's grade is instantaneous): a higher Table II grade
-    takes effect at once, a lower one only once it has been assessed for ``clear_s`` of sensor
-    time in a row, so a vessel running along d_safe does not flap 0 <-> I (an alert and a replan
-    each) at every fix. Meanwhile the grade and alpha in force stay; the weights and distances
-    are the current ones, ``ra_assessed`` the grade they give. Returns (risk in force, stamp the
-    lower grade was first assessed)."""
-    if in_force is None or raw.ra >= in_force.ra:
-        return raw, None
-    since = stamp_ns if lower_since_ns is None else lower_since_ns
-    if stamp_ns - since >= clear_s * 1e9:
-        return raw, None
-    return replace(raw, ra=in_force.ra, alpha=in_force.alpha, ra_assessed=raw.ra), since
+class GradeHold:
+    """The risk in force (ours; the paper's grade is instantaneous): each grade assessed stays
+    in force until ``clear_s`` of sensor time after it was last assessed, so a higher grade
+    takes effect at once and a lower one only when nothing higher has been assessed for
+    ``clear_s``, and a vessel running along d_safe does not flap 0 <-> I (an alert and a replan
+    each) at every fix. A held grade keeps the largest alpha assessed with it in that time (and
+    at least the current one); the weights and distances are the current ones, ``ra_assessed``
+    the grade they give. Stamps must not go backwards (the service rejects those first)."""
+
+    def __init__(self, clear_s: float) -> None:
+        if not (math.isfinite(clear_s) and clear_s >= 0):
+            raise ValueError(f"grade_clear_s must be a number >= 0, got {clear_s!r}")
+        self.clear_ns = round(clear_s * 1e9)
+        self._seen: deque[tuple[int, int, float]] = deque()  # (stamp, RA, alpha) assessed
+
+    def in_force(self, raw: Risk, stamp_ns: int) -> Risk:
+        """The risk in force at this assessment (``raw``, at ``stamp_ns``), which is kept."""
+        seen = self._seen
+        seen.append((stamp_ns, raw.ra, raw.alpha))
+        while seen[0][0] < stamp_ns - self.clear_ns:
+            seen.popleft()
+        return self._held(raw, seen)
+
+    def peek(self, raw: Risk, stamp_ns: int) -> Risk:
+        """The same, for an assessment that is not kept (an on-demand query)."""
+        recent = [e for e in self._seen if e[0] >= stamp_ns - self.clear_ns]
+        return self._held(raw, [*recent, (stamp_ns, raw.ra, raw.alpha)])
+
+    @staticmethod
+    def _held(raw: Risk, entries: Iterable[tuple[int, int, float]]) -> Risk:
+        seen = list(entries)
+        ra = max(r for _, r, _ in seen)
+        if ra == raw.ra:
+            return raw
+        alpha = max([a for _, r, a in seen if r == ra] + [raw.alpha])
+        return replace(raw, ra=ra, alpha=alpha, ra_assessed=raw.ra)

@@ -94,8 +94,6 @@ class PlannerService:
         self.goal = messages.default_goal(self.chart, s.goal_cell, s.goal_lat_deg, s.goal_lon_deg)
         if not 0.0 <= s.heuristic_lambda <= 1.0:
             raise ValueError("heuristic_lambda must be in [0, 1]")
-        if not (math.isfinite(s.grade_clear_s) and s.grade_clear_s >= 0):
-            raise ValueError(f"grade_clear_s must be a number >= 0, got {s.grade_clear_s!r}")
         self.params = risk.RiskParams(s.a_pct, s.to_obs, s.to_cr, s.alpha_small, s.alpha_large)
         self.abort = np.zeros(1, dtype=np.uint8)  # set on shutdown: every planner's march ends
         self.planner = self._new_planner()
@@ -108,7 +106,7 @@ class PlannerService:
         self._map_alpha: float | None = None
         self._pooled = constrained_map.pool_min(self.planner.distance, s.map_max_side)
         self._last_plan_ns: int | None = None
-        self._lower_since_ns: int | None = None  # a lower grade assessed since (hold_downgrade)
+        self.hold = risk.GradeHold(s.grade_clear_s)  # the grade in force; under state.lock
         # replies go on the concrete key: a query on a wildcard (usv/**) must not be answered
         # on that wildcard
         self._path_key = bus.key(PATH)
@@ -206,10 +204,10 @@ class PlannerService:
         with self.state.lock:
             self.state.cr_is_stale = stale
             self.state.cr_stale += stale
+        raw = self.assess(cell, cr)
+        with self.state.lock:  # a query peeks at the hold from the worker thread
+            r = self.hold.in_force(raw, stamp)
         prev = self.state.risk
-        r, self._lower_since_ns = risk.hold_downgrade(self.assess(cell, cr), prev,
-                                                      self._lower_since_ns, stamp,
-                                                      self.s.grade_clear_s)
         if self._last_plan_ns is None:
             reason = "initial"
         elif prev is not None and r.ra != prev.ra:
@@ -323,6 +321,9 @@ class PlannerService:
         goal = messages.position_cell(geo, req["goal"], "goal")
         planner.cell_of(start, "start")  # off_map / start_on_land before the risk lookup
         r = self.assess(start, self.cr_at(stamp)[0], goal)
+        if "start" not in req:  # from the vessel: the grade in force for it, as a replan's
+            with self.state.lock:
+                r = self.hold.peek(r, stamp)
         alpha = float(req.get("alpha", r.alpha))
         lam = float(req.get("lambda", self.s.heuristic_lambda))
         plan = planner.plan(start, goal, alpha, lam)

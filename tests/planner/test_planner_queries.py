@@ -11,12 +11,12 @@ import msgpack
 import pytest
 import zenoh
 
-from schemas.registry import ALL_KEYS, PATH, PLAN_ERROR, example, family
+from schemas.registry import ALL_KEYS, CR, FUSED, PATH, PLAN_ERROR, example, family
 from services.planner.planning import Aborted
 from services.planner.service import PlannerService
 from services.planner.settings import PlannerSettings
-from tests.conftest import wait_until
-from tests.planner.test_planner_service import lagoon_chart, request
+from tests.conftest import fused_at, wait_until
+from tests.planner.test_planner_service import cr, lagoon_chart, request
 from usv.bus import Bus
 from usv.codec import decode
 from usv.session import ZenohSettings, open_session
@@ -191,3 +191,38 @@ def test_replies_are_on_the_concrete_namespaced_path_key(make_svc) -> None:
     assert want.startswith("boat1/") and "*" not in want
     for q in (latest, plan):
         assert [(k, key) for k, key, _ in q.replies] == [("ok", want)]
+
+
+def _decide(svc: PlannerService, t: float, cell: tuple[float, float],
+            cr_pct: float | None = None) -> tuple[float, str, int, float] | None:
+    if cr_pct is not None:
+        svc.handle(CR, cr(t, cr_pct))
+    assert svc.handle(FUSED, fused_at(svc.chart.geo, t, cell))
+    job = svc.decide()
+    return None if job is None else (t, job.reason, job.risk.ra, job.risk.alpha)
+
+
+FAR = (85.5, 85.5)  # 7 cells off the island: with CR 10 %, III
+EDGE_IN, EDGE_OUT = (51.5, 100.5), (49.5, 100.5)  # 39 / 41 cells off, d_safe 40: II / 0
+
+
+def test_a_held_grade_drops_to_the_highest_since_not_a_momentary_one(make_svc) -> None:
+    # a reviewer's case: III, then II at every fix for 5 s but one fix just outside d_safe
+    svc = make_svc(grade_clear_s=5.0, replan_interval_s=100.0)
+    plans = [_decide(svc, 0.0, FAR, 10.0), *[_decide(svc, i / 2, EDGE_IN) for i in range(1, 11)],
+             _decide(svc, 5.5, EDGE_OUT), _decide(svc, 6.0, EDGE_IN)]
+    assert [p for p in plans if p] == [(0.0, "initial", 3, 0.8), (5.5, "grade_change", 2, 0.5)]
+
+
+def test_a_query_from_the_vessel_plans_with_the_grade_in_force(make_svc) -> None:
+    svc = make_svc(grade_clear_s=5.0, replan_interval_s=100.0)
+    _decide(svc, 0.0, FAR, 10.0)  # III
+    _decide(svc, 1.0, FAR, 95.0)  # II assessed, III in force
+    assert (svc.state.risk.ra, svc.state.risk.alpha) == (3, 0.8)
+    kind, path = answer(svc, request({"cell": [180, 180]}))  # no start: from the vessel
+    r = path["risk"]
+    assert kind == "ok" and (r["ra"], r["alpha"], r["ra_assessed"]) == (3, 0.8, 2), r
+    kind, path = answer(svc, request({"cell": [180, 180]}, {"cell": [85, 85]}))  # a what-if
+    r = path["risk"]
+    assert kind == "ok" and (r["ra"], r["alpha"], r["ra_assessed"]) == (2, 0.5, 2), r
+    assert svc.hold.in_force(svc.assess(FAR, 95.0), int(2e9)).ra == 3  # the query kept nothing

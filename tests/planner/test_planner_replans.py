@@ -35,9 +35,9 @@ SCRIPT: list[tuple[str, float, object]] = [
 EXPECTED = [(0.0, "initial", 2), (2.0, "interval", 2), (2.5, "grade_change", 3),
             (3.0, "grade_change", 2), (5.0, "interval", 2), (7.0, "interval", 2),
             (8.5, "grade_change", 3), (9.0, "grade_change", 2), (10.0, "grade_change", 0)]
-# grade_clear_s 2: a higher grade at once, a lower one once assessed for 2 s in a row. III from
-# 2.5 s stays in force (the 4.5 s interval plan too) until II has held from 3.0 to 5.0 s; the
-# II from 9.0 s, then 0 near the goal at 10.0 s, have not held 2 s when the script ends.
+# grade_clear_s 2: a grade stays in force until 2 s after it was last assessed. III, assessed
+# at 2.5 s only, holds the 4.5 s interval plan too; at 5.0 s the highest since is II. III at
+# 8.5 s still holds over II at 9.0 s and 0 near the goal at 10.0 s when the script ends.
 EXPECTED_HOLD = [(0.0, "initial", 2), (2.0, "interval", 2), (2.5, "grade_change", 3),
                  (4.5, "interval", 3), (5.0, "grade_change", 2), (7.0, "interval", 2),
                  (8.5, "grade_change", 3)]

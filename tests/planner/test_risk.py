@@ -80,17 +80,44 @@ def _r(ra: int, alpha: float, cr: float = 90.0) -> risk.Risk:
     return risk.Risk(cr, 75.0, (75.0 - cr) / 75.0, 30.0, 40.0, 0.25, ra, alpha, False)
 
 
-def test_a_higher_grade_at_once_a_lower_one_once_it_has_held() -> None:
-    s = 1_000_000_000
+S = 1_000_000_000
+
+
+def test_a_higher_grade_at_once_a_lower_one_once_nothing_higher_came_for_clear_s() -> None:
+    hold = risk.GradeHold(5.0)
+    assert hold.in_force(_r(1, 0.1), 0) == _r(1, 0.1)  # the first
     three = _r(3, 0.8)
-    assert risk.hold_downgrade(three, _r(1, 0.1), None, 10 * s, 5.0) == (three, None)  # rise
-    assert risk.hold_downgrade(_r(0, 0.0), None, None, 0, 5.0) == (_r(0, 0.0), None)  # first
-    got, since = risk.hold_downgrade(_r(2, 0.5, cr=95.0), three, None, 10 * s, 5.0)
-    assert (got.ra, got.alpha, got.cr_pct, since) == (3, 0.8, 95.0, 10 * s)  # held, today's CR
+    assert hold.in_force(three, 1 * S) == three  # a rise: at once
+    got = hold.in_force(_r(2, 0.5, cr=95.0), 2 * S)
+    assert (got.ra, got.alpha, got.cr_pct, got.ra_assessed) == (3, 0.8, 95.0, 2)  # held
     assert got.as_msg()["ra_assessed"] == 2 and three.as_msg()["ra_assessed"] == 3
-    got, since = risk.hold_downgrade(_r(0, 0.0), three, since, 14 * s, 5.0)
-    assert (got.ra, since) == (3, 10 * s)  # any lower grade: the wait goes on
-    assert risk.hold_downgrade(_r(0, 0.0), three, since, 15 * s, 5.0) == (_r(0, 0.0), None)
-    # back at the grade in force: the wait starts again next time
-    assert risk.hold_downgrade(_r(3, 0.8), three, since, 12 * s, 5.0) == (_r(3, 0.8), None)
-    assert risk.hold_downgrade(_r(0, 0.0), three, None, 12 * s, 0.0) == (_r(0, 0.0), None)
+    assert hold.in_force(_r(0, 0.0), 6 * S).ra == 3  # III was assessed 5 s ago
+    # III's 5 s are up: the highest grade since, II (at 2 s), not the momentary 0
+    got = hold.in_force(_r(0, 0.0), 6 * S + 1)
+    assert (got.ra, got.alpha, got.ra_assessed) == (2, 0.5, 0)
+    assert hold.in_force(_r(0, 0.0), 7 * S + 1) == _r(0, 0.0)  # nothing above 0 for 5 s
+    assert hold.in_force(_r(1, 0.2), 8 * S) == _r(1, 0.2)
+
+
+def test_a_held_grade_keeps_its_largest_alpha_and_never_less_than_the_current() -> None:
+    hold = risk.GradeHold(5.0)
+    hold.in_force(_r(1, 0.3), 0)
+    hold.in_force(_r(1, 0.1), 1 * S)
+    assert hold.in_force(_r(0, 0.0), 2 * S).alpha == 0.3
+    # settings where grade I's alpha exceeds grade II's (to_obs = to_cr = 0.9, alpha_small 0.3)
+    hold = risk.GradeHold(5.0)
+    hold.in_force(_r(2, 0.3), 0)
+    got = hold.in_force(_r(1, 0.433), 1 * S)
+    assert (got.ra, got.alpha) == (2, 0.433)
+
+
+def test_peek_keeps_nothing_and_zero_is_the_papers_instantaneous_grade() -> None:
+    hold = risk.GradeHold(5.0)
+    hold.in_force(_r(3, 0.8), 0)
+    assert hold.peek(_r(0, 0.0), 1 * S).ra == 3 and hold.peek(_r(0, 0.0), 6 * S).ra == 0
+    assert len(hold._seen) == 1
+    paper = risk.GradeHold(0.0)
+    assert paper.in_force(_r(3, 0.8), 0).ra == 3 and paper.in_force(_r(0, 0.0), 1).ra == 0
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="grade_clear_s"):
+            risk.GradeHold(bad)
