@@ -45,9 +45,10 @@ class FusionSettings:
     # --- process noise Q = sigma_a² B Bᵀ (white acceleration noise through METHOD §1's B) ---
     # Error of the IMU's horizontal acceleration once rotated, 1-sigma, m/s²: Q when predicting
     # with IMU input. Per sample, so what it allows per second scales with the IMU period (the
-    # velocity sigma grows as sigma_a * sqrt(T * dt): 0.33 m/s after 60 s at 50 Hz, 0.23 at
-    # 100 Hz); chosen at 50 Hz: retune for another rate, or add process_noise_per_s.
-    accel_noise_mps2: float = 0.3
+    # velocity sigma grows as sigma_a * sqrt(T * dt): 0.49 m/s after 60 s at 50 Hz, 0.35 at
+    # 100 Hz); chosen at 50 Hz: retune for another rate, or add process_noise_per_s. 0.45, not
+    # 0.3: less overconfident, and a smaller fused error on all ten CR scenarios (RESULTS.md).
+    accel_noise_mps2: float = 0.45
     # Unmodelled acceleration of the constant-velocity model (no IMU, or IMU unusable), m/s².
     cv_accel_noise_mps2: float = 0.15
     # Extra process noise as a spectral density Qs, added as Q += dt * Qs (robot_localization's

@@ -144,7 +144,9 @@ def test_a_reset_after_the_fixes_crept_away_holds_nothing(rule: bool) -> None:
     (no fix steps from the one before), and the gate resets it again and again. With
     cr_hold_needs_step those resets, which mend the filter, hold nothing; the METHOD CR alone
     reports the drift between them."""
-    eng = FusionEngine(FusionSettings(gate_reset_after=3, cr_hold_needs_step=rule), GEO)
+    # sigma_a 0.3 (the default until the eleventh session): the filter drifts past the gate
+    eng = FusionEngine(FusionSettings(gate_reset_after=3, cr_hold_needs_step=rule,
+                                      accel_noise_mps2=0.3), GEO)
     _straight(eng, 0, 30)
     fixes = [m for m in _crs(_straight(eng, 30.02, 90, accel_bias=0.3, course=False))
              if m["mode"] == "update"]
@@ -281,7 +283,9 @@ def test_a_return_the_gate_lets_in_ends_the_hold(by_step: bool) -> None:
     """A 20 m jump, reset onto after 12 refused fixes; the fixes step back and, the predicted
     covariance having grown over the refused ones, the gate lets them in before another reset.
     With cr_release_by_step that step back is the return; without, only a reset can be."""
-    s = FusionSettings(gate_reset_after=12, cr_release_by_step=by_step)
+    # sigma_a 0.3 (the default until the eleventh session): with 0.45 the covariance grown over
+    # ten refused fixes already lets the jump itself in, before the reset
+    s = FusionSettings(gate_reset_after=12, cr_release_by_step=by_step, accel_noise_mps2=0.3)
     eng = FusionEngine(s, GEO)
     _straight(eng, 0, 20)
     _straight(eng, 20.02, 40, offset=(20.0, 0.0))

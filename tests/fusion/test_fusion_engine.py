@@ -230,6 +230,11 @@ def test_an_nmea_boat_keeps_its_headings_after_a_link_gap() -> None:
     assert any(topic is CR and m["mode"] == "outage" for topic, m in out)
 
 
+# sigma_a small enough for dead reckoning to drift past the gate, sure of itself (the default
+# until the eleventh session; with 0.45 the returning fixes are let in without a reset)
+SURE_OF_DRIFT = 0.3
+
+
 def _moored(eng: FusionEngine, t0: float, t1: float) -> list:
     """A moored boat at the datum: IMU 50 Hz and compass 10 Hz at rest, GPS 1 Hz, speed 0."""
     out = []
@@ -259,7 +264,7 @@ def test_wrong_first_speed_does_not_keep_the_filter_resetting(speed: float) -> N
 
 
 def test_the_reset_after_an_outage_keeps_the_velocity_when_the_fix_speed_is_a_glitch() -> None:
-    eng = FusionEngine(FusionSettings(), GEO)
+    eng = FusionEngine(FusionSettings(accel_noise_mps2=SURE_OF_DRIFT), GEO)
     _straight(eng, 0, 30)
     _straight(eng, 30.02, 90, gps_on=lambda t: False, accel_bias=0.05)
     for k in range(91, 97):  # back, but each fix says 50 m/s (above max_speed_mps)
@@ -275,7 +280,8 @@ def test_the_reset_after_an_outage_restarts_the_velocity_from_the_fix(rule, cour
     the filter is reset on one; with the rule (and a course in the fix) its velocity is the fix's
     2 m/s and the next fixes agree at once; kept, the 5 m/s drifts the estimate off again (on the
     simulated vessel, past the gate: a second reset, and its CR hold, on a healthy estimate)."""
-    eng = FusionEngine(FusionSettings(reset_velocity_after_outage=rule), GEO)
+    eng = FusionEngine(FusionSettings(reset_velocity_after_outage=rule,
+                                      accel_noise_mps2=SURE_OF_DRIFT), GEO)
     _straight(eng, 0, 30, course=course)
     _straight(eng, 30.02, 90, gps_on=lambda t: False, accel_bias=0.05, course=course)
     assert eng.kf.x[2, 0] > 4.5 and eng.kf.P[2, 2] ** 0.5 < 0.5  # drifted, and sure of it
