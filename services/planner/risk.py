@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Collection
 from dataclasses import asdict, dataclass, replace
 
 
@@ -127,8 +127,7 @@ class GradeHold:
         return self._held(raw, [*recent, (stamp_ns, raw.ra, raw.alpha)])
 
     @staticmethod
-    def _held(raw: Risk, entries: Iterable[tuple[int, int, float]]) -> Risk:
-        seen = list(entries)
+    def _held(raw: Risk, seen: Collection[tuple[int, int, float]]) -> Risk:
         ra = max(r for _, r, _ in seen)
         if ra == raw.ra:
             return raw

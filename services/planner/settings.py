@@ -26,8 +26,9 @@ class PlannerSettings:
     normalisation: str = "max"
     ref_distance_m: float = 0.0  # the fixed reference distance of "fixed_m", metres
     replan_interval_s: float = 5.0  # replan every this many seconds of SIMULATION time
-    # A lower risk grade takes effect only once assessed this long in a row (sensor seconds); a
-    # higher one at once. 0: the paper's instantaneous grade (docs/planner.md, ours).
+    # Each risk grade assessed stays in force this long after it was last assessed (sensor
+    # seconds): a higher one at once, a lower one when nothing higher came for this long. 0: the
+    # paper's instantaneous grade (docs/planner.md, ours).
     grade_clear_s: float = 5.0
     initial_cr_pct: float = 100.0  # CR assumed until the first usv/nav/cr message, percent
     # A CR (or initial_cr_pct, counted from the first fused stamp) older than this, in sensor
