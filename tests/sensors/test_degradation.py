@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,8 @@ from services.sensors.sim.engine import Simulation
 from services.sensors.sim.offline import run
 from services.sensors.sim.scenario import episodes
 from usv.codec import validate
+
+ROOT = Path(__file__).resolve().parents[2]
 
 # at rest at the start cell (start_speed_mps 0), so its distance to land stays what it is
 QUIET = {"gps_bias_m": 0.0, "gps_noise_m": 1.0, "seed": 11, "start_speed_mps": 0.0}
@@ -138,3 +142,11 @@ def test_default_scenario_file_has_the_three_kinds_fusion_needs() -> None:
     assert err[jump].mean(axis=0) == pytest.approx([40.0, -30.0], abs=2.0)
     for topic, msg in run(s, 400.0):  # every message of a degraded run is schema-valid
         validate(topic.schema, msg)
+
+
+@pytest.mark.parametrize("path", sorted(str(p.relative_to(ROOT))
+                                        for p in (ROOT / "scenarios").glob("*.toml")))
+def test_every_scenario_file_parses(path: str) -> None:
+    # the benchmarks' hold-outs are run by hand: a broken one should fail here, not there
+    for e in episodes(SensorsSettings(scenario=path)):
+        assert e.start_s < e.end_s
