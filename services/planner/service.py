@@ -95,6 +95,10 @@ class PlannerService:
         if not 0.0 <= s.heuristic_lambda <= 1.0:
             raise ValueError("heuristic_lambda must be in [0, 1]")
         self.params = risk.RiskParams(s.a_pct, s.to_obs, s.to_cr, s.alpha_small, s.alpha_large)
+        if s.alpha_small > s.alpha_large:  # allowed (a study may want it), but say so
+            log.warning("planner: alpha_small %.2f > alpha_large %.2f: grade III keeps a smaller "
+                        "margin than grade II (Table II means the opposite)", s.alpha_small,
+                        s.alpha_large)
         self.abort = np.zeros(1, dtype=np.uint8)  # set on shutdown: every planner's march ends
         self.planner = self._new_planner()
         self.planner.cell_of(self.goal, "goal")  # a goal on land is a configuration error

@@ -4,6 +4,7 @@ code through a real process and real Zenoh gets.)"""
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Iterator
 
@@ -226,3 +227,14 @@ def test_a_query_from_the_vessel_plans_with_the_grade_in_force(make_svc) -> None
     r = path["risk"]
     assert kind == "ok" and (r["ra"], r["alpha"], r["ra_assessed"]) == (2, 0.5, 2), r
     assert svc.hold.in_force(svc.assess(FAR, 95.0), int(2e9)).ra == 3  # the query kept nothing
+
+
+def test_swapped_alphas_are_allowed_with_a_warning(make_svc, caplog) -> None:
+    with caplog.at_level(logging.WARNING, logger="services.planner.service"):
+        svc = make_svc(alpha_small=0.9, alpha_large=0.3)
+    assert "alpha_small 0.90 > alpha_large 0.30" in caplog.text
+    assert (svc.params.alpha_small, svc.params.alpha_large) == (0.9, 0.3)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="services.planner.service"):
+        make_svc()
+    assert "alpha_small" not in caplog.text
