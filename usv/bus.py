@@ -19,6 +19,7 @@ from schemas.registry import ALIVE, Topic
 from usv.codec import MessageError, decode, encode
 
 log = logging.getLogger(__name__)
+REASON_CHARS = 200  # longest rejection reason logged
 
 Handler = Callable[[Topic, dict], None]
 TimedHandler = Callable[[Topic, dict, float], None]  # + perf_counter() at the sample's arrival
@@ -48,6 +49,8 @@ class Stats:
             if due:
                 self._last_log[what] = now
         if due:
+            if len(reason) > REASON_CHARS:  # a 60 kB line must not become a 60 kB log line
+                reason = f"{reason[:REASON_CHARS]}... ({len(reason)} characters)"
             log.warning("rejected %s (%d so far): %s", what, n, reason)
 
     def snapshot(self) -> dict[str, dict[str, int]]:

@@ -49,7 +49,9 @@ class SensorsSettings:
     # e.g. ["fusion", "planner", "monitor"]; with "planner" among them, run at most
     # plan_delay_s of sim time ahead of its usv/plan/progress and apply each plan at its stamp
     # + plan_delay_s, so a closed-loop run is the same on any machine, at any speed_factor.
-    # Empty: free-running (a plan is applied when it arrives). `usv up` sets it.
+    # Empty: free-running (a plan is applied when it arrives). `usv up` sets it. The NMEA and
+    # gpsd drivers wait for them too (a replay is not lost on a consumer still starting), at
+    # most lockstep_timeout_s, then start without the missing ones.
     lockstep_with: list[str] = field(default_factory=list)
     plan_delay_s: float = 0.5  # lockstep: sim time from a plan's stamp to the vessel taking it
     lockstep_timeout_s: float = 10.0  # wall s without planner progress: warn, count, run on

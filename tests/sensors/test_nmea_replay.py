@@ -3,6 +3,7 @@ bad input counted and skipped; the stamping rule; replay pacing."""
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import json
 import math
@@ -393,3 +394,56 @@ def test_magnetic_headings_get_the_latest_rmc_variation() -> None:
     heads = [(m["reference"], m["variation_deg"]) for t, m in out if t.name == "compass"]
     assert heads == [("magnetic", None), ("magnetic", 1.4), ("magnetic", -2.0), ("true", None),
                      ("magnetic", -3.1)]
+
+
+def test_impossible_fields_are_counted_not_wrapped() -> None:
+    # a review fed these over UDP: headings were wrapped (400 -> 40), 99.9' of latitude became
+    # 1.665 deg, 1e308 kn went out as a speed; each is now refused and counted
+    rejected: defaultdict[str, int] = defaultdict(int)
+    d = NmeaDecoder(fallback_date=dt.date(2020, 1, 1), date_wait_s=0.0,
+                    reject=lambda what, why: rejected.__setitem__(what, rejected[what] + 1))
+    lines = ["$GPRMC,120000.00,A,5000.0000,N,00400.0000,W,5.0,90.0,010120,,,A",
+             "$HCHDT,400.0,T", "$HCHDT,-10.0,T", "$HCHDG,10.0,200.0,E,0.0,E",
+             "$HCHDT,360.0,T",  # some compasses say 360 for north
+             "$GPRMC,120001.00,A,5299.9999,N,00400.0000,W,5.0,90.0,010120,,,A",
+             "$GPRMC,120002.00,A,5000.0000,N,00400.0000,W,1e308,90.0,010120,,,A",
+             "$GPRMC,120003.00,A,5000.0000,N,00400.0000,W,-5,-720,010120,,,A",
+             "$GPRMC,120004.00,A,5000.0000,N,00400.0000,W,5.0,90.0,010120,,,A"]
+    out = []
+    for i, ln in enumerate(lines):
+        out += d.feed(_nmea(ln), 0.1 * i)
+    out += d.flush()
+    assert rejected["nmea: heading out of range"] == 3
+    assert [m["heading_deg"] for t, m in out if t.name == "compass"] == [0.0]
+    assert rejected["nmea: no fix"] == 1  # minutes >= 60: a position out of range
+    assert rejected["nmea: implausible speed"] == 2
+    assert rejected["nmea: implausible course"] == 1
+    fixes = [m for t, m in out if t.name == "gps"]
+    assert [f["lat_deg"] for f in fixes] == [50.0, 50.0, 50.0, 50.0]  # 12:00:00, :02, :03, :04
+    kn5 = pytest.approx(5.0 * 1852 / 3600)
+    assert [(f["speed_mps"], f["course_deg"]) for f in fixes] == [
+        (kn5, 90.0), (None, 90.0), (None, None), (kn5, 90.0)]
+
+
+def test_a_replay_waits_for_its_consumers_then_not_forever(shared) -> None:
+    # `usv up` starts sensors ~1.4 s before fusion: a fast replay had lost its first 23 s
+    s = SensorsSettings(driver="nmea", nmea_source=f"file:{shared / ZEUS}",
+                        replay_speed=0.0, lockstep_with=["fusion", "monitor"],
+                        lockstep_timeout_s=30.0)
+    col = Collected(s)
+    alive: list[str] = ["monitor"]
+    col.ctx.alive = lambda: list(alive)
+    r = Running(NmeaDriver(col.ctx), col)
+    time.sleep(0.6)
+    assert not col.msgs and col.ctx.status == {"waiting_for": ["fusion"]}
+    alive.append("fusion")
+    r.thread.join(10.0)
+    assert len(col.of("gps")) == 147  # every fix of the log, from its first
+    col = Collected(dataclasses.replace(s, lockstep_timeout_s=0.3))
+    t0 = time.monotonic()
+    NmeaDriver(col.ctx).run()  # nobody comes: it starts after the timeout
+    assert time.monotonic() - t0 >= 0.3 and len(col.of("gps")) == 147
+    col = Collected(s)  # stopped while it waits: within the stop budget
+    r = Running(NmeaDriver(col.ctx), col)
+    time.sleep(0.3)
+    assert r.close() < 2.0 and not col.msgs

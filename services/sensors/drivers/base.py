@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from schemas.registry import Topic
@@ -75,6 +76,36 @@ class DriverContext:
     def wait(self, seconds: float) -> bool:
         """Sleep up to ``seconds`` of wall time; True if the service is stopping."""
         return self.stop.wait(seconds)
+
+    def wait_for_services(self, names: Sequence[str], timeout_s: float | None = None) -> bool:
+        """Before the first message: wait for the liveliness of every service in ``names`` (those
+        that take what the driver publishes: a replayed file is not lost on a consumer still
+        starting), at most ``timeout_s`` of wall time (None: until they come), then go on
+        without the missing ones (warned). False if the service is stopping first."""
+        want = sorted(set(names))
+        if not want:
+            return not self.stop.is_set()
+        t0 = last_log = time.monotonic()
+        while not self.stop.is_set():
+            missing = sorted(set(want) - set(self.alive()))
+            waited = time.monotonic() - t0
+            if not missing:
+                log.info("waited for %s: all alive after %.1f s", ", ".join(want), waited)
+                self.set_status("running")
+                return True
+            if timeout_s is not None and waited >= timeout_s:
+                log.warning("%s not alive after %.0f s: starting without them", ", ".join(missing),
+                            timeout_s)
+                self.set_status("running")
+                return True
+            self.set_status("running", waiting_for=missing)
+            if time.monotonic() - last_log > 5.0:
+                last_log = time.monotonic()
+                # a planner warming up takes seconds: only a long wait is worth a warning
+                level = logging.WARNING if waited > 30.0 else logging.INFO
+                log.log(level, "waiting for %s before the first message", ", ".join(missing))
+            self.wait(0.2)
+        return False
 
 
 class Driver(ABC):

@@ -33,7 +33,9 @@ class GpsdDriver(Driver):
                 "tpv_repeats": self.decoder.repeats, "clamped": self.decoder.clamped}
 
     def run(self) -> None:
-        self.link.run(self._open, self._serve, self.source.close)
+        s = self.ctx.settings  # consumers first (a replay is not lost on them), not forever
+        if self.ctx.wait_for_services(s.lockstep_with, s.lockstep_timeout_s):
+            self.link.run(self._open, self._serve, self.source.close)
 
     def _open(self) -> None:
         self.source.open()

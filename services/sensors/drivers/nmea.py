@@ -63,7 +63,9 @@ class NmeaDriver(Driver):
                         self.decoder.last_reanchor)
 
     def run(self) -> None:
-        self.link.run(self._open, self._serve, self.source.close, (OSError, ValueError))
+        s = self.ctx.settings  # consumers first (a replay is not lost on them), not forever
+        if self.ctx.wait_for_services(s.lockstep_with, s.lockstep_timeout_s):
+            self.link.run(self._open, self._serve, self.source.close, (OSError, ValueError))
 
     def _open(self) -> None:
         self.source.open()

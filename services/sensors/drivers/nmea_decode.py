@@ -43,6 +43,7 @@ from services.sensors.drivers.reanchor import Reanchor
 from usv.geo import wrap360
 
 KNOT_MPS = 1852.0 / 3600.0
+MAX_SPEED_MPS = 100.0  # a speed over ground above this (194 kn) is a corrupt field, not a boat
 _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 POSITION_TYPES = ("RMC", "GGA", "GLL")
 HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
@@ -71,6 +72,12 @@ def _f(v: object) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _minutes(field: object) -> float:
+    """The minutes of an NMEA ``(d)ddmm.mmmm`` latitude or longitude field."""
+    x = abs(float(field))  # type: ignore[arg-type]
+    return x - 100.0 * (x // 100.0)
+
+
 def _source(base: str, talker: str) -> str:
     """Sensor id: the driver name and the talker id, e.g. "nmea.GP", "nmea.SD"."""
     return f"{base}.{talker}" if talker else base
@@ -90,12 +97,16 @@ def heading_of(st: str, m: pynmea2.NMEASentence) -> tuple[float, str, float | No
     h = _f(m.heading)
     if h is None:
         raise NoHeading("empty heading", f"{st} without a value")
+    if not 0.0 <= h <= 360.0:  # the field is 0-359.9 (360 from some compasses for north)
+        raise NoHeading("heading out of range", f"{st} heading {h:g}")
     variation: float | None = None
     if st == "HDG":
-        dev = _f(m.deviation)
+        dev, var = _f(m.deviation), _f(m.variation)
+        for name, v in (("deviation", dev), ("variation", var)):
+            if v is not None and not 0.0 <= v <= 180.0:  # magnitudes; the sign is E/W
+                raise NoHeading("heading out of range", f"HDG {name} {v:g}")
         if dev is not None:
             h += dev if (m.dev_dir or "E") == "E" else -dev
-        var = _f(m.variation)
         if var is not None:
             variation = var if (m.var_dir or "E") == "E" else -var
         return h, "magnetic", variation
@@ -285,7 +296,8 @@ class NmeaDecoder:
             return self._after(st, False) if self._epoch is not None else []
         if st == "RMC":
             var = _f(m.mag_variation)
-            if var is not None:  # kept for magnetic headings that carry none (HDM, most HDG)
+            if var is not None and 0.0 <= var <= 180.0:  # kept for magnetic headings that
+                # carry none (HDM, most HDG); a magnitude beyond 180 is a corrupt field
                 self.variation = var if (m.mag_var_dir or "E") == "E" else -var
         date = self._zda_date(m) if st == "ZDA" else getattr(m, "datestamp", None)
         if isinstance(date, dt.date) and not DATE_RANGE[0] <= date <= DATE_RANGE[1]:
@@ -434,16 +446,32 @@ class NmeaDecoder:
             self._void(f"{st} without position")
             return
         lat, lon = float(m.latitude), float(m.longitude)
-        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        minutes = max(_minutes(m.lat), _minutes(m.lon))  # pynmea2 takes 99.9' as 1.665 deg
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180) or not minutes < 60.0:
             self._void(f"{st} position out of range")
             return
         ep.lat, ep.lon, ep.talker = lat, lon, getattr(m, "talker", "")
         if st == "RMC":
             sog, cog = _f(m.spd_over_grnd), _f(m.true_course)
             if sog is not None:
-                ep.speed = sog * KNOT_MPS
+                ep.speed = self._speed(sog * KNOT_MPS, "RMC")
             if cog is not None:
-                ep.course = wrap360(cog)
+                ep.course = self._course(cog, "RMC")
+
+    def _speed(self, mps: float, st: str) -> float | None:
+        """A speed over ground, or None (counted) when negative or above MAX_SPEED_MPS: the
+        fix keeps its position, not a corrupt speed."""
+        if 0.0 <= mps <= MAX_SPEED_MPS:
+            return mps
+        self._reject("nmea: implausible speed", f"{st} speed {mps:.3g} m/s not used")
+        return None
+
+    def _course(self, deg: float, st: str) -> float | None:
+        """A course over ground in [0, 360] (wrapped to [0, 360)), or None (counted)."""
+        if 0.0 <= deg <= 360.0:
+            return wrap360(deg)
+        self._reject("nmea: implausible course", f"{st} course {deg:g} not used")
+        return None
 
     def _vtg(self, m: pynmea2.NMEASentence) -> list[tuple[Topic, dict]]:
         ep = self._epoch
@@ -452,13 +480,14 @@ class NmeaDecoder:
             return []
 
         def apply(e: _Epoch) -> None:
-            kn, kmh = _f(m.spd_over_grnd_kts), _f(m.spd_over_grnd_kmph)
+            kn, kmh, cog = (_f(m.spd_over_grnd_kts), _f(m.spd_over_grnd_kmph),
+                            _f(m.true_track))
             if kn is not None:
-                e.speed = kn * KNOT_MPS
+                e.speed = self._speed(kn * KNOT_MPS, "VTG")
             elif kmh is not None:
-                e.speed = kmh / 3.6
-            if _f(m.true_track) is not None:
-                e.course = wrap360(float(m.true_track))
+                e.speed = self._speed(kmh / 3.6, "VTG")
+            if cog is not None:
+                e.course = self._course(cog, "VTG")
 
         self._merge(ep, "VTG", apply)
         return self._after("VTG", False)

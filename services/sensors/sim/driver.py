@@ -135,22 +135,7 @@ class SimDriver(Driver):
     def _wait_for_services(self) -> bool:
         """Before t = 0: wait for the liveliness of every service in lockstep_with. False if
         stopped first."""
-        t0 = last_log = time.monotonic()
-        while not self.ctx.stop.is_set():
-            missing = sorted(set(self.lockstep) - set(self.ctx.alive()))
-            if not missing:
-                log.info("lockstep with %s: all alive after %.1f s", ", ".join(self.lockstep),
-                         time.monotonic() - t0)
-                self.ctx.set_status("running")
-                return True
-            self.ctx.set_status("running", lockstep_waiting_for=missing)
-            if time.monotonic() - last_log > 5.0:
-                last_log = time.monotonic()
-                # a planner warming up takes seconds: only a long wait is worth a warning
-                level = logging.WARNING if last_log - t0 > 30.0 else logging.INFO
-                log.log(level, "lockstep: waiting for %s before t = 0", ", ".join(missing))
-            self.ctx.wait(0.2)
-        return False
+        return self.ctx.wait_for_services(self.lockstep)
 
     def _wait_for_planner(self) -> bool:
         """Block until the planner's progress lets the next step run; False if stopped. After

@@ -1,0 +1,18 @@
+"""usv/bus.py's rejection counter: every rejection counted, the log line bounded."""
+
+from __future__ import annotations
+
+import logging
+
+from usv.bus import REASON_CHARS, Stats
+
+
+def test_a_huge_reason_is_counted_and_logged_cut(caplog) -> None:
+    s = Stats()
+    with caplog.at_level(logging.WARNING, logger="usv.bus"):
+        s.reject("nmea: bad or missing checksum", "$GPGGA," + "1" * 60_000)
+        s.reject("nmea: bad or missing checksum", "again, within the second: not logged")
+    assert s.snapshot()["rejected"] == {"nmea: bad or missing checksum": 2}
+    (rec,) = caplog.records
+    assert len(rec.getMessage()) < REASON_CHARS + 120
+    assert rec.getMessage().endswith("(60007 characters)")
