@@ -21,7 +21,7 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from schemas.registry import ALERTS
+from schemas.registry import ALERTS, COMPASS, GPS, IMU, TRUTH
 
 FOXGLOVE_PREFIX = "/foxglove/"  # derived channels; every other topic is a bus key
 
@@ -81,13 +81,18 @@ def expand(paths: list[str | Path]) -> list[Path]:
     return out
 
 
+SENSOR_KEYS = tuple(t.key for t in (GPS, IMU, COMPASS, TRUTH))  # namespaced keys end so
+
+
 def summarize(paths: list[Path]) -> dict[str, Any]:
     counts: Counter[str] = Counter()
     schema_of: dict[str, str] = {}
     alerts: list[dict[str, Any]] = []
     files = []
     t_log = [None, None]
-    t_pub = [None, None]
+    t_pub = [None, None]  # of the sensors' messages: the others' stamps follow them, and a
+    # service's health before any sensor time is stamped 0 (on a real receiver's clock, 1970)
+    t_any = [None, None]  # of every message: a log without sensors
     for path in paths:
         r = LogReader(path)
         n = 0
@@ -95,7 +100,10 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
             n += 1
             counts[rec.topic] += 1
             schema_of[rec.topic] = rec.schema
-            for t, v in ((t_log, rec.log_time), (t_pub, rec.publish_time)):
+            spans = [(t_log, rec.log_time), (t_any, rec.publish_time)]
+            if rec.topic.endswith(SENSOR_KEYS):
+                spans.append((t_pub, rec.publish_time))
+            for t, v in spans:
                 t[0] = v if t[0] is None else min(t[0], v)
                 t[1] = v if t[1] is None else max(t[1], v)
             if rec.topic == ALERTS.key:
@@ -110,7 +118,8 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
             "channels": {k: {"schema": schema_of[k], "count": counts[k]} for k in sorted(counts)},
             "messages": sum(counts.values()),
             "log_start_ns": t_log[0], "log_end_ns": t_log[1],
-            "duration_wall_s": span(t_log), "duration_sensor_s": span(t_pub),
+            "duration_wall_s": span(t_log),
+            "duration_sensor_s": span(t_pub if t_pub[0] is not None else t_any),
             "alerts": alerts}
 
 

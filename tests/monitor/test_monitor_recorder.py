@@ -14,7 +14,7 @@ import pytest
 from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader, make_reader
 
-from services.monitor.logfiles import LogReader, recover
+from services.monitor.logfiles import LogReader, recover, summarize
 from services.monitor.recorder import FLUSH_SLACK_S, Recorder, RecorderConfig
 from services.monitor.service import schema_body
 
@@ -242,3 +242,20 @@ def test_unwritable_folder_is_reported(tmp_path) -> None:
     rec.tick()  # retry not yet due: no new error, no exception
     rec.close()
     assert len(errors) == 1
+
+
+def test_summary_sensor_time_is_the_sensors_span(tmp_path) -> None:
+    # on a real receiver's clock, a health beat stamped 0 before any sensor time made a
+    # 1,200 s log read "1396516451.0 s sensor time"
+    rec, _ = make(tmp_path)
+    assert rec.open()
+    health = {"stamp_ns": 0, "source": "fusion", "service": "fusion", "state": "running"}
+    rec.write("usv/health/fusion", "usv.service_health", json.dumps(health).encode(), 10**18, 0)
+    t0 = 1_534_758_457 * 10**9  # 2018-08-20, the B&G log's time
+    for i in range(3):
+        msg = {"stamp_ns": t0 + i * 10**9, "source": "t", "accel_mps2": [0.0, 0.0, 9.81],
+               "gyro_radps": [0.0, 0.0, 0.0]}
+        rec.write("usv/sensors/imu", "usv.imu_sample", json.dumps(msg).encode(),
+                  10**18 + i + 1, msg["stamp_ns"])
+    rec.close()
+    assert summarize(rec.files)["duration_sensor_s"] == 2.0
