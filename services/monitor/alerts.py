@@ -49,6 +49,10 @@ class AlertConfig:
     silence_s: float = 5.0  # wall-time limit without any sensor message
     startup_silence_s: float = 30.0  # the same limit before the first sensor message
     rejection_alert_interval_s: float = 10.0  # wall time between rejection alerts per service
+    # this many sensor messages in a row stamped more than stale_fused_s behind sensor time
+    # re-base it on them (a sensor clock reset, as fusion's `time: reset` after as many): else
+    # one message an hour ahead left every stream "stale" for good
+    resync_after: int = 50
 
 
 @dataclass
@@ -85,6 +89,7 @@ class AlertRules:
         self.lost: set[str] = set()
         self._rej: dict[str, _Rejections] = {}
         self._state: dict[str, str] = {}  # last health state per service
+        self._behind = 0  # consecutive sensor messages far behind sensor time
 
     @property
     def now_ns(self) -> int:
@@ -97,6 +102,12 @@ class AlertRules:
         out: list[Alert] = []
         if self.first_sensor_ns is None:
             self.first_sensor_ns = stamp_ns
+        if self.sensor_ns is not None and (self.sensor_ns - stamp_ns) / NS > self.cfg.stale_fused_s:
+            self._behind += 1
+            if self._behind >= self.cfg.resync_after > 0:
+                out.append(self._rebase(stamp_ns))
+        else:
+            self._behind = 0
         if self.sensor_ns is None or stamp_ns > self.sensor_ns:
             self.sensor_ns = stamp_ns
         self._last_sensor_wall_s = wall_s
@@ -116,6 +127,18 @@ class AlertRules:
                                  {"stream": name, "age_s": round(age_s, 3),
                                   "limit_s": st.limit_s, "never_seen": never}, self.now_ns))
         return out
+
+    def _rebase(self, stamp_ns: int) -> Alert:
+        """Sensor time restarts at ``stamp_ns``; a stream last seen after it counts from it."""
+        back_s = (self.sensor_ns - stamp_ns) / NS if self.sensor_ns is not None else 0.0
+        self.sensor_ns = self.first_sensor_ns = stamp_ns
+        self._behind = 0
+        for st in self._streams.values():
+            if st.last_ns is not None and st.last_ns > stamp_ns:
+                st.last_ns = stamp_ns
+        return Alert("info", "stale", f"sensor time went back {back_s:.1f} s for "
+                     f"{self.cfg.resync_after} messages in a row: re-based on them",
+                     {"stream": "sensors", "back_s": round(back_s, 3)}, stamp_ns)
 
     def _on_stream(self, name: str, stamp_ns: int) -> list[Alert]:
         st = self._streams[name]

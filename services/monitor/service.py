@@ -134,7 +134,8 @@ def alert_config(s: MonitorSettings) -> AlertConfig:
                        cr_clear_s=s.cr_clear_s,
                        stale_fused_s=s.stale_fused_s, stale_plan_s=s.stale_plan_s,
                        silence_s=s.silence_s, startup_silence_s=s.startup_silence_s,
-                       rejection_alert_interval_s=s.rejection_alert_interval_s)
+                       rejection_alert_interval_s=s.rejection_alert_interval_s,
+                       resync_after=s.resync_after)
 
 
 class Monitor:

@@ -58,3 +58,6 @@ class MonitorSettings:
     startup_silence_s: float = 30.0
     # At most one rejections alert per service per this many wall-clock seconds.
     rejection_alert_interval_s: float = 10.0
+    # This many sensor messages in a row more than stale_fused_s behind sensor time re-base it
+    # (a sensor clock reset; fusion's resync_after); 0: never.
+    resync_after: int = 50

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from services.monitor.alerts import AlertConfig, AlertRules
 from usv.codec import validate
 
@@ -164,3 +166,36 @@ def test_every_alert_is_a_valid_message() -> None:
                                         "rejections"}
     for a in alerts:
         validate("monitor_alert", a.to_msg("monitor"))
+
+
+def test_sensor_time_rebases_after_a_clock_reset() -> None:
+    # a review's NMEA feed: one GPS cycle an hour ahead, then the receiver's right time again;
+    # sensor time stayed an hour ahead and "no fused state for 3600 s" never cleared
+    r = rules(stale_fused_s=5.0, stale_plan_s=1e6, resync_after=50)
+    out: list = []
+    for i in range(50):
+        t = i * S // 10
+        out += r.on_sensor(t, wall_s=0.0) + r.on_fused(t)
+    out += r.on_sensor(3600 * S, wall_s=0.0)  # the odd one
+    assert [(a.kind, a.level) for a in out] == [("stale", "warning")]
+    out = []
+    for i in range(50, 150):
+        t = i * S // 10
+        out += r.on_sensor(t, wall_s=0.0) + r.on_fused(t)
+    assert [(a.kind, a.level, a.values["stream"]) for a in out] == [
+        ("stale", "info", "sensors"), ("stale", "info", "fused")]
+    assert out[0].values["back_s"] == pytest.approx(3600 - 9.9) and r.now_ns == 149 * S // 10
+    validate("monitor_alert", out[0].to_msg("monitor"))
+    out = [a for i in range(150, 250) for a in r.on_sensor(i * S // 10, wall_s=0.0)]
+    assert [(a.kind, a.values["stream"]) for a in out] == [("stale", "fused")]  # stale again
+
+
+def test_one_lagging_sensor_does_not_rebase_sensor_time() -> None:
+    r = rules(stale_fused_s=5.0, stale_plan_s=1e6, resync_after=50)
+    out: list = []
+    for i in range(1000):  # a compass 10 s behind at 10 Hz, beside a 1 Hz GPS on time
+        t = i * S // 10
+        out += r.on_sensor(t - 10 * S, wall_s=0.0) + r.on_fused(t)
+        if i % 10 == 0:
+            out += r.on_sensor(t, wall_s=0.0)
+    assert out == [] and r.now_ns == 990 * S // 10
