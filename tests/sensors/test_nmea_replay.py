@@ -343,9 +343,11 @@ def test_a_far_future_date_is_rejected_not_taken() -> None:
         encode("gps_fix", f)
 
 
-def test_one_wrong_date_is_recovered_from() -> None:
+def test_one_wrong_date_is_dropped_and_the_time_base_kept() -> None:
     # one RMC dated 2060 (in range, so taken), then the receiver runs on in 2020 with a 10 Hz
-    # heading: 4 fixes are rejected as behind it, the 5th re-anchors the fixes and the headings
+    # heading: that cycle is off the time base (its time moved 40 years, its receive time
+    # 0.2 s) and no later cycle confirms it, so it alone is dropped; the headings stay on 2020
+    # (once, they were stamped 2060 until 4 fixes later, and fusion took that for a time gap)
     rejected: list[str] = []
     lines = [_rmc(0, "5000.0000", 1.0), "$GPHDT,10.0,T",
              "$GPRMC,120001.00,A,5000.0100,N,00400.0000,W,1.0,90.0,010160,,,A", "$GPHDT,11.0,T"]
@@ -357,14 +359,25 @@ def test_one_wrong_date_is_recovered_from() -> None:
         out += d.feed(_nmea(ln), 0.1 * i)
     out += d.flush()
     fixes = [_iso(m["stamp_ns"]) for t, m in out if t.name == "gps"]
-    assert fixes == ["2020-01-01T12:00:00.000Z", "2060-01-01T12:00:01.000Z"] + [
-        f"2020-01-01T12:00:0{s}.000Z" for s in range(6, 10)]
-    assert rejected == ["gps_fix: time went backwards"] * 4
-    assert d.reanchors == 1
-    # headings: held at 2060 + 1 us each until the re-anchor, then on the receiver's time again
+    assert fixes == [f"2020-01-01T12:00:0{s}.000Z" for s in (0, *range(2, 10))]
+    assert rejected == ["nmea: time jump"] and d.time_jumps == 1 and d.reanchors == 0
     heads = [_iso(m["stamp_ns"]) for t, m in out if t.name == "compass"]
-    assert heads[-4:] == [f"2020-01-01T12:00:0{s}.100Z" for s in range(6, 10)]
-    assert d.clamped == 4
+    assert all(h.startswith("2020-01-01T12:00:0") for h in heads) and d.clamped == 0
+
+
+def test_a_time_base_that_moves_for_good_is_followed() -> None:
+    # the receiver's time goes back an hour and stays there: the first cycle on it is dropped,
+    # the second confirms it; those behind the last fix are refused until the 5th re-anchors
+    rejected: list[str] = []
+    lines = [_rmc(s, "5000.0000", 1.0) for s in range(6)]
+    lines += [_rmc(s, "5000.0000", 1.0).replace("$GPRMC,12", "$GPRMC,11") for s in range(6, 14)]
+    d = NmeaDecoder(date_wait_s=0.0, reject=lambda what, why: rejected.append(what))
+    out = [m for i, ln in enumerate(lines) for t, m in d.feed(_nmea(ln), 1.0 * i)
+           if t.name == "gps"] + [m for t, m in d.flush() if t.name == "gps"]
+    assert [_iso(m["stamp_ns"])[11:19] for m in out] == [
+        *(f"12:00:0{s}" for s in range(5)), "12:00:05", "11:00:11", "11:00:12", "11:00:13"]
+    assert rejected == ["nmea: time jump"] + ["gps_fix: time went backwards"] * 4
+    assert d.reanchors == 1
 
 
 def test_a_late_sentence_before_midnight_does_not_roll_the_date_twice() -> None:
@@ -447,3 +460,25 @@ def test_a_replay_waits_for_its_consumers_then_not_forever(shared) -> None:
     r = Running(NmeaDriver(col.ctx), col)
     time.sleep(0.3)
     assert r.close() < 2.0 and not col.msgs
+
+
+def test_one_cycle_an_hour_ahead_costs_that_cycle_only() -> None:
+    # the review's UDP feed: GGA + RMC of one cycle stamped 13:00:08 among 12:00:xx ones; its
+    # two sentences agree with each other, which must not pass for a confirmation
+    rejected: list[str] = []
+    d = NmeaDecoder(fallback_date=dt.date(2020, 1, 1), date_wait_s=0.0,
+                    reject=lambda what, why: rejected.append(what))
+    out = []
+    for s in range(15):
+        hh = 13 if s == 8 else 12
+        cycle = [_gga(s, "5000.0000").replace("$GPGGA,12", f"$GPGGA,{hh}"),
+                 _rmc(s, "5000.0000", 1.0).replace("$GPRMC,12", f"$GPRMC,{hh}"),
+                 "$HCHDT,90.0,T"]
+        for k, ln in enumerate(cycle):
+            out += d.feed(_nmea(ln), s + 0.1 * k)
+    out += d.flush()
+    secs = [_iso(m["stamp_ns"])[11:19] for t, m in out if t.name == "gps"]
+    assert "13:00:08" not in secs and secs[-1] == "12:00:14" and len(secs) == 14
+    heads = [_iso(m["stamp_ns"])[11:19] for t, m in out if t.name == "compass"]
+    assert heads == [f"12:00:{s:02d}" for s in range(15)]  # the one after 13:00:08 too
+    assert rejected == ["nmea: time jump"]

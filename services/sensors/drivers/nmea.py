@@ -50,7 +50,8 @@ class NmeaDriver(Driver):
                 "ignored": dict(d.ignored.most_common(10)), "late_sentences": d.late,
                 "unreported_cycles": d.unreported, "cycle_enders": d.cycle_enders,
                 "headings_clamped": d.clamped, "date_fallback": d.date_is_fallback,
-                "reanchors": d.reanchors, "resynced_lines": d.resynced,
+                "reanchors": d.reanchors, "time_jumps": d.time_jumps,
+                "resynced_lines": d.resynced,
                 "reconnects": self.link.reconnects, "idle_timeouts": self.idle_timeouts,
                 "silences": self.silences, "finished": self.finished}
 

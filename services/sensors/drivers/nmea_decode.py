@@ -48,6 +48,9 @@ _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 POSITION_TYPES = ("RMC", "GGA", "GLL")
 HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
 CYCLE_TOLERANCE_S = 0.01  # times of day closer than this are one cycle (gpsd's 10 ms)
+# a timed sentence whose time moved this much more or less than its receive time since the
+# time base's last sentence is off it: a jump, taken only once a later cycle confirms it
+TIME_JUMP_S = 5.0
 # dates taken from RMC/ZDA; outside: rejected (GPS time starts 1980; 2100 is far enough)
 DATE_RANGE = (dt.date(1980, 1, 1), dt.date(2100, 12, 31))
 
@@ -150,6 +153,7 @@ class _Epoch:
     course: float | None = None
     accuracy: float | None = None
     void: str | None = None  # why this epoch has no usable fix
+    jumped: str = ""  # its time is off the time base, not (yet) confirmed: why
     talker: str = ""  # talker id of the sentence the position came from
 
 
@@ -180,6 +184,8 @@ class NmeaDecoder:
         self._trigger: tuple[str, int] | None = None  # where this cycle's last report falls
         self._time_ref: tuple[int, float] | None = None  # (stamp ns, receive s) of last timed
         self._time_ref_is_host = False  # no timed sentence in the stream: host clock base
+        self._jump: tuple[int, float] | None = None  # (stamp ns, receive s) off the time base
+        self.time_jumps = 0  # timed sentences off the time base (a jump, or one confirming it)
         self._first_recv: float | None = None
         self._last_stamp: dict[str, int] = {}
         self._reanchor = Reanchor()  # a run of fixes behind the last one (reanchor.py)
@@ -318,7 +324,13 @@ class NmeaDecoder:
             if self._time_ref_is_host:  # a real time base replaces the host clock's
                 self._last_stamp.pop(COMPASS.name, None)
                 self._time_ref_is_host = False
-            self._time_ref = (ns, recv_s)
+                self._time_ref = (ns, recv_s)
+            else:
+                off = self._off_base(ns, recv_s)
+                if off is None:
+                    self._time_ref = (ns, recv_s)  # headings are stamped from here
+                elif marks and self._epoch is not None:
+                    self._epoch.jumped = off
         if marks:
             self._last_timed = st
         ep = self._epoch
@@ -335,6 +347,30 @@ class NmeaDecoder:
         else:
             self._merge(ep, st, lambda e: self._position(st, m, e))
         return out + self._after(st, marks)
+
+    def _off_base(self, ns: int, recv_s: float) -> str | None:
+        """None if a timed sentence stamped ``ns`` and received at ``recv_s`` is on the time
+        base (its time moved as its receive time did since the last one, within TIME_JUMP_S),
+        or confirms a jump (a later cycle on the time of the one that jumped); else why not.
+        One cycle of a receiver an hour off is then dropped, and neither its fix nor the
+        headings after it are stamped an hour away (fusion would take them for a time gap)."""
+        ref = self._time_ref
+        if ref is None:
+            return None
+        off_s = (ns - ref[0]) / 1e9 - (recv_s - ref[1])
+        if abs(off_s) <= TIME_JUMP_S:
+            self._jump = None
+            return None
+        j = self._jump
+        if j is not None and (ns - j[0]) / 1e9 > CYCLE_TOLERANCE_S and abs(
+                (ns - j[0]) / 1e9 - (recv_s - j[1])) <= TIME_JUMP_S:
+            self._jump = None  # a second cycle on the new time: the receiver's time moved
+            self.time_jumps += 1
+            return None
+        if j is None or abs((ns - j[0]) / 1e9) > CYCLE_TOLERANCE_S:
+            self._jump = (ns, recv_s)
+            self.time_jumps += 1
+        return f"{off_s:+.1f} s off the receive clock since {_iso(ref[0])}"
 
     def _zda_date(self, m: pynmea2.NMEASentence) -> dt.date | None:
         if not (m.day and m.month and m.year):
@@ -501,6 +537,9 @@ class NmeaDecoder:
         ns = self._stamp_ns(ep.tod_s)
         if ns is None:
             self._reject("nmea: no date yet", f"fix at {ep.tod_s:.0f} s of day skipped")
+            return []
+        if ep.jumped:
+            self._reject("nmea: time jump", f"fix at {_iso(ns)}: {ep.jumped}")
             return []
         last = self._last_stamp.get(GPS.name, -1)
         if ns <= last:
