@@ -53,6 +53,9 @@ SENSOR_TOPICS = {GPS.name, IMU.name, COMPASS.name, TRUTH.name}  # advance sensor
 LATCHED = {MAP.name, PATH.name, RISK.name}  # repeated at the head of each new file
 BATCH = 2000  # messages handled between two ticks of the loop (fewer if STEP_S runs out)
 STEP_S = 0.05  # wall seconds of handling between two checks of the stop event and the timers
+# a lost token is judged this long (wall s) after it came: the service's last health, sent
+# before its token went, arrives on another Zenoh thread and may be queued just after it
+LOST_GRACE_S = 0.25
 # On SIGTERM the queue's rest is written within the 2 s exit budget: fully handled (Foxglove
 # channels, alert rules) for SHUTDOWN_FULL_S, then raw (decoded, validated, written to its JSON
 # channel, nothing derived) until SHUTDOWN_DRAIN_S after the stop; what is left then is dropped
@@ -157,6 +160,7 @@ class Monitor:
         self._q: collections.deque[tuple[str, bytes, int, float]] = collections.deque()
         self._queue_max = s.queue_max
         self._live: collections.deque[tuple[str, bool]] = collections.deque()
+        self._live_due: collections.deque[tuple[float, str, bool]] = collections.deque()
         self.queue_dropped = 0
         self.received = 0  # samples taken in by the Zenoh callback (queued), since start
         self._last_rx = 0.0  # monotonic time of the latest sample
@@ -209,10 +213,13 @@ class Monitor:
         while q and n < BATCH and (n % 64 or time.monotonic() < until):
             self._handle(*q.popleft())
             n += 1
-        while self._live:
-            name, alive = self._live.popleft()
-            self._emit(self.rules.on_liveliness(name, alive))
         now = time.monotonic()
+        while self._live:  # in order of arrival: a service back waits for its loss before it
+            name, alive = self._live.popleft()
+            self._live_due.append((now if alive else now + LOST_GRACE_S, name, alive))
+        while self._live_due and self._live_due[0][0] <= now:
+            _, name, alive = self._live_due.popleft()
+            self._emit(self.rules.on_liveliness(name, alive))
         self.recorder.tick(now)
         if now - self._last_tick >= 0.2:
             self._last_tick = now

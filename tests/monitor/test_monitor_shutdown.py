@@ -13,7 +13,7 @@ import pytest
 from conftest import wait_until
 from monitor_helpers import as_json, example, publishers, read_all
 
-from schemas.registry import FUSED, IMU
+from schemas.registry import FUSED, HEALTH, IMU
 from services.monitor import service
 from services.monitor.settings import MonitorSettings
 from usv.codec import encode
@@ -118,3 +118,30 @@ def test_input_that_never_goes_quiet_is_cut_at_the_listening_limit(router, tmp_p
     monkeypatch.setattr(service, "SHUTDOWN_DRAIN_S", 60.0)
     sent, got, took = _publish_during_close(router, tmp_path, 300, 0.01)  # 3 s of input
     assert 0 < len(got) < len(sent) and got == sent[:len(got)]  # a prefix: stopped listening
+
+
+def test_a_lost_token_waits_for_the_health_queued_just_after_it(router, tmp_path,
+                                                                monkeypatch) -> None:
+    # a review saw it once in five runs: fusion's "stopping" health, sent before its token went,
+    # was queued just after the token's loss, and the clean shutdown was alerted as a crash
+    monkeypatch.setattr(service, "LOST_GRACE_S", 0.3)
+    rt, mon, _ = _monitor_with_backlog(router, tmp_path, 0)
+    alerts: list = []
+    monkeypatch.setattr(mon, "_emit", alerts.extend)
+    try:
+        mon._live.append(("fusion", True))
+        mon.step()
+        mon._live.append(("fusion", False))  # the token's loss, from the liveliness thread...
+        mon.step()
+        health = example(HEALTH) | {"service": "fusion", "state": "stopping"}
+        key = HEALTH.key.format(service="fusion")
+        mon._q.append((key, encode(HEALTH.schema, health), time.time_ns(), time.monotonic()))
+        mon.step()  # ...and the health it sent before, from the samples' thread, after it
+        assert alerts == []
+        time.sleep(0.35)
+        mon.step()
+    finally:
+        mon.close()
+        rt.__exit__(None, None, None)
+    assert [(a.kind, a.level, a.values) for a in alerts] == [
+        ("service_lost", "info", {"service": "fusion", "clean": True})]
