@@ -367,17 +367,22 @@ def test_one_wrong_date_is_dropped_and_the_time_base_kept() -> None:
 
 def test_a_time_base_that_moves_for_good_is_followed() -> None:
     # the receiver's time goes back an hour and stays there: the first cycle on it is dropped,
-    # the second confirms it; those behind the last fix are refused until the 5th re-anchors
+    # the second confirms it and the stamps start again from it (a review's -1 h feed lost 5
+    # fixes and had 40 headings squeezed into 36 us while 5 fixes re-anchored them)
     rejected: list[str] = []
-    lines = [_rmc(s, "5000.0000", 1.0) for s in range(6)]
-    lines += [_rmc(s, "5000.0000", 1.0).replace("$GPRMC,12", "$GPRMC,11") for s in range(6, 14)]
+    lines = []
+    for s in range(14):
+        hh = "11" if s >= 6 else "12"
+        lines += [_rmc(s, "5000.0000", 1.0).replace("$GPRMC,12", f"$GPRMC,{hh}"),
+                  "$HCHDT,90.0,T"]
     d = NmeaDecoder(date_wait_s=0.0, reject=lambda what, why: rejected.append(what))
-    out = [m for i, ln in enumerate(lines) for t, m in d.feed(_nmea(ln), 1.0 * i)
-           if t.name == "gps"] + [m for t, m in d.flush() if t.name == "gps"]
-    assert [_iso(m["stamp_ns"])[11:19] for m in out] == [
-        *(f"12:00:0{s}" for s in range(5)), "12:00:05", "11:00:11", "11:00:12", "11:00:13"]
-    assert rejected == ["nmea: time jump"] + ["gps_fix: time went backwards"] * 4
-    assert d.reanchors == 1
+    out = [(t.name, m) for i, ln in enumerate(lines) for t, m in d.feed(_nmea(ln), 0.5 * i)]
+    out += [(t.name, m) for t, m in d.flush()]
+    assert [_iso(m["stamp_ns"])[11:19] for t, m in out if t == "gps"] == [
+        *(f"12:00:0{s}" for s in range(6)), *(f"11:00:{s:02d}" for s in range(7, 14))]
+    assert rejected == ["nmea: time jump"] and d.reanchors == 1 and d.clamped == 0
+    heads = [_iso(m["stamp_ns"])[11:21] for t, m in out if t == "compass"]
+    assert heads[-7:] == [f"11:00:{s:02d}.5" for s in range(7, 14)]
 
 
 def test_a_late_sentence_before_midnight_does_not_roll_the_date_twice() -> None:

@@ -154,6 +154,7 @@ class _Epoch:
     accuracy: float | None = None
     void: str | None = None  # why this epoch has no usable fix
     jumped: str = ""  # its time is off the time base, not (yet) confirmed: why
+    moved: bool = False  # its time confirmed a jump: the time base moved here
     talker: str = ""  # talker id of the sentence the position came from
 
 
@@ -326,9 +327,14 @@ class NmeaDecoder:
                 self._time_ref_is_host = False
                 self._time_ref = (ns, recv_s)
             else:
+                jumps = self.time_jumps
                 off = self._off_base(ns, recv_s)
                 if off is None:
                     self._time_ref = (ns, recv_s)  # headings are stamped from here
+                    if self.time_jumps != jumps:  # a confirmed jump: headings follow it
+                        self._last_stamp.pop(COMPASS.name, None)
+                        if marks and self._epoch is not None:
+                            self._epoch.moved = True
                 elif marks and self._epoch is not None:
                     self._epoch.jumped = off
         if marks:
@@ -543,7 +549,9 @@ class NmeaDecoder:
             return []
         last = self._last_stamp.get(GPS.name, -1)
         if ns <= last:
-            if not self._reanchor.behind(ns):
+            if ep.moved:  # a confirmed jump back: no need for the re-anchoring's 5 fixes
+                self._reanchor.confirmed()
+            elif not self._reanchor.behind(ns):
                 self._reject("gps_fix: time went backwards", f"fix at {ep.tod_s:.3f} s of day")
                 return []
             self.last_reanchor = f"{_iso(last)} -> {_iso(ns)}"

@@ -17,6 +17,12 @@ class Reanchor:
         self._run: list[int] = []  # stamps of the consecutive fixes behind the last fix
         self.count = 0  # re-anchorings so far
 
+    def confirmed(self) -> None:
+        """The caller knows the time base moved (the NMEA decoder's confirmed time jump): the
+        stamps start again from here at once."""
+        self._run.clear()
+        self.count += 1
+
     def ahead(self) -> None:
         """A fix after the last one: any run behind it is over."""
         self._run.clear()
