@@ -90,8 +90,40 @@ def test_files_of_several_runs_are_refused(tmp_path, capsys) -> None:
     assert cli.run_of(Path("logs/usv_20261212T120116Z_9307_001.mcap")) == \
         "usv_20261212T120116Z_9307"
     assert cli.run_of(Path("copy.mcap")) == "copy"
-    files = [tmp_path / "usv_20261212T120116Z_9307_001.mcap",
-             tmp_path / "usv_20261212T130000Z_9999_001.mcap"]
+    files = [tmp_path / "a" / "usv_20261212T120116Z_9307_001.mcap",
+             tmp_path / "b" / "usv_20261212T130000Z_9999_001.mcap"]
     with pytest.raises(SystemExit):
         cli.main([str(f) for f in files])
-    assert "these files hold 2 runs" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "these files hold 2 runs" in err
+    assert f"e.g. {tmp_path / 'b' / 'usv_20261212T130000Z_9999'}_*.mcap" in err  # its folder
+
+
+def test_a_cut_off_recording_is_reported_up_to_the_cut(tmp_path, capsys) -> None:
+    # a review: after a SIGKILL of the monitor the report stopped with a traceback
+    # (RecordLengthLimitExceeded) although `usv log summary` read the file
+    import json
+
+    from services.monitor.recorder import Recorder, RecorderConfig
+    from services.monitor.service import schema_body
+    from usv.report import cli
+
+    rec = Recorder(RecorderConfig(log_dir=str(tmp_path), chunk_bytes=4096), schema_body,
+                   {"namespace": ""})
+    assert rec.open()
+    for i in range(400):
+        for key, name in (("usv/sim/truth", "sim_truth"), ("usv/nav/fused", "nav_fused")):
+            m = _msg(name, i * 0.1)
+            rec.write(key, f"usv.{name}", json.dumps(m).encode(), 10**18 + i, m["stamp_ns"])
+    rec.close()
+    whole = rec.files[0].read_bytes()
+    cut = tmp_path / "usv_20261212T120116Z_9307_001.mcap"
+    cut.write_bytes(whole[: len(whole) * 2 // 3])
+    out = tmp_path / "r.html"
+    assert cli.main([str(cut), "-o", str(out)]) == 0
+    assert "is cut off: the report covers it up to the cut" in capsys.readouterr().err
+    assert out.stat().st_size > 10_000
+    for bad, why in ((tmp_path / "none.mcap", "no such file"), (out, "not an MCAP recording")):
+        with pytest.raises(SystemExit):
+            cli.main([str(bad)])
+        assert why in capsys.readouterr().err

@@ -80,6 +80,21 @@ def test_bad_payload_raises_typed_error(label: str, payload) -> None:
     assert err.value.schema == schema and err.value.reason
 
 
+def test_reasons_stay_readable() -> None:
+    # a review's planner replies: 1e308 written out in 300 digits, a quoted value unbounded,
+    # and "not msgpack: " with nothing after it
+    req = {"stamp_ns": 0, "source": "t", "goal": {"cell": [180, 180]}}
+    with pytest.raises(MessageError) as err:
+        decode("plan_request", msgpack.packb({**req, "alpha": 1e308}))
+    assert err.value.reason == "/alpha: 1e+308 is greater than the maximum of 1"
+    with pytest.raises(MessageError) as err:
+        decode("plan_request", msgpack.packb({**req, "goal": {"cell": ["x" * 100_000, 1]}}))
+    assert len(err.value.reason) < 400 and err.value.reason.endswith("characters)")
+    with pytest.raises(MessageError) as err:
+        decode("plan_request", b"\xc1")
+    assert err.value.reason == "not msgpack: FormatError"
+
+
 def test_encode_refuses_invalid_messages() -> None:
     with pytest.raises(MessageError):
         encode("gps_fix", {**_example("gps_fix"), "accuracy_m": -1.0})

@@ -31,6 +31,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# the tools a user runs at a prompt (the rest are services and the router)
+TOOLS = frozenset({"report", "log", "shore-keys", "plan", "watch", "status"})
+
+
 def usage() -> str:
     width = max(map(len, COMMANDS))
     lines = [f"  {name:<{width}}  {text}" for name, (_, text) in COMMANDS.items()]
@@ -47,7 +51,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"usv: unknown command {name!r}\n\n" + usage())
         return 2
     module = importlib.import_module(COMMANDS[name][0])
-    return int(module.main(rest) or 0)
+    if name not in TOOLS:  # a service: its own runtime handles signals and logs its errors
+        return int(module.main(rest) or 0)
+    try:
+        return int(module.main(rest) or 0)
+    except KeyboardInterrupt:  # Ctrl-C on a tool: stop, no traceback
+        return 130
+    except OSError as exc:  # a missing or unreadable file, a file that exists already...
+        sys.stderr.write(f"usv {name}: {exc}\n")
+        return 2
 
 
 if __name__ == "__main__":

@@ -119,6 +119,17 @@ def _unpackable_at(msg: Any) -> str:
     return _first_odd(msg, ok) or "/"
 
 
+_LONG_NUMBER = re.compile(r"-?\d{17,}(?:\.\d+)?")  # the validator writes 1e308 out in full
+REASON_CHARS = 300  # a validator's message quotes the value: a 2 MB string must not come back
+
+
+def _short(text: str) -> str:
+    text = _LONG_NUMBER.sub(lambda m: f"{float(m.group()):.6g}", text)
+    if len(text) <= REASON_CHARS:
+        return text
+    return f"{text[:REASON_CHARS]}... ({len(text)} characters)"
+
+
 def _schema_error(validator: Any, msg: Any) -> tuple[str | None, bool]:
     """(why ``msg`` is invalid or None, whether it holds a type the validator cannot read)."""
     try:
@@ -127,7 +138,7 @@ def _schema_error(validator: Any, msg: Any) -> tuple[str | None, bool]:
         validator.validate(msg)
     except jsonschema_rs.ValidationError as exc:
         where = "/" + "/".join(str(p) for p in exc.instance_path)
-        return f"{where}: {exc.message}", False
+        return f"{where}: {_short(exc.message)}", False
     except ValueError as exc:  # e.g. numpy's float64, bytes: no JSON word for them
         where = _first_odd(msg, lambda v: type(v) in _JSON_TYPES) or "/"
         return f"{where}: not a JSON value ({exc})", True
@@ -262,7 +273,7 @@ def unpack_map(schema: str, payload: bytes) -> dict:
         msg = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError,
             TypeError) as exc:
-        raise MessageError(schema, f"not msgpack: {exc}") from None
+        raise MessageError(schema, f"not msgpack: {str(exc) or type(exc).__name__}") from None
     _check_map(schema, msg)
     return msg
 

@@ -50,9 +50,17 @@ def _fmt_summary(s: dict) -> str:
 
 
 def cmd_summary(args: argparse.Namespace) -> int:
-    s = summarize(expand(args.files))
+    files = expand(args.files)
+    if not files:
+        sys.stderr.write(f"usv log summary: no .mcap files in {' '.join(args.files)}\n")
+        return 2
+    s = summarize(files)
     sys.stdout.write((json.dumps(s, indent=2) if args.json else _fmt_summary(s)) + "\n")
-    return 0
+    # a cut-off recording is read up to the cut (exit 0); what is not a recording at all is not
+    bad = [f["path"] for f in s["files"] if not f["messages"] and f["stopped_by"]]
+    for path in bad:
+        sys.stderr.write(f"usv log summary: {path}: not a readable MCAP recording\n")
+    return 1 if bad else 0
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
@@ -108,8 +116,20 @@ def replay(files: list[Path], session: zenoh.Session, *, namespace: str = "",
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    for k in args.keys or ():
+        try:
+            zenoh.KeyExpr(k)
+        except zenoh.ZError:
+            sys.stderr.write(f"usv log replay: --keys {k!r} is not a key expression (e.g. "
+                             "'usv/sensors/**', 'usv/nav/fused')\n")
+            return 2
     zs = zenoh_settings_from_args(args)
-    session = open_session(zs)
+    try:
+        session = open_session(zs)
+    except zenoh.ZError as exc:
+        sys.stderr.write(f"usv log replay: cannot connect to {', '.join(zs.connect)}: "
+                         f"{str(exc).split(' at ')[0]}\n")
+        return 5
     try:
         t0 = time.monotonic()
         n = replay(expand(args.files), session, namespace=zs.namespace, keys=args.keys or (),

@@ -68,7 +68,7 @@ class Planner:
         """The integer cell of continuous cell coordinates, or PlanError (off map / on land)."""
         x, y = float(xy[0]), float(xy[1])
         if not (math.isfinite(x) and math.isfinite(y)) or not self.chart.geo.contains_cell(x, y):
-            raise PlanError("off_map", f"{what} ({x:.1f}, {y:.1f}) is off the "
+            raise PlanError("off_map", f"{what} ({x:.6g}, {y:.6g}) is off the "
                             f"{self.chart.geo.width}x{self.chart.geo.height} map")
         cx, cy = int(math.floor(x)), int(math.floor(y))
         if not self.free[cy, cx]:

@@ -3,20 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
+import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from mcap.reader import make_reader
-
 from schemas.registry import PUBLISHED
+from services.monitor.logfiles import LogReader
 from usv import chart as chart_mod
 from usv.report.page import build
 from usv.report.series import Run
 
 log = logging.getLogger(__name__)
 _BY_KEY = {t.key: t.name for t in PUBLISHED}
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def _name_of(topic: str) -> str | None:
@@ -27,13 +27,18 @@ def _name_of(topic: str) -> str | None:
     return None
 
 
-def read_messages(paths: Sequence[Path]) -> Iterator[tuple[str, dict]]:
+def read_messages(paths: Sequence[Path], cut: list[str] | None = None
+                  ) -> Iterator[tuple[str, dict]]:
+    """The recorded bus messages, in file order; a file cut off by a crash is read up to the
+    cut (its path and why go to ``cut``)."""
     for path in paths:
-        with open(path, "rb") as f:
-            for _schema, channel, message in make_reader(f).iter_messages():
-                name = _name_of(channel.topic)
-                if name and channel.message_encoding == "json":
-                    yield name, json.loads(message.data)
+        reader = LogReader(path)
+        for rec in reader.records():
+            name = _name_of(rec.topic)
+            if name:
+                yield name, rec.json()
+        if reader.error and cut is not None:
+            cut.append(f"{path} ({reader.error})")
 
 
 def run_of(path: Path) -> str:
@@ -56,13 +61,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     runs = sorted({run_of(path) for path in args.logs})
     if len(runs) > 1:  # e.g. logs/*.mcap after several runs into one directory
+        last = next(path for path in args.logs if run_of(path) == runs[-1])
         p.error(f"these files hold {len(runs)} runs ({', '.join(runs)}): give one run's files, "
-                f"e.g. {args.logs[0].parent / runs[-1]}_*.mcap")
-    run = Run.from_messages(read_messages(args.logs))
+                f"e.g. {last.parent / runs[-1]}_*.mcap")
+    for path in args.logs:
+        if not path.is_file():
+            p.error(f"{path}: no such file")
+        with open(path, "rb") as f:
+            if f.read(8) != MCAP_MAGIC:
+                p.error(f"{path}: not an MCAP recording")
+    cut: list[str] = []
+    run = Run.from_messages(read_messages(args.logs, cut))
+    for what in cut:  # a crash's recording: the report covers what was written
+        sys.stderr.write(f"usv report: {what} is cut off: the report covers it up to the cut "
+                         "(`usv log recover` rewrites it as a complete file)\n")
     map_id = run.paths[0]["map_id"] if run.paths else None
     if args.chart is None and map_id and not map_id.startswith(chart_mod.DEFAULT + "-"):
         p.error(f"the run planned on map {map_id}: give its chart with --chart")
-    chart = chart_mod.load(args.chart or chart_mod.DEFAULT)
+    try:
+        chart = chart_mod.load(args.chart or chart_mod.DEFAULT)
+    except (OSError, ValueError) as exc:
+        p.error(f"--chart {args.chart}: {exc}")
     if map_id and map_id != chart.map_id:
         p.error(f"the run planned on map {map_id}, not {chart.map_id}: give the chart with "
                 "--chart")

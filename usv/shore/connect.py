@@ -17,6 +17,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +26,9 @@ from pathlib import Path
 import zenoh
 
 from usv.session import DEFAULT_ROUTER
+
+EXIT_USAGE, EXIT_NO_CONNECTION = 2, 5  # the shore tools' exit statuses for these two
+ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")  # Zenoh's PROTOCOL/ADDRESS[#config]
 
 
 @dataclass
@@ -61,7 +66,26 @@ def from_args(args: argparse.Namespace, env: Mapping[str, str] | None = None) ->
     if getattr(args, "password_file", None):
         s.password = Path(args.password_file).read_text().strip()
     s.namespace = s.namespace.strip("/")
+    if s.connect and not ENDPOINT.fullmatch(s.connect):
+        raise ValueError(f"endpoint {s.connect!r} is not a Zenoh endpoint (PROTOCOL/ADDRESS, "
+                         f"e.g. {DEFAULT_ROUTER} or tls/HOST:7448)")
     return s
+
+
+def open_from_args(prog: str, args: argparse.Namespace
+                   ) -> tuple[ShoreSettings, zenoh.Session] | int:
+    """A shore tool's settings and session, or its exit status after saying why not: 2 for
+    what cannot be right (not an endpoint, a missing password file), 5 when the vessel cannot
+    be reached."""
+    try:
+        settings = from_args(args)
+        return settings, open_session(settings)
+    except ConnectionError as exc:  # an OSError too: first
+        sys.stderr.write(f"{prog}: {exc}\n")
+        return EXIT_NO_CONNECTION
+    except (ValueError, OSError) as exc:
+        sys.stderr.write(f"{prog}: {exc}\n")
+        return EXIT_USAGE
 
 
 def config_dict(s: ShoreSettings) -> dict:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from usv.bus import Bus
 from usv.codec import MessageError, decode, encode
 from usv.shore import connect, planfmt
 
-EXIT_PLAN_ERROR, EXIT_NO_ANSWER, EXIT_NO_CONNECTION = 3, 4, 5
+EXIT_PLAN_ERROR, EXIT_NO_ANSWER = 3, 4  # 2 and 5: connect.EXIT_USAGE, EXIT_NO_CONNECTION
 
 
 def _latlon(text: str) -> tuple[float, float]:
@@ -71,21 +72,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.lam is not None and not 0.0 <= a.lam <= 1.0:
         p.error("--lambda must be within [0, 1]")
     request = planfmt.plan_request(a.to, a.start, a.lam)
-    try:
-        settings = connect.from_args(a)
-        session = connect.open_session(settings)
-    except (ConnectionError, ValueError, OSError) as exc:
-        sys.stderr.write(f"usv plan: {exc}\n")
-        return EXIT_NO_CONNECTION
+    opened = connect.open_from_args("usv plan", a)
+    if isinstance(opened, int):
+        return opened
+    settings, session = opened
+    t0 = time.monotonic()
     try:
         path, error = query_plan(Bus(session, settings.namespace), request, a.timeout)
     finally:
         session.close()
     if path is None:
-        if error is None:
-            sys.stderr.write(f"usv plan: no planner answered on {PATH.key} within "
-                             f"{a.timeout:g} s (is the planner running? namespace "
-                             f"{settings.namespace or 'none'})\n")
+        if error is None:  # the timeout, or sooner: Zenoh ends a query nothing can answer
+            sys.stderr.write(f"usv plan: no planner answered on {PATH.key} (after "
+                             f"{time.monotonic() - t0:.1f} s of --timeout {a.timeout:g} s; is "
+                             f"the planner running? namespace {settings.namespace or 'none'})\n")
             return EXIT_NO_ANSWER
         sys.stderr.write(f"usv plan: {error}\n")
         return EXIT_PLAN_ERROR

@@ -28,12 +28,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print rows and details as JSON")
     connect.add_args(p)
     a = p.parse_args(argv)
-    try:
-        settings = connect.from_args(a)
-        session = connect.open_session(settings)
-    except (ConnectionError, ValueError, OSError) as exc:
-        sys.stderr.write(f"usv status: {exc}\n")
-        return 5
+    if not a.wait >= 0:
+        p.error("--wait must be at least 0 seconds")
+    opened = connect.open_from_args("usv status", a)
+    if isinstance(opened, int):
+        return opened
+    settings, session = opened
     health: dict[str, list[dict]] = defaultdict(list)
     lock = threading.Lock()
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 
 from schemas.registry import ALERTS, CR, FUSED, PATH, RISK, Topic
@@ -40,14 +41,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--alerts", type=int, default=5, metavar="N", help="alerts shown")
     connect.add_args(p)
     a = p.parse_args(argv)
+    if not a.period > 0:  # 0 made it print as fast as it could, and --duration never came
+        p.error("--period must be above 0 seconds")
+    if a.duration is not None and not a.duration >= 0:
+        p.error("--duration must be at least 0 seconds")
     stop = threading.Event()
     stop_on_signals(stop)
-    try:
-        settings = connect.from_args(a)
-        session = connect.open_session(settings)
-    except (ConnectionError, ValueError, OSError) as exc:
-        sys.stderr.write(f"usv watch: {exc}\n")
-        return 5
+    opened = connect.open_from_args("usv watch", a)
+    if isinstance(opened, int):
+        return opened
+    settings, session = opened
     state, lock = WatchState(max_alerts=a.alerts), threading.Lock()
 
     def on(topic: Topic, msg: dict) -> None:
@@ -67,9 +70,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the plan in force now, not only the next replan's (the planner answers a bare query)
         threading.Thread(target=_fetch_latest_path, args=(bus, on_latest), name="watch-latest-path",
                          daemon=True).start()
-        waited = 0.0
+        t_end = None if a.duration is None else time.monotonic() + a.duration
         while not stop.wait(a.period):
-            waited += a.period
             with lock:
                 lines = render_watch(state)
             rejected = bus.stats.snapshot()["rejected"]
@@ -78,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             sys.stdout.write(("\x1b[H\x1b[J" if tty else "") + "\n".join(lines) + "\n"
                              + ("" if tty else "\n"))
             sys.stdout.flush()
-            if a.duration is not None and waited >= a.duration:
+            if t_end is not None and time.monotonic() >= t_end:
                 break
     finally:
         bus.close()
