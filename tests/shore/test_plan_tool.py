@@ -54,3 +54,12 @@ def test_plan_error_reply_is_a_refusal(router: str, capsys) -> None:
         assert code == plan.EXIT_PLAN_ERROR, err
         assert "planner refused the request:" in err and "[goal_on_land]" in err
         q.undeclare()
+
+
+def test_no_planner_in_the_namespace_says_the_key_and_how_long(router: str, capsys) -> None:
+    # a review: "within 30 s" was printed after 1.7 s, and the key without its namespace
+    code = plan.main([*TO, "--timeout", "30", "-e", router, "--namespace", "nobody"])
+    err = capsys.readouterr().err
+    assert code == plan.EXIT_NO_ANSWER, err
+    assert f"no planner answered on nobody/{PATH.key} (after " in err
+    assert "of --timeout 30 s" in err

@@ -77,13 +77,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return opened
     settings, session = opened
     t0 = time.monotonic()
+    bus = Bus(session, settings.namespace)
     try:
-        path, error = query_plan(Bus(session, settings.namespace), request, a.timeout)
+        path, error = query_plan(bus, request, a.timeout)
     finally:
         session.close()
     if path is None:
         if error is None:  # the timeout, or sooner: Zenoh ends a query nothing can answer
-            sys.stderr.write(f"usv plan: no planner answered on {PATH.key} (after "
+            sys.stderr.write(f"usv plan: no planner answered on {bus.key(PATH)} (after "
                              f"{time.monotonic() - t0:.1f} s of --timeout {a.timeout:g} s; is "
                              f"the planner running? namespace {settings.namespace or 'none'})\n")
             return EXIT_NO_ANSWER
