@@ -69,6 +69,8 @@ TOPICS: dict[str, Topic] = {
     for t in (GPS, IMU, COMPASS, TRUTH, FUSED, CR, PATH, PLAN_REQUEST, PLAN_ERROR, RISK, MAP,
               PROGRESS, ALERTS, HEALTH)
 }
+# The sensors' messages (the simulation's truth too): their stamps are the sensor time.
+SENSORS: tuple[Topic, ...] = (GPS, IMU, COMPASS, TRUTH)
 # What is published (as opposed to carried by queries only): the monitor records these.
 PUBLISHED: tuple[Topic, ...] = (GPS, IMU, COMPASS, TRUTH, FUSED, CR, PATH, RISK, MAP, PROGRESS,
                                 ALERTS, HEALTH)

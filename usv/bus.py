@@ -16,7 +16,7 @@ from typing import Any
 import zenoh
 
 from schemas.registry import ALIVE, Topic
-from usv.codec import MessageError, decode, encode
+from usv.codec import MessageError, decode, encode, shorten
 
 log = logging.getLogger(__name__)
 REASON_CHARS = 200  # longest rejection reason logged
@@ -49,9 +49,8 @@ class Stats:
             if due:
                 self._last_log[what] = now
         if due:
-            if len(reason) > REASON_CHARS:  # a 60 kB line must not become a 60 kB log line
-                reason = f"{reason[:REASON_CHARS]}... ({len(reason)} characters)"
-            log.warning("rejected %s (%d so far): %s", what, n, reason)
+            # a 60 kB line must not become a 60 kB log line
+            log.warning("rejected %s (%d so far): %s", what, n, shorten(reason, REASON_CHARS))
 
     def snapshot(self) -> dict[str, dict[str, int]]:
         with self._lock:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable
+from decimal import Decimal
 from functools import cache
 from typing import Any
 
@@ -123,11 +124,19 @@ _LONG_NUMBER = re.compile(r"-?\d{17,}(?:\.\d+)?")  # the validator writes 1e308 
 REASON_CHARS = 300  # a validator's message quotes the value: a 2 MB string must not come back
 
 
-def _short(text: str) -> str:
-    text = _LONG_NUMBER.sub(lambda m: f"{float(m.group()):.6g}", text)
-    if len(text) <= REASON_CHARS:
+def shorten(text: str, limit: int = REASON_CHARS) -> str:
+    """A reason fit to reply or log: cut at ``limit`` characters, saying how long it was."""
+    if len(text) <= limit:
         return text
-    return f"{text[:REASON_CHARS]}... ({len(text)} characters)"
+    return f"{text[:limit]}... ({len(text)} characters)"
+
+
+def _compact_numbers(text: str) -> str:
+    def g(num: str) -> str:
+        x = float(num)  # past 1.8e308 infinite: Decimal then
+        return f"{x:.6g}" if math.isfinite(x) else f"{Decimal(num):.6g}"
+
+    return _LONG_NUMBER.sub(lambda m: g(m.group()), text)
 
 
 def _schema_error(validator: Any, msg: Any) -> tuple[str | None, bool]:
@@ -138,7 +147,7 @@ def _schema_error(validator: Any, msg: Any) -> tuple[str | None, bool]:
         validator.validate(msg)
     except jsonschema_rs.ValidationError as exc:
         where = "/" + "/".join(str(p) for p in exc.instance_path)
-        return f"{where}: {_short(exc.message)}", False
+        return f"{where}: {shorten(_compact_numbers(exc.message))}", False
     except ValueError as exc:  # e.g. numpy's float64, bytes: no JSON word for them
         where = _first_odd(msg, lambda v: type(v) in _JSON_TYPES) or "/"
         return f"{where}: not a JSON value ({exc})", True

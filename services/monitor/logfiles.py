@@ -21,7 +21,7 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from schemas.registry import ALERTS, COMPASS, GPS, IMU, TRUTH
+from schemas.registry import ALERTS, SENSORS
 
 FOXGLOVE_PREFIX = "/foxglove/"  # derived channels; every other topic is a bus key
 
@@ -81,7 +81,7 @@ def expand(paths: list[str | Path]) -> list[Path]:
     return out
 
 
-SENSOR_KEYS = tuple(t.key for t in (GPS, IMU, COMPASS, TRUTH))  # namespaced keys end so
+SENSOR_KEYS = tuple(t.key for t in SENSORS)  # namespaced keys end so
 
 
 def summarize(paths: list[Path]) -> dict[str, Any]:

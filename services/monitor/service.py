@@ -22,16 +22,15 @@ import zenoh
 from schemas.registry import (
     ALERTS,
     ALIVE,
-    COMPASS,
     CR,
     FUSED,
     GPS,
     HEALTH,
-    IMU,
     MAP,
     PATH,
     PUBLISHED,
     RISK,
+    SENSORS,
     TRUTH,
     Topic,
     load_schema,
@@ -49,7 +48,7 @@ from usv.session import ZenohSettings
 NAME = "monitor"
 log = logging.getLogger(__name__)
 
-SENSOR_TOPICS = {GPS.name, IMU.name, COMPASS.name, TRUTH.name}  # advance sensor time
+SENSOR_TOPICS = {t.name for t in SENSORS}  # advance sensor time
 LATCHED = {MAP.name, PATH.name, RISK.name}  # repeated at the head of each new file
 BATCH = 2000  # messages handled between two ticks of the loop (fewer if STEP_S runs out)
 STEP_S = 0.05  # wall seconds of handling between two checks of the stop event and the timers

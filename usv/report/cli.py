@@ -8,6 +8,8 @@ import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+from mcap.writer import MCAP0_MAGIC
+
 from schemas.registry import PUBLISHED
 from services.monitor.logfiles import LogReader
 from usv import chart as chart_mod
@@ -16,7 +18,6 @@ from usv.report.series import Run
 
 log = logging.getLogger(__name__)
 _BY_KEY = {t.key: t.name for t in PUBLISHED}
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def _name_of(topic: str) -> str | None:
@@ -68,7 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not path.is_file():
             p.error(f"{path}: no such file")
         with open(path, "rb") as f:
-            if f.read(8) != MCAP_MAGIC:
+            if f.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
                 p.error(f"{path}: not an MCAP recording")
     cut: list[str] = []
     run = Run.from_messages(read_messages(args.logs, cut))

@@ -327,16 +327,16 @@ class NmeaDecoder:
                 self._time_ref_is_host = False
                 self._time_ref = (ns, recv_s)
             else:
-                jumps = self.time_jumps
-                off = self._off_base(ns, recv_s)
+                off, moved = self._off_base(ns, recv_s)
                 if off is None:
                     self._time_ref = (ns, recv_s)  # headings are stamped from here
-                    if self.time_jumps != jumps:  # a confirmed jump: headings follow it
+                    if moved:  # a confirmed jump: headings follow it
                         self._last_stamp.pop(COMPASS.name, None)
-                        if marks and self._epoch is not None:
-                            self._epoch.moved = True
-                elif marks and self._epoch is not None:
-                    self._epoch.jumped = off
+                if marks and self._epoch is not None:
+                    if off is not None:
+                        self._epoch.jumped = off
+                    if moved:
+                        self._epoch.moved = True
         if marks:
             self._last_timed = st
         ep = self._epoch
@@ -354,29 +354,30 @@ class NmeaDecoder:
             self._merge(ep, st, lambda e: self._position(st, m, e))
         return out + self._after(st, marks)
 
-    def _off_base(self, ns: int, recv_s: float) -> str | None:
-        """None if a timed sentence stamped ``ns`` and received at ``recv_s`` is on the time
-        base (its time moved as its receive time did since the last one, within TIME_JUMP_S),
-        or confirms a jump (a later cycle on the time of the one that jumped); else why not.
+    def _off_base(self, ns: int, recv_s: float) -> tuple[str | None, bool]:
+        """(None, False) if a timed sentence stamped ``ns`` and received at ``recv_s`` is on the
+        time base (its time moved as its receive time did since the last one, within
+        TIME_JUMP_S); (None, True) if it confirms a jump (a later cycle on the time of the one
+        that jumped: the time base moves to it); else (why it is off, False).
         One cycle of a receiver an hour off is then dropped, and neither its fix nor the
         headings after it are stamped an hour away (fusion would take them for a time gap)."""
         ref = self._time_ref
         if ref is None:
-            return None
+            return None, False
         off_s = (ns - ref[0]) / 1e9 - (recv_s - ref[1])
         if abs(off_s) <= TIME_JUMP_S:
             self._jump = None
-            return None
+            return None, False
         j = self._jump
         if j is not None and (ns - j[0]) / 1e9 > CYCLE_TOLERANCE_S and abs(
                 (ns - j[0]) / 1e9 - (recv_s - j[1])) <= TIME_JUMP_S:
             self._jump = None  # a second cycle on the new time: the receiver's time moved
             self.time_jumps += 1
-            return None
+            return None, True
         if j is None or abs((ns - j[0]) / 1e9) > CYCLE_TOLERANCE_S:
             self._jump = (ns, recv_s)
             self.time_jumps += 1
-        return f"{off_s:+.1f} s off the receive clock since {_iso(ref[0])}"
+        return f"{off_s:+.1f} s off the receive clock since {_iso(ref[0])}", False
 
     def _zda_date(self, m: pynmea2.NMEASentence) -> dt.date | None:
         if not (m.day and m.month and m.year):
