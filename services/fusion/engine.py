@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
-from services.fusion import confidence
+from services.fusion import confidence, scatter
 from services.fusion.filter import FixResult, PositionFilter
 from services.fusion.settings import FusionSettings
 from usv.geo import GeoReference, wrap360
@@ -93,6 +93,8 @@ class _State:
     cr_last: float = 100.0  # CR of the last fix, as published (window, hold)
     cr_last_method: float = 100.0  # its METHOD §2 CR alone
     cr_recent: tuple[tuple[int, float], ...] = ()  # (stamp, per-fix CR) inside cr_window_s
+    scatter_run: tuple[scatter.ChainFix, ...] = ()  # the fixes' unbroken run (cr_scatter_*)
+    scatter_lags: tuple[scatter.Lag, ...] = ()  # its lags inside cr_scatter_window_s
     hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
     tracks_left: tuple[_TrackLeft, ...] = ()  # gate resets in cr_return_window_s, oldest first
     gated_run: int = 0  # consecutive gated fixes
@@ -517,6 +519,8 @@ class FusionEngine:
         st.fix_seen_ns = t
         z = np.array(self.geo.latlon_to_en(float(msg["lat_deg"]), float(msg["lon_deg"])))
         r = np.eye(2) * (std * std)
+        if self.s.cr_scatter_pct > 0:
+            self._scatter_add(msg, t, z, std * std)
         if not self.kf.initialized or st.reinit:
             self._start(msg, t, z, r)
             return [self._fused()]
@@ -587,11 +591,13 @@ class FusionEngine:
                                               res.cov_m, self.s.cr_weights, self.s.cr_k,
                                               self._bands)
         cr, cap = self._fix_rules(t, cr_fix)
+        ratio, scap = self._scatter_cap(t)
+        cr = cr if scap is None else min(cr, scap)
         st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
         st.cr_last_method = cr_fix
         out = [self._fused()]
         st.next_fused_ns = self._next_slot(t)
-        msg_cr = self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap)
+        msg_cr = self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap, ratio, scap)
         # what eq. (7) was computed from, so a reader can check each ΔS(i) and its scale
         msg_cr.update({"predicted_m": res.mu_p.tolist(), "measured_m": res.mu_m.tolist(),
                        "fused_m": res.mu_f.tolist(), "sigma_p_m": confidence.sigma(res.cov_p),
@@ -611,6 +617,30 @@ class FusionEngine:
             cr = sum(e[1] for e in st.cr_recent) / len(st.cr_recent)
         cap = self._cap(t)
         return (cr if cap is None else min(cr, cap)), cap
+
+    def _scatter_add(self, msg: dict, t: int, z: np.ndarray, var: float) -> None:
+        """This fix into the fixes' run and its lag into the window (the fixes' scatter)."""
+        st = self.st
+        v = self._velocity_of(msg)
+        run = scatter.extend(st.scatter_run, t, float(z[0]), float(z[1]), var,
+                             None if v is None else (float(v[0]), float(v[1])),
+                             int(self.s.outage_after_s * NS))
+        st.scatter_run, lag = scatter.lag(run, int(self.s.cr_scatter_lag_s * NS))
+        if lag is not None:
+            st.scatter_lags += (lag,)
+
+    def _scatter_cap(self, t: int) -> tuple[float | None, float | None]:
+        """(the scatter ratio over the window before t, the CR's cap from it); None: off or too
+        few lags."""
+        if not self.s.cr_scatter_pct > 0:
+            return None, None
+        st = self.st
+        lo = t - int(self.s.cr_scatter_window_s * NS)
+        if st.scatter_lags and st.scatter_lags[0].t_ns <= lo:
+            st.scatter_lags = tuple(g for g in st.scatter_lags if g.t_ns > lo)
+        r = scatter.ratio(st.scatter_lags)
+        return r, scatter.cap(r, self.s.cr_scatter_free, self.s.cr_scatter_pct,
+                             self.s.cr_worst_pct)
 
     def _step(self, t: int, z: np.ndarray, r: np.ndarray, v_fix: np.ndarray | None
               ) -> _Step | None:
@@ -805,18 +835,21 @@ class FusionEngine:
         # cr_method_pct: the same rule on the last fix's CR before the window and the hold
         cr_method = min(st.cr_last_method, comp.cr_pct)
         cap = self._cap(t)
-        return CR, self._cr_msg(t, cr if cap is None else min(cr, cap), "outage",
-                                [comp.as_msg()], cr_method, cap)
+        ratio, scap = self._scatter_cap(t)
+        for c in (cap, scap):
+            cr = cr if c is None else min(cr, c)
+        return CR, self._cr_msg(t, cr, "outage", [comp.as_msg()], cr_method, cap, ratio, scap)
 
     def _gps_age(self, t: int) -> float | None:
         fix = self.st.fix_ns
         return None if fix is None else max(0.0, (t - fix) / NS)
 
     def _cr_msg(self, t: int, cr: float, mode: str, comps: list[dict], cr_method: float,
-                cap: float | None) -> dict:
+                cap: float | None, ratio: float | None, scatter_cap: float | None) -> dict:
         return {"stamp_ns": t, "source": self.s.source, "cr_pct": cr, "mode": mode,
                 "components": comps, "weights": list(self.s.cr_weights),
-                "gps_age_s": self._gps_age(t), "cr_method_pct": cr_method, "cap_pct": cap}
+                "gps_age_s": self._gps_age(t), "cr_method_pct": cr_method, "cap_pct": cap,
+                "scatter_ratio": ratio, "scatter_cap_pct": scatter_cap}
 
     def _fused(self) -> Output:
         st = self.st

@@ -502,16 +502,20 @@ def test_replays_give_the_in_order_state_and_event_counts(seed: int) -> None:
                for topic, m in msgs]
     shuffled_msgs = [msgs[i] for i in sorted(range(len(msgs)), key=lambda i: (arrival[i], i))]
     ordered, shuffled = FusionEngine(s, GEO), FusionEngine(s, GEO)
-    for topic, m in msgs:
-        ordered.handle(topic, m)
-    for topic, m in shuffled_msgs:
-        shuffled.handle(topic, m)
+    ratios: list[dict[int, float | None]] = [{}, {}]  # per fix: its CR's scatter ratio
+    for eng, seq, got in ((ordered, msgs, ratios[0]), (shuffled, shuffled_msgs, ratios[1])):
+        for topic, m in seq:
+            for out_topic, out in eng.handle(topic, m):
+                if out_topic is CR and out["mode"] != "outage":
+                    got[out["stamp_ns"]] = out["scatter_ratio"]
     assert shuffled.events["replays"] > 0 and not shuffled.rejected.get("gps: late")
     events = {k: v for k, v in shuffled.events.items() if k != "replays"}
     assert events == dict(ordered.events) and ordered.events["gate_resets"] >= 1
     assert shuffled.st.fixes_used == ordered.st.fixes_used
     np.testing.assert_allclose(shuffled.kf.x, ordered.kf.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(shuffled.kf.P, ordered.kf.P, rtol=0, atol=1e-9)
+    # the fixes' scatter is state too: every fix's CR has the in-order ratio
+    assert ratios[1] == ratios[0] and sum(r is not None for r in ratios[0].values()) > 10
 
 
 def test_an_event_that_only_a_replay_brings_about_is_counted() -> None:

@@ -1,0 +1,157 @@
+"""The fixes' scatter beyond their reported accuracy (docs/fusion.md, *The fixes' scatter*): the
+pure module, and the rule in the engine."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fusion_msgs import GEO, compass, gps, imu
+from test_fusion_engine import _crs
+
+from schemas.registry import COMPASS, GPS, IMU
+from services.fusion import scatter
+from services.fusion.engine import FusionEngine
+from services.fusion.settings import FusionSettings
+from usv.codec import validate
+
+NS = 1_000_000_000
+GAP = int(2.5 * NS)
+
+
+def _run(fixes: list[tuple[float, float, float, float, tuple[float, float] | None]],
+         lag_s: float = 5.0) -> list[scatter.Lag]:
+    chain: tuple[scatter.ChainFix, ...] = ()
+    lags = []
+    for t, e, n, var, v in fixes:
+        chain = scatter.extend(chain, round(t * NS), e, n, var, v, GAP)
+        chain, lag = scatter.lag(chain, int(lag_s * NS))
+        if lag is not None:
+            lags.append(lag)
+    return lags
+
+
+def test_motion_the_doppler_explains_is_not_scatter() -> None:
+    # accelerating east: 1 m/s growing by 0.2 m/s each second; the trapezoid of the fixes'
+    # velocities is the distance exactly
+    fixes = [(t, t + 0.1 * t * t, 5.0, 4.0, (1.0 + 0.2 * t, 0.0)) for t in range(12)]
+    lags = _run(fixes)
+    assert len(lags) == 7 and all(g.d2 == pytest.approx(0.0, abs=1e-18) for g in lags)
+    assert all(g.claim == 16.0 for g in lags)  # 2 (σk² + σj²), both axes
+
+
+def test_a_position_the_doppler_does_not_explain_counts_clipped() -> None:
+    fixes = [(float(t), 2.0 * t, 0.0, 1.0, (2.0, 0.0)) for t in range(10)]
+    fixes[7] = (7.0, 14.0 + 1.5, -1.0, 1.0, (2.0, 0.0))  # 1.5 m east, 1 m south
+    lags = _run(fixes)
+    by_t = {round(g.t_ns / NS): g.d2 for g in lags}
+    assert by_t[7] == pytest.approx(1.5 ** 2 + 1.0)
+    fixes[7] = (7.0, 14.0 + 50.0, 0.0, 1.0, (2.0, 0.0))  # a jump: at most CLIP x its claim
+    assert {round(g.t_ns / NS): g.d2 for g in _run(fixes)}[7] == scatter.CLIP * 4.0
+
+
+def test_a_gap_or_a_fix_without_velocity_breaks_the_run() -> None:
+    base = [(float(t), 2.0 * t, 0.0, 1.0, (2.0, 0.0)) for t in range(20)]
+    assert len(_run(base)) == 15
+    gap = [f for f in base if not 8 <= f[0] <= 10]  # 4 s without fixes: above the 2.5 s gap
+    assert [round(g.t_ns / NS) for g in _run(gap)] == [5, 6, 7, 16, 17, 18, 19]
+    novel = [f if f[0] != 9 else (*f[:4], None) for f in base]
+    assert [round(g.t_ns / NS) for g in _run(novel)] == [5, 6, 7, 8, 15, 16, 17, 18, 19]
+    # stamps jitter: a lag takes the newest fix at least 0.9 of the lag before
+    jitter = [(f[0] + (0.02 if int(f[0]) % 2 else 0.0), *f[1:]) for f in base]
+    assert len(_run(jitter)) == 15
+
+
+def test_ratio_is_one_for_fixes_as_noisy_as_they_claim_and_above_with_multipath() -> None:
+    rng = np.random.default_rng(3)
+    n, sigma = 3000, 2.0
+    white = rng.normal(0.0, sigma, (n, 2))
+    fixes = [(float(t), 2.0 * t + white[t, 0], white[t, 1], sigma ** 2, (2.0, 0.0))
+             for t in range(n)]
+    assert scatter.ratio(tuple(_run(fixes))) == pytest.approx(1.0, abs=0.04)
+    # coloured noise of 4 m with a 5 s correlation time, which the accuracy leaves out
+    phi, mp = math.exp(-1 / 5), np.zeros(2)
+    coloured = []
+    for t in range(n):
+        mp = phi * mp + math.sqrt(1 - phi * phi) * 4.0 * rng.standard_normal(2)
+        coloured.append((float(t), 2.0 * t + white[t, 0] + mp[0], white[t, 1] + mp[1],
+                         sigma ** 2, (2.0, 0.0)))
+    # per lag and axis 2 σ² + 2 · 16 (1 - e^-1) = 28.2 m² against a claim of 2 σ² = 8 m²: a
+    # ratio of 1.88; clipped at 4 claims (d² about exponential, mean 56.4 m² over both axes),
+    # sqrt(56.4 (1 - exp(-64 / 56.4)) / 16) = 1.55
+    assert 1.45 < scatter.ratio(tuple(_run(coloured))) < 1.65
+    # a bias the two fixes of a lag share cancels
+    biased = [(t, e + 30.0, nn - 20.0, var, v) for t, e, nn, var, v in fixes]
+    assert scatter.ratio(tuple(_run(biased))) == pytest.approx(
+        scatter.ratio(tuple(_run(fixes))), abs=1e-9)
+    assert scatter.ratio(tuple(_run(fixes[:7]))) is None  # two lags: too few
+
+
+def test_cap() -> None:
+    assert scatter.cap(None, 0.5, 10.0, 20.0) is None
+    assert scatter.cap(1.5, 0.5, 0.0, 20.0) is None  # off
+    assert scatter.cap(0.3, 0.5, 10.0, 20.0) == 100.0
+    assert scatter.cap(1.5, 0.5, 10.0, 20.0) == pytest.approx(90.0)
+    assert scatter.cap(2.0, 0.5, 100.0, 20.0) == 20.0  # never below the worst band
+
+
+def _boat(settings: FusionSettings, extra_m: float, seed: int = 0, t1: int = 120,
+          speed: bool = True) -> list[dict]:
+    """East at 2 m/s; GPS 1 Hz with 1.5 m white noise (accuracy 2 m reported) and ``extra_m`` of
+    coloured noise (τ 5 s) it does not report; IMU 50 Hz, compass 10 Hz."""
+    rng = np.random.default_rng(seed)
+    eng = FusionEngine(settings, GEO)
+    out: list = []
+    phi, mp = math.exp(-1 / 5), np.zeros(2)
+    for k in range(t1 * 50 + 1):
+        t = k / 50
+        if k % 5 == 0:
+            out += eng.handle(COMPASS, compass(t, 90.0))
+        out += eng.handle(IMU, imu(t))
+        if k % 50 == 0:
+            mp = phi * mp + math.sqrt(1 - phi * phi) * extra_m * rng.standard_normal(2)
+            e, n = rng.normal(0.0, 1.5, 2) + mp
+            vel = {"speed_mps": 2.0, "course_deg": 90.0} if speed else {}
+            out += eng.handle(GPS, gps(t, 2.0 * t + e, n, acc=2.0, **vel))
+    return _crs(out)
+
+
+def test_unreported_multipath_lowers_the_cr_within_bounds() -> None:
+    s = FusionSettings(gate_sigma=0)  # the gate off: every fix fused
+    clean, noisy = _boat(s, 0.0), _boat(s, 6.0)
+    late = slice(30, None)
+    r_clean = [m["scatter_ratio"] for m in clean[late]]
+    r_noisy = [m["scatter_ratio"] for m in noisy[late]]
+    assert np.median(r_clean) < 0.9 < 1.4 < np.median(r_noisy)
+    for m in clean + noisy:
+        validate("confidence_rate", m)
+        if m["scatter_ratio"] is None:
+            assert m["scatter_cap_pct"] is None
+            continue
+        assert m["scatter_cap_pct"] == pytest.approx(
+            100.0 - s.cr_scatter_pct * max(m["scatter_ratio"] - s.cr_scatter_free, 0.0))
+        assert m["cr_pct"] <= m["scatter_cap_pct"] + 1e-9
+        # with the clip, a ratio is at most sqrt(CLIP): the rule nudges, never alarms alone
+        assert m["scatter_cap_pct"] >= 100.0 - s.cr_scatter_pct * (2.0 - s.cr_scatter_free)
+    assert np.mean([m["cr_pct"] for m in noisy[late]]) < np.mean(
+        [m["cr_pct"] for m in clean[late]])
+    # the first fixes have too few lags: no cap
+    assert clean[0]["scatter_ratio"] is None and clean[0]["scatter_cap_pct"] is None
+
+
+def test_off_in_the_paper_profile_and_without_speed_and_course() -> None:
+    assert FusionSettings(cr_profile="paper").cr_scatter_pct == 0.0
+    assert FusionSettings().cr_scatter_pct == 10.0
+    for m in _boat(FusionSettings(cr_profile="paper"), 6.0, t1=30):
+        assert m["scatter_ratio"] is None and m["scatter_cap_pct"] is None
+    for m in _boat(FusionSettings(), 6.0, t1=30, speed=False):
+        assert m["scatter_ratio"] is None and m["scatter_cap_pct"] is None
+
+
+@pytest.mark.parametrize(("name", "value"), [
+    ("cr_scatter_pct", -1.0), ("cr_scatter_pct", math.inf), ("cr_scatter_free", math.nan),
+    ("cr_scatter_lag_s", 0.0), ("cr_scatter_window_s", -1.0)])
+def test_scatter_settings_out_of_range_refused(name: str, value: float) -> None:
+    with pytest.raises(ValueError, match=name):
+        FusionSettings(**{name: value})
