@@ -107,3 +107,14 @@ def outage(cov_p: np.ndarray, cov_ref: np.ndarray, cr_last: float, k: float = 1.
     that band's CR), so it only falls until a fix returns."""
     c = component(sigma(cov_p), sigma(cov_ref), k, bands)
     return min(cr_last, c.cr_pct), c
+
+
+def within(cov: np.ndarray, tolerance_m: float, floor: float) -> float:
+    """CR cap from the estimate's own spread (our rule): the probability, in percent, that a
+    horizontal error distributed N(0, σ(cov)² I) is within tolerance_m (the Rayleigh CDF,
+    1 − exp(−tol² / 2σ²)), not below floor. ΔS measure consistency, not precision: a fix
+    whose receiver reports 10 m agrees with its prediction as well as one that reports 1 m."""
+    s = sigma(cov)
+    if not s > 0:
+        return 100.0
+    return max(floor, 100.0 * -math.expm1(-tolerance_m * tolerance_m / (2.0 * s * s)))

@@ -592,12 +592,15 @@ class FusionEngine:
                                               self._bands)
         cr, cap = self._fix_rules(t, cr_fix)
         ratio, scap = self._scatter_cap(t)
-        cr = cr if scap is None else min(cr, scap)
+        acap = self._accuracy_cap()
+        for c in (scap, acap):
+            cr = cr if c is None else min(cr, c)
         st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
         st.cr_last_method = cr_fix
         out = [self._fused()]
         st.next_fused_ns = self._next_slot(t)
-        msg_cr = self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap, ratio, scap)
+        msg_cr = self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap, ratio, scap,
+                              acap)
         # what eq. (7) was computed from, so a reader can check each ΔS(i) and its scale
         msg_cr.update({"predicted_m": res.mu_p.tolist(), "measured_m": res.mu_m.tolist(),
                        "fused_m": res.mu_f.tolist(), "sigma_p_m": confidence.sigma(res.cov_p),
@@ -617,6 +620,14 @@ class FusionEngine:
             cr = sum(e[1] for e in st.cr_recent) / len(st.cr_recent)
         cap = self._cap(t)
         return (cr if cap is None else min(cr, cap)), cap
+
+    def _accuracy_cap(self) -> float | None:
+        """The cap from the estimate's spread now (after the fix's update or refusal), or None
+        when off."""
+        tol = self.s.cr_tolerance_m
+        if not tol > 0:
+            return None
+        return confidence.within(self.kf.P[:2, :2], tol, self.s.cr_worst_pct)
 
     def _scatter_add(self, msg: dict, t: int, z: np.ndarray, var: float) -> None:
         """This fix into the fixes' run and its lag into the window (the fixes' scatter)."""
@@ -836,20 +847,25 @@ class FusionEngine:
         cr_method = min(st.cr_last_method, comp.cr_pct)
         cap = self._cap(t)
         ratio, scap = self._scatter_cap(t)
-        for c in (cap, scap):
+        acap = self._accuracy_cap()
+        for c in (cap, scap, acap):
             cr = cr if c is None else min(cr, c)
-        return CR, self._cr_msg(t, cr, "outage", [comp.as_msg()], cr_method, cap, ratio, scap)
+        return CR, self._cr_msg(t, cr, "outage", [comp.as_msg()], cr_method, cap, ratio, scap,
+                                acap)
 
     def _gps_age(self, t: int) -> float | None:
         fix = self.st.fix_ns
         return None if fix is None else max(0.0, (t - fix) / NS)
 
     def _cr_msg(self, t: int, cr: float, mode: str, comps: list[dict], cr_method: float,
-                cap: float | None, ratio: float | None, scatter_cap: float | None) -> dict:
+                cap: float | None, ratio: float | None, scatter_cap: float | None,
+                accuracy_cap: float | None) -> dict:
         return {"stamp_ns": t, "source": self.s.source, "cr_pct": cr, "mode": mode,
                 "components": comps, "weights": list(self.s.cr_weights),
                 "gps_age_s": self._gps_age(t), "cr_method_pct": cr_method, "cap_pct": cap,
-                "scatter_ratio": ratio, "scatter_cap_pct": scatter_cap}
+                "scatter_ratio": ratio, "scatter_cap_pct": scatter_cap,
+                "sigma_est_m": confidence.sigma(self.kf.P[:2, :2]),
+                "accuracy_cap_pct": accuracy_cap}
 
     def _fused(self) -> Output:
         st = self.st

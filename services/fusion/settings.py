@@ -15,13 +15,15 @@ CR_PROFILES: dict[str, dict[str, float | bool | None]] = {
     "paper": {"cr_k": 1.0, "cr_reset_hold_s": 0.0, "cr_hold_after_outage": False,
               "cr_release_on_return": False, "cr_window_s": 0.0, "outage_k": None,
               "cr_hold_needs_step": False, "cr_step_hold_to_return": False,
-              "cr_release_by_step": False, "cr_scatter_pct": 0.0},
+              "cr_release_by_step": False, "cr_scatter_pct": 0.0,
+              "cr_tolerance_m": 0.0},
     # k: Rayleigh 90 % quantile, sqrt(-2 ln(1 - 0.9)); hold and window: docs/fusion.md
     "calibrated": {"cr_k": math.sqrt(-2.0 * math.log(0.1)), "cr_reset_hold_s": 60.0,
                    "cr_hold_after_outage": False, "cr_release_on_return": True,
                    "cr_window_s": 5.0, "outage_k": 1.0,
                    "cr_hold_needs_step": False, "cr_step_hold_to_return": False,
-                   "cr_release_by_step": True, "cr_scatter_pct": 10.0},
+                   "cr_release_by_step": True, "cr_scatter_pct": 10.0,
+                   "cr_tolerance_m": 5.0},
 }
 
 
@@ -132,6 +134,11 @@ class FusionSettings:
     cr_scatter_free: float = 0.5
     cr_scatter_lag_s: float = 5.0
     cr_scatter_window_s: float = 10.0
+    # The estimate's own spread (docs/fusion.md): the CR is capped at the probability (percent)
+    # that its position error, by its covariance, is within this many metres horizontally (not
+    # below cr_worst_pct); 0: off. None: from cr_profile (paper 0; calibrated 5, about twice a
+    # healthy GPS fix's horizontal error).
+    cr_tolerance_m: float | None = None
     # Weights w_i of CR(1..3); normalised to sum 1.
     cr_weights: list[float] = field(default_factory=lambda: [1 / 3, 1 / 3, 1 / 3])
     # Fig. 5 bands: CR at RE(i,1) (= min(re_g) of Table III), at RE(i,2), and the flat worst
@@ -249,7 +256,8 @@ class FusionSettings:
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         for name in ("reorder_window_s", "max_lead_s", "imu_timeout_s", "compass_timeout_s",
                      "reinit_gap_s", "outage_after_s", "min_course_speed_mps", "frozen_after_m",
-                     "frozen_min_speed_mps", "cr_scatter_pct", "cr_scatter_free"):
+                     "frozen_min_speed_mps", "cr_scatter_pct", "cr_scatter_free",
+                     "cr_tolerance_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")

@@ -68,3 +68,14 @@ def test_outage_falls_with_predicted_spread_and_never_rises() -> None:
 def test_zero_scale() -> None:
     assert c.component(0.0, 0.0).grade == "good"
     assert c.component(0.1, 0.0).cr_pct == 20.0
+
+
+def test_within_is_the_rayleigh_probability_of_the_tolerance() -> None:
+    # our rule (docs/fusion.md, "The estimate's spread"): P(|e| <= tol) for e ~ N(0, σ² I)
+    assert c.within(np.zeros((2, 2)), 5.0, 20.0) == 100.0
+    s = 5.0 / math.sqrt(2.0 * math.log(2.0))  # the tolerance is the median error
+    assert c.within(np.eye(2) * s * s, 5.0, 20.0) == pytest.approx(50.0)
+    assert c.within(np.eye(2), 5.0, 20.0) == pytest.approx(100.0 * (1 - math.exp(-12.5)))
+    assert c.within(np.diag([1.0, 49.0]), 5.0, 20.0) == pytest.approx(
+        100.0 * (1 - math.exp(-25.0 / 50.0)))  # σ² = trace / 2 = 25
+    assert c.within(np.eye(2) * 100.0, 5.0, 20.0) == 20.0  # never below the floor

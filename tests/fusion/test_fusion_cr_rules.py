@@ -405,14 +405,23 @@ def test_paper_profile_has_no_reset_hold() -> None:
     assert fixes[-1]["cr_pct"] > 50.0
 
 
+def _caps(m: dict) -> list[float]:
+    return [c for c in (m["cap_pct"], m["scatter_cap_pct"], m["accuracy_cap_pct"]) if c is not None]
+
+
 def test_window_is_the_mean_of_the_recent_fixes_method_cr() -> None:
+    """cr_pct = min(window mean of cr_method_pct, the caps in force), as docs/fusion.md says
+    (the first fixes, while the filter converges, are capped by the estimate's spread)."""
     eng = FusionEngine(FusionSettings(cr_window_s=3.5), GEO)
     msgs = [m for m in _crs(_straight(eng, 0, 40)) if m["mode"] == "update"]
     for i, m in enumerate(msgs):
         recent = [x["cr_method_pct"] for x in msgs[max(0, i - 3):i + 1]]  # fixes 1 s apart
-        assert m["cr_pct"] == pytest.approx(sum(recent) / len(recent))
+        assert m["cr_pct"] == pytest.approx(min([sum(recent) / len(recent)] + _caps(m)))
+    assert any(m["accuracy_cap_pct"] < 100.0 for m in msgs[:3])
+    assert all(m["scatter_cap_pct"] is not None for m in msgs[10:])
     eng0 = FusionEngine(FusionSettings(cr_window_s=0), GEO)
-    assert all(m["cr_pct"] == m["cr_method_pct"] for m in _crs(_straight(eng0, 0, 20)))
+    assert all(m["cr_pct"] == min([m["cr_method_pct"]] + _caps(m))
+               for m in _crs(_straight(eng0, 0, 20)))
 
 
 def test_calibrated_outage_falls_as_fast_as_the_papers() -> None:

@@ -1,5 +1,5 @@
 """The fixes' scatter beyond their reported accuracy (docs/fusion.md, *The fixes' scatter*): the
-pure module, and the rule in the engine."""
+pure module, and the rule in the engine; and the estimate's spread against a tolerance."""
 
 from __future__ import annotations
 
@@ -151,7 +151,46 @@ def test_off_in_the_paper_profile_and_without_speed_and_course() -> None:
 
 @pytest.mark.parametrize(("name", "value"), [
     ("cr_scatter_pct", -1.0), ("cr_scatter_pct", math.inf), ("cr_scatter_free", math.nan),
-    ("cr_scatter_lag_s", 0.0), ("cr_scatter_window_s", -1.0)])
+    ("cr_scatter_lag_s", 0.0), ("cr_scatter_window_s", -1.0), ("cr_tolerance_m", -1.0),
+    ("cr_tolerance_m", math.nan)])
 def test_scatter_settings_out_of_range_refused(name: str, value: float) -> None:
     with pytest.raises(ValueError, match=name):
         FusionSettings(**{name: value})
+
+
+def _reporting_boat(settings: FusionSettings, acc: float, t1: int = 60) -> list[dict]:
+    """East at 2 m/s, fixes with white noise as large as the accuracy they report."""
+    rng = np.random.default_rng(5)
+    eng = FusionEngine(settings, GEO)
+    out: list = []
+    for k in range(t1 * 50 + 1):
+        t = k / 50
+        if k % 5 == 0:
+            out += eng.handle(COMPASS, compass(t, 90.0))
+        out += eng.handle(IMU, imu(t))
+        if k % 50 == 0:
+            e, n = rng.normal(0.0, acc, 2)
+            out += eng.handle(GPS, gps(t, 2.0 * t + e, n, acc=acc, speed_mps=2.0,
+                                       course_deg=90.0))
+    return _crs(out)
+
+
+def test_a_receiver_reporting_a_poor_accuracy_lowers_the_cr() -> None:
+    """The estimate's spread (docs/fusion.md): fixes as consistent as ever, but of 12 m, are
+    not as trustworthy as fixes of 2 m; ΔS alone rate both alike."""
+    s = FusionSettings(gate_sigma=0)
+    good, poor = _reporting_boat(s, 2.0), _reporting_boat(s, 12.0)
+    for m in good + poor:
+        validate("confidence_rate", m)
+        assert m["accuracy_cap_pct"] == pytest.approx(max(s.cr_worst_pct, 100.0 * (
+            1.0 - math.exp(-s.cr_tolerance_m ** 2 / (2.0 * m["sigma_est_m"] ** 2)))))
+        assert m["cr_pct"] <= m["accuracy_cap_pct"] + 1e-9
+    late = slice(20, None)
+    assert min(m["accuracy_cap_pct"] for m in good[late]) > 99.0
+    assert max(m["accuracy_cap_pct"] for m in poor[late]) < 90.0
+    assert np.mean([m["cr_method_pct"] for m in poor[late]]) > 85.0  # METHOD §2: consistent
+    assert np.mean([m["cr_pct"] for m in poor[late]]) < np.mean(
+        [m["cr_pct"] for m in good[late]]) - 10.0
+    assert FusionSettings(cr_profile="paper").cr_tolerance_m == 0.0
+    for m in _reporting_boat(FusionSettings(cr_profile="paper"), 12.0, t1=10):
+        assert m["accuracy_cap_pct"] is None
