@@ -636,7 +636,8 @@ class FusionEngine:
         run = scatter.extend(st.scatter_run, t, float(z[0]), float(z[1]), var,
                              None if v is None else (float(v[0]), float(v[1])),
                              int(self.s.outage_after_s * NS))
-        st.scatter_run, lag = scatter.lag(run, int(self.s.cr_scatter_lag_s * NS))
+        st.scatter_run, lag = scatter.lag(run, int(self.s.cr_scatter_lag_s * NS),
+                                          self.s.cr_scatter_speed_std_mps)
         if lag is not None:
             st.scatter_lags += (lag,)
 

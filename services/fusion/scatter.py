@@ -6,9 +6,10 @@ own velocities (speed and course over ground: Doppler) say the vessel moved in b
 the position moved that the vessel did not: receiver noise and multipath. The filter's state is
 not used, so its own errors do not enter; an error the two fixes share (the receiver's slowly
 wandering bias) cancels. Its mean square over a window, divided by what the fixes' reported
-accuracies allow for it (each fix's 1-sigma per axis, both axes: 2 (σ_k² + σ_j²)), is the
-squared ratio of the scatter to the claim. Multipath that moves the fixes over seconds adds to
-it; most receivers do not report it in their accuracy.
+accuracies allow for it (each fix's 1-sigma per axis, both axes: 2 (σ_k² + σ_j²), plus the
+integrated velocities' own noise), is the squared ratio of the scatter to the claim.
+Multipath that moves the fixes over seconds adds to it; most receivers do not report it in
+their accuracy.
 """
 
 from __future__ import annotations
@@ -59,9 +60,12 @@ def extend(chain: tuple[ChainFix, ...], t_ns: int, east: float, north: float, va
     return chain + (fix,)
 
 
-def lag(chain: tuple[ChainFix, ...], lag_ns: int) -> tuple[tuple[ChainFix, ...], Lag | None]:
+def lag(chain: tuple[ChainFix, ...], lag_ns: int, speed_std: float = 0.0
+        ) -> tuple[tuple[ChainFix, ...], Lag | None]:
     """The newest fix's lag (None while the run is shorter than the lag), and the run trimmed to
-    what later fixes can still pair with."""
+    what later fixes can still pair with. speed_std: 1-sigma per axis of each fix's velocity
+    (white), whose trapezoid integral adds σv² Σ c_i² per axis to the claim (c_i: each
+    velocity's weight, half the intervals either side of it)."""
     if not chain:
         return chain, None
     k = chain[-1]
@@ -76,6 +80,12 @@ def lag(chain: tuple[ChainFix, ...], lag_ns: int) -> tuple[tuple[ChainFix, ...],
     de = k.east - a.east - (k.d_east - a.d_east)
     dn = k.north - a.north - (k.d_north - a.d_north)
     claim = 2.0 * (k.var + a.var)
+    if speed_std > 0:
+        stamps = [f.t_ns * 1e-9 for f in chain[j:]]
+        dts = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+        weights = [0.5 * (left + right) for left, right in zip([0.0] + dts, dts + [0.0],
+                                                               strict=True)]
+        claim += 2.0 * speed_std * speed_std * sum(c * c for c in weights)
     return chain[j:], Lag(k.t_ns, float(min(de * de + dn * dn, CLIP * claim)), claim)
 
 

@@ -134,6 +134,10 @@ class FusionSettings:
     cr_scatter_free: float = 0.5
     cr_scatter_lag_s: float = 5.0
     cr_scatter_window_s: float = 10.0
+    # 1-sigma per axis of a fix's velocity (speed and course over ground), m/s: its integral over
+    # the lag is part of what the fixes may scatter by (an RTK receiver's 2 cm fixes would
+    # otherwise be judged against its Doppler's noise).
+    cr_scatter_speed_std_mps: float = 0.1
     # The estimate's own spread (docs/fusion.md): the CR is capped at the probability (percent)
     # that its position error, by its covariance, is within this many metres horizontally (not
     # below cr_worst_pct); 0: off. None: from cr_profile (paper 0; calibrated 5, about twice a
@@ -257,7 +261,7 @@ class FusionSettings:
         for name in ("reorder_window_s", "max_lead_s", "imu_timeout_s", "compass_timeout_s",
                      "reinit_gap_s", "outage_after_s", "min_course_speed_mps", "frozen_after_m",
                      "frozen_min_speed_mps", "cr_scatter_pct", "cr_scatter_free",
-                     "cr_tolerance_m"):
+                     "cr_tolerance_m", "cr_scatter_speed_std_mps"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")

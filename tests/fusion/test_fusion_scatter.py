@@ -194,3 +194,39 @@ def test_a_receiver_reporting_a_poor_accuracy_lowers_the_cr() -> None:
     assert FusionSettings(cr_profile="paper").cr_tolerance_m == 0.0
     for m in _reporting_boat(FusionSettings(cr_profile="paper"), 12.0, t1=10):
         assert m["accuracy_cap_pct"] is None
+
+
+def test_the_claim_holds_the_integrated_velocity_noise() -> None:
+    # weights of the trapezoid over 1 s steps: 1/2, 1, 1, 1, 1, 1/2 -> Σ c² = 4.5 per axis
+    fixes = [(float(t), 2.0 * t, 0.0, 1.0, (2.0, 0.0)) for t in range(6)]
+    chain: tuple[scatter.ChainFix, ...] = ()
+    for t, e, n, var, v in fixes:
+        chain = scatter.extend(chain, round(t * NS), e, n, var, v, GAP)
+    _, g = scatter.lag(chain, 5 * NS, speed_std=0.2)
+    assert g is not None and g.claim == pytest.approx(2 * (1 + 1) + 2 * 0.04 * 4.5)
+
+
+def test_an_rtk_receiver_is_not_judged_against_its_doppler_noise() -> None:
+    """Fixes of 2 cm (reported 5 cm, min_accuracy_m) with 0.05 m/s of velocity noise: over 5 s
+    the Doppler's integral is off by ~0.1 m, many times the fixes' claim."""
+    rng = np.random.default_rng(11)
+    ratios: dict[float, list[float]] = {}
+    for speed_std in (0.0, 0.1):
+        eng = FusionEngine(FusionSettings(cr_scatter_speed_std_mps=speed_std), GEO)
+        for k in range(60 * 50 + 1):
+            t = k / 50
+            if k % 5 == 0:
+                eng.handle(COMPASS, compass(t, 90.0))
+            eng.handle(IMU, imu(t))
+            if k % 50 == 0:
+                e, n = rng.normal(0.0, 0.02, 2)
+                ve, vn = 2.0 + rng.normal(0.0, 0.05), rng.normal(0.0, 0.05)
+                out = eng.handle(GPS, gps(t, 2.0 * t + e, n, acc=0.05,
+                                          speed_mps=math.hypot(ve, vn),
+                                          course_deg=math.degrees(math.atan2(ve, vn)) % 360))
+                ratios.setdefault(speed_std, []).extend(
+                    m["scatter_ratio"] for _, m in out if "scatter_ratio" in m
+                    and m["scatter_ratio"] is not None)
+    # without: 0.024 m² of scatter (mostly the Doppler's) against a claim of 0.01 m²
+    assert np.median(ratios[0.0]) > 1.2
+    assert np.median(ratios[0.1]) < 0.6  # the claim 0.1 m²
