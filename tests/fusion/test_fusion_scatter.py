@@ -96,10 +96,13 @@ def test_cap() -> None:
     assert scatter.cap(2.0, 0.5, 100.0, 20.0) == 20.0  # never below the worst band
 
 
-def _boat(settings: FusionSettings, extra_m: float, seed: int = 0, t1: int = 120,
+def _boat(settings: FusionSettings, extra_m: float = 0.0, *, white: float = 1.5,
+          acc: float = 2.0, vel_noise: float = 0.0, seed: int = 0, t1: int = 120,
           speed: bool = True) -> list[dict]:
-    """East at 2 m/s; GPS 1 Hz with 1.5 m white noise (accuracy 2 m reported) and ``extra_m`` of
-    coloured noise (τ 5 s) it does not report; IMU 50 Hz, compass 10 Hz."""
+    """East at 2 m/s; GPS 1 Hz with ``white`` m of white noise, reporting ``acc``, and
+    ``extra_m`` of coloured noise (τ 5 s) it does not report, its speed and course (with
+    ``vel_noise`` m/s per axis) unless ``speed`` is false; IMU 50 Hz, compass 10 Hz. The CR
+    messages."""
     rng = np.random.default_rng(seed)
     eng = FusionEngine(settings, GEO)
     out: list = []
@@ -111,9 +114,11 @@ def _boat(settings: FusionSettings, extra_m: float, seed: int = 0, t1: int = 120
         out += eng.handle(IMU, imu(t))
         if k % 50 == 0:
             mp = phi * mp + math.sqrt(1 - phi * phi) * extra_m * rng.standard_normal(2)
-            e, n = rng.normal(0.0, 1.5, 2) + mp
-            vel = {"speed_mps": 2.0, "course_deg": 90.0} if speed else {}
-            out += eng.handle(GPS, gps(t, 2.0 * t + e, n, acc=2.0, **vel))
+            e, n = rng.normal(0.0, white, 2) + mp
+            ve, vn = rng.normal(0.0, vel_noise, 2) + (2.0, 0.0)
+            vel = {"speed_mps": math.hypot(ve, vn),
+                   "course_deg": math.degrees(math.atan2(ve, vn)) % 360.0} if speed else {}
+            out += eng.handle(GPS, gps(t, 2.0 * t + e, n, acc=acc, **vel))
     return _crs(out)
 
 
@@ -158,28 +163,11 @@ def test_scatter_settings_out_of_range_refused(name: str, value: float) -> None:
         FusionSettings(**{name: value})
 
 
-def _reporting_boat(settings: FusionSettings, acc: float, t1: int = 60) -> list[dict]:
-    """East at 2 m/s, fixes with white noise as large as the accuracy they report."""
-    rng = np.random.default_rng(5)
-    eng = FusionEngine(settings, GEO)
-    out: list = []
-    for k in range(t1 * 50 + 1):
-        t = k / 50
-        if k % 5 == 0:
-            out += eng.handle(COMPASS, compass(t, 90.0))
-        out += eng.handle(IMU, imu(t))
-        if k % 50 == 0:
-            e, n = rng.normal(0.0, acc, 2)
-            out += eng.handle(GPS, gps(t, 2.0 * t + e, n, acc=acc, speed_mps=2.0,
-                                       course_deg=90.0))
-    return _crs(out)
-
-
 def test_a_receiver_reporting_a_poor_accuracy_lowers_the_cr() -> None:
     """The estimate's spread (docs/fusion.md): fixes as consistent as ever, but of 12 m, are
     not as trustworthy as fixes of 2 m; ΔS alone rate both alike."""
     s = FusionSettings(gate_sigma=0)
-    good, poor = _reporting_boat(s, 2.0), _reporting_boat(s, 12.0)
+    good, poor = _boat(s, white=2.0, acc=2.0, t1=60), _boat(s, white=12.0, acc=12.0, t1=60)
     for m in good + poor:
         validate("confidence_rate", m)
         assert m["accuracy_cap_pct"] == pytest.approx(max(s.cr_worst_pct, 100.0 * (
@@ -192,7 +180,7 @@ def test_a_receiver_reporting_a_poor_accuracy_lowers_the_cr() -> None:
     assert np.mean([m["cr_pct"] for m in poor[late]]) < np.mean(
         [m["cr_pct"] for m in good[late]]) - 10.0
     assert FusionSettings(cr_profile="paper").cr_tolerance_m == 0.0
-    for m in _reporting_boat(FusionSettings(cr_profile="paper"), 12.0, t1=10):
+    for m in _boat(FusionSettings(cr_profile="paper"), white=12.0, acc=12.0, t1=10):
         assert m["accuracy_cap_pct"] is None
 
 
@@ -209,24 +197,11 @@ def test_the_claim_holds_the_integrated_velocity_noise() -> None:
 def test_an_rtk_receiver_is_not_judged_against_its_doppler_noise() -> None:
     """Fixes of 2 cm (reported 5 cm, min_accuracy_m) with 0.05 m/s of velocity noise: over 5 s
     the Doppler's integral is off by ~0.1 m, many times the fixes' claim."""
-    rng = np.random.default_rng(11)
-    ratios: dict[float, list[float]] = {}
+    ratios = {}
     for speed_std in (0.0, 0.1):
-        eng = FusionEngine(FusionSettings(cr_scatter_speed_std_mps=speed_std), GEO)
-        for k in range(60 * 50 + 1):
-            t = k / 50
-            if k % 5 == 0:
-                eng.handle(COMPASS, compass(t, 90.0))
-            eng.handle(IMU, imu(t))
-            if k % 50 == 0:
-                e, n = rng.normal(0.0, 0.02, 2)
-                ve, vn = 2.0 + rng.normal(0.0, 0.05), rng.normal(0.0, 0.05)
-                out = eng.handle(GPS, gps(t, 2.0 * t + e, n, acc=0.05,
-                                          speed_mps=math.hypot(ve, vn),
-                                          course_deg=math.degrees(math.atan2(ve, vn)) % 360))
-                ratios.setdefault(speed_std, []).extend(
-                    m["scatter_ratio"] for _, m in out if "scatter_ratio" in m
-                    and m["scatter_ratio"] is not None)
+        crs = _boat(FusionSettings(cr_scatter_speed_std_mps=speed_std), white=0.02, acc=0.05,
+                    vel_noise=0.05, seed=11, t1=60)
+        ratios[speed_std] = [m["scatter_ratio"] for m in crs if m["scatter_ratio"] is not None]
     # without: 0.024 m² of scatter (mostly the Doppler's) against a claim of 0.01 m²
     assert np.median(ratios[0.0]) > 1.2
     assert np.median(ratios[0.1]) < 0.6  # the claim 0.1 m²
