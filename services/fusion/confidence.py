@@ -109,12 +109,14 @@ def outage(cov_p: np.ndarray, cov_ref: np.ndarray, cr_last: float, k: float = 1.
     return min(cr_last, c.cr_pct), c
 
 
-def within(cov: np.ndarray, tolerance_m: float, floor: float) -> float:
+def within(s: float, tolerance_m: float, floor: float) -> float:
     """CR cap from the estimate's own spread (our rule): the probability, in percent, that a
-    horizontal error distributed N(0, σ(cov)² I) is within tolerance_m (the Rayleigh CDF,
-    1 − exp(−tol² / 2σ²)), not below floor. ΔS measure consistency, not precision: a fix
-    whose receiver reports 10 m agrees with its prediction as well as one that reports 1 m."""
-    s = sigma(cov)
-    if not s > 0:
+    horizontal error distributed N(0, s² I) is within tolerance_m (the Rayleigh CDF,
+    1 − exp(−tol² / 2s²)), not below floor; a spread that is not a number gets the floor. ΔS
+    measure consistency, not precision: a fix whose receiver reports 10 m agrees with its
+    prediction as well as one that reports 1 m."""
+    if s == 0:
         return 100.0
+    if not s > 0:
+        return floor
     return max(floor, 100.0 * -math.expm1(-tolerance_m * tolerance_m / (2.0 * s * s)))

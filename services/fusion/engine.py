@@ -85,6 +85,7 @@ class _State:
     u: tuple[float, float] | None = None  # its east/north acceleration (held to the next sample)
     imu_active: bool = False
     fix_ns: int | None = None  # last fused fix
+    fix_std: float = 0.0  # its R's 1-sigma per axis (the estimate's spread: its floor)
     fix_seen_ns: int | None = None  # last fix of any verdict (duplicates)
     same_pos: tuple[float, float] | None = None  # lat/lon of the last fix (a frozen receiver)
     same_ns: int = 0  # stamp of the last fix with that position
@@ -585,6 +586,7 @@ class FusionEngine:
                              f"{self.s.gate_sigma} sigma gate")
         if res.accepted:
             st.fix_ns = t
+            st.fix_std = std
             st.outage_ref = r if self.s.outage_reference == "measurement" else res.cov_f
             st.next_outage_ns = t + int(self.s.outage_after_s * NS)
         cr_fix, comps = confidence.confidence(res.mu_p, res.mu_m, res.mu_f, res.cov_p,
@@ -627,15 +629,23 @@ class FusionEngine:
         tol = self.s.cr_tolerance_m
         if not tol > 0:
             return None
-        return confidence.within(self.kf.P[:2, :2], tol, self.s.cr_worst_pct)
+        return confidence.within(self._spread(), tol, self.s.cr_worst_pct)
+
+    def _spread(self) -> float:
+        """σ(P_pos), not below cr_spread_floor of the last fused fix's 1-sigma: the filter takes
+        the fixes' errors as independent, so its σ shrinks with the fix rate where the true
+        error, correlated over seconds, does not."""
+        return max(confidence.sigma(self.kf.P[:2, :2]), self.s.cr_spread_floor * self.st.fix_std)
 
     def _scatter_add(self, msg: dict, t: int, z: np.ndarray, var: float) -> None:
-        """This fix into the fixes' run and its lag into the window (the fixes' scatter)."""
+        """This fix into the fixes' run and its lag into the window (the fixes' scatter); a fix
+        without a usable velocity (none, no course, above max_speed_mps) is left out."""
         st = self.st
         v = self._velocity_of(msg)
+        if v is None:
+            return
         run = scatter.extend(st.scatter_run, t, float(z[0]), float(z[1]), var,
-                             None if v is None else (float(v[0]), float(v[1])),
-                             int(self.s.outage_after_s * NS))
+                             (float(v[0]), float(v[1])), int(self.s.outage_after_s * NS))
         st.scatter_run, lag = scatter.lag(run, int(self.s.cr_scatter_lag_s * NS),
                                           self.s.cr_scatter_speed_std_mps)
         if lag is not None:
@@ -832,6 +842,7 @@ class FusionEngine:
         st.prev_fix = (t, z, r, self._velocity_of(msg))
         st.track_since_ns = t
         st.t_kf = st.fix_ns = t
+        st.fix_std = math.sqrt(float(r[0, 0]))
         st.outage_ref = r
         st.gated_run = 0
         st.fixes_used += 1
@@ -865,7 +876,7 @@ class FusionEngine:
                 "components": comps, "weights": list(self.s.cr_weights),
                 "gps_age_s": self._gps_age(t), "cr_method_pct": cr_method, "cap_pct": cap,
                 "scatter_ratio": ratio, "scatter_cap_pct": scatter_cap,
-                "sigma_est_m": confidence.sigma(self.kf.P[:2, :2]),
+                "sigma_est_m": self._spread(),
                 "accuracy_cap_pct": accuracy_cap}
 
     def _fused(self) -> Output:

@@ -7,7 +7,7 @@ the position moved that the vessel did not: receiver noise and multipath. The fi
 not used, so its own errors do not enter; an error the two fixes share (the receiver's slowly
 wandering bias) cancels. Its mean square over a window, divided by what the fixes' reported
 accuracies allow for it (each fix's 1-sigma per axis, both axes: 2 (σ_k² + σ_j²), plus the
-integrated velocities' own noise), is the squared ratio of the scatter to the claim.
+velocities' own error over the lag), is the squared ratio of the scatter to the claim.
 Multipath that moves the fixes over seconds adds to it; most receivers do not report it in
 their accuracy.
 """
@@ -27,7 +27,7 @@ MIN_LAGS = 3
 
 
 class ChainFix(NamedTuple):
-    """A fix of an unbroken run (no gap, every fix with its velocity)."""
+    """A fix of an unbroken run (no gap between fixes with a velocity)."""
 
     t_ns: int
     east: float
@@ -46,10 +46,10 @@ class Lag(NamedTuple):
 
 
 def extend(chain: tuple[ChainFix, ...], t_ns: int, east: float, north: float, var: float,
-           vel: tuple[float, float] | None, max_gap_ns: int) -> tuple[ChainFix, ...]:
-    """The run with this fix added; a fix without a velocity or after a gap breaks the run."""
-    if vel is None:
-        return ()
+           vel: tuple[float, float], max_gap_ns: int) -> tuple[ChainFix, ...]:
+    """The run with this fix (one with a velocity) added; more than max_gap_ns after the run's
+    last fix, a new run. Fixes without a velocity are left out by the caller, not a break: a
+    receiver may give its velocity at a lower rate than its position."""
     last = chain[-1] if chain else None
     if last is None or not 0 < t_ns - last.t_ns <= max_gap_ns:
         return (ChainFix(t_ns, east, north, var, vel[0], vel[1], 0.0, 0.0),)
@@ -63,9 +63,10 @@ def extend(chain: tuple[ChainFix, ...], t_ns: int, east: float, north: float, va
 def lag(chain: tuple[ChainFix, ...], lag_ns: int, speed_std: float = 0.0
         ) -> tuple[tuple[ChainFix, ...], Lag | None]:
     """The newest fix's lag (None while the run is shorter than the lag), and the run trimmed to
-    what later fixes can still pair with. speed_std: 1-sigma per axis of each fix's velocity
-    (white), whose trapezoid integral adds σv² Σ c_i² per axis to the claim (c_i: each
-    velocity's weight, half the intervals either side of it)."""
+    what later fixes can still pair with. speed_std: 1-sigma per axis of the fixes' velocity,
+    taken as one error over the whole lag (receivers smooth their velocity over seconds, so its
+    errors do not average out fix to fix): (σv T)² per axis added to the claim, whatever the
+    fix rate."""
     if not chain:
         return chain, None
     k = chain[-1]
@@ -79,13 +80,8 @@ def lag(chain: tuple[ChainFix, ...], lag_ns: int, speed_std: float = 0.0
     a = chain[j]
     de = k.east - a.east - (k.d_east - a.d_east)
     dn = k.north - a.north - (k.d_north - a.d_north)
-    claim = 2.0 * (k.var + a.var)
-    if speed_std > 0:
-        stamps = [f.t_ns * 1e-9 for f in chain[j:]]
-        dts = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
-        weights = [0.5 * (left + right) for left, right in zip([0.0] + dts, dts + [0.0],
-                                                               strict=True)]
-        claim += 2.0 * speed_std * speed_std * sum(c * c for c in weights)
+    span = speed_std * (k.t_ns - a.t_ns) * 1e-9
+    claim = 2.0 * (k.var + a.var + span * span)
     return chain[j:], Lag(k.t_ns, float(min(de * de + dn * dn, CLIP * claim)), claim)
 
 

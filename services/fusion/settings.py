@@ -143,6 +143,10 @@ class FusionSettings:
     # below cr_worst_pct); 0: off. None: from cr_profile (paper 0; calibrated 5, about twice a
     # healthy GPS fix's horizontal error).
     cr_tolerance_m: float | None = None
+    # ...with the estimate's spread taken as at least this fraction of the last fused fix's
+    # reported 1-sigma: the filter's own σ at 1 Hz is 0.28-0.47 of it, and shrinks at faster
+    # rates as if the fixes' errors were independent, which they rarely are (docs/fusion.md).
+    cr_spread_floor: float = 1.0 / 3.0
     # Weights w_i of CR(1..3); normalised to sum 1.
     cr_weights: list[float] = field(default_factory=lambda: [1 / 3, 1 / 3, 1 / 3])
     # Fig. 5 bands: CR at RE(i,1) (= min(re_g) of Table III), at RE(i,2), and the flat worst
@@ -261,7 +265,7 @@ class FusionSettings:
         for name in ("reorder_window_s", "max_lead_s", "imu_timeout_s", "compass_timeout_s",
                      "reinit_gap_s", "outage_after_s", "min_course_speed_mps", "frozen_after_m",
                      "frozen_min_speed_mps", "cr_scatter_pct", "cr_scatter_free",
-                     "cr_tolerance_m", "cr_scatter_speed_std_mps"):
+                     "cr_tolerance_m", "cr_scatter_speed_std_mps", "cr_spread_floor"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")

@@ -71,11 +71,11 @@ def test_zero_scale() -> None:
 
 
 def test_within_is_the_rayleigh_probability_of_the_tolerance() -> None:
-    # our rule (docs/fusion.md, "The estimate's spread"): P(|e| <= tol) for e ~ N(0, σ² I)
-    assert c.within(np.zeros((2, 2)), 5.0, 20.0) == 100.0
+    # our rule (docs/fusion.md, "The estimate's spread"): P(|e| <= tol) for e ~ N(0, s² I)
+    assert c.within(0.0, 5.0, 20.0) == 100.0
     s = 5.0 / math.sqrt(2.0 * math.log(2.0))  # the tolerance is the median error
-    assert c.within(np.eye(2) * s * s, 5.0, 20.0) == pytest.approx(50.0)
-    assert c.within(np.eye(2), 5.0, 20.0) == pytest.approx(100.0 * (1 - math.exp(-12.5)))
-    assert c.within(np.diag([1.0, 49.0]), 5.0, 20.0) == pytest.approx(
-        100.0 * (1 - math.exp(-25.0 / 50.0)))  # σ² = trace / 2 = 25
-    assert c.within(np.eye(2) * 100.0, 5.0, 20.0) == 20.0  # never below the floor
+    assert c.within(s, 5.0, 20.0) == pytest.approx(50.0)
+    assert c.within(1.0, 5.0, 20.0) == pytest.approx(100.0 * (1 - math.exp(-12.5)))
+    assert c.within(10.0, 5.0, 20.0) == 20.0  # never below the floor
+    assert c.within(math.nan, 5.0, 20.0) == 20.0  # fails closed
+    assert c.sigma(np.diag([1.0, 49.0])) == 5.0  # the spread of a covariance: sqrt(trace / 2)

@@ -25,6 +25,8 @@ def _run(fixes: list[tuple[float, float, float, float, tuple[float, float] | Non
     chain: tuple[scatter.ChainFix, ...] = ()
     lags = []
     for t, e, n, var, v in fixes:
+        if v is None:  # left out, as the engine does
+            continue
         chain = scatter.extend(chain, round(t * NS), e, n, var, v, GAP)
         chain, lag = scatter.lag(chain, int(lag_s * NS))
         if lag is not None:
@@ -51,13 +53,18 @@ def test_a_position_the_doppler_does_not_explain_counts_clipped() -> None:
     assert {round(g.t_ns / NS): g.d2 for g in _run(fixes)}[7] == scatter.CLIP * 4.0
 
 
-def test_a_gap_or_a_fix_without_velocity_breaks_the_run() -> None:
+def test_a_gap_breaks_the_run_a_fix_without_velocity_is_left_out() -> None:
     base = [(float(t), 2.0 * t, 0.0, 1.0, (2.0, 0.0)) for t in range(20)]
     assert len(_run(base)) == 15
     gap = [f for f in base if not 8 <= f[0] <= 10]  # 4 s without fixes: above the 2.5 s gap
     assert [round(g.t_ns / NS) for g in _run(gap)] == [5, 6, 7, 16, 17, 18, 19]
     novel = [f if f[0] != 9 else (*f[:4], None) for f in base]
-    assert [round(g.t_ns / NS) for g in _run(novel)] == [5, 6, 7, 8, 15, 16, 17, 18, 19]
+    assert [round(g.t_ns / NS) for g in _run(novel)] == [5, 6, 7, 8] + list(range(10, 20))
+    # velocity on every second fix only: the run is those, 2 s apart (6 s lags); on every
+    # third, 3 s apart (beyond the 2.5 s gap): no run
+    sparse = [f if f[0] % 2 == 0 else (*f[:4], None) for f in base]
+    assert [round(g.t_ns / NS) for g in _run(sparse)] == [6, 8, 10, 12, 14, 16, 18]
+    assert _run([f if f[0] % 3 == 0 else (*f[:4], None) for f in base]) == []
     # stamps jitter: a lag takes the newest fix at least 0.9 of the lag before
     jitter = [(f[0] + (0.02 if int(f[0]) % 2 else 0.0), *f[1:]) for f in base]
     assert len(_run(jitter)) == 15
@@ -98,26 +105,27 @@ def test_cap() -> None:
 
 def _boat(settings: FusionSettings, extra_m: float = 0.0, *, white: float = 1.5,
           acc: float = 2.0, vel_noise: float = 0.0, seed: int = 0, t1: int = 120,
-          speed: bool = True) -> list[dict]:
+          speed: bool = True, hz: int = 1, vel_every: int = 1) -> list[dict]:
     """East at 2 m/s; GPS 1 Hz with ``white`` m of white noise, reporting ``acc``, and
     ``extra_m`` of coloured noise (τ 5 s) it does not report, its speed and course (with
-    ``vel_noise`` m/s per axis) unless ``speed`` is false; IMU 50 Hz, compass 10 Hz. The CR
-    messages."""
+    ``vel_noise`` m/s per axis) on every ``vel_every``-th fix unless ``speed`` is false; GPS at
+    ``hz``, IMU 50 Hz, compass 10 Hz. The CR messages."""
     rng = np.random.default_rng(seed)
     eng = FusionEngine(settings, GEO)
     out: list = []
-    phi, mp = math.exp(-1 / 5), np.zeros(2)
+    phi, mp = math.exp(-1 / (5 * hz)), np.zeros(2)
     for k in range(t1 * 50 + 1):
         t = k / 50
         if k % 5 == 0:
             out += eng.handle(COMPASS, compass(t, 90.0))
         out += eng.handle(IMU, imu(t))
-        if k % 50 == 0:
+        if k % (50 // hz) == 0:
             mp = phi * mp + math.sqrt(1 - phi * phi) * extra_m * rng.standard_normal(2)
             e, n = rng.normal(0.0, white, 2) + mp
             ve, vn = rng.normal(0.0, vel_noise, 2) + (2.0, 0.0)
             vel = {"speed_mps": math.hypot(ve, vn),
-                   "course_deg": math.degrees(math.atan2(ve, vn)) % 360.0} if speed else {}
+                   "course_deg": math.degrees(math.atan2(ve, vn)) % 360.0} if speed and (
+                       k // (50 // hz)) % vel_every == 0 else {}
             out += eng.handle(GPS, gps(t, 2.0 * t + e, n, acc=acc, **vel))
     return _crs(out)
 
@@ -179,19 +187,24 @@ def test_a_receiver_reporting_a_poor_accuracy_lowers_the_cr() -> None:
     assert np.mean([m["cr_method_pct"] for m in poor[late]]) > 85.0  # METHOD §2: consistent
     assert np.mean([m["cr_pct"] for m in poor[late]]) < np.mean(
         [m["cr_pct"] for m in good[late]]) - 10.0
+    # 10 Hz fixes of 10 m: the filter's σ alone would be 1.4 m (cap 99.8 %); the floor, a
+    # third of the fixes' 1-sigma, keeps the cap where 1 Hz fixes put it
+    fast = _boat(s, white=10.0, acc=10.0, hz=10, t1=40)[100:]
+    assert all(m["sigma_est_m"] >= 10.0 / 3.0 - 1e-9 for m in fast)
+    assert max(m["accuracy_cap_pct"] for m in fast) < 70.0
     assert FusionSettings(cr_profile="paper").cr_tolerance_m == 0.0
     for m in _boat(FusionSettings(cr_profile="paper"), white=12.0, acc=12.0, t1=10):
         assert m["accuracy_cap_pct"] is None
 
 
-def test_the_claim_holds_the_integrated_velocity_noise() -> None:
-    # weights of the trapezoid over 1 s steps: 1/2, 1, 1, 1, 1, 1/2 -> Σ c² = 4.5 per axis
+def test_the_claim_holds_the_velocity_error_over_the_lag() -> None:
+    # taken as one error over the 5 s (velocities are smoothed): (σv T)² per axis
     fixes = [(float(t), 2.0 * t, 0.0, 1.0, (2.0, 0.0)) for t in range(6)]
     chain: tuple[scatter.ChainFix, ...] = ()
     for t, e, n, var, v in fixes:
         chain = scatter.extend(chain, round(t * NS), e, n, var, v, GAP)
     _, g = scatter.lag(chain, 5 * NS, speed_std=0.2)
-    assert g is not None and g.claim == pytest.approx(2 * (1 + 1) + 2 * 0.04 * 4.5)
+    assert g is not None and g.claim == pytest.approx(2 * (1 + 1 + (0.2 * 5) ** 2))
 
 
 def test_an_rtk_receiver_is_not_judged_against_its_doppler_noise() -> None:
@@ -205,3 +218,14 @@ def test_an_rtk_receiver_is_not_judged_against_its_doppler_noise() -> None:
     # without: 0.024 m² of scatter (mostly the Doppler's) against a claim of 0.01 m²
     assert np.median(ratios[0.0]) > 1.2
     assert np.median(ratios[0.1]) < 0.6  # the claim 0.1 m²
+
+
+def test_velocity_at_a_lower_rate_than_the_position_still_counts() -> None:
+    """10 Hz positions, speed and course on every tenth (a common receiver): the rule works on
+    those, and sees the multipath."""
+    s = FusionSettings(gate_sigma=0)
+    kw = {"hz": 10, "vel_every": 10, "t1": 90}
+    clean, noisy = _boat(s, 0.0, **kw), _boat(s, 6.0, **kw)
+    r_clean = [m["scatter_ratio"] for m in clean[300:] if m["scatter_ratio"] is not None]
+    r_noisy = [m["scatter_ratio"] for m in noisy[300:] if m["scatter_ratio"] is not None]
+    assert len(r_clean) > 500 and np.median(r_clean) < 0.9 < 1.4 < np.median(r_noisy)
