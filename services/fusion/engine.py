@@ -91,7 +91,7 @@ class _State:
     same_ns: int = 0  # stamp of the last fix with that position
     same_moved_en: tuple[float, float] = (0.0, 0.0)  # how far its velocity says it moved since
     outage_ref: np.ndarray | None = None  # covariance scaling the outage boundaries
-    cr_last: float = 100.0  # CR of the last fix, as published (window, hold)
+    cr_last: float = 100.0  # CR of the last fix, as published (window, hold, caps)
     cr_last_method: float = 100.0  # its METHOD §2 CR alone
     cr_recent: tuple[tuple[int, float], ...] = ()  # (stamp, per-fix CR) inside cr_window_s
     scatter_run: tuple[scatter.ChainFix, ...] = ()  # the fixes' unbroken run (cr_scatter_*)
