@@ -520,8 +520,9 @@ class FusionEngine:
         st.fix_seen_ns = t
         z = np.array(self.geo.latlon_to_en(float(msg["lat_deg"]), float(msg["lon_deg"])))
         r = np.eye(2) * (std * std)
+        v_fix = self._velocity_of(msg)
         if self.s.cr_scatter_pct > 0:
-            self._scatter_add(msg, t, z, std * std)
+            self._scatter_add(v_fix, t, z, std * std)
         if not self.kf.initialized or st.reinit:
             self._start(msg, t, z, r)
             return [self._fused()]
@@ -533,7 +534,6 @@ class FusionEngine:
         if not self._state_finite():  # the predicts up to this fix overflowed: restart on it
             self._start(msg, t, z, r)
             return [self._fused()]
-        v_fix = self._velocity_of(msg)
         step = self._step(t, z, r, v_fix) if self._steps_used else None
         st.prev_fix = (t, z, r, v_fix)
         res = self.kf.fix(z, r, self.s.gate_sigma)
@@ -592,17 +592,12 @@ class FusionEngine:
         cr_fix, comps = confidence.confidence(res.mu_p, res.mu_m, res.mu_f, res.cov_p,
                                               res.cov_m, self.s.cr_weights, self.s.cr_k,
                                               self._bands)
-        cr, cap = self._fix_rules(t, cr_fix)
-        ratio, scap = self._scatter_cap(t)
-        acap = self._accuracy_cap()
-        for c in (scap, acap):
-            cr = cr if c is None else min(cr, c)
+        cr, caps = self._capped(t, self._window(t, cr_fix))
         st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
         st.cr_last_method = cr_fix
         out = [self._fused()]
         st.next_fused_ns = self._next_slot(t)
-        msg_cr = self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, cap, ratio, scap,
-                              acap)
+        msg_cr = self._cr_msg(t, cr, mode, [c.as_msg() for c in comps], cr_fix, caps)
         # what eq. (7) was computed from, so a reader can check each ΔS(i) and its scale
         msg_cr.update({"predicted_m": res.mu_p.tolist(), "measured_m": res.mu_m.tolist(),
                        "fused_m": res.mu_f.tolist(), "sigma_p_m": confidence.sigma(res.cov_p),
@@ -611,25 +606,27 @@ class FusionEngine:
         out.append((CR, msg_cr))
         return out
 
-    def _fix_rules(self, t: int, cr_fix: float) -> tuple[float, float | None]:
-        """Our rules on a fix's METHOD §2 CR (docs/fusion.md): the mean over cr_window_s, then
-        the gate-reset hold's cap. Returns (published CR, cap in force or None)."""
+    def _window(self, t: int, cr_fix: float) -> float:
+        """The mean of the fixes' METHOD §2 CRs over cr_window_s (docs/fusion.md)."""
         st = self.st
-        cr = cr_fix
-        if self.s.cr_window_s > 0:
-            lo = t - int(self.s.cr_window_s * NS)
-            st.cr_recent = tuple(e for e in st.cr_recent if e[0] > lo) + ((t, cr_fix),)
-            cr = sum(e[1] for e in st.cr_recent) / len(st.cr_recent)
-        cap = self._cap(t)
-        return (cr if cap is None else min(cr, cap)), cap
+        if not self.s.cr_window_s > 0:
+            return cr_fix
+        lo = t - int(self.s.cr_window_s * NS)
+        st.cr_recent = tuple(e for e in st.cr_recent if e[0] > lo) + ((t, cr_fix),)
+        return sum(e[1] for e in st.cr_recent) / len(st.cr_recent)
 
-    def _accuracy_cap(self) -> float | None:
-        """The cap from the estimate's spread now (after the fix's update or refusal), or None
-        when off."""
+    def _capped(self, t: int, cr: float) -> tuple[float, dict]:
+        """``cr`` under our caps at t (docs/fusion.md: the gate-reset hold, the fixes' scatter,
+        the estimate's spread), and the message fields that show each (None: not in force)."""
+        ratio, scatter_cap = self._scatter_cap(t)
+        spread = self._spread()
         tol = self.s.cr_tolerance_m
-        if not tol > 0:
-            return None
-        return confidence.within(self._spread(), tol, self.s.cr_worst_pct)
+        accuracy_cap = confidence.within(spread, tol, self.s.cr_worst_pct) if tol > 0 else None
+        hold_cap = self._cap(t)
+        for c in (hold_cap, scatter_cap, accuracy_cap):
+            cr = cr if c is None else min(cr, c)
+        return cr, {"cap_pct": hold_cap, "scatter_ratio": ratio, "scatter_cap_pct": scatter_cap,
+                    "sigma_est_m": spread, "accuracy_cap_pct": accuracy_cap}
 
     def _spread(self) -> float:
         """σ(P_pos), not below cr_spread_floor of the last fused fix's 1-sigma: the filter takes
@@ -637,11 +634,10 @@ class FusionEngine:
         error, correlated over seconds, does not."""
         return max(confidence.sigma(self.kf.P[:2, :2]), self.s.cr_spread_floor * self.st.fix_std)
 
-    def _scatter_add(self, msg: dict, t: int, z: np.ndarray, var: float) -> None:
+    def _scatter_add(self, v: np.ndarray | None, t: int, z: np.ndarray, var: float) -> None:
         """This fix into the fixes' run and its lag into the window (the fixes' scatter); a fix
         without a usable velocity (none, no course, above max_speed_mps) is left out."""
         st = self.st
-        v = self._velocity_of(msg)
         if v is None:
             return
         run = scatter.extend(st.scatter_run, t, float(z[0]), float(z[1]), var,
@@ -857,27 +853,18 @@ class FusionEngine:
                                      self.s.outage_k, self._bands)
         # cr_method_pct: the same rule on the last fix's CR before the window and the hold
         cr_method = min(st.cr_last_method, comp.cr_pct)
-        cap = self._cap(t)
-        ratio, scap = self._scatter_cap(t)
-        acap = self._accuracy_cap()
-        for c in (cap, scap, acap):
-            cr = cr if c is None else min(cr, c)
-        return CR, self._cr_msg(t, cr, "outage", [comp.as_msg()], cr_method, cap, ratio, scap,
-                                acap)
+        cr, caps = self._capped(t, cr)
+        return CR, self._cr_msg(t, cr, "outage", [comp.as_msg()], cr_method, caps)
 
     def _gps_age(self, t: int) -> float | None:
         fix = self.st.fix_ns
         return None if fix is None else max(0.0, (t - fix) / NS)
 
     def _cr_msg(self, t: int, cr: float, mode: str, comps: list[dict], cr_method: float,
-                cap: float | None, ratio: float | None, scatter_cap: float | None,
-                accuracy_cap: float | None) -> dict:
+                caps: dict) -> dict:
         return {"stamp_ns": t, "source": self.s.source, "cr_pct": cr, "mode": mode,
                 "components": comps, "weights": list(self.s.cr_weights),
-                "gps_age_s": self._gps_age(t), "cr_method_pct": cr_method, "cap_pct": cap,
-                "scatter_ratio": ratio, "scatter_cap_pct": scatter_cap,
-                "sigma_est_m": self._spread(),
-                "accuracy_cap_pct": accuracy_cap}
+                "gps_age_s": self._gps_age(t), "cr_method_pct": cr_method, **caps}
 
     def _fused(self) -> Output:
         st = self.st
