@@ -8,7 +8,8 @@ the latency from a GPS message arriving to usv/nav/fused leaving, through a real
     - handler: FusionEngine.handle per message, the service loop's handler
     - loop: what the service does per message besides the network: decode + validate the
       payload (usv.codec), handle, encode + validate every output
-    Goal: >= 20,000 predict steps/s per core in the service's loop.
+    Goal: >= 20,000 predict steps/s per core in the service's loop. --repeats rounds, each the
+    three in turn, so a slow spell of a shared VM falls on all three alike; the median is judged.
 (b) latency on loopback: router + the fusion service as processes; this process publishes a
     GPS 10 Hz / IMU 100 Hz / compass 10 Hz stream (a fast boat's receiver and IMU) at --speed x
     real time (1: as on a boat) and times each GPS put until the nav_fused of that stamp comes
@@ -20,7 +21,8 @@ the latency from a GPS message arriving to usv/nav/fused leaving, through a real
     on Zenoh's thread) beside the default "gps_inline".
     Goal: p99 <= 2 ms.
 
-    python bench/fusion_speed.py [--steps 60000] [--fixes 300] [--speed 1] [--gps-hz 10]
+    python bench/fusion_speed.py [--steps 20000] [--repeats 5] [--fixes 300] [--speed 1]
+                                 [--gps-hz 10]
 """
 
 from __future__ import annotations
@@ -193,7 +195,8 @@ def pct(xs: list[float], q: float) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--steps", type=int, default=60_000, help="IMU samples for (a)")
+    p.add_argument("--steps", type=int, default=20_000, help="IMU samples per round of (a)")
+    p.add_argument("--repeats", type=int, default=5, help="rounds of (a)")
     p.add_argument("--fixes", type=int, default=300, help="GPS fixes timed for (b)")
     p.add_argument("--speed", type=float, default=1.0, help="sensor time / wall time in (b)")
     p.add_argument("--gps-hz", type=int, default=10, help="GPS rate in (b)")
@@ -203,14 +206,24 @@ def main(argv: list[str] | None = None) -> int:
     geo = chart.load("default").geo
 
     msgs = sensor_stream(a.steps / 50, geo)
-    base = bare_filterpy(a.steps)
-    handler, n = throughput(msgs, geo, with_codec=False)
-    loop, _ = throughput(msgs, geo, with_codec=True)
-    print(f"(a) predict steps per CPU second ({n} predicts, {len(msgs)} messages):")
-    print(f"    bare filterpy predict      {base:>10,.0f}  1.00x")
-    print(f"    engine handler             {handler:>10,.0f}  {handler / base:.2f}x")
-    print(f"    decode + handler + encode  {loop:>10,.0f}  {loop / base:.2f}x   "
-          f"goal >= 20,000: {'met' if loop >= 20_000 else 'NOT met'}")
+    rounds = []  # (baseline, handler, loop) per round, interleaved: a slow spell of this VM
+    for _ in range(a.repeats):  # (steal time: a 2x swing between runs) hits all three alike
+        base = bare_filterpy(a.steps)
+        handler, n = throughput(msgs, geo, with_codec=False)
+        loop, _ = throughput(msgs, geo, with_codec=True)
+        rounds.append((base, handler, loop))
+    print(f"(a) predict steps per CPU second, {a.repeats} rounds of {n} predicts "
+          f"({len(msgs)} messages); median of the rounds [slowest, fastest], and the median of "
+          "each round's ratio to its own baseline:")
+    for i, name in enumerate(("bare filterpy predict", "engine handler",
+                              "decode + handler + encode")):
+        xs = [r[i] for r in rounds]
+        ratio = statistics.median(r[i] / r[0] for r in rounds)
+        line = (f"    {name:26} {statistics.median(xs):>9,.0f}  [{min(xs):>7,.0f}, "
+                f"{max(xs):>7,.0f}]  {ratio:.2f}x")
+        if i == 2:
+            line += f"   goal >= 20,000: {'met' if statistics.median(xs) >= 20_000 else 'NOT met'}"
+        print(line)
     g = gps_handling(msgs, geo)
     print(f"    GPS fix, decode + handle + encode in process: median "
           f"{statistics.median(g) * 1e3:.3f} ms, p99 {pct(g, 99) * 1e3:.3f} ms ({len(g)} fixes)")

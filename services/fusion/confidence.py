@@ -92,8 +92,9 @@ def confidence(mu_p: np.ndarray, mu_m: np.ndarray, mu_f: np.ndarray, cov_p: np.n
     """(CR %, [ΔS(1), ΔS(2), ΔS(3)] components) of one fix."""
     sp, sm = sigma(cov_p), sigma(cov_m)
     # eq. (7): ΔS(1) = |μp − μm|, ΔS(2) = |μp − μf|, ΔS(3) = |μm − μf|, with scales s1..s3
-    deltas = (float(np.hypot(*(mu_p - mu_m))), float(np.hypot(*(mu_p - mu_f))),
-              float(np.hypot(*(mu_m - mu_f))))
+    (pe, pn), (me, mn), (fe, fn) = (map(float, mu) for mu in (mu_p, mu_m, mu_f))
+    deltas = (math.hypot(pe - me, pn - mn), math.hypot(pe - fe, pn - fn),
+              math.hypot(me - fe, mn - fn))
     scales = (math.hypot(sp, sm), sp, sm)
     comps = [component(d, s, k, bands) for d, s in zip(deltas, scales, strict=True)]
     return weighted([c.cr_pct for c in comps], weights), comps

@@ -20,7 +20,7 @@ import numpy as np
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
 from services.fusion import confidence, scatter
-from services.fusion.filter import FixResult, PositionFilter
+from services.fusion.filter import FixResult, PositionFilter, mahalanobis2
 from services.fusion.settings import FusionSettings
 from usv.geo import GeoReference, wrap360
 
@@ -58,18 +58,7 @@ def _plus(a: _Step | None, b: _Step) -> _Step:
     if a is None:
         return b
     d, c = a.d + b.d, a.c + b.c
-    return _Step(_m2(d, c), d, c)
-
-
-def _m2(d: np.ndarray, c: np.ndarray, singular: float | None = 0.0) -> float:
-    """dᵀ c⁻¹ d for a symmetric 2×2 c, in closed form (np.linalg.solve cost a tenth of a GPS
-    fix's handling); ``singular`` (None: infinity, never within a gate) when c is singular."""
-    x, y = float(d[0]), float(d[1])
-    a, b, e = float(c[0, 0]), float(c[0, 1]), float(c[1, 1])
-    det = a * e - b * b
-    if not det > 0.0:
-        return math.inf if singular is None else singular
-    return (e * x * x - 2.0 * b * x * y + a * y * y) / det
+    return _Step(mahalanobis2(d, c, 0.0), d, c)
 
 
 @dataclass
@@ -677,7 +666,7 @@ class FusionEngine:
         v = x[2:4, 0] if v_fix is None or v_prev is None else 0.5 * (v_fix + v_prev)
         d = z - prev[1] - dt * v
         c = r + prev[2] + dt * dt * p[2:4, 2:4]
-        return _Step(_m2(d, c), d, c)
+        return _Step(mahalanobis2(d, c, 0.0), d, c)
 
     def _run_stepped(self) -> bool:
         """Did a fix of the current run of gated fixes step beyond gate_sigma?"""
@@ -784,10 +773,10 @@ class FusionEngine:
             d_s, c_s = d_s + e.shift, c_s + e.cov
             d_t, c_t = d_t + e.step, c_t + e.step_cov
             rest, c_rest = rest + e.step, c_rest + e.step_cov
-            if shift is not None and e.holds and _m2(d_s, c_s, None) <= g2:
+            if shift is not None and e.holds and mahalanobis2(d_s, c_s, math.inf) <= g2:
                 return i
-            if by_step and e.returnable and _m2(d_t, c_t, None) <= g2 and (
-                    _m2(rest, c_rest, 0.0) > g2):
+            if by_step and e.returnable and mahalanobis2(d_t, c_t, math.inf) <= g2 and (
+                    mahalanobis2(rest, c_rest, 0.0) > g2):
                 return i
         return None
 

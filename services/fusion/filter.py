@@ -45,6 +45,17 @@ def process_noise(dt: float, accel_sigma: float, q_per_s: QDensity | None = None
     return q
 
 
+def mahalanobis2(d: np.ndarray, c: np.ndarray, singular: float = math.nan) -> float:
+    """dᵀ c⁻¹ d for a 2×2 ``c``, in closed form (np.linalg.solve cost a tenth of a GPS fix's
+    handling); ``singular`` when det(c) is not positive (or not a number)."""
+    x, y = float(d[0]), float(d[1])
+    a, b, b2, e = float(c[0, 0]), float(c[0, 1]), float(c[1, 0]), float(c[1, 1])
+    det = a * e - b * b2
+    if not det > 0.0:
+        return singular
+    return (e * x * x - (b + b2) * x * y + a * y * y) / det
+
+
 @lru_cache(maxsize=256)
 def _models(dt_ns: int, accel_sigma: float,
             q_per_s: QDensity | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -78,6 +89,7 @@ class PositionFilter:
         self.kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
         self.kf.H = H.copy()
         self.initialized = False
+        self._u = np.zeros((2, 1))  # predict's control, refilled per step (filterpy keeps no u)
 
     def init(self, z: np.ndarray, r: np.ndarray, vel: np.ndarray, vel_std: float) -> None:
         """Start at fix ``z`` (covariance ``r``) with velocity ``vel`` (± vel_std)."""
@@ -111,7 +123,8 @@ class PositionFilter:
         if u is None:
             self.kf.predict(F=f, Q=q)
         else:
-            self.kf.predict(u=np.array([[u[0]], [u[1]]]), B=b, F=f, Q=q)
+            self._u[0, 0], self._u[1, 0] = u
+            self.kf.predict(u=self._u, B=b, F=f, Q=q)
 
     def fix(self, z: np.ndarray, r: np.ndarray, gate_sigma: float) -> FixResult:
         """Gate and (if accepted) fuse position fix ``z`` with covariance ``r``."""
@@ -120,11 +133,7 @@ class PositionFilter:
         cov_p = p[:2, :2].copy()
         y = z - mu_p
         s = cov_p + r
-        with np.errstate(all="ignore"):
-            try:
-                d2 = float(y @ np.linalg.solve(s, y))
-            except np.linalg.LinAlgError:  # singular S: no distance
-                d2 = math.nan
+        d2 = mahalanobis2(y, s)  # singular S: NaN, no distance
         d = math.nan if math.isnan(d2) else math.sqrt(max(d2, 0.0))  # Mahalanobis
         # NaN > gate is False: a distance that is not a number must not pass the gate
         accepted = math.isfinite(d) and not (gate_sigma > 0 and d > gate_sigma)

@@ -11,7 +11,7 @@ from fusion_msgs import GEO, NS, compass, gps, imu
 
 from schemas.registry import COMPASS, GPS, IMU
 from services.fusion.engine import FusionEngine
-from services.fusion.filter import PositionFilter
+from services.fusion.filter import PositionFilter, mahalanobis2
 from services.fusion.settings import FusionSettings
 
 
@@ -128,6 +128,23 @@ def test_process_noise_density_from_env() -> None:
     from usv import settings as us
     s = us.load(FusionSettings, "fusion", env={"USV_FUSION_PROCESS_NOISE_PER_S": "0.1,0.2,0,0"})
     assert s.q_density() == (0.1, 0, 0, 0, 0, 0.2, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def test_closed_form_mahalanobis_equals_numpy_solve() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        a = rng.standard_normal((2, 2))
+        c = a @ a.T + 0.01 * np.eye(2)
+        c[0, 1] += 1e-9  # filterpy's P is symmetric only to rounding
+        d = rng.standard_normal(2) * 10.0
+        assert mahalanobis2(d, c) == pytest.approx(float(d @ np.linalg.solve(c, d)), rel=1e-9)
+
+
+@pytest.mark.parametrize("c", [np.zeros((2, 2)), np.array([[1.0, 2.0], [2.0, 4.0]]),
+                               np.array([[math.nan, 0.0], [0.0, 1.0]])])
+def test_closed_form_mahalanobis_of_a_singular_covariance(c: np.ndarray) -> None:
+    assert math.isnan(mahalanobis2(np.ones(2), c))
+    assert mahalanobis2(np.ones(2), c, math.inf) == math.inf
 
 
 @pytest.mark.parametrize("gate", [5.0, 0.0])
