@@ -124,6 +124,13 @@ def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
     rho_h = spearmanr(cr_a[ok], err_a[ok]).statistic
     print(f"{'healthy updates only':24}{rho_h:>14.3f}{'':>10}  (n {int(ok.sum())}: CR vs error "
           "where error <= threshold)")
+    # where rho is decided: the CR's own values dealt out again in the error's order within one
+    # class (the other's left as they are)
+    for name, cls in (("healthy", ~bad), ("degraded", bad)):
+        c, idx = cr_a.copy(), np.flatnonzero(cls)
+        c[idx[np.argsort(err_a[idx], kind="stable")]] = np.sort(cr_a[idx])[::-1]
+        print(f"{'if ranked right: ' + name:24}{spearmanr(c, err_a).statistic:>14.3f}{'':>10}"
+              f"  (its {name} samples' CRs put in their error's order)")
     print(f"goal rho <= -0.6: {'met' if rho <= -0.6 else 'NOT met'}; AUC >= 0.85: "
           f"{'met' if auc >= 0.85 else 'NOT met'}; vs naive: rho {rho / rho_n:.2f}x, "
           f"AUC {auc / auc_n:.2f}x")
