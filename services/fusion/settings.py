@@ -109,12 +109,12 @@ class FusionSettings:
     # from the fix before it more than the filter's velocity explains, beyond gate_sigma of both
     # fixes' R and the velocity's spread. Fixes that crept away instead mean the filter drifted
     # (a compass error, a multipath excursion it followed) and the reset mended it. None: from
-    # cr_profile (paper false; calibrated true).
+    # cr_profile (false in both).
     cr_hold_needs_step: bool | None = None
     # Whether a hold started by a step lasts until the fixes step back (cr_release_on_return)
     # or cr_return_window_s runs out, instead of cr_reset_hold_s: nothing the filter sees says
     # which of the two tracks is right until then (docs/fusion.md). None: from cr_profile
-    # (paper false; calibrated true).
+    # (false in both).
     cr_step_hold_to_return: bool | None = None
     # Whether cr_release_on_return compares the refused runs' fix-to-fix steps rather than the
     # resets' shifts (fix minus prediction), and also tests accepted fixes: a step holds the
@@ -226,9 +226,10 @@ class FusionSettings:
     switch_interval_s: float = 0.0005
 
     def __post_init__(self) -> None:
-        if len(self.cr_weights) != 3 or any(not (w >= 0) for w in self.cr_weights) or not (
+        if len(self.cr_weights) != 3 or any(
+                not (math.isfinite(w) and w >= 0) for w in self.cr_weights) or not (
                 sum(self.cr_weights) > 0):
-            raise ValueError("cr_weights: three non-negative numbers, not all zero")
+            raise ValueError("cr_weights: three finite non-negative numbers, not all zero")
         total = sum(self.cr_weights)
         self.cr_weights = [w / total for w in self.cr_weights]
         if not 0 <= self.cr_worst_pct <= self.cr_normal_min_pct <= self.cr_good_min_pct <= 100:
@@ -241,9 +242,6 @@ class FusionSettings:
                 setattr(self, name, v)
         if self.outage_k is None:
             self.outage_k = self.cr_k
-        for name in ("cr_reset_hold_s", "cr_window_s", "cr_return_window_s"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0")
         if self.dispatch not in DISPATCH:
             raise ValueError(f"dispatch: one of {', '.join(DISPATCH)}")
         if self.outage_reference not in ("measurement", "fused"):
@@ -265,7 +263,8 @@ class FusionSettings:
         for name in ("reorder_window_s", "max_lead_s", "imu_timeout_s", "compass_timeout_s",
                      "reinit_gap_s", "outage_after_s", "min_course_speed_mps", "frozen_after_m",
                      "frozen_min_speed_mps", "cr_scatter_pct", "cr_scatter_free",
-                     "cr_tolerance_m", "cr_scatter_speed_std_mps", "cr_spread_floor"):
+                     "cr_tolerance_m", "cr_scatter_speed_std_mps", "cr_spread_floor",
+                     "cr_reset_hold_s", "cr_window_s", "cr_return_window_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")

@@ -341,7 +341,11 @@ def test_silent_compass_counted_once_and_heading_source_shown() -> None:
     ("magnetic_variation_deg", math.nan), ("magnetic_variation_deg", 200.0),
     ("gate_sigma", math.nan), ("gate_sigma", math.inf), ("max_accel_mps2", math.nan),
     ("max_accel_mps2", 0.0), ("min_course_speed_mps", math.nan), ("min_course_speed_mps", -1.0),
-    ("resync_after", 0), ("gate_reset_after", 0), ("max_lead_s", math.inf)])
+    ("resync_after", 0), ("gate_reset_after", 0), ("max_lead_s", math.inf),
+    # infinite windows and holds overflowed in every fix's handling (an engine error per fix)
+    ("cr_window_s", math.inf), ("cr_reset_hold_s", math.inf), ("cr_return_window_s", math.inf),
+    ("cr_window_s", -1.0), ("cr_weights", [math.inf, 1.0, 1.0]),
+    ("cr_weights", [math.nan, 1.0, 1.0])])
 def test_settings_out_of_range_refused(name: str, value) -> None:
     with pytest.raises(ValueError, match=name):
         FusionSettings(**{name: value})
