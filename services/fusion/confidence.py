@@ -104,8 +104,8 @@ def outage(cov_p: np.ndarray, cov_ref: np.ndarray, cr_last: float, k: float = 1.
            bands: Bands = Bands()) -> tuple[float, Component]:
     """CR between fixes (our rule): the predicted spread σ(Σp) stands for ΔS(1) — the distance a
     fix is expected to disagree with the prediction — graded against RE(1, j) whose scale is
-    σ(cov_ref) (the last fix's R by default, or its fused covariance); CR = min(last fix's CR,
-    that band's CR), so it only falls until a fix returns."""
+    σ(cov_ref) (the last fix's fused covariance by default, or its R: ``outage_reference``);
+    CR = min(last fix's CR, that band's CR), so it only falls until a fix returns."""
     c = component(sigma(cov_p), sigma(cov_ref), k, bands)
     return min(cr_last, c.cr_pct), c
 
