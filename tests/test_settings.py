@@ -1,9 +1,13 @@
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import pytest
 
+from services.monitor.settings import MonitorSettings
+from services.planner.settings import PlannerSettings
+from services.sensors.settings import SensorsSettings
 from usv import settings
 from usv.session import ZenohSettings
 
@@ -88,3 +92,70 @@ def test_the_projects_settings_files_have_no_unknown_vessel_keys() -> None:
     assert len(files) > 3
     for f in files:
         assert settings.unknown_vessel_keys(f, up._settings_classes()) == [], f
+
+
+# What a review found each doing before it was refused at start (docs: each field's comment).
+OUT_OF_RANGE = [
+    (SensorsSettings, "yaw_time_constant_s", 0.0),  # ZeroDivisionError at t = 0, restart loop
+    (SensorsSettings, "start_heading_deg", math.nan),  # NaN position, the driver restarting
+    (SensorsSettings, "max_accel_mps2", -1.0),  # math domain error, restart loop
+    (SensorsSettings, "duration_s", math.inf),  # OverflowError, nothing published
+    (SensorsSettings, "imu_hz", 3e9),  # a zero step: sim time frozen, 100 % CPU
+    (SensorsSettings, "gps_hz", 100.0),  # above imu_hz: silently 50 Hz
+    (SensorsSettings, "gps_bias_tau_s", 0.0),  # ZeroDivisionError per fix
+    (SensorsSettings, "gps_noise_m", math.inf),  # every fix refused by the codec
+    (SensorsSettings, "replay_speed", math.nan),  # a spin, no line replayed
+    (SensorsSettings, "retry_max_s", 0.0),  # zero back-off: 7,000 log lines/s
+    (SensorsSettings, "gpsd_port", 70000),  # silently another port
+    (SensorsSettings, "seed", -1),
+    (PlannerSettings, "a_pct", 150.0),  # every risk message refused: no path, ever
+    (PlannerSettings, "d_safe_near_cells", 0.0),  # a traceback per fused message
+    (PlannerSettings, "replan_interval_s", 0.0),  # a replan per fused message
+    (PlannerSettings, "initial_cr_pct", math.inf),
+    (PlannerSettings, "to_cr", math.nan),
+    (PlannerSettings, "descent_step_cells", 0.0),
+    (PlannerSettings, "map_max_side", 0),
+    (PlannerSettings, "query_queue", 0),  # silently 1
+    (MonitorSettings, "rotate_size_mib", math.inf),  # OverflowError, exit 1
+    (MonitorSettings, "rotate_size_mib", 0.0),  # a new file every flush
+    (MonitorSettings, "queue_max", 0),  # nothing recorded, health "running"
+    (MonitorSettings, "retry_s", math.nan),  # never retries after a write error
+    (MonitorSettings, "silence_s", 0.0),  # an alert pair every 0.2 s
+    (MonitorSettings, "cr_tolerant_pct", math.inf),
+    (MonitorSettings, "stale_fused_s", -1.0),
+    (MonitorSettings, "chunk_kib", 0),
+]
+
+
+@pytest.mark.parametrize(("cls", "name", "value"), OUT_OF_RANGE)
+def test_settings_out_of_range_are_refused_at_start(cls, name: str, value) -> None:
+    with pytest.raises(ValueError, match=name):
+        cls(**{name: value})
+
+
+@pytest.mark.parametrize("cls", [SensorsSettings, PlannerSettings, MonitorSettings])
+def test_special_values_stay_legal(cls) -> None:
+    special = {SensorsSettings: {"duration_s": 0.0, "speed_factor": 0.0, "replay_speed": 0.0,
+                                 "idle_timeout_s": 0.0, "gps_bias_tau_s": math.inf},
+               PlannerSettings: {"cr_max_age_s": 0.0, "query_deadline_s": 0.0,
+                                 "grade_clear_s": 0.0, "start_snap_cells": 0.0},
+               MonitorSettings: {"rotate_duration_s": 0.0, "vessel_marker_hz": 0.0,
+                                 "cr_clear_s": 0.0, "resync_after": 0}}[cls]
+    assert cls(**special) is not None
+    assert cls() is not None
+
+
+def test_require_names_the_setting() -> None:
+    @dataclass
+    class S:
+        a: float = 1.0
+        b: float | None = None
+        n: int = 2
+
+    settings.require(S(), "positive", ("a", "b"))  # None: unset, passes
+    with pytest.raises(ValueError, match="a must be a positive number"):
+        settings.require(S(a=math.inf), "positive", ("a",))
+    with pytest.raises(ValueError, match="n must be an integer >= 1"):
+        settings.require(S(n=1.5), "count", ("n",))
+    with pytest.raises(ValueError, match="a must be a number >= 0"):
+        settings.require(S(a=True), "non-negative", ("a",))

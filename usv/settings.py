@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import tomllib
 import types
@@ -115,6 +116,29 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
         if name in names and v is not None:
             values[name] = _convert(hints[name], v, f"--{name.replace('_', '-')}")
     return cls(**values)
+
+
+_RULES = {
+    "positive": (lambda v: math.isfinite(v) and v > 0, "a positive number"),
+    "non-negative": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
+    "finite": (math.isfinite, "a finite number"),
+    "count": (lambda v: v >= 1, "an integer >= 1"),
+}
+
+
+def require(obj: object, rule: str, names: Sequence[str]) -> None:
+    """``ValueError`` naming the first of ``names`` (fields of ``obj``) that breaks ``rule``
+    ("positive", "non-negative", "finite": numbers; "count": an integer >= 1); None passes (an
+    optional setting left unset). For a settings class's ``__post_init__``: a value out of
+    range is refused at start, not met as a NaN or a crash in the loop."""
+    ok, what = _RULES[rule]
+    for name in names:
+        v = getattr(obj, name)
+        if v is None:
+            continue
+        number = isinstance(v, (int, float)) and not isinstance(v, bool)
+        if not number or (rule == "count" and not isinstance(v, int)) or not ok(v):
+            raise ValueError(f"{name} must be {what}, got {v!r}")
 
 
 def unknown_vessel_keys(path: str | os.PathLike, classes: Sequence[type]) -> list[str]:

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from usv.settings import require
+
 DISPATCH = ("gps_inline", "inbox", "callback")  # the service's dispatch modes (see `dispatch`)
 
 # Defaults of the CR settings left None, per cr_profile (docs/fusion.md, "CR profiles").
@@ -247,27 +249,17 @@ class FusionSettings:
         if self.outage_reference not in ("measurement", "fused"):
             raise ValueError("outage_reference: 'measurement' or 'fused'")
         self._check_process_noise()
-        for name in ("accel_noise_mps2", "cv_accel_noise_mps2"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a number >= 0, got {v!r}")
-        for name in ("gps_std_m", "min_accuracy_m", "max_accuracy_m", "init_vel_std_mps",
-                     "max_speed_mps",
-                     "cr_k", "outage_k",
-                     "fused_rate_hz",
-                     "outage_cr_period_s", "switch_interval_s", "cr_scatter_lag_s",
-                     "cr_scatter_window_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
-        for name in ("reorder_window_s", "max_lead_s", "imu_timeout_s", "compass_timeout_s",
-                     "reinit_gap_s", "outage_after_s", "min_course_speed_mps", "frozen_after_m",
-                     "frozen_min_speed_mps", "cr_scatter_pct", "cr_scatter_free",
-                     "cr_tolerance_m", "cr_scatter_speed_std_mps", "cr_spread_floor",
-                     "cr_reset_hold_s", "cr_window_s", "cr_return_window_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a number >= 0, got {v!r}")
+        require(self, "positive", (
+            "gps_std_m", "min_accuracy_m", "max_accuracy_m", "init_vel_std_mps", "max_speed_mps",
+            "cr_k", "outage_k", "fused_rate_hz", "outage_cr_period_s", "switch_interval_s",
+            "cr_scatter_lag_s", "cr_scatter_window_s", "max_accel_mps2"))
+        require(self, "non-negative", (
+            "accel_noise_mps2", "cv_accel_noise_mps2", "reorder_window_s", "max_lead_s",
+            "imu_timeout_s", "compass_timeout_s", "reinit_gap_s", "outage_after_s",
+            "min_course_speed_mps", "frozen_after_m", "frozen_min_speed_mps", "cr_scatter_pct",
+            "cr_scatter_free", "cr_tolerance_m", "cr_scatter_speed_std_mps", "cr_spread_floor",
+            "cr_reset_hold_s", "cr_window_s", "cr_return_window_s"))
+        require(self, "count", ("resync_after", "gate_reset_after"))  # 0: act on every message
         if not (math.isfinite(self.magnetic_variation_deg)
                 and -180 <= self.magnetic_variation_deg <= 180):
             raise ValueError("magnetic_variation_deg must be a number in [-180, 180], got "
@@ -275,13 +267,6 @@ class FusionSettings:
         if not math.isfinite(self.gate_sigma):  # NaN would pass every fix (d > NaN is False)
             raise ValueError(f"gate_sigma must be a number (<= 0: gate off), got "
                              f"{self.gate_sigma!r}")
-        if not (math.isfinite(self.max_accel_mps2) and self.max_accel_mps2 > 0):
-            raise ValueError(f"max_accel_mps2 must be a positive number, got "
-                             f"{self.max_accel_mps2!r}")
-        for name in ("resync_after", "gate_reset_after"):  # 0 would act on every message
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
 
     def _check_process_noise(self) -> None:
         q = self.process_noise_per_s

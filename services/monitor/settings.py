@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from usv.settings import require
+
 
 @dataclass
 class MonitorSettings:
@@ -31,7 +33,7 @@ class MonitorSettings:
     exclude: list[str] = field(default_factory=list)
     # Write the Foxglove well-known channels (/foxglove/...) derived from our messages.
     foxglove: bool = True
-    # Most often a foxglove.GeoJSON vessel marker is written, per second of sensor time.
+    # Most often a foxglove.GeoJSON vessel marker is written, per second of sensor time (0: none).
     vessel_marker_hz: float = 2.0
     # Seconds to wait before trying to open a new file after a write error (full disk,
     # unwritable folder), wall clock.
@@ -61,3 +63,16 @@ class MonitorSettings:
     # This many sensor messages in a row more than stale_fused_s behind sensor time re-base it
     # (a sensor clock reset; fusion's resync_after); 0: never.
     resync_after: int = 50
+
+    def __post_init__(self) -> None:
+        require(self, "positive", (
+            "rotate_size_mib", "flush_period_s", "retry_s", "stale_fused_s", "stale_plan_s",
+            "silence_s", "startup_silence_s"))
+        require(self, "non-negative", (
+            "rotate_duration_s", "vessel_marker_hz", "cr_hysteresis_pct", "cr_clear_s",
+            "rejection_alert_interval_s", "resync_after"))
+        require(self, "count", ("chunk_kib", "queue_max"))
+        if not 0 <= self.cr_tolerant_pct <= 100:
+            raise ValueError(f"cr_tolerant_pct must be in [0, 100], got {self.cr_tolerant_pct!r}")
+        if isinstance(self.resync_after, bool) or not isinstance(self.resync_after, int):
+            raise ValueError(f"resync_after must be an integer >= 0, got {self.resync_after!r}")

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+
+from usv.settings import require
 
 
 @dataclass
@@ -47,3 +50,22 @@ class PlannerSettings:
     # A plan request that waited longer than this in the queue (wall seconds) gets "busy" instead
     # of being planned: its caller has most likely timed out (usv plan waits 10 s). 0: no limit.
     query_deadline_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        require(self, "positive", ("d_safe_far_cells", "d_safe_near_cells", "replan_interval_s"))
+        require(self, "non-negative", (
+            "near_goal_radius_cells", "cr_max_age_s", "start_snap_cells", "simplify_tol_cells",
+            "query_deadline_s", "grade_clear_s", "ref_distance_m"))
+        require(self, "count", ("map_max_side", "query_queue"))
+        for name, lo, hi, lo_open in (
+                ("heuristic_lambda", 0.0, 1.0, False), ("alpha_small", 0.0, 1.0, False),
+                ("alpha_large", 0.0, 1.0, False), ("to_obs", 0.0, 1.0, False),
+                ("to_cr", 0.0, 1.0, False), ("a_pct", 0.0, 100.0, True),
+                ("initial_cr_pct", 0.0, 100.0, False), ("descent_step_cells", 0.0, 1.0, True)):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and (lo < v if lo_open else lo <= v) and v <= hi):
+                raise ValueError(f"{name} must be in {'(' if lo_open else '['}{lo:g}, {hi:g}], "
+                                 f"got {v!r}")
+        if self.normalisation == "fixed_m" and not self.ref_distance_m > 0:
+            raise ValueError("ref_distance_m must be a positive number with normalisation "
+                             f"'fixed_m', got {self.ref_distance_m!r}")

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from usv.settings import require
+
 
 @dataclass
 class SensorsSettings:
@@ -94,3 +96,31 @@ class SensorsSettings:
     # --- gpsd driver ---------------------------------------------------------------------------
     gpsd_host: str = "127.0.0.1"  # where gpsd listens
     gpsd_port: int = 2947  # gpsd's TCP port
+
+    def __post_init__(self) -> None:
+        require(self, "finite", ("start_heading_deg", "compass_bias_deg"))
+        require(self, "positive", (
+            "speed_mps", "max_turn_rate_dps", "yaw_time_constant_s", "heading_gain",
+            "max_accel_mps2", "lookahead_m", "goal_radius_m", "loiter_radius_m", "plan_delay_s",
+            "lockstep_timeout_s", "gps_hz", "imu_hz", "compass_hz", "truth_hz", "retry_max_s"))
+        require(self, "non-negative", (
+            "start_speed_mps", "speed_factor", "duration_s", "gps_noise_m", "gps_bias_m",
+            "gps_speed_noise_mps", "accel_noise_mps2", "accel_bias_mps2", "gyro_noise_radps",
+            "gyro_bias_radps", "compass_noise_deg", "replay_speed", "date_wait_s",
+            "idle_timeout_s", "gps_num_sats", "seed"))
+        require(self, "count", ("nmea_baud",))
+        if not self.gps_bias_tau_s > 0:  # inf: a constant bias
+            raise ValueError(f"gps_bias_tau_s must be a positive number (inf: a constant bias), "
+                             f"got {self.gps_bias_tau_s!r}")
+        if self.imu_hz > 1000:  # the vessel's step, 1 / imu_hz, in whole nanoseconds
+            raise ValueError(f"imu_hz must be at most 1000, got {self.imu_hz!r}")
+        for name in ("gps_hz", "compass_hz", "truth_hz"):  # on the simulation's IMU steps
+            if getattr(self, name) > self.imu_hz:
+                raise ValueError(f"{name} must be at most imu_hz ({self.imu_hz:g}), got "
+                                 f"{getattr(self, name)!r}")
+        for name in ("gps_num_sats", "seed"):
+            if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int):
+                raise ValueError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
+        if isinstance(self.gpsd_port, bool) or not isinstance(self.gpsd_port, int) or not (
+                1 <= self.gpsd_port <= 65535):
+            raise ValueError(f"gpsd_port must be a port number 1-65535, got {self.gpsd_port!r}")
