@@ -123,21 +123,22 @@ _RULES = {
     "non-negative": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
     "finite": (math.isfinite, "a finite number"),
     "count": (lambda v: v >= 1, "an integer >= 1"),
+    "whole": (lambda v: v >= 0, "an integer >= 0"),
 }
 
 
 def require(obj: object, rule: str, names: Sequence[str]) -> None:
     """``ValueError`` naming the first of ``names`` (fields of ``obj``) that breaks ``rule``
-    ("positive", "non-negative", "finite": numbers; "count": an integer >= 1); None passes (an
-    optional setting left unset). For a settings class's ``__post_init__``: a value out of
-    range is refused at start, not met as a NaN or a crash in the loop."""
+    ("positive", "non-negative", "finite": numbers; "count", "whole": integers >= 1, >= 0);
+    None passes (an optional setting left unset). For a settings class's ``__post_init__``: a
+    value out of range is refused at start, not met as a NaN or a crash in the loop."""
     ok, what = _RULES[rule]
     for name in names:
         v = getattr(obj, name)
         if v is None:
             continue
         number = isinstance(v, (int, float)) and not isinstance(v, bool)
-        if not number or (rule == "count" and not isinstance(v, int)) or not ok(v):
+        if not number or (rule in ("count", "whole") and not isinstance(v, int)) or not ok(v):
             raise ValueError(f"{name} must be {what}, got {v!r}")
 
 

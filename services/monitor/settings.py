@@ -70,9 +70,8 @@ class MonitorSettings:
             "silence_s", "startup_silence_s"))
         require(self, "non-negative", (
             "rotate_duration_s", "vessel_marker_hz", "cr_hysteresis_pct", "cr_clear_s",
-            "rejection_alert_interval_s", "resync_after"))
+            "rejection_alert_interval_s"))
         require(self, "count", ("chunk_kib", "queue_max"))
+        require(self, "whole", ("resync_after",))
         if not 0 <= self.cr_tolerant_pct <= 100:
             raise ValueError(f"cr_tolerant_pct must be in [0, 100], got {self.cr_tolerant_pct!r}")
-        if isinstance(self.resync_after, bool) or not isinstance(self.resync_after, int):
-            raise ValueError(f"resync_after must be an integer >= 0, got {self.resync_after!r}")

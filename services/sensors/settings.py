@@ -107,8 +107,9 @@ class SensorsSettings:
             "start_speed_mps", "speed_factor", "duration_s", "gps_noise_m", "gps_bias_m",
             "gps_speed_noise_mps", "accel_noise_mps2", "accel_bias_mps2", "gyro_noise_radps",
             "gyro_bias_radps", "compass_noise_deg", "replay_speed", "date_wait_s",
-            "idle_timeout_s", "gps_num_sats", "seed"))
+            "idle_timeout_s"))
         require(self, "count", ("nmea_baud",))
+        require(self, "whole", ("gps_num_sats", "seed"))
         if not self.gps_bias_tau_s > 0:  # inf: a constant bias
             raise ValueError(f"gps_bias_tau_s must be a positive number (inf: a constant bias), "
                              f"got {self.gps_bias_tau_s!r}")
@@ -118,9 +119,6 @@ class SensorsSettings:
             if getattr(self, name) > self.imu_hz:
                 raise ValueError(f"{name} must be at most imu_hz ({self.imu_hz:g}), got "
                                  f"{getattr(self, name)!r}")
-        for name in ("gps_num_sats", "seed"):
-            if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int):
-                raise ValueError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
         if isinstance(self.gpsd_port, bool) or not isinstance(self.gpsd_port, int) or not (
                 1 <= self.gpsd_port <= 65535):
             raise ValueError(f"gpsd_port must be a port number 1-65535, got {self.gpsd_port!r}")
