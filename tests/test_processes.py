@@ -209,6 +209,13 @@ def test_usv_up_exits_nonzero_when_a_service_dies(tmp_path) -> None:
     out = _up_with_settings(tmp_path, '[fusion]\nno_such_setting = 1\n')
     assert out.returncode == 1, out
     assert "exited: " in out.stdout and "fusion" in out.stdout
+    assert "no setting 'no_such_setting'" in out.stdout  # the service's own error, shown
+
+
+def test_usv_up_shows_which_setting_a_service_refused(tmp_path) -> None:
+    out = _up_with_settings(tmp_path, '[planner]\na_pct = 150\n')
+    assert out.returncode == 1, out
+    assert "planner: usv planner: error: a_pct must be in (0, 100], got 150.0" in out.stdout
 
 
 def test_a_service_without_a_router_says_so_in_one_line() -> None:

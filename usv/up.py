@@ -82,6 +82,17 @@ def _settings_classes() -> list[type]:
     return out
 
 
+def _last_line(path: Path) -> str:
+    """The last non-empty line of a service's log (its error, when it exited at start)."""
+    try:
+        with path.open("rb") as f:
+            f.seek(max(f.seek(0, 2) - 4096, 0))
+            lines = [ln for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
+    except OSError as exc:
+        return f"(no log: {exc.strerror})"
+    return lines[-1].strip() if lines else "(empty log)"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="usv up", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -160,6 +171,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             dead = [n for n, pr in children if pr.poll() is not None]
             if dead:
                 print(f"\nexited: {', '.join(dead)} (see {log_dir})", flush=True)
+                for n in dead:  # most often a setting refused at start: say which
+                    print(f"  {n}: {_last_line(log_dir / f'{n}.log')}", flush=True)
                 rc = 1
                 break
             now = time.monotonic()
