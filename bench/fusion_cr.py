@@ -130,7 +130,7 @@ def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
         c, idx = cr_a.copy(), np.flatnonzero(cls)
         c[idx[np.argsort(err_a[idx], kind="stable")]] = np.sort(cr_a[idx])[::-1]
         print(f"{'if ranked right: ' + name:24}{spearmanr(c, err_a).statistic:>14.3f}{'':>10}"
-              f"  (its {name} samples' CRs put in their error's order)")
+              f"  (the CRs of its {name} samples, every mode, put in their error's order)")
     print(f"goal rho <= -0.6: {'met' if rho <= -0.6 else 'NOT met'}; AUC >= 0.85: "
           f"{'met' if auc >= 0.85 else 'NOT met'}; vs naive: rho {rho / rho_n:.2f}x, "
           f"AUC {auc / auc_n:.2f}x")

@@ -9,7 +9,9 @@ the latency from a GPS message arriving to usv/nav/fused leaving, through a real
     - loop: what the service does per message besides the network: decode + validate the
       payload (usv.codec), handle, encode + validate every output
     Goal: >= 20,000 predict steps/s per core in the service's loop. --repeats rounds, each the
-    three in turn, so a slow spell of a shared VM falls on all three alike; the median is judged.
+    three in turn, so a slow spell of a shared VM falls on all three alike; the goal is absolute
+    and judged on the loop's median (so it still depends on the machine: the ratios to the
+    baseline, printed beside, are what compares machines and versions).
 (b) latency on loopback: router + the fusion service as processes; this process publishes a
     GPS 10 Hz / IMU 100 Hz / compass 10 Hz stream (a fast boat's receiver and IMU) at --speed x
     real time (1: as on a boat) and times each GPS put until the nav_fused of that stamp comes
@@ -203,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--imu-hz", type=int, default=100, help="IMU rate in (b)")
     p.add_argument("--skip-latency", action="store_true")
     a = p.parse_args(argv)
+    if a.repeats < 1 or a.steps < 50:
+        p.error("--repeats must be >= 1 and --steps >= 50")
     geo = chart.load("default").geo
 
     msgs = sensor_stream(a.steps / 50, geo)

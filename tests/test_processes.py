@@ -213,9 +213,11 @@ def test_usv_up_exits_nonzero_when_a_service_dies(tmp_path) -> None:
 
 
 def test_usv_up_shows_which_setting_a_service_refused(tmp_path) -> None:
+    (tmp_path / "planner.log").write_text("an earlier run's last words\n")  # appended to
     out = _up_with_settings(tmp_path, '[planner]\na_pct = 150\n')
     assert out.returncode == 1, out
     assert "planner: usv planner: error: a_pct must be in (0, 100], got 150.0" in out.stdout
+    assert "earlier run" not in out.stdout
 
 
 def test_a_service_without_a_router_says_so_in_one_line() -> None:

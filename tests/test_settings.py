@@ -3,6 +3,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 import pytest
 
 from services.monitor.settings import MonitorSettings
@@ -159,3 +160,5 @@ def test_require_names_the_setting() -> None:
         settings.require(S(n=1.5), "count", ("n",))
     with pytest.raises(ValueError, match="a must be a number >= 0"):
         settings.require(S(a=True), "non-negative", ("a",))
+    settings.require(S(a=np.float32(2.5), n=np.int64(3)), "positive", ("a", "n"))  # a sweep's
+    settings.require(S(n=np.int64(3)), "count", ("n",))

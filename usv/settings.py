@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import numbers
 import os
 import tomllib
 import types
@@ -137,8 +138,8 @@ def require(obj: object, rule: str, names: Sequence[str]) -> None:
         v = getattr(obj, name)
         if v is None:
             continue
-        number = isinstance(v, (int, float)) and not isinstance(v, bool)
-        if not number or (rule in ("count", "whole") and not isinstance(v, int)) or not ok(v):
+        kind = numbers.Integral if rule in ("count", "whole") else numbers.Real  # numpy's too
+        if isinstance(v, bool) or not isinstance(v, kind) or not ok(v):
             raise ValueError(f"{name} must be {what}, got {v!r}")
 
 

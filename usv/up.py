@@ -82,15 +82,16 @@ def _settings_classes() -> list[type]:
     return out
 
 
-def _last_line(path: Path) -> str:
-    """The last non-empty line of a service's log (its error, when it exited at start)."""
+def _last_line(path: Path, start: int = 0) -> str:
+    """The last non-empty line a service wrote to its log from byte ``start`` on (this run's
+    part: logs are appended to; its error, when it exited at start)."""
     try:
         with path.open("rb") as f:
-            f.seek(max(f.seek(0, 2) - 4096, 0))
+            f.seek(max(f.seek(0, 2) - 4096, start))
             lines = [ln for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
     except OSError as exc:
         return f"(no log: {exc.strerror})"
-    return lines[-1].strip() if lines else "(empty log)"
+    return lines[-1].strip() if lines else "(nothing logged this run)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -151,9 +152,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     session = None
     try:
         procs.wait_for_port(args.port)
+        log_start = {}  # each log's size before this run: _last_line reads only what follows
         for name in only:
+            log = log_dir / f"{name}.log"
+            log_start[name] = log.stat().st_size if log.exists() else 0
             children.append((name, procs.spawn_service(name, endpoint, extra=extra, env=env,
-                                                       log=log_dir / f"{name}.log")))
+                                                       log=log)))
         session = open_session(ZenohSettings(connect=[endpoint], namespace=args.namespace))
         bus = Bus(session, args.namespace, "up")
         status = Status()
@@ -172,7 +176,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if dead:
                 print(f"\nexited: {', '.join(dead)} (see {log_dir})", flush=True)
                 for n in dead:  # most often a setting refused at start: say which
-                    print(f"  {n}: {_last_line(log_dir / f'{n}.log')}", flush=True)
+                    print(f"  {n}: {_last_line(log_dir / f'{n}.log', log_start[n])}",
+                          flush=True)
                 rc = 1
                 break
             now = time.monotonic()

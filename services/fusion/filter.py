@@ -47,7 +47,8 @@ def process_noise(dt: float, accel_sigma: float, q_per_s: QDensity | None = None
 
 def mahalanobis2(d: np.ndarray, c: np.ndarray, singular: float = math.nan) -> float:
     """dᵀ c⁻¹ d for a 2×2 ``c``, in closed form (np.linalg.solve cost a tenth of a GPS fix's
-    handling); ``singular`` when det(c) is not positive (or not a number)."""
+    handling); ``singular`` when det(c) is not positive (or not a number: also an overflow
+    beyond ~1e154), so a gate given a c that is no covariance refuses the fix."""
     x, y = float(d[0]), float(d[1])
     a, b, b2, e = float(c[0, 0]), float(c[0, 1]), float(c[1, 0]), float(c[1, 1])
     det = a * e - b * b2
