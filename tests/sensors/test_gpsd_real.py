@@ -106,7 +106,11 @@ def test_fixes_from_a_real_gpsd_are_its_cycles(shared, tmp_path) -> None:
             assert r.close() < 2.0
     finally:
         gpsd.terminate()
-        gpsd.wait(5)
+        try:
+            gpsd.wait(5)
+        except subprocess.TimeoutExpired:  # gpsd's own shutdown (CI saw it take > 5 s once),
+            gpsd.kill()  # not the driver's, which closed above within 2 s
+            gpsd.wait(5)
     reports = rec.reports()
     first: dict[str, dict] = {}  # gpsd's first TPV of each cycle: the driver's fix, at once
     for t in reports:
