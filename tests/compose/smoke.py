@@ -431,6 +431,10 @@ def main(argv: list[str] | None = None) -> int:
         checks.check(all(v == 0 for v in codes.values()),
                      "every container exits 0 on SIGTERM (compose stop)",
                      f"{', '.join(f'{n} {c}' for n, c in codes.items())}; {stop_s:.1f} s")
+        stuck = [n for n, c in codes.items() if c != 0]
+        if stuck:  # their stacks (usv/runtime.py dumps them 1.9 s into a hung stop) say where
+            logs += "\n---- after the stop ----\n" + compose.run(
+                "logs", "--no-color", "--tail", "120", *stuck, capture=True, check=False).stdout
         compose.run("down", capture=True)
         volumes = subprocess.run(
             ["docker", "volume", "ls", "-q", "--filter",
