@@ -143,6 +143,20 @@ def require(obj: object, rule: str, names: Sequence[str]) -> None:
             raise ValueError(f"{name} must be {what}, got {v!r}")
 
 
+
+def require_in(obj: object, names: Sequence[str], lo: float, hi: float, *,
+               low_open: bool = False) -> None:
+    """``ValueError`` naming the first of ``names`` not a number in [lo, hi] ((lo, hi] with
+    ``low_open``); None passes, as in ``require``."""
+    for name in names:
+        v = getattr(obj, name)
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (
+                (lo < v if low_open else lo <= v) and v <= hi):
+            raise ValueError(f"{name} must be in {'(' if low_open else '['}{lo:g}, {hi:g}], "
+                             f"got {v!r}")
+
 def unknown_vessel_keys(path: str | os.PathLike, classes: Sequence[type]) -> list[str]:
     """Keys of the file's [vessel] table that no settings class of ``classes`` has: a service
     only takes the [vessel] keys it knows, so a typo there would otherwise pass unnoticed."""

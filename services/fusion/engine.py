@@ -454,7 +454,7 @@ class FusionEngine:
         return out
 
     # ---------------------------------------------------------------- GPS
-    def _frozen(self, msg: dict, t: int) -> bool:
+    def _frozen(self, msg: dict, t: int, v: np.ndarray | None) -> bool:
         """True when the fix repeats the last fix's position bit for bit although its own
         velocity (speed and course: Doppler, which a stuck position output does not stop) says
         the vessel moved frozen_after_m since that position first came. Only the fixes' own
@@ -463,7 +463,6 @@ class FusionEngine:
         A fix without one (or slower, or a glitch above max_speed_mps) starts the sum afresh."""
         st = self.st
         pos = (float(msg["lat_deg"]), float(msg["lon_deg"]))
-        v = self._velocity_of(msg)
         if pos != st.same_pos or v is None or math.hypot(*v) < self.s.frozen_min_speed_mps:
             st.same_pos, st.same_ns, st.same_moved_en = pos, t, (0.0, 0.0)
             return False
@@ -494,7 +493,8 @@ class FusionEngine:
             st.fixes_rejected += 1
             self._reject("gps: duplicate", "a second fix with the same stamp")
             return []
-        if self._frozen(msg, t):
+        v_fix = self._velocity_of(msg)  # speed and course (Doppler); None: none usable
+        if self._frozen(msg, t, v_fix):
             st.fix_seen_ns = t
             st.fixes_rejected += 1
             self._reject("gps: frozen", f"the position of {math.hypot(*st.same_moved_en):.0f} m "
@@ -509,11 +509,10 @@ class FusionEngine:
         st.fix_seen_ns = t
         z = np.array(self.geo.latlon_to_en(float(msg["lat_deg"]), float(msg["lon_deg"])))
         r = np.eye(2) * (std * std)
-        v_fix = self._velocity_of(msg)
         if self.s.cr_scatter_pct > 0:
             self._scatter_add(v_fix, t, z, std * std)
         if not self.kf.initialized or st.reinit:
-            self._start(msg, t, z, r)
+            self._start(msg, t, z, r, v_fix)
             return [self._fused()]
         fresh = self._imu_fresh(t)
         if not fresh:
@@ -521,7 +520,7 @@ class FusionEngine:
         u = st.u if fresh else None  # hold the last IMU acceleration up to the fix
         self._predict_to(t, u)
         if not self._state_finite():  # the predicts up to this fix overflowed: restart on it
-            self._start(msg, t, z, r)
+            self._start(msg, t, z, r, v_fix)
             return [self._fused()]
         step = self._step(t, z, r, v_fix) if self._steps_used else None
         st.prev_fix = (t, z, r, v_fix)
@@ -559,7 +558,7 @@ class FusionEngine:
                 if st.reset_unconfirmed:  # the position alone did not help
                     vel = self._fix_velocity(msg)
                 elif self.s.reset_velocity_after_outage and self._refused_after_outage():
-                    vel = self._velocity_of(msg)  # dead reckoning drifted it off (None: kept)
+                    vel = v_fix  # dead reckoning drifted it off (None: kept)
                 if vel is not None:
                     self._event("velocity_resets")
                 self.kf.reset_position(z, r, vel, self.s.init_vel_std_mps)
@@ -813,7 +812,8 @@ class FusionEngine:
                          f"{self.s.max_speed_mps}; velocity starts at 0")
         return np.zeros(2)
 
-    def _start(self, msg: dict, t: int, z: np.ndarray, r: np.ndarray) -> None:
+    def _start(self, msg: dict, t: int, z: np.ndarray, r: np.ndarray,
+               v_fix: np.ndarray | None) -> None:
         st = self.st
         self.kf.init(z, r, self._fix_velocity(msg), self.s.init_vel_std_mps)
         if st.reinit:
@@ -824,7 +824,7 @@ class FusionEngine:
         if held and st.hold_until_ns is not None:  # nothing can release it now: timed only
             st.hold_until_ns = min(st.hold_until_ns, held[-1] + int(self.s.cr_reset_hold_s * NS))
         st.tracks_left = ()  # shifts of the old filter's track, which this one may not share
-        st.prev_fix = (t, z, r, self._velocity_of(msg))
+        st.prev_fix = (t, z, r, v_fix)
         st.track_since_ns = t
         st.t_kf = st.fix_ns = t
         st.fix_std = math.sqrt(float(r[0, 0]))

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from usv.settings import require
+from usv.settings import require, require_in
 
 DISPATCH = ("gps_inline", "inbox", "callback")  # the service's dispatch modes (see `dispatch`)
 
@@ -260,10 +260,7 @@ class FusionSettings:
             "cr_scatter_free", "cr_tolerance_m", "cr_scatter_speed_std_mps", "cr_spread_floor",
             "cr_reset_hold_s", "cr_window_s", "cr_return_window_s"))
         require(self, "count", ("resync_after", "gate_reset_after"))  # 0: act on every message
-        if not (math.isfinite(self.magnetic_variation_deg)
-                and -180 <= self.magnetic_variation_deg <= 180):
-            raise ValueError("magnetic_variation_deg must be a number in [-180, 180], got "
-                             f"{self.magnetic_variation_deg!r}")
+        require_in(self, ("magnetic_variation_deg",), -180.0, 180.0)
         if not math.isfinite(self.gate_sigma):  # NaN would pass every fix (d > NaN is False)
             raise ValueError(f"gate_sigma must be a number (<= 0: gate off), got "
                              f"{self.gate_sigma!r}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from usv.settings import require
+from usv.settings import require, require_in
 
 
 @dataclass
@@ -73,5 +73,4 @@ class MonitorSettings:
             "rejection_alert_interval_s"))
         require(self, "count", ("chunk_kib", "queue_max"))
         require(self, "whole", ("resync_after",))
-        if not 0 <= self.cr_tolerant_pct <= 100:
-            raise ValueError(f"cr_tolerant_pct must be in [0, 100], got {self.cr_tolerant_pct!r}")
+        require_in(self, ("cr_tolerant_pct",), 0.0, 100.0)

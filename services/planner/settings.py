@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
-from usv.settings import require
+from usv.settings import require, require_in
 
 
 @dataclass
@@ -57,15 +56,11 @@ class PlannerSettings:
             "near_goal_radius_cells", "cr_max_age_s", "start_snap_cells", "simplify_tol_cells",
             "query_deadline_s", "grade_clear_s", "ref_distance_m"))
         require(self, "count", ("map_max_side", "query_queue"))
-        for name, lo, hi, lo_open in (
-                ("heuristic_lambda", 0.0, 1.0, False), ("alpha_small", 0.0, 1.0, False),
-                ("alpha_large", 0.0, 1.0, False), ("to_obs", 0.0, 1.0, False),
-                ("to_cr", 0.0, 1.0, False), ("a_pct", 0.0, 100.0, True),
-                ("initial_cr_pct", 0.0, 100.0, False), ("descent_step_cells", 0.0, 1.0, True)):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and (lo < v if lo_open else lo <= v) and v <= hi):
-                raise ValueError(f"{name} must be in {'(' if lo_open else '['}{lo:g}, {hi:g}], "
-                                 f"got {v!r}")
+        require_in(self, ("heuristic_lambda", "alpha_small", "alpha_large", "to_obs", "to_cr"),
+                   0.0, 1.0)
+        require_in(self, ("initial_cr_pct",), 0.0, 100.0)
+        require_in(self, ("a_pct",), 0.0, 100.0, low_open=True)
+        require_in(self, ("descent_step_cells",), 0.0, 1.0, low_open=True)
         if self.normalisation == "fixed_m" and not self.ref_distance_m > 0:
             raise ValueError("ref_distance_m must be a positive number with normalisation "
                              f"'fixed_m', got {self.ref_distance_m!r}")

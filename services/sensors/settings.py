@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from usv.settings import require
+from usv.settings import require, require_in
 
 
 @dataclass
@@ -113,12 +113,10 @@ class SensorsSettings:
         if not self.gps_bias_tau_s > 0:  # inf: a constant bias
             raise ValueError(f"gps_bias_tau_s must be a positive number (inf: a constant bias), "
                              f"got {self.gps_bias_tau_s!r}")
-        if self.imu_hz > 1000:  # the vessel's step, 1 / imu_hz, in whole nanoseconds
-            raise ValueError(f"imu_hz must be at most 1000, got {self.imu_hz!r}")
+        require_in(self, ("imu_hz",), 0.0, 1000.0, low_open=True)  # the step, whole ns
         for name in ("gps_hz", "compass_hz", "truth_hz"):  # on the simulation's IMU steps
             if getattr(self, name) > self.imu_hz:
                 raise ValueError(f"{name} must be at most imu_hz ({self.imu_hz:g}), got "
                                  f"{getattr(self, name)!r}")
-        if isinstance(self.gpsd_port, bool) or not isinstance(self.gpsd_port, int) or not (
-                1 <= self.gpsd_port <= 65535):
-            raise ValueError(f"gpsd_port must be a port number 1-65535, got {self.gpsd_port!r}")
+        require(self, "count", ("gpsd_port",))
+        require_in(self, ("gpsd_port",), 1, 65535)
