@@ -48,8 +48,15 @@ def test_a_stuck_shutdown_writes_every_threads_stack(router, tmp_path) -> None:
 
 
 def test_a_clean_shutdown_writes_no_stacks(router, tmp_path) -> None:
-    # closes at once, then the process lives on past STUCK_STACKS_S: a dump not cancelled by
-    # the runtime's exit would be in the log
-    text = _log_of_sigterm(STUCK.replace("time.sleep(4.0)", "pass") + "time.sleep(2.5)\n",
-                           router, tmp_path)
+    text = _log_of_sigterm(STUCK.replace("time.sleep(4.0)", "pass"), router, tmp_path)
     assert "stuck: stopped" in text and "most recent call first" not in text
+
+
+def test_a_hang_after_the_runtime_closed_writes_every_threads_stack(router, tmp_path) -> None:
+    # the runtime closed at once, but the process does not exit (what a thread or an atexit
+    # hook that blocks the interpreter's exit looks like): the dump is still due
+    text = _log_of_sigterm(STUCK.replace("time.sleep(4.0)", "pass")
+                           + "def exiting_forever():\n    time.sleep(2.5)\n\nexiting_forever()\n",
+                           router, tmp_path)
+    assert "stuck: stopped" in text
+    assert "most recent call first" in text and "exiting_forever" in text, text[-2000:]

@@ -14,6 +14,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from usv.signals import exit_on_signals_while_starting
+
 # command -> (module with a ``main(argv)``, one-line help). Each tool adds its line here.
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("usv.up", "run router and all services locally, with a live status line"),
@@ -50,6 +52,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if name not in COMMANDS:
         sys.stderr.write(f"usv: unknown command {name!r}\n\n" + usage())
         return 2
+    if name not in TOOLS:  # a service or the router, maybe a container's PID 1
+        exit_on_signals_while_starting(name)
     module = importlib.import_module(COMMANDS[name][0])
     if name not in TOOLS:  # a service: its own runtime handles signals and logs its errors
         return int(module.main(rest) or 0)

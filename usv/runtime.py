@@ -58,11 +58,13 @@ class ServiceRuntime:
         self.session: Any = None
         self.bus: Bus = None  # type: ignore[assignment]
         self._token: Any = None
+        self._signalled = False  # the stop came from a signal: the stack dump is armed
 
     def _on_signal(self, signum: int) -> None:  # on usv.signals' relay thread, not in the handler
         log.info("%s: %s, stopping", self.name, signal.Signals(signum).name)
         if not self.stop.is_set():
             faulthandler.dump_traceback_later(STUCK_STACKS_S, exit=False)
+            self._signalled = True
 
     def __enter__(self) -> ServiceRuntime:
         if self._handle_signals and threading.current_thread() is threading.main_thread():
@@ -143,5 +145,8 @@ class ServiceRuntime:
             self.bus.close()
         finally:
             self.session.close()
-            faulthandler.cancel_dump_traceback_later()
+            if not self._signalled:
+                faulthandler.cancel_dump_traceback_later()
+            # else left armed: a process that still has not exited STUCK_STACKS_S after the
+            # signal (a hang in the interpreter's exit: a thread, atexit) says where, too
         log.info("%s: stopped", self.name)

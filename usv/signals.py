@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterable
 
@@ -46,5 +47,20 @@ def stop_on_signals(stop: threading.Event, signals: Iterable[int] = DEFAULT_SIGN
                 stop.set()
 
     threading.Thread(target=relay, name="signal-relay", daemon=True).start()
+    for sig in signals:
+        signal.signal(sig, handler)
+
+
+def exit_on_signals_while_starting(name: str, signals: Iterable[int] = DEFAULT_SIGNALS) -> None:
+    """Until ``stop_on_signals`` replaces it: a signal ends the process at once, exit 0, with one
+    line on stderr (nothing is open yet to close). A container's main process is PID 1, for
+    which the kernel drops a signal that has no handler: without this, ``docker compose stop``
+    during a service's imports (about a second) was ignored, and Docker killed the container
+    after its grace period. Call from the main thread, first thing."""
+
+    def handler(signum: int, _frame: object) -> None:
+        sys.stderr.write(f"usv {name}: {signal.Signals(signum).name} while starting, exiting\n")
+        raise SystemExit(0)
+
     for sig in signals:
         signal.signal(sig, handler)
