@@ -213,12 +213,7 @@ class Monitor:
             self._handle(*q.popleft())
             n += 1
         now = time.monotonic()
-        while self._live:  # in order of arrival: a service back waits for its loss before it
-            name, alive = self._live.popleft()
-            self._live_due.append((now if alive else now + LOST_GRACE_S, name, alive))
-        while self._live_due and self._live_due[0][0] <= now:
-            _, name, alive = self._live_due.popleft()
-            self._emit(self.rules.on_liveliness(name, alive))
+        self._judge_liveliness(now)
         self.recorder.tick(now)
         if now - self._last_tick >= 0.2:
             self._last_tick = now
@@ -228,6 +223,20 @@ class Monitor:
             self._emit(pending)
         self.rt.state = "degraded" if self.recorder.error else "running"
         return n > 0
+
+    def _judge_liveliness(self, now: float, force: bool = False) -> int:
+        """Alerts of the tokens that came and went, a loss LOST_GRACE_S after it arrived (the
+        health sent before it may be queued just after it); ``force``: every one now (the monitor
+        is stopping). How many were judged."""
+        while self._live:  # in order of arrival: a service back waits for its loss before it
+            name, alive = self._live.popleft()
+            self._live_due.append((now if alive else now + LOST_GRACE_S, name, alive))
+        n = 0
+        while self._live_due and (force or self._live_due[0][0] <= now):
+            _, name, alive = self._live_due.popleft()
+            self._emit(self.rules.on_liveliness(name, alive))
+            n += 1
+        return n
 
     def _record(self, key: str, payload: bytes, recv_ns: int,
                 recv_mono: float | None = None) -> tuple[Topic, dict] | None:
@@ -373,12 +382,22 @@ class Monitor:
             # least that long to come, even when the last message came well before the stop
             if self._subs and (now >= listen_until or (
                     not q and now - max(self._last_rx, t0) >= SHUTDOWN_QUIET_S)):
+                # a loss still in its grace is judged now, with the health handled meanwhile,
+                # and its alert listened for (it is recorded as it comes back)
+                if self._judge_liveliness(now, force=True):
+                    listen_until = max(listen_until, now + SHUTDOWN_QUIET_S)
+                    self._last_rx = now
+                    continue
                 self._unsubscribe()
+            elif self._subs:
+                self._judge_liveliness(now)
             if q:
                 if now < full_until:
                     self._handle(*q.popleft())
                 else:
-                    self._record(*q.popleft())
+                    got = self._record(*q.popleft())
+                    if got is not None and got[0] is HEALTH:  # cheap, and a "stopping" one
+                        self._emit(self._on_health(got[1], 0))  # tells a clean loss
                     raw += 1
                 n += 1
             elif self._subs:

@@ -13,7 +13,7 @@ import pytest
 from conftest import wait_until
 from monitor_helpers import as_json, example, publishers, read_all
 
-from schemas.registry import FUSED, HEALTH, IMU
+from schemas.registry import ALERTS, FUSED, HEALTH, IMU
 from services.monitor import service
 from services.monitor.settings import MonitorSettings
 from usv.codec import encode
@@ -145,3 +145,31 @@ def test_a_lost_token_waits_for_the_health_queued_just_after_it(router, tmp_path
         rt.__exit__(None, None, None)
     assert [(a.kind, a.level, a.values) for a in alerts] == [
         ("service_lost", "info", {"service": "fusion", "clean": True})]
+
+
+@pytest.mark.parametrize("state", ["stopping", None])
+def test_a_loss_still_in_its_grace_at_the_stop_is_alerted_and_recorded(router, tmp_path,
+                                                                         monkeypatch,
+                                                                         state) -> None:
+    # the whole vessel stopping at once: the monitor's own stop came within LOST_GRACE_S of a
+    # service's token going, which it used to leave unjudged (no alert, nothing recorded)
+    monkeypatch.setattr(service, "SHUTDOWN_FULL_S", 0.0)  # the health takes the raw path too
+    rt, mon, _ = _monitor_with_backlog(router, tmp_path, 0)
+    try:
+        mon._live.append(("fusion", True))
+        mon.step()
+        mon._live.append(("fusion", False))
+        if state:
+            health = example(HEALTH) | {"service": "fusion", "state": state}
+            mon._q.append((HEALTH.key.format(service="fusion"), encode(HEALTH.schema, health),
+                           time.time_ns(), time.monotonic()))
+        mon.close()
+    finally:
+        rt.__exit__(None, None, None)
+    records, readers = read_all(tmp_path / "logs")
+    assert readers[0].complete
+    lost = [a for a in (as_json(r) for r in records if r.topic == ALERTS.key)
+            if a["kind"] == "service_lost"]
+    clean = state == "stopping"
+    assert [(a["level"], a["values"]) for a in lost] == [
+        ("info" if clean else "error", {"service": "fusion", "clean": clean})]
