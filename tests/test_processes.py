@@ -135,6 +135,9 @@ def test_sensor_data_flows_to_fusion_and_bad_payloads_are_counted(router, tmp_pa
         assert wait_until(lambda: rejected() >= len(bad), 10), health.get("fusion")
         n = len(fused)
         assert wait_until(lambda: len(fused) > n + 5, 10)  # still fusing
+        # the refused payloads are fixes not fused: in nav_fused's count too (the simulated
+        # receiver's own fixes are all good here)
+        assert fused[-1]["fixes_rejected"] == len(bad), fused[-1]
         assert all(p.poll() is None for p in services)
     finally:
         for p in services:

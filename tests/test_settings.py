@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from services.fusion.settings import FusionSettings
 from services.monitor.settings import MonitorSettings
 from services.planner.settings import PlannerSettings
 from services.sensors.settings import SensorsSettings
@@ -125,6 +126,9 @@ OUT_OF_RANGE = [
     (MonitorSettings, "cr_tolerant_pct", math.inf),
     (MonitorSettings, "stale_fused_s", -1.0),
     (MonitorSettings, "chunk_kib", 0),
+    (FusionSettings, "fused_rate_hz", 2e9),  # a zero period: ZeroDivisionError per message
+    (FusionSettings, "reinit_gap_s", 0.0),  # every message restarted the filter
+    (FusionSettings, "min_accuracy_m", 200.0),  # above max_accuracy_m (100)
 ]
 
 

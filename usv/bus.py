@@ -213,14 +213,16 @@ class Bus:
         self._keep.append(sub)
 
     def subscribe_group(self, topics: tuple[Topic, ...], handler: Handler | TimedHandler,
-                        timed: bool = False) -> None:
+                        timed: bool = False,
+                        on_refused: Callable[[Topic], None] | None = None) -> None:
         """Like ``subscribe`` for several topics, through ONE subscriber on their common prefix.
 
         zenoh-python runs each subscriber's callbacks on its own thread, so separate
         subscriptions lose the order between keys; one subscriber keeps the publisher's order
         (e.g. a GPS fix stays between the IMU samples around it). Other keys under the prefix
         are ignored. ``timed``: the handler also gets ``time.perf_counter()`` taken as the sample
-        arrived, before decoding (for a service's own arrival -> output latency).
+        arrived, before decoding (for a service's own arrival -> output latency). ``on_refused``:
+        also told the topic of each payload refused (after it is counted in ``stats``).
         """
         chunks = [t.pattern.split("/") for t in topics]
         common = []
@@ -238,7 +240,10 @@ class Bus:
             if topic is None:
                 return
             msg = self.decode(topic, sample.payload.to_bytes())
-            if msg is not None:
+            if msg is None:
+                if on_refused is not None:
+                    on_refused(topic)
+            else:
                 try:
                     if timed:
                         handler(topic, msg, t_in)  # type: ignore[call-arg]

@@ -147,6 +147,7 @@ class FusionEngine:
         self._arrival_events: Counter[str] = Counter()
         self._on_reject = on_reject
         self._quiet = False  # replaying: rejections were counted the first time
+        self._once_quiet = False  # a late message's run: its once-only rejections wait (_replay)
         self._history: deque[_Segment] = deque()  # in stamp order
         self._late_run = 0
         # per topic: (newest accepted stamp, arrival number of its last accepted message), for
@@ -260,8 +261,7 @@ class FusionEngine:
         if st.t_last is not None and t - st.t_last > self.s.reinit_gap_s * NS and (
                 st.fix_ns is not None):
             self._event("gap_reinit")
-            self._reject("time: gap", f"{(t - st.t_last) / NS:.1f} s without any message; "
-                         "filter restarts at the next fix")
+            self._reject_gap(t - st.t_last)
             st.reinit = True
         st.t_last = t if st.t_last is None else max(st.t_last, t)
         return handler(msg, t)
@@ -289,6 +289,10 @@ class FusionEngine:
         for _ in segments:
             h.pop()
         later = [e for seg in segments for e in seg.entries]
+        # once-only rejections (a sensor gone silent, a gap) were counted on arrival: the late
+        # message's run could count them again from the older checkpoint, so they are judged
+        # from the state before and after the replay instead
+        before = (self.st.compass_active, self.st.imu_active, self._events["gap_reinit"])
         self.st = segments[0].state.clone()
         self.kf.restore(segments[0].kf)
         self._events = Counter(segments[0].events)
@@ -298,8 +302,18 @@ class FusionEngine:
         # a late fix's own CR is published (it still has its say on the CR; its stamp is the
         # fix's); its fused state is stale by now, and what the replay recomputes was published
         # once already
-        out = [o for o in self._process(topic, msg, t) if o[0] is CR and topic is GPS]
+        self._once_quiet = True
+        try:
+            out = [o for o in self._process(topic, msg, t) if o[0] is CR and topic is GPS]
+        finally:
+            self._once_quiet = False
         self._rerun(later[n_before:])
+        if before[0] and not self.st.compass_active:
+            self._reject_compass_silent()
+        if before[1] and not self.st.imu_active:
+            self._reject_imu_stopped()
+        for _ in range(self._events["gap_reinit"] - before[2]):
+            self._reject_gap(None)
         return out + ([self._fused()] if self.kf.initialized else [])
 
     def _rerun(self, entries: list[_Entry]) -> None:
@@ -320,12 +334,27 @@ class FusionEngine:
         self._refused.clear()
         self._fixes_refused_on_arrival = 0  # the counts restart with the state
 
-    def _reject(self, what: str, reason: str) -> None:
-        if self._quiet:
+    def _reject(self, what: str, reason: str, once: bool = False) -> None:
+        """Count a rejection (``once``: of a sensor or time base changing state, counted once per
+        change)."""
+        if self._quiet or (once and self._once_quiet):
             return
         self.rejected[what] += 1
         if self._on_reject is not None:
             self._on_reject(what, reason)
+
+    def _reject_gap(self, gap_ns: int | None) -> None:
+        took = "" if gap_ns is None else f"{gap_ns / NS:.1f} s "
+        self._reject("time: gap", f"{took}without any message (more than reinit_gap_s "
+                     f"{self.s.reinit_gap_s} s); filter restarts at the next fix", once=True)
+
+    def _reject_compass_silent(self) -> None:
+        self._reject("compass: silent", f"no heading for {self.s.compass_timeout_s} s; the "
+                     "fused course stands in when fast enough, else none", once=True)
+
+    def _reject_imu_stopped(self) -> None:
+        self._reject("imu: stopped", f"no sample for {self.s.imu_timeout_s} s; "
+                     "constant-velocity model", once=True)
 
     def _event(self, what: str) -> None:
         self._events[what] += 1  # checkpointed: a re-run recounts it, so counts are in-order's
@@ -376,8 +405,7 @@ class FusionEngine:
         if st.compass_active and st.heading_ns is not None and (
                 t - st.heading_ns > self.s.compass_timeout_s * NS):
             st.compass_active = False
-            self._reject("compass: silent", f"no heading for {self.s.compass_timeout_s} s; "
-                         "the fused course stands in when fast enough, else none")
+            self._reject_compass_silent()
 
     def _imu(self, msg: dict, t: int) -> list[Output]:
         st = self.st
@@ -388,7 +416,13 @@ class FusionEngine:
                          f" m/s² above {self.s.max_accel_mps2}")
             return []
         if not self.kf.initialized or st.reinit:
-            return []  # nothing to predict from until the first fix
+            return self._waiting_cr(t)  # nothing to predict from until the (next) first fix
+        since = st.imu_ns if st.imu_ns is not None else st.t_kf
+        if since is not None and t - since > self.s.imu_timeout_s * NS:
+            # the first sample after a silence does not say what the vessel did during it:
+            # constant velocity up to it; its acceleration counts from here
+            self._note_imu_stopped()
+            self._predict_to(t, None)
         heading = self._heading(t)
         if heading is None:
             self._reject("imu: no heading", "compass silent and too slow for a course; "
@@ -417,7 +451,7 @@ class FusionEngine:
         st.heading_deg, st.heading_ns = wrap360(h), t
         st.compass_active = True
         if not self.kf.initialized or st.reinit:
-            return []
+            return self._waiting_cr(t)
         if self._imu_fresh(t):
             return []  # IMU samples drive the prediction
         self._note_imu_stopped()
@@ -427,8 +461,7 @@ class FusionEngine:
     def _note_imu_stopped(self) -> None:
         if self.st.imu_active:
             self.st.imu_active = False
-            self._reject("imu: stopped", f"no sample for {self.s.imu_timeout_s} s; "
-                         "constant-velocity model")
+            self._reject_imu_stopped()
 
     def _next_slot(self, t: int) -> int:
         """Next usv/nav/fused slot on a fixed grid of sensor time, so inputs at a rate slightly
@@ -482,30 +515,45 @@ class FusionEngine:
             return None
         return max(acc, self.s.min_accuracy_m)
 
+    def _predict_to_fix(self, t: int) -> None:
+        fresh = self._imu_fresh(t)
+        if not fresh:
+            self._note_imu_stopped()
+        self._predict_to(t, self.st.u if fresh else None)  # the last IMU acceleration held
+
+    def _after_refused_fix(self, t: int) -> list[Output]:
+        """A fix refused before the update still brings the filter to its stamp: on a boat whose
+        only sensor is the GPS nothing else would, and no outage CR would say the fixes are
+        not fused (the outage rule runs after a predict)."""
+        if not self.kf.initialized or self.st.reinit:
+            return []
+        self._predict_to_fix(t)
+        return self._after_predict(t)
+
     def _gps(self, msg: dict, t: int) -> list[Output]:
         st = self.st
         self._note_compass_silent(t)
         if msg["fix_quality"] == 6:
             st.fixes_rejected += 1
             self._reject("gps: dead reckoning", "fix_quality 6 is the receiver's own estimate")
-            return []
+            return self._after_refused_fix(t)
         if st.fix_seen_ns is not None and t == st.fix_seen_ns:
             st.fixes_rejected += 1
             self._reject("gps: duplicate", "a second fix with the same stamp")
-            return []
+            return self._after_refused_fix(t)
         v_fix = self._velocity_of(msg)  # speed and course (Doppler); None: none usable
         if self._frozen(msg, t, v_fix):
             st.fix_seen_ns = t
             st.fixes_rejected += 1
             self._reject("gps: frozen", f"the position of {math.hypot(*st.same_moved_en):.0f} m "
                          "of motion ago, repeated exactly")
-            return []
+            return self._after_refused_fix(t)
         std = self._fix_std(msg)
         if std is None:
             st.fixes_rejected += 1
             self._reject("gps: accuracy", f"accuracy {msg['accuracy_m']} m above "
                          f"{self.s.max_accuracy_m} m")
-            return []
+            return self._after_refused_fix(t)
         st.fix_seen_ns = t
         z = np.array(self.geo.latlon_to_en(float(msg["lat_deg"]), float(msg["lon_deg"])))
         r = np.eye(2) * (std * std)
@@ -514,11 +562,7 @@ class FusionEngine:
         if not self.kf.initialized or st.reinit:
             self._start(msg, t, z, r, v_fix)
             return [self._fused()]
-        fresh = self._imu_fresh(t)
-        if not fresh:
-            self._note_imu_stopped()
-        u = st.u if fresh else None  # hold the last IMU acceleration up to the fix
-        self._predict_to(t, u)
+        self._predict_to_fix(t)
         if not self._state_finite():  # the predicts up to this fix overflowed: restart on it
             self._start(msg, t, z, r, v_fix)
             return [self._fused()]
@@ -845,6 +889,17 @@ class FusionEngine:
         cr, caps = self._capped(t, cr)
         return CR, self._cr_msg(t, cr, "outage", [comp.as_msg()], cr_method, caps)
 
+    def _waiting_cr(self, t: int) -> list[Output]:
+        """Waiting to restart at the next fix (after a gap, or a state that overflowed): there is
+        no estimate to publish, and the last CR must not stand while the other sensors go on:
+        the worst CR, in outage mode, every outage_cr_period_s of sensor time."""
+        st = self.st
+        if not (self.kf.initialized and st.reinit) or t < st.next_outage_ns:
+            return []
+        st.next_outage_ns = t + int(self.s.outage_cr_period_s * NS)
+        worst = self.s.cr_worst_pct
+        return [(CR, self._cr_msg(t, worst, "outage", [], worst, {}))]
+
     def _gps_age(self, t: int) -> float | None:
         fix = self.st.fix_ns
         return None if fix is None else max(0.0, (t - fix) / NS)
@@ -871,6 +926,11 @@ class FusionEngine:
             "gps_age_s": self._gps_age(t)}
 
     # ---------------------------------------------------------------- status
+    def count_refused_fix(self) -> None:
+        """A fix the codec refused before the engine (malformed, NaN, latitude beyond ±90...):
+        counted in fixes_rejected, like those refused on arrival here."""
+        self._fixes_refused_on_arrival += 1
+
     @property
     def fixes_rejected(self) -> int:
         """Fixes rejected: by the filter's rules (checkpointed) and on arrival (not)."""

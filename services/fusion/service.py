@@ -46,8 +46,12 @@ class _Handler:
         sensor time passes and nothing is published; health says so)."""
         return None if self.last_input is None else time.monotonic() - self.last_input
 
-    def __call__(self, topic: Topic, msg: dict, t_in: float | None = None) -> None:
+    def __call__(self, topic: Topic, msg: dict | None, t_in: float | None = None) -> None:
         self.last_input = time.monotonic()
+        if msg is None:  # a payload the codec refused (counted in the bus's stats), in order
+            if topic is GPS:
+                self.engine.count_refused_fix()
+            return
         try:
             outputs = self.engine.handle(topic, msg)
         except Exception:  # a bug on one message must not stop navigation
@@ -81,7 +85,9 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
                               "input_silent_s": handle.silent_s(),
                               "gps_latency": handle.gps_latency.summary()}
         # one subscriber: keeps sensor order
-        rt.bus.subscribe_group((GPS, IMU, COMPASS), dispatch.put, timed=True)
+        # a refused fix goes through the dispatcher too: fixes_rejected counts it, in order
+        rt.bus.subscribe_group((GPS, IMU, COMPASS), dispatch.put, timed=True,
+                               on_refused=lambda topic: dispatch.put(topic, None))
         rt.ready()
         while not rt.stop.is_set():
             dispatch.run_once(timeout=0.2)

@@ -186,7 +186,7 @@ class FusionSettings:
     # restarted on the new time base (counted). At least 1.
     resync_after: int = 50
     # A gap in sensor time longer than this (no message at all) restarts the filter from the next
-    # fix instead of predicting across it, seconds.
+    # fix instead of predicting across it, seconds (> 0; inf: never).
     reinit_gap_s: float = 30.0
     # No IMU sample for this long: predict with the constant-velocity model, sensor seconds.
     imu_timeout_s: float = 0.5
@@ -212,7 +212,8 @@ class FusionSettings:
     magnetic_variation_deg: float = 0.0
 
     # --- output ---
-    # usv/nav/fused rate between fixes (every fix is published at once as well), sensor Hz.
+    # usv/nav/fused rate between fixes (every fix is published at once as well), sensor Hz;
+    # at most 1000.
     fused_rate_hz: float = 10.0
     # Name put in the "source" field of published messages.
     source: str = "fusion"
@@ -251,16 +252,21 @@ class FusionSettings:
         self._check_process_noise()
         require(self, "positive", (
             "gps_std_m", "min_accuracy_m", "max_accuracy_m", "init_vel_std_mps", "max_speed_mps",
-            "cr_k", "outage_k", "fused_rate_hz", "outage_cr_period_s", "switch_interval_s",
+            "cr_k", "outage_k", "outage_cr_period_s", "switch_interval_s",
             "cr_scatter_lag_s", "cr_scatter_window_s", "max_accel_mps2"))
         require(self, "non-negative", (
             "accel_noise_mps2", "cv_accel_noise_mps2", "reorder_window_s", "max_lead_s",
-            "imu_timeout_s", "compass_timeout_s", "reinit_gap_s", "outage_after_s",
+            "imu_timeout_s", "compass_timeout_s", "outage_after_s",
             "min_course_speed_mps", "frozen_after_m", "frozen_min_speed_mps", "cr_scatter_pct",
             "cr_scatter_free", "cr_tolerance_m", "cr_scatter_speed_std_mps", "cr_spread_floor",
             "cr_reset_hold_s", "cr_window_s", "cr_return_window_s"))
         require(self, "count", ("resync_after", "gate_reset_after"))  # 0: act on every message
         require_in(self, ("magnetic_variation_deg",), -180.0, 180.0)
+        require_in(self, ("fused_rate_hz",), 0.0, 1000.0, low_open=True)  # a period of >= 1 ms
+        require_in(self, ("reinit_gap_s",), 0.0, math.inf, low_open=True)  # inf: never
+        if self.min_accuracy_m > self.max_accuracy_m:
+            raise ValueError(f"min_accuracy_m ({self.min_accuracy_m}) must not exceed "
+                             f"max_accuracy_m ({self.max_accuracy_m})")
         if not math.isfinite(self.gate_sigma):  # NaN would pass every fix (d > NaN is False)
             raise ValueError(f"gate_sigma must be a number (<= 0: gate off), got "
                              f"{self.gate_sigma!r}")

@@ -122,8 +122,11 @@ def test_late_beyond_window_rejected_and_clock_reset_restarts() -> None:
 def test_bad_fixes_counted(field: str, value, reason: str) -> None:
     eng = FusionEngine(FusionSettings(), GEO)
     _straight(eng, 0, 3)
-    assert eng.handle(GPS, gps(3.5, 7.0, 0.0, **{field: value})) == []
+    out = eng.handle(GPS, gps(3.5, 7.0, 0.0, **{field: value}))
     assert eng.rejected[reason] == 1
+    # not fused: no CR of its own; the filter is brought to its stamp (the fused state, if due)
+    assert [t for t, _ in out] in ([], [FUSED])
+    assert eng.kf.initialized and eng.st.t_kf == int(3.5 * NS)
 
 
 def test_duplicate_fix_and_impossible_imu_counted() -> None:
