@@ -54,6 +54,11 @@ def fused_at(geo, stamp_s: float, cell: tuple[float, float]) -> dict:
 
 @pytest.fixture
 def shared() -> Path:
+    """The reference data (NMEA logs, Plymouth Sound, the paper): skipped without it, unless
+    USV_REQUIRE_SHARED=1 (CI), which makes it missing a failure: those are the outside checks."""
     if not SHARED.is_dir():
-        pytest.skip("../shared is not beside the repository")
+        msg = f"{SHARED} is not there (USV_SHARED_DIR overrides ../shared beside the repository)"
+        if os.environ.get("USV_REQUIRE_SHARED") == "1":
+            pytest.fail("USV_REQUIRE_SHARED=1 but " + msg)
+        pytest.skip(msg)
     return SHARED
