@@ -40,7 +40,8 @@ def test_service_fuses_messages_over_zenoh(router, client, tmp_path, dispatch) -
             t += 1.0
             time.sleep(0.05)
         assert len(crs) >= 3 and len(fused) >= 20, log.read_text()
-        assert crs[-1]["mode"] == "update" and 0 <= crs[-1]["cr_pct"] <= 100
+        # fixes exactly on the track the IMU and compass describe: high confidence
+        assert crs[-1]["mode"] == "update" and crs[-1]["cr_pct"] >= 90
         assert len(crs[-1]["components"]) == 3
         last = fused[-1]
         assert last["fixes_used"] >= 3 and len(last["covariance"]) == 16
