@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import threading
 from collections.abc import Callable, Iterable
 
@@ -56,11 +55,16 @@ def exit_on_signals_while_starting(name: str, signals: Iterable[int] = DEFAULT_S
     line on stderr (nothing is open yet to close). A container's main process is PID 1, for
     which the kernel drops a signal that has no handler: without this, ``docker compose stop``
     during a service's imports (about a second) was ignored, and Docker killed the container
-    after its grace period. Call from the main thread, first thing."""
+    after its grace period. ``os._exit``, not SystemExit: raised in the middle of numpy's or
+    numba's imports, the exception was swallowed there (start-up went on, the stop lost) or
+    turned into an ImportError or an abort, about 3 % of signals in a review's runs. Call from
+    the main thread, first thing. (The ~40 ms from exec to this call stay uncovered.)"""
+    lines = {sig: f"usv {name}: {signal.Signals(sig).name} while starting, exiting\n".encode()
+             for sig in signals}
 
     def handler(signum: int, _frame: object) -> None:
-        sys.stderr.write(f"usv {name}: {signal.Signals(signum).name} while starting, exiting\n")
-        raise SystemExit(0)
+        os.write(2, lines.get(signum, b"usv: signal while starting, exiting\n"))
+        os._exit(0)
 
-    for sig in signals:
+    for sig in lines:
         signal.signal(sig, handler)
