@@ -71,6 +71,58 @@ def test_service_exits_within_2s_of_signal(router, tmp_path, name, sig) -> None:
         session.close()
 
 
+def test_a_service_exits_within_2s_when_its_router_does_not_read(tmp_path) -> None:
+    # the router suspended (SIGSTOP: as a debugger, `docker pause` or a loaded machine would
+    # hold it) while the simulated sensors flood it for fusion: once the link's buffers are full
+    # (~4 MB here, in ~2 s), zenoh's session close waited 10 s and raised, exit 1
+    port = procs.free_port()
+    router = procs.spawn_router(port, log=tmp_path / "router.log")
+    log = tmp_path / "sensors.log"
+    ps = []
+    try:
+        procs.wait_for_port(port)
+        ep = procs.loopback_endpoint(port)
+        ps.append(procs.spawn_service("fusion", ep, log=tmp_path / "fusion.log"))
+        ps.append(procs.spawn_service("sensors", ep, log=log,
+                                      extra=["--speed-factor", "0", "--imu-hz", "1000"]))
+        assert wait_until(lambda: "sensors: up" in log.read_text(), 30), log.read_text()
+        time.sleep(1.0)
+        os.kill(router.pid, signal.SIGSTOP)
+        time.sleep(3.0)  # the link's buffers fill
+        elapsed = procs.stop(ps[1], grace=12.0)
+        assert ps[1].returncode == 0, log.read_text()[-3000:]
+        assert elapsed < 2.0, log.read_text()[-3000:]
+    finally:
+        os.kill(router.pid, signal.SIGCONT)
+        procs.stop_all(ps)
+        procs.stop(router)
+
+
+def test_the_router_exits_within_2s_when_a_client_does_not_read(tmp_path) -> None:
+    # the same from the router's side: fusion suspended while the sensors flood it through
+    # the router (it was 12.6 s and exit 1)
+    port = procs.free_port()
+    router = procs.spawn_router(port, log=tmp_path / "router.log")
+    ps = []
+    try:
+        procs.wait_for_port(port)
+        ep = procs.loopback_endpoint(port)
+        ps.append(procs.spawn_service("fusion", ep, log=tmp_path / "fusion.log"))
+        ps.append(procs.spawn_service("sensors", ep, log=tmp_path / "sensors.log",
+                                      extra=["--speed-factor", "0", "--imu-hz", "1000"]))
+        assert wait_until(lambda: "sensors: up" in (tmp_path / "sensors.log").read_text(), 30)
+        time.sleep(1.0)
+        os.kill(ps[0].pid, signal.SIGSTOP)
+        time.sleep(3.0)
+        elapsed = procs.stop(router, grace=15.0)
+        text = (tmp_path / "router.log").read_text()
+        assert router.returncode == 0 and elapsed < 2.0, (elapsed, text[-3000:])
+    finally:
+        os.kill(ps[0].pid, signal.SIGCONT)
+        procs.stop_all(ps)
+        procs.stop(router)
+
+
 def test_router_exits_within_2s(tmp_path) -> None:
     port = procs.free_port()
     p = procs.spawn_router(port, log=tmp_path / "r.log")

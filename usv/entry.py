@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from usv import settings as settings_mod
-from usv.session import ZenohSettings, add_zenoh_args, zenoh_settings_from_args
+from usv.session import ZenohSettings, add_zenoh_args, exit_process, zenoh_settings_from_args
 
 
 def setup_logging(level: str = "INFO") -> None:
@@ -35,4 +35,4 @@ def run_service(name: str, settings_cls: type, main: Callable[[Any, ZenohSetting
                               flags=settings_mod.flags_of(args, settings_cls))
     except (ValueError, OSError) as exc:
         p.error(str(exc))
-    return int(main(s, zenoh_settings_from_args(args)) or 0)
+    return exit_process(int(main(s, zenoh_settings_from_args(args)) or 0))

@@ -20,7 +20,7 @@ import zenoh
 
 from usv import procs
 from usv.entry import setup_logging
-from usv.session import DEFAULT_ROUTER
+from usv.session import DEFAULT_ROUTER, close_session, exit_process
 from usv.signals import stop_on_signals
 
 log = logging.getLogger(__name__)
@@ -70,10 +70,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         stop.wait()
     finally:
         if gateway is not None:
-            gateway.close()
-        session.close()
+            close_session(gateway)
+        close_session(session)
     log.info("router stopped")
-    return 0
+    return exit_process(0)
 
 
 if __name__ == "__main__":

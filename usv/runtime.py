@@ -6,7 +6,9 @@ health says state "starting".
 
 SIGTERM and SIGINT set ``stop``; the service's loop returns; leaving the ``with`` block
 undeclares everything and closes the Zenoh session (zenoh-python hangs at exit if a session is
-left open), so a service exits well within 2 s.
+left open), waiting at most ``usv.session.CLOSE_TIMEOUT_S`` (a router that does not read its
+link held zenoh's close 10 s; the entry then ends the process without it), so a service exits
+well within 2 s.
 
     with ServiceRuntime("fusion", zenoh_settings) as rt:
         rt.bus.subscribe(GPS, inbox.put)
@@ -32,7 +34,7 @@ from schemas.registry import HEALTH
 from usv import procs
 from usv.bus import Bus
 from usv.codec import MessageError
-from usv.session import ZenohSettings, open_session
+from usv.session import ZenohSettings, close_session, open_session
 from usv.signals import stop_on_signals
 
 log = logging.getLogger(__name__)
@@ -144,7 +146,7 @@ class ServiceRuntime:
             self.publish_health()
             self.bus.close()
         finally:
-            self.session.close()
+            close_session(self.session)  # bounded: a router not reading must not hold the stop
             if not self._signalled:
                 faulthandler.cancel_dump_traceback_later()
             # else left armed: a process that still has not exited STUCK_STACKS_S after the

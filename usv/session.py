@@ -11,13 +11,23 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
+import sys
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import zenoh
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+# How long a process waits for its session to close. zenoh's own close waits up to 10 s for a
+# peer that does not read its link (a router suspended or overloaded: its socket buffers full),
+# then raises (eclipse-zenoh/zenoh#2675); a stop must take at most 2 s.
+CLOSE_TIMEOUT_S = 0.8
+
+log = logging.getLogger(__name__)
+_left_open = threading.Event()  # a close gave up on: the process must not wait at its exit
 
 
 @dataclass
@@ -91,3 +101,40 @@ def zenoh_config(s: ZenohSettings) -> zenoh.Config:
 
 def open_session(s: ZenohSettings) -> zenoh.Session:
     return zenoh.open(zenoh_config(s))
+
+
+def close_session(session: zenoh.Session, timeout_s: float = CLOSE_TIMEOUT_S) -> bool:
+    """Close ``session``, waiting at most ``timeout_s``; False (logged) if that was not enough.
+    Then the process should end through ``exit_process``: the interpreter's exit could wait for
+    the close still going on."""
+    done = threading.Event()
+    errors: list[Exception] = []
+
+    def run() -> None:
+        try:
+            session.close()
+        except Exception as exc:  # noqa: BLE001 - zenoh.ZError, or one raised by a bug in it
+            errors.append(exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name="zenoh-close", daemon=True).start()
+    if not done.wait(timeout_s):
+        _left_open.set()
+        log.warning("the Zenoh session did not close within %.1f s (a router or peer that does "
+                    "not read its link: suspended, overloaded?); leaving without it", timeout_s)
+        return False
+    if errors:
+        log.warning("closing the Zenoh session: %s", errors[0])
+    return True
+
+
+def exit_process(rc: int) -> int:
+    """``rc`` back, or, if a session close was given up on, the process ends here with ``rc``
+    (``os._exit``, after flushing what was written: nothing else is left to do)."""
+    if not _left_open.is_set():
+        return rc
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)

@@ -25,7 +25,7 @@ from usv import procs
 from usv import settings as settings_mod
 from usv.bus import Bus
 from usv.entry import setup_logging
-from usv.session import ZenohSettings, open_session
+from usv.session import ZenohSettings, close_session, exit_process, open_session
 from usv.signals import stop_on_signals
 
 SERVICES = ("monitor", "planner", "fusion", "sensors")  # consumers first, so nothing is missed
@@ -191,10 +191,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         bus.close()
     finally:
         if session is not None:
-            session.close()
+            close_session(session)
         # services first, the router last: what they publish while stopping still reaches
         # the monitor
         procs.stop_all([pr for name, pr in children if name != "router"])
         procs.stop(router)
         print("\nvessel stopped", flush=True)
-    return rc
+    return exit_process(rc)
