@@ -248,6 +248,43 @@ def test_usv_up_refuses_a_port_in_use(tmp_path) -> None:
     assert not (tmp_path / "router.log").exists()  # nothing was started
 
 
+def test_usv_up_says_why_its_router_did_not_start(tmp_path) -> None:
+    # bound but not listening: the port check passes, the router cannot bind; usv up used to
+    # poll for it 10 s (deaf to SIGTERM meanwhile), then end in a TimeoutError traceback
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as other:
+        other.bind(("127.0.0.1", 0))
+        port = other.getsockname()[1]
+        t0 = time.monotonic()
+        out = subprocess.run([sys.executable, "-m", "usv", "up", "--port", str(port), "--quiet",
+                              "--log-dir", str(tmp_path)], capture_output=True, text=True,
+                             timeout=60, env=procs.child_env(None))
+        took = time.monotonic() - t0
+    assert out.returncode == 1, out
+    assert "usv up: the router exited:" in out.stderr and "router not started" in out.stderr
+    assert "Traceback" not in out.stderr + (tmp_path / "router.log").read_text()
+    assert took < 8.0  # the router's start and failure, not a 10 s wait
+
+
+def test_waiting_for_a_port_ends_with_a_stop_or_with_its_process() -> None:
+    import subprocess
+    import sys
+    import threading
+
+    port = procs.free_port()  # nothing will listen there
+    stop = threading.Event()
+    threading.Timer(0.2, stop.set).start()
+    t0 = time.monotonic()
+    assert procs.wait_for_port(port, 10.0, stop=stop) is False
+    assert time.monotonic() - t0 < 1.0
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    assert procs.wait_for_port(port, 10.0, proc=dead) is False
+
+
 def _up_with_settings(tmp_path, toml: str):
     """``usv up`` with a settings file holding ``toml``, run until it exits by itself."""
     import subprocess

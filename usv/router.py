@@ -51,7 +51,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop_on_signals(stop)
     procs.exit_with_parent(stop)
     conf = router_config(listen, args.zenoh_config)
-    session = zenoh.open(conf)
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:  # most often the port is taken: one line, not a traceback
+        log.error("router not started on %s: %s", ", ".join(listen) or "(from config)", exc)
+        return 2
     log.info("router listening on %s", ", ".join(listen) or "(from config)")
     gateway = None
     shore_config = args.shore_config or os.environ.get("USV_SHORE_ROUTER_CONFIG")
