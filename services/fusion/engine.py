@@ -164,6 +164,7 @@ class FusionEngine:
         self._bands = confidence.Bands(settings.cr_good_min_pct, settings.cr_normal_min_pct,
                                        settings.cr_worst_pct)
         self._window_ns = int(settings.reorder_window_s * NS)
+        self._imu_timeout_ns = settings.imu_timeout_s * NS  # per IMU sample: once here
         self._fused_period_ns = int(NS / settings.fused_rate_hz)
         self._q_density = settings.q_density()
         self._handlers = {GPS.name: self._gps, IMU.name: self._imu, COMPASS.name: self._compass}
@@ -382,7 +383,7 @@ class FusionEngine:
 
     def _imu_fresh(self, t: int) -> bool:
         st = self.st
-        return st.imu_ns is not None and t - st.imu_ns <= self.s.imu_timeout_s * NS
+        return st.imu_ns is not None and t - st.imu_ns <= self._imu_timeout_ns
 
     def _heading_source(self, t: int) -> tuple[str, float | None]:
         """("compass", its heading) if fresh, else ("course", the fused velocity's course) if
@@ -418,7 +419,7 @@ class FusionEngine:
         if not self.kf.initialized or st.reinit:
             return self._waiting_cr(t)  # nothing to predict from until the (next) first fix
         since = st.imu_ns if st.imu_ns is not None else st.t_kf
-        if since is not None and t - since > self.s.imu_timeout_s * NS:
+        if since is not None and t - since > self._imu_timeout_ns:
             # the first sample after a silence does not say what the vessel did during it:
             # constant velocity up to it; its acceleration counts from here
             self._note_imu_stopped()
