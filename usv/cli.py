@@ -35,6 +35,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 # the tools a user runs at a prompt (the rest are services and the router)
 TOOLS = frozenset({"report", "log", "shore-keys", "plan", "watch", "status"})
+# what a container runs as its main process (PID 1): the router and the services
+CONTAINED = frozenset({"router", *(n for n, (m, _) in COMMANDS.items() if m.endswith(".__main__"))})
 
 
 def usage() -> str:
@@ -52,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if name not in COMMANDS:
         sys.stderr.write(f"usv: unknown command {name!r}\n\n" + usage())
         return 2
-    if name not in TOOLS:  # a service or the router, maybe a container's PID 1
+    if name in CONTAINED:  # maybe a container's PID 1
         exit_on_signals_while_starting(name)
     module = importlib.import_module(COMMANDS[name][0])
     if name not in TOOLS:  # a service: its own runtime handles signals and logs its errors

@@ -133,6 +133,11 @@ class _Segment(NamedTuple):
     entries: list[_Entry]
 
 
+# once-only rejections: the in-order event that marks each, and the method that counts it
+_ONCE = {"gap_reinit": "_reject_gap", "compass_silent": "_reject_compass_silent",
+         "imu_stopped": "_reject_imu_stopped"}
+
+
 class FusionEngine:
     def __init__(self, settings: FusionSettings, geo: GeoReference,
                  on_reject: RejectFn | None = None) -> None:
@@ -290,10 +295,10 @@ class FusionEngine:
         for _ in segments:
             h.pop()
         later = [e for seg in segments for e in seg.entries]
-        # once-only rejections (a sensor gone silent, a gap) were counted on arrival: the late
-        # message's run could count them again from the older checkpoint, so they are judged
-        # from the state before and after the replay instead
-        before = (self.st.compass_active, self.st.imu_active, self._events["gap_reinit"])
+        # once-only rejections (a sensor gone silent, a gap) were counted on arrival; the late
+        # message's run from the older checkpoint may meet them again, or find one arrival
+        # order missed: counted are only those the replay's in-order events add
+        before = {k: self._events[k] for k in _ONCE}
         self.st = segments[0].state.clone()
         self.kf.restore(segments[0].kf)
         self._events = Counter(segments[0].events)
@@ -309,12 +314,9 @@ class FusionEngine:
         finally:
             self._once_quiet = False
         self._rerun(later[n_before:])
-        if before[0] and not self.st.compass_active:
-            self._reject_compass_silent()
-        if before[1] and not self.st.imu_active:
-            self._reject_imu_stopped()
-        for _ in range(self._events["gap_reinit"] - before[2]):
-            self._reject_gap(None)
+        for event, reject in _ONCE.items():
+            for _ in range(self._events[event] - before[event]):
+                getattr(self, reject)()
         return out + ([self._fused()] if self.kf.initialized else [])
 
     def _rerun(self, entries: list[_Entry]) -> None:
@@ -344,7 +346,7 @@ class FusionEngine:
         if self._on_reject is not None:
             self._on_reject(what, reason)
 
-    def _reject_gap(self, gap_ns: int | None) -> None:
+    def _reject_gap(self, gap_ns: int | None = None) -> None:
         took = "" if gap_ns is None else f"{gap_ns / NS:.1f} s "
         self._reject("time: gap", f"{took}without any message (more than reinit_gap_s "
                      f"{self.s.reinit_gap_s} s); filter restarts at the next fix", once=True)
@@ -406,6 +408,7 @@ class FusionEngine:
         if st.compass_active and st.heading_ns is not None and (
                 t - st.heading_ns > self.s.compass_timeout_s * NS):
             st.compass_active = False
+            self._event("compass_silent")
             self._reject_compass_silent()
 
     def _imu(self, msg: dict, t: int) -> list[Output]:
@@ -418,10 +421,11 @@ class FusionEngine:
             return []
         if not self.kf.initialized or st.reinit:
             return self._waiting_cr(t)  # nothing to predict from until the (next) first fix
-        since = st.imu_ns if st.imu_ns is not None else st.t_kf
+        since = st.t_kf if st.imu_ns is None else max(st.imu_ns, st.t_kf or st.imu_ns)
         if since is not None and t - since > self._imu_timeout_ns:
-            # the first sample after a silence does not say what the vessel did during it:
-            # constant velocity up to it; its acceleration counts from here
+            # the first sample after a silence (of every sensor: nothing predicted meanwhile)
+            # does not say what the vessel did during it: constant velocity up to it; its
+            # acceleration counts from here
             self._note_imu_stopped()
             self._predict_to(t, None)
         heading = self._heading(t)
@@ -462,6 +466,7 @@ class FusionEngine:
     def _note_imu_stopped(self) -> None:
         if self.st.imu_active:
             self.st.imu_active = False
+            self._event("imu_stopped")
             self._reject_imu_stopped()
 
     def _next_slot(self, t: int) -> int:
@@ -527,7 +532,7 @@ class FusionEngine:
         only sensor is the GPS nothing else would, and no outage CR would say the fixes are
         not fused (the outage rule runs after a predict)."""
         if not self.kf.initialized or self.st.reinit:
-            return []
+            return self._waiting_cr(t)
         self._predict_to_fix(t)
         return self._after_predict(t)
 

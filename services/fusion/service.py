@@ -47,11 +47,11 @@ class _Handler:
         return None if self.last_input is None else time.monotonic() - self.last_input
 
     def __call__(self, topic: Topic, msg: dict | None, t_in: float | None = None) -> None:
-        self.last_input = time.monotonic()
         if msg is None:  # a payload the codec refused (counted in the bus's stats), in order
             if topic is GPS:
                 self.engine.count_refused_fix()
             return
+        self.last_input = time.monotonic()
         try:
             outputs = self.engine.handle(topic, msg)
         except Exception:  # a bug on one message must not stop navigation

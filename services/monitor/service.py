@@ -41,7 +41,7 @@ from services.monitor.fastpath import decode_to_json, to_json
 from services.monitor.foxglove_schemas import SCHEMAS as FOXGLOVE_SCHEMAS
 from services.monitor.recorder import Recorder, RecorderConfig
 from services.monitor.settings import MonitorSettings
-from usv.codec import MessageError
+from usv.codec import MessageError, encode
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
 
@@ -224,19 +224,20 @@ class Monitor:
         self.rt.state = "degraded" if self.recorder.error else "running"
         return n > 0
 
-    def _judge_liveliness(self, now: float, force: bool = False) -> int:
+    def _judge_liveliness(self, now: float, force: bool = False, record: bool = False) -> None:
         """Alerts of the tokens that came and went, a loss LOST_GRACE_S after it arrived (the
-        health sent before it may be queued just after it); ``force``: every one now (the monitor
-        is stopping). How many were judged."""
+        health sent before it may be queued just after it); ``force``: every one now, and with
+        ``record`` written to the recording directly (the monitor is stopping)."""
         while self._live:  # in order of arrival: a service back waits for its loss before it
             name, alive = self._live.popleft()
             self._live_due.append((now if alive else now + LOST_GRACE_S, name, alive))
-        n = 0
         while self._live_due and (force or self._live_due[0][0] <= now):
             _, name, alive = self._live_due.popleft()
-            self._emit(self.rules.on_liveliness(name, alive))
-            n += 1
-        return n
+            alerts = self.rules.on_liveliness(name, alive)
+            self._emit(alerts)
+            for a in alerts if record else ():
+                self._record(self.bus.key(ALERTS), encode(ALERTS.schema, a.to_msg(NAME)),
+                             time.time_ns())
 
     def _record(self, key: str, payload: bytes, recv_ns: int,
                 recv_mono: float | None = None) -> tuple[Topic, dict] | None:
@@ -382,12 +383,6 @@ class Monitor:
             # least that long to come, even when the last message came well before the stop
             if self._subs and (now >= listen_until or (
                     not q and now - max(self._last_rx, t0) >= SHUTDOWN_QUIET_S)):
-                # a loss still in its grace is judged now, with the health handled meanwhile,
-                # and its alert listened for (it is recorded as it comes back)
-                if self._judge_liveliness(now, force=True):
-                    listen_until = max(listen_until, now + SHUTDOWN_QUIET_S)
-                    self._last_rx = now
-                    continue
                 self._unsubscribe()
             elif self._subs:
                 self._judge_liveliness(now)
@@ -405,6 +400,9 @@ class Monitor:
             else:
                 break
         self._unsubscribe()
+        # a loss still in its grace: judged now, with every health handled by now, and its alert
+        # written here (it would come back through the subscription, which is gone)
+        self._judge_liveliness(time.monotonic(), force=True, record=True)
         self.raw_at_shutdown += raw
         if q:
             log.error("shutdown: %d queued messages not written (no time left), %d written",

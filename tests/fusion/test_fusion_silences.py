@@ -38,6 +38,25 @@ def test_a_late_fix_after_a_compass_silence_does_not_count_it_again() -> None:
     assert eng.rejected["compass: silent"] == 1
 
 
+def test_a_compass_silence_only_a_late_fix_reveals_is_counted() -> None:
+    # headings every 0.5 s with a gap 2.9-5.5 s; only the fix at 5 s (arriving after the
+    # heading at 5.5) sees it: in order it is counted once, so it must be on arrival too
+    fixes = [(float(k), GPS, gps(k, 2.0 * k, 0.0, speed_mps=2.0, course_deg=90.0))
+             for k in range(11)]
+    headings = [(t, COMPASS, compass(t, 90.0)) for t in
+                (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 2.9, 5.5, 6.0, 6.5, 7.0, 7.5, 8.0, 8.5, 9.0)]
+    stream = sorted(fixes + headings, key=lambda e: e[0])
+    late = [e for e in stream if e[0] != 5.0]
+    late.insert(late.index(headings[7]) + 1, fixes[5])
+    counts = []
+    for order in (stream, late):
+        eng = FusionEngine(FusionSettings(), GEO)
+        for _, topic, m in order:
+            eng.handle(topic, m)
+        counts.append((eng.rejected["compass: silent"], eng.events["replays"]))
+    assert counts == [(1, 0), (1, 1)]
+
+
 def test_a_late_fix_after_the_imu_stopped_does_not_count_it_again() -> None:
     eng = FusionEngine(FusionSettings(), GEO)
     _run(eng, 0, 10.02, gps_until=10.0)  # the IMU's last sample and the last fix at 10.0
@@ -86,6 +105,20 @@ def test_while_waiting_to_restart_after_a_gap_the_cr_is_the_worst() -> None:
     assert crs[0]["stamp_ns"] == 61 * NS and crs[0]["gps_age_s"] > 31
     out = eng.handle(GPS, gps(71.0, 142.0, 0.0, speed_mps=2.0, course_deg=90.0))
     assert [t for t, _ in out] == [FUSED] and eng.events["reinits"] == 1
+    _run(eng, 71.02, 73.0)
+    assert "imu: stopped" not in eng.rejected  # the IMU never stopped: only the filter waited
+
+
+def test_refused_fixes_while_waiting_to_restart_give_the_worst_cr() -> None:
+    s = FusionSettings(max_lead_s=0)
+    eng = FusionEngine(s, GEO)
+    for k in range(30):
+        eng.handle(GPS, gps(k, 2.0 * k, 0.0, speed_mps=2.0, course_deg=90.0))
+    out = []
+    for k in range(70, 80):  # a 41 s gap, then fixes it refuses: a GPS-only boat
+        out += eng.handle(GPS, gps(k, 2.0 * k, 0.0, fix_quality=6))
+    assert eng.rejected["time: gap"] == 1
+    assert [(t, m["cr_pct"], m["mode"]) for t, m in out] == [(CR, s.cr_worst_pct, "outage")] * 10
 
 
 def test_refused_fixes_on_a_gps_only_boat_let_the_cr_fall() -> None:

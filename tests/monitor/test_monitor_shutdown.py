@@ -147,14 +147,17 @@ def test_a_lost_token_waits_for_the_health_queued_just_after_it(router, tmp_path
         ("service_lost", "info", {"service": "fusion", "clean": True})]
 
 
-@pytest.mark.parametrize("state", ["stopping", None])
+@pytest.mark.parametrize(("state", "backlog"), [("stopping", 0), (None, 0), ("stopping", 3000)])
 def test_a_loss_still_in_its_grace_at_the_stop_is_alerted_and_recorded(router, tmp_path,
-                                                                         monkeypatch,
-                                                                         state) -> None:
+                                                                         monkeypatch, state,
+                                                                         backlog) -> None:
     # the whole vessel stopping at once: the monitor's own stop came within LOST_GRACE_S of a
-    # service's token going, which it used to leave unjudged (no alert, nothing recorded)
+    # service's token going, which it used to leave unjudged (no alert, nothing recorded); with
+    # a backlog, the "stopping" health queued behind it must be handled before the judgement
     monkeypatch.setattr(service, "SHUTDOWN_FULL_S", 0.0)  # the health takes the raw path too
-    rt, mon, _ = _monitor_with_backlog(router, tmp_path, 0)
+    monkeypatch.setattr(service, "SHUTDOWN_LISTEN_S", 0.0)  # unsubscribed with the backlog queued
+    monkeypatch.setattr(service, "SHUTDOWN_DRAIN_S", 60.0)  # independent of the machine's load
+    rt, mon, _ = _monitor_with_backlog(router, tmp_path, backlog)
     try:
         mon._live.append(("fusion", True))
         mon.step()
