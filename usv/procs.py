@@ -117,17 +117,13 @@ def wait_for_port(port: int, timeout: float = 10.0, *, stop: threading.Event | N
     """Until something listens on 127.0.0.1:``port``: True. False as soon as ``stop`` is set or
     ``proc`` (the process that should listen there) has exited; TimeoutError after ``timeout``."""
     deadline = time.monotonic() + timeout
+    pause = stop.wait if stop is not None else time.sleep  # True: stopped
     while time.monotonic() < deadline:
         with socket.socket() as s:
             if s.connect_ex(("127.0.0.1", port)) == 0:
                 return True
-        if proc is not None and proc.poll() is not None:
+        if (proc is not None and proc.poll() is not None) or pause(0.05):
             return False
-        if stop is not None:
-            if stop.wait(0.05):
-                return False
-        else:
-            time.sleep(0.05)
     raise TimeoutError(f"nothing listening on 127.0.0.1:{port} after {timeout} s")
 
 

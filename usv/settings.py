@@ -143,7 +143,6 @@ def require(obj: object, rule: str, names: Sequence[str]) -> None:
             raise ValueError(f"{name} must be {what}, got {v!r}")
 
 
-
 def require_in(obj: object, names: Sequence[str], lo: float, hi: float, *,
                low_open: bool = False) -> None:
     """``ValueError`` naming the first of ``names`` not a number in [lo, hi] ((lo, hi] with
@@ -156,6 +155,7 @@ def require_in(obj: object, names: Sequence[str], lo: float, hi: float, *,
                 (lo < v if low_open else lo <= v) and v <= hi):
             raise ValueError(f"{name} must be in {'(' if low_open else '['}{lo:g}, {hi:g}], "
                              f"got {v!r}")
+
 
 def unknown_vessel_keys(path: str | os.PathLike, classes: Sequence[type]) -> list[str]:
     """Keys of the file's [vessel] table that no settings class of ``classes`` has: a service

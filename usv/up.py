@@ -149,63 +149,71 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = threading.Event()
     stop_on_signals(stop, (signal.SIGTERM, signal.SIGINT, signal.SIGHUP))  # HUP: terminal closed
 
-    rc = 0
     children: list[tuple[str, Any]] = []
     router_log = _log_size(log_dir / "router.log")
     router = procs.spawn_router(args.port, log=log_dir / "router.log", env=env)
     children.append(("router", router))
-    session = None
+    rc = 0
     try:
-        started = procs.wait_for_port(args.port, stop=stop, proc=router)
-        if not started and router.poll() is not None:  # e.g. the port taken meanwhile
+        if procs.wait_for_port(args.port, stop=stop, proc=router):
+            rc = _run(args, only, endpoint, extra, env, log_dir, children, stop,
+                      {"router": router_log})
+        elif router.poll() is not None:  # e.g. the port taken meanwhile
             print(f"usv up: the router exited: {_last_line(log_dir / 'router.log', router_log)}",
                   file=sys.stderr, flush=True)
             rc = 1
-        if started:
-            # each log's size before this run: _last_line reads only what follows
-            log_start = {"router": router_log}
-            for name in only:
-                log = log_dir / f"{name}.log"
-                log_start[name] = _log_size(log)
-                children.append((name, procs.spawn_service(name, endpoint, extra=extra, env=env,
-                                                           log=log)))
-            session = open_session(ZenohSettings(connect=[endpoint], namespace=args.namespace))
-            bus = Bus(session, args.namespace, "up")
-            status = Status()
-            for topic in (FUSED, CR, RISK, PATH, TRUTH):
-                bus.subscribe(topic, status.on)
-            counter = session.declare_subscriber(bus.key(ALL_KEYS), status.count)
-            print(f"vessel up: router {endpoint}, logs in {log_dir}; Ctrl-C stops", flush=True)
-            t_end = time.monotonic() + args.duration if args.duration else float("inf")
-            last_n, last_t = 0, time.monotonic()
-            tty = sys.stdout.isatty()
-            while not stop.wait(1.0) and time.monotonic() < t_end:
-                if args.stop_at_goal and status.truth and status.truth["state"] == "arrived":
-                    print(f"\narrived at t={status.truth['stamp_ns'] / 1e9:.1f} s", flush=True)
-                    break
-                dead = [n for n, pr in children if pr.poll() is not None]
-                if dead:
-                    print(f"\nexited: {', '.join(dead)} (see {log_dir})", flush=True)
-                    for n in dead:  # most often a setting refused at start: say which
-                        print(f"  {n}: {_last_line(log_dir / f'{n}.log', log_start[n])}",
-                              flush=True)
-                    rc = 1
-                    break
-                now = time.monotonic()
-                rate = (status.samples - last_n) / (now - last_t)
-                last_n, last_t = status.samples, now
-                if not args.quiet:
-                    line = status.line(rate)
-                    print(("\r" + line[:160].ljust(160)) if tty else line, end="" if tty else "\n",
-                          flush=True)
-            counter.undeclare()
-            bus.close()
     finally:
-        if session is not None:
-            close_session(session)
         # services first, the router last: what they publish while stopping still reaches
         # the monitor
         procs.stop_all([pr for name, pr in children if name != "router"])
         procs.stop(router)
         print("\nvessel stopped", flush=True)
     return exit_process(rc)
+
+
+def _run(args: argparse.Namespace, only: list[str], endpoint: str, extra: list[str],
+         env: dict[str, str], log_dir: Path, children: list[tuple[str, Any]],
+         stop: threading.Event, log_start: dict[str, int]) -> int:
+    """Start the services (into ``children``) and show the status line until stopped, the
+    duration is over, the vessel arrived (--stop-at-goal) or a process exited (1)."""
+    for name in only:
+        log = log_dir / f"{name}.log"
+        log_start[name] = _log_size(log)  # _last_line reads only what this run wrote
+        children.append((name, procs.spawn_service(name, endpoint, extra=extra, env=env,
+                                                   log=log)))
+    session = open_session(ZenohSettings(connect=[endpoint], namespace=args.namespace))
+    try:
+        bus = Bus(session, args.namespace, "up")
+        status = Status()
+        for topic in (FUSED, CR, RISK, PATH, TRUTH):
+            bus.subscribe(topic, status.on)
+        counter = session.declare_subscriber(bus.key(ALL_KEYS), status.count)
+        print(f"vessel up: router {endpoint}, logs in {log_dir}; Ctrl-C stops", flush=True)
+        t_end = time.monotonic() + args.duration if args.duration else float("inf")
+        last_n, last_t = 0, time.monotonic()
+        tty = sys.stdout.isatty()
+        rc = 0
+        while not stop.wait(1.0) and time.monotonic() < t_end:
+            if args.stop_at_goal and status.truth and status.truth["state"] == "arrived":
+                print(f"\narrived at t={status.truth['stamp_ns'] / 1e9:.1f} s", flush=True)
+                break
+            dead = [n for n, pr in children if pr.poll() is not None]
+            if dead:
+                print(f"\nexited: {', '.join(dead)} (see {log_dir})", flush=True)
+                for n in dead:  # most often a setting refused at start: say which
+                    print(f"  {n}: {_last_line(log_dir / f'{n}.log', log_start[n])}",
+                          flush=True)
+                rc = 1
+                break
+            now = time.monotonic()
+            rate = (status.samples - last_n) / (now - last_t)
+            last_n, last_t = status.samples, now
+            if not args.quiet:
+                line = status.line(rate)
+                print(("\r" + line[:160].ljust(160)) if tty else line, end="" if tty else "\n",
+                      flush=True)
+        counter.undeclare()
+        bus.close()
+        return rc
+    finally:
+        close_session(session)

@@ -133,11 +133,6 @@ class _Segment(NamedTuple):
     entries: list[_Entry]
 
 
-# once-only rejections: the in-order event that marks each, and the method that counts it
-_ONCE = {"gap_reinit": "_reject_gap", "compass_silent": "_reject_compass_silent",
-         "imu_stopped": "_reject_imu_stopped"}
-
-
 class FusionEngine:
     def __init__(self, settings: FusionSettings, geo: GeoReference,
                  on_reject: RejectFn | None = None) -> None:
@@ -173,6 +168,9 @@ class FusionEngine:
         self._fused_period_ns = int(NS / settings.fused_rate_hz)
         self._q_density = settings.q_density()
         self._handlers = {GPS.name: self._gps, IMU.name: self._imu, COMPASS.name: self._compass}
+        # once-only rejections: the in-order event that marks each, and what counts it
+        self._once = {"gap_reinit": self._reject_gap, "compass_silent": self._reject_compass_silent,
+                      "imu_stopped": self._reject_imu_stopped}
         # the fixes' steps feed only these rules, and need the gate (no gate: no reset)
         self._steps_used = settings.gate_sigma > 0 and bool(
             settings.cr_release_by_step or settings.cr_hold_needs_step
@@ -298,7 +296,7 @@ class FusionEngine:
         # once-only rejections (a sensor gone silent, a gap) were counted on arrival; the late
         # message's run from the older checkpoint may meet them again, or find one arrival
         # order missed: counted are only those the replay's in-order events add
-        before = {k: self._events[k] for k in _ONCE}
+        before = {k: self._events[k] for k in self._once}
         self.st = segments[0].state.clone()
         self.kf.restore(segments[0].kf)
         self._events = Counter(segments[0].events)
@@ -314,9 +312,9 @@ class FusionEngine:
         finally:
             self._once_quiet = False
         self._rerun(later[n_before:])
-        for event, reject in _ONCE.items():
+        for event, reject in self._once.items():
             for _ in range(self._events[event] - before[event]):
-                getattr(self, reject)()
+                reject()
         return out + ([self._fused()] if self.kf.initialized else [])
 
     def _rerun(self, entries: list[_Entry]) -> None:
@@ -421,8 +419,7 @@ class FusionEngine:
             return []
         if not self.kf.initialized or st.reinit:
             return self._waiting_cr(t)  # nothing to predict from until the (next) first fix
-        since = st.t_kf if st.imu_ns is None else max(st.imu_ns, st.t_kf or st.imu_ns)
-        if since is not None and t - since > self._imu_timeout_ns:
+        if t - st.t_kf > self._imu_timeout_ns:  # t_kf: the last predict (this sample's start)
             # the first sample after a silence (of every sensor: nothing predicted meanwhile)
             # does not say what the vessel did during it: constant velocity up to it; its
             # acceleration counts from here
