@@ -16,11 +16,11 @@ the latency from a GPS message arriving to usv/nav/fused leaving, through a real
     GPS 10 Hz / IMU 100 Hz / compass 10 Hz stream (a fast boat's receiver and IMU) at --speed x
     real time (1: as on a boat) and times each GPS put until the nav_fused of that stamp comes
     back (two router hops each way: an upper bound of arrival -> leaving); the service itself
-    reports, in its health, each fix's time from arriving (before decoding) to its outputs
-    leaving: the goal's own definition. Baseline: the same against bench/loopback_echo.py, a
-    service of the same shape and output traffic without the engine; and fusion with
-    dispatch = "inbox" (every message handed to the main thread) and "callback" (every message
-    on Zenoh's thread) beside the default "gps_inline".
+    reports, in its health, each fix's time from arriving (before decoding) to its nav_fused
+    leaving (put; its CR is put after it): the goal's own definition. Baseline: the same
+    against bench/loopback_echo.py, a service of the same shape and output traffic without
+    the engine; and fusion with dispatch = "inbox" (every message handed to the main thread)
+    and "callback" (every message on Zenoh's thread) beside the default "gps_inline".
     Goal: p99 <= 2 ms.
 
     python bench/fusion_speed.py [--steps 20000] [--repeats 5] [--fixes 300] [--speed 1]
@@ -261,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"(b) latency, GPS {a.gps_hz} Hz + IMU {a.imu_hz} Hz + compass 10 Hz at {a.speed:g}x "
           "real time, loopback through a router:")
     print("    round trip = GPS put -> nav_fused of that fix back here (2 hops each way)")
-    print("    in service = its own health: fix arriving (before decoding) -> outputs put")
+    print("    in service = its own health: fix arriving (before decoding) -> nav_fused put")
     print(f"    {'':8}{'':12}{'n':>6}{'median ms':>11}{'p90 ms':>9}{'p99 ms':>9}{'max ms':>9}"
           f"{'fixes on':>10}")
     print(f"    {'':8}{'':12}{'':>6}{'':>11}{'':>9}{'':>9}{'':>9}{'Zenoh thr.':>11}")

@@ -82,7 +82,8 @@ class _State:
     outage_ref: np.ndarray | None = None  # covariance scaling the outage boundaries
     cr_last: float = 100.0  # CR of the last fix, as published (window, hold, caps)
     cr_last_method: float = 100.0  # its METHOD §2 CR alone
-    cr_recent: tuple[tuple[int, float], ...] = ()  # (stamp, per-fix CR) inside cr_window_s
+    cr_recent: tuple[float, ...] = ()  # the per-fix CRs inside cr_window_s
+    cr_recent_ns: tuple[int, ...] = ()  # their stamps
     scatter_run: tuple[scatter.ChainFix, ...] = ()  # the fixes' unbroken run (cr_scatter_*)
     scatter_lags: tuple[scatter.Lag, ...] = ()  # its lags inside cr_scatter_window_s
     hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
@@ -647,8 +648,11 @@ class FusionEngine:
         if not self.s.cr_window_s > 0:
             return cr_fix
         lo = t - int(self.s.cr_window_s * NS)
-        st.cr_recent = tuple(e for e in st.cr_recent if e[0] > lo) + ((t, cr_fix),)
-        return sum(e[1] for e in st.cr_recent) / len(st.cr_recent)
+        # stamps ascend: cut the expired ones off the front (one tuple per fix, no generator)
+        cut = bisect_right(st.cr_recent_ns, lo)
+        st.cr_recent_ns = (*st.cr_recent_ns[cut:], t)
+        st.cr_recent = (*st.cr_recent[cut:], cr_fix)
+        return sum(st.cr_recent) / len(st.cr_recent)
 
     def _capped(self, t: int, cr: float) -> tuple[float, dict]:
         """``cr`` under our caps at t (docs/fusion.md: the gate-reset hold, the fixes' scatter,

@@ -57,6 +57,17 @@ def mahalanobis2(d: np.ndarray, c: np.ndarray, singular: float = math.nan) -> fl
     return (e * x * x - (b + b2) * x * y + a * y * y) / det
 
 
+def inv2(c: np.ndarray) -> np.ndarray:
+    """c⁻¹ of a 2×2 matrix in closed form: filterpy's ``inv`` hook for the update's S, where
+    np.linalg.inv cost five times as much; a singular c gives NaN (the update is only run on
+    an S the gate found positive definite)."""
+    a, b, b2, e = c.ravel().tolist()
+    det = a * e - b * b2
+    if det == 0.0:
+        return np.full((2, 2), math.nan)
+    return np.array([[e / det, -b / det], [-b2 / det, a / det]])
+
+
 @lru_cache(maxsize=256)
 def _models(dt_ns: int, accel_sigma: float,
             q_per_s: QDensity | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -89,6 +100,7 @@ class PositionFilter:
     def __init__(self) -> None:
         self.kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
         self.kf.H = H.copy()
+        self.kf.inv = inv2  # filterpy's documented hook (its default: np.linalg.inv)
         self.initialized = False
         self._u = np.zeros((2, 1))  # predict's control, refilled per step (filterpy keeps no u)
 
@@ -150,10 +162,7 @@ class PositionFilter:
                 accepted = finite = False
         else:  # what the update would have given, for the CR; the filter is not touched
             with np.errstate(all="ignore"):
-                try:
-                    k = p[:, :2] @ np.linalg.inv(s)
-                except np.linalg.LinAlgError:
-                    k = np.full((4, 2), math.nan)
+                k = p[:, :2] @ inv2(s)  # singular s: NaN, as the gate's distance
                 mu_f = (x[:, 0] + k @ y)[:2]
                 cov_f = ((_I4 - k @ H) @ p)[:2, :2]
         return FixResult(mu_p, cov_p, z.copy(), r.copy(), mu_f, cov_f, d, accepted, finite)

@@ -8,7 +8,8 @@ Thin adapter around FusionEngine (engine.py), whose rejections are counted in th
 messages queued ahead of it, when the main thread is idle (no thread hand-off on the GPS -> fused
 path), and everything else through the queue drained by the main thread (``dispatch``:
 "gps_inline", "inbox", "callback"). Health reports
-each GPS fix's wall time from arriving (before decoding) to its outputs leaving: ``gps_latency``.
+each GPS fix's wall time from arriving (before decoding) to its usv/nav/fused leaving (issue 4's
+span; its usv/nav/cr is put after it): ``gps_latency``.
 """
 
 from __future__ import annotations
@@ -63,9 +64,10 @@ class _Handler:
                 self.pubs[out_topic.name].put(out)
             except MessageError as exc:  # e.g. a diverged filter far off the globe
                 self.bus.stats.reject(f"{out_topic.name}: invalid output", exc.reason)
+            else:  # the goal's span: to usv/nav/fused leaving (its CR follows)
+                if t_in is not None and topic is GPS and out_topic is FUSED:
+                    self.gps_latency.add(time.perf_counter() - t_in)
         self.rt.sim_time_ns = self.engine.time_ns
-        if t_in is not None and topic is GPS:
-            self.gps_latency.add(time.perf_counter() - t_in)
 
 
 def main(settings: FusionSettings, zs: ZenohSettings) -> int:
