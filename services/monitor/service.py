@@ -281,12 +281,15 @@ class Monitor:
                  recv_ns: int, latch: bool = False) -> None:
         if not self.s.foxglove or not self.selected(channel):
             return
-        try:
-            out = make(msg)
-        except (ValueError, KeyError, TypeError, IndexError) as exc:
-            self.bus.stats.reject(f"{schema}: not convertible", str(exc))
+        try:  # the encoding too: a finite input can make an infinite output (1e200 squared)
+            data = to_json(make(msg))
+        except Exception as exc:  # any of them, e.g. cv2.error of an empty PNG
+            # one message's values, not a fault of the monitor: its raw message is recorded
+            self.bus.stats.reject(f"{schema}: not convertible",
+                                  f"{channel} from {msg.get('source')!r} stamped "
+                                  f"{msg['stamp_ns']}: {type(exc).__name__}: {exc}")
             return
-        self.recorder.write(channel, schema, to_json(out), recv_ns, msg["stamp_ns"], latch=latch)
+        self.recorder.write(channel, schema, data, recv_ns, msg["stamp_ns"], latch=latch)
 
     def _on_fused(self, m: dict, recv_ns: int) -> list[Alert]:
         self._derived("/foxglove/fused", "foxglove.LocationFix", fx.location_from_fused, m,
