@@ -13,6 +13,7 @@ from __future__ import annotations
 import collections
 import functools
 import logging
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -169,6 +170,7 @@ class Monitor:
         self._alert_pub = self.bus.publisher(ALERTS)
         self._last_vessel_ns: int | None = None
         self._last_tick = 0.0
+        self._error_logged: dict[str, float] = {}  # per kind of _guarded's errors: last logged
         self._handlers: dict[str, Callable[[dict[str, Any], int], list[Alert]]] = {
             FUSED.name: self._on_fused, PATH.name: self._on_path, RISK.name: self._on_risk,
             CR.name: self._on_cr, MAP.name: self._on_map, HEALTH.name: self._on_health,
@@ -210,7 +212,7 @@ class Monitor:
         n = 0
         until = time.monotonic() + STEP_S
         while q and n < BATCH and (n % 64 or time.monotonic() < until):
-            self._handle(*q.popleft())
+            self._guarded(self._handle, q.popleft())
             n += 1
         now = time.monotonic()
         self._judge_liveliness(now)
@@ -276,6 +278,23 @@ class Monitor:
         if handler is not None:
             alerts += handler(msg, recv_ns)
         self._emit(alerts)
+
+    def _guarded(self, handle: Callable[..., Any], item: tuple[str, bytes, int, float]) -> Any:
+        """``handle(*item)``, or None if it raised: bad input is rejected before this, so that is
+        a bug hit by one message; it is counted and logged (with its traceback, at most once a
+        second per kind), and the loop goes on with the next message rather than exiting."""
+        try:
+            return handle(*item)
+        except Exception as exc:
+            topic = topic_for_key(item[0].removeprefix(self._prefix))
+            what = f"{topic.schema if topic else 'unknown key'}: handling failed"
+            self.bus.stats.count(self.bus.stats.rejected, what)  # in health: a rejections alert
+            now = time.monotonic()
+            if now - self._error_logged.get(what, -math.inf) >= 1.0:
+                self._error_logged[what] = now
+                log.error("%s (%d so far): %s, key %s", what, self.bus.stats.rejected[what],
+                          type(exc).__name__, item[0], exc_info=True)
+            return None
 
     def _derived(self, channel: str, schema: str, make: Callable[[dict], dict], msg: dict,
                  recv_ns: int, latch: bool = False) -> None:
@@ -391,9 +410,9 @@ class Monitor:
                 self._judge_liveliness(now)
             if q:
                 if now < full_until:
-                    self._handle(*q.popleft())
+                    self._guarded(self._handle, q.popleft())
                 else:
-                    got = self._record(*q.popleft())
+                    got = self._guarded(self._record, q.popleft())
                     if got is not None and got[0] is HEALTH:  # cheap, and a "stopping" one
                         self._emit(self._on_health(got[1], 0))  # tells a clean loss
                     raw += 1

@@ -1,13 +1,17 @@
 """Messages the codec accepts but a Foxglove conversion cannot take (a finite number whose square
 or product is infinite, an empty PNG) are counted and logged as rejections, their raw message is
-still recorded and the monitor keeps running."""
+still recorded and the monitor keeps running; an exception of one message's handling never ends
+the service loop."""
 
 from __future__ import annotations
 
 import base64
+import logging
+import time
 
 import cv2
 import numpy as np
+import pytest
 from conftest import wait_until
 from monitor_helpers import (
     Watcher,
@@ -20,8 +24,12 @@ from monitor_helpers import (
     spawn_monitor,
 )
 
-from schemas.registry import FUSED, GPS, MAP
+from schemas.registry import CR, FUSED, GPS, MAP
+from services.monitor import service
+from services.monitor.settings import MonitorSettings
 from usv import procs
+from usv.codec import encode
+from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings, open_session
 
 _, _PNG = cv2.imencode(".png", np.full((2, 2), 255, np.uint8))
@@ -70,3 +78,35 @@ def test_unconvertible_messages_are_rejected_recorded_and_survived(router, tmp_p
     assert "rejected foxglove.Grid: not convertible" in text
     assert "rejected foxglove.LocationFix: not convertible" in text
 
+
+def test_an_exception_handling_one_message_does_not_end_the_loop(
+        router, tmp_path, monkeypatch, caplog: pytest.LogCaptureFixture) -> None:
+    rt = ServiceRuntime("monitor", ZenohSettings(connect=[router]), handle_signals=False)
+    rt.__enter__()
+    mon = service.Monitor(MonitorSettings(log_dir=str(tmp_path / "logs")), rt)
+    seen: list[float] = []
+
+    def on_cr(m: dict, recv_ns: int) -> list:  # a bug in a rule, hit by one message
+        seen.append(m["cr_pct"])
+        if m["cr_pct"] == 50.0:
+            raise RuntimeError("a bug")
+        return []
+
+    monkeypatch.setitem(mon._handlers, CR.name, on_cr)
+    sent = [dict(example(CR, i), cr_pct=cr) for i, cr in enumerate([90.0, 50.0, 91.0])]
+    try:
+        mon.start()
+        for m in sent:
+            mon._q.append((CR.key, encode(CR.schema, m), time.time_ns(), time.monotonic()))
+        with caplog.at_level(logging.ERROR):
+            while mon.step():
+                pass
+        assert seen == [90.0, 50.0, 91.0]  # the message after it was handled too
+        assert rt.bus.stats.rejected["confidence_rate: handling failed"] == 1
+        [err] = [r for r in caplog.records if r.exc_info]  # logged once, with its traceback
+        assert "RuntimeError: a bug" in caplog.text and CR.key in err.getMessage()
+    finally:
+        mon.close()
+        rt.__exit__(None, None, None)
+    records, _ = read_all(tmp_path / "logs")
+    assert [as_json(r) for r in records if r.topic == CR.key] == sent  # all recorded
