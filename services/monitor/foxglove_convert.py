@@ -119,8 +119,10 @@ def geojson_vessel(m: dict[str, Any], length_m: float = 12.0) -> dict[str, Any]:
 
 def grid_from_map(m: dict[str, Any]) -> dict[str, Any]:
     """The constrained speed map as a Grid: row 0 at the south edge (Grid rows grow along +y)."""
-    img = cv2.imdecode(np.frombuffer(base64.b64decode(m["png_b64"]), np.uint8),
-                       cv2.IMREAD_GRAYSCALE)
+    png = base64.b64decode(m["png_b64"])
+    if not png:  # cv2.imdecode raises cv2.error on an empty buffer, a reason few would read
+        raise ValueError("png_b64 is empty")
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise ValueError("png_b64 is not a PNG image")
     h, w = img.shape

@@ -83,6 +83,9 @@ def test_grid_rejects_a_size_mismatch_and_garbage() -> None:
     m["png_b64"] = base64.b64encode(b"not a png").decode()
     with pytest.raises(ValueError):
         fx.grid_from_map(m)
+    m["png_b64"] = ""  # a cv2.error before
+    with pytest.raises(ValueError, match="png_b64 is empty"):
+        fx.grid_from_map(m)
 
 
 def test_alert_log_levels() -> None:
