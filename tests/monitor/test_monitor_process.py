@@ -12,7 +12,7 @@ import time
 
 import pytest
 from conftest import wait_until
-from mcap.exceptions import EndOfFile
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.reader import NonSeekingReader, make_reader
 from monitor_helpers import (
     Watcher,
@@ -119,6 +119,13 @@ def test_sigkill_loses_at_most_the_last_second(router, session, tmp_path) -> Non
             if ch.topic == IMU.key:
                 got.append(json.loads(msg.data))
     assert got == [m for _, m in sent[:len(got)]]  # a prefix: nothing out of order or invented
+    # the defaults read nothing of it, as docs/monitor.md warns: time order needs the whole file
+    in_time_order = []
+    with pytest.raises(EndOfFile), open(path, "rb") as f:
+        in_time_order += NonSeekingReader(f).iter_messages()
+    assert in_time_order == []
+    with pytest.raises(RecordLengthLimitExceeded), open(path, "rb") as f:
+        list(make_reader(f).iter_messages())
     lost = [t for t, _ in sent[len(got):]]
     # the promise: at most the last second (flush period 1 s) is lost. Every message is on disk
     # within 1 s of its receipt, so the first one missing was published (the times in ``sent``
