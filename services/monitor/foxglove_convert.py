@@ -14,6 +14,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import struct
 from typing import Any
 
 import cv2
@@ -24,6 +25,7 @@ from services.monitor.foxglove_schemas import LOG_LEVELS, NUMERIC_TYPES
 NS = 1_000_000_000
 M_PER_DEG_LAT = 111_320.0  # metres per degree of latitude, for drawing markers only
 GRID_FRAME = "map_center"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 RA_COLORS = ["#2ca02c", "#e6c700", "#ff7f0e", "#d62728"]  # RA 0..3: green, yellow, orange, red
 _LEVEL = {"info": LOG_LEVELS.index("INFO"), "warning": LOG_LEVELS.index("WARNING"),
           "error": LOG_LEVELS.index("ERROR")}
@@ -122,12 +124,15 @@ def grid_from_map(m: dict[str, Any]) -> dict[str, Any]:
     png = base64.b64decode(m["png_b64"])
     if not png:  # cv2.imdecode raises cv2.error on an empty buffer, a reason few would read
         raise ValueError("png_b64 is empty")
-    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
-    if img is None:
+    if png[:8] != PNG_SIGNATURE or png[12:16] != b"IHDR" or len(png) < 24:
         raise ValueError("png_b64 is not a PNG image")
-    h, w = img.shape
+    # the size from the header, before decoding: a few kB of PNG can inflate to gigabytes
+    w, h = struct.unpack(">II", png[16:24])
     if (w, h) != (m["width"], m["height"]):
         raise ValueError(f"PNG is {w}x{h}, message says {m['width']}x{m['height']}")
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
+    if img is None or img.shape != (h, w):
+        raise ValueError("png_b64 is not a PNG image")
     cell = float(m["cell_m"])
     data = np.ascontiguousarray(img[::-1]).tobytes()  # PNG row 0 is the north edge
     return {"timestamp": timestamp(m["stamp_ns"]), "frame_id": GRID_FRAME,

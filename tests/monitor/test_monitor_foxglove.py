@@ -88,6 +88,23 @@ def test_grid_rejects_a_size_mismatch_and_garbage() -> None:
         fx.grid_from_map(m)
 
 
+def test_grid_reads_the_size_from_the_png_header_before_decoding(monkeypatch) -> None:
+    # a few kB of PNG that would inflate to 64 MB: refused on its header, nothing decoded
+    bomb = cv2.imencode(".png", np.zeros((8_000, 8_000), np.uint8))[1].tobytes()
+    m = example("constrained_map")
+    m["png_b64"] = base64.b64encode(bomb).decode()
+
+    def no_decode(*_a):
+        raise AssertionError("decoded before its size was checked")
+
+    monkeypatch.setattr(fx.cv2, "imdecode", no_decode)
+    with pytest.raises(ValueError, match="PNG is 8000x8000, message says 1x1"):
+        fx.grid_from_map(m)
+    m["png_b64"] = base64.b64encode(b"\x89PNG\r\n\x1a\n").decode()  # no header
+    with pytest.raises(ValueError, match="not a PNG image"):
+        fx.grid_from_map(m)
+
+
 def test_alert_log_levels() -> None:
     a = example("monitor_alert")
     for level, want in (("info", 2), ("warning", 3), ("error", 4)):
