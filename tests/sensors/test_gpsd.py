@@ -205,6 +205,17 @@ def test_gpsd_relayed_sentence_behind_a_tag_block_is_read() -> None:
     assert rejected == ["gpsd: bad json"] and d.classes["NMEA"] == 1
 
 
+def test_json_nested_too_deep_is_bad_json_not_a_crash() -> None:
+    # json.loads raises RecursionError, not ValueError, on 1,500 "[": it left the decoder
+    rejected: list[str] = []
+    d = GpsdDecoder(reject=lambda what, _why: rejected.append(what))
+    assert d.feed("[" * 1500, 0.0) == []
+    tpv = {"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.000Z", "lat": 50.0,
+           "lon": -4.0}
+    assert [t.name for t, _ in d.feed(json.dumps(tpv), 0.1)] == ["gps"]
+    assert rejected == ["gpsd: bad json"]
+
+
 def test_non_finite_heading_fields_count_as_empty() -> None:
     # shared by the NMEA and gpsd decoders: "nan" is no heading, an "inf" variation no variation
     with pytest.raises(NoHeading):

@@ -186,6 +186,19 @@ def test_bad_input_is_counted_and_skipped() -> None:
     assert d.unreported == 1
 
 
+def test_a_line_the_parser_chokes_on_is_a_rejection_not_a_crash() -> None:
+    # a checksum-valid ZDA with a 20-digit year: dt.date raised OverflowError out of feed(),
+    # which restarted the driver (a file replay from its first line)
+    rejected: list[str] = []
+    d = NmeaDecoder(reject=lambda what, _why: rejected.append(what))
+    rmc = "$GPRMC,0947{:02d},A,5251.0093,N,00518.8170,E,5.6,230.5,200818,1.4,E,A"
+    out = [m for s in (30, 31) for _, m in d.feed(_nmea(rmc.format(s)), float(s))]
+    out += [m for _, m in d.feed(_nmea("$GPZDA,094732,20,08,99999999999999999999,00,00"), 32.)]
+    out += [m for s in (33, 34) for _, m in d.feed(_nmea(rmc.format(s)), float(s))]
+    assert rejected == ["nmea: corrupt ZDA"]
+    assert len(out) == 4  # the fixes on either side of it
+
+
 def _cycles(sentences: list[str], **kw) -> tuple[NmeaDecoder, list[tuple[int, dict]]]:
     """Feed sentences 0.1 s apart; (index of the sentence that released it, fix) per fix."""
     d = NmeaDecoder(fallback_date=dt.date(2020, 1, 1), date_wait_s=0.0, **kw)

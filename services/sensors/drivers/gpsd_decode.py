@@ -91,8 +91,8 @@ class GpsdDecoder:
             return self._nmea(line, recv_s)
         try:
             rep = json.loads(line)
-        except ValueError as exc:
-            self._reject("gpsd: bad json", f"{line[:40]!r}: {exc}")
+        except Exception as exc:  # ValueError; RecursionError of deep nesting ("[" * 1500)
+            self._reject("gpsd: bad json", f"{line[:40]!r}: {exc!r}")
             return []
         if not isinstance(rep, dict) or not isinstance(rep.get("class"), str):
             self._reject("gpsd: not a report", repr(line[:40]))
@@ -106,8 +106,8 @@ class GpsdDecoder:
                 return self._heading(rep, recv_s)
             if cls == "SKY":
                 self._sky(rep)
-        except (ValueError, TypeError, OverflowError) as exc:
-            self._reject(f"gpsd: bad {cls}", str(exc))
+        except Exception as exc:  # any field a report gets wrong: counted, never a crash
+            self._reject(f"gpsd: bad {cls}", repr(exc))
         return []
 
     def _increasing(self, topic: Topic, ns: int) -> bool:
@@ -199,8 +199,8 @@ class GpsdDecoder:
         except NoHeading as exc:
             self._reject(f"gpsd: {exc.what}", exc.why)
             return []
-        except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
-            self._reject("gpsd: bad NMEA", f"{line[:40]!r}: {exc}")
+        except Exception as exc:  # as in NmeaDecoder.feed: whatever pynmea2 raises
+            self._reject("gpsd: bad NMEA", f"{line[:40]!r}: {exc!r}")
             return []
         ns = self._untimed_ns(recv_s, st)
         if ns is None:

@@ -229,8 +229,9 @@ class NmeaDecoder:
         except pynmea2.ChecksumError as exc:
             self._reject("nmea: bad or missing checksum", f"{line[:40]!r}: {exc.args[0]}")
             return []
-        except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
-            self._reject("nmea: corrupt sentence", f"{line[:40]!r}: {exc}")
+        except Exception as exc:  # pynmea2 raises what its field parsers do: any bad line
+            # is a counted rejection, never a driver crash (a restart would cost the stream)
+            self._reject("nmea: corrupt sentence", f"{line[:40]!r}: {exc!r}")
             return []
         self.sentences += 1
         st = getattr(msg, "sentence_type", "")
@@ -241,8 +242,8 @@ class NmeaDecoder:
                 return self._vtg(msg)
             if st in HEADING_TYPES:
                 return self._heading(st, msg, recv_s)
-        except (ValueError, TypeError, AttributeError, IndexError) as exc:
-            self._reject(f"nmea: corrupt {st}", f"{line[:40]!r}: {exc}")
+        except Exception as exc:  # e.g. OverflowError of a 20-digit ZDA year: as above
+            self._reject(f"nmea: corrupt {st}", f"{line[:40]!r}: {exc!r}")
             return []
         self.ignored[st or "proprietary"] += 1
         return []
