@@ -13,7 +13,7 @@ import re
 
 from schemas.registry import Topic
 from services.sensors.drivers import registry
-from services.sensors.drivers.base import Driver, DriverContext, backoff
+from services.sensors.drivers.base import Driver, DriverContext, supervise
 from services.sensors.settings import SensorsSettings
 from usv.bus import Handler, Publisher
 from usv.codec import MessageError, PackError
@@ -75,17 +75,7 @@ def main(settings: SensorsSettings, zs: ZenohSettings) -> int:
             return 2
         rt.details = lambda: {"driver": settings.driver, **ctx.status, **driver.details()}
         rt.ready()  # the driver's subscriptions (e.g. the simulation's path) are declared
-        crashes = 0
-        while not rt.stop.is_set():
-            try:
-                driver.run()
-                break  # input ended (file replayed, duration reached): stay up, idle
-            except Exception as exc:  # the service never dies of its input
-                log.exception("driver %s failed", settings.driver)
-                wait = backoff(crashes, settings.retry_max_s)
-                ctx.set_status("degraded", error=f"driver failed: {exc!r}", retry_in_s=wait)
-                crashes += 1
-                rt.wait(wait)
-        while not rt.wait(0.5):
+        supervise(driver, ctx)
+        while not rt.wait(0.5):  # input ended (file replayed, duration reached): stay up, idle
             pass
     return 0

@@ -124,6 +124,23 @@ class Driver(ABC):
         return {}
 
 
+def supervise(driver: Driver, ctx: DriverContext) -> None:
+    """Call ``driver.run()`` until it returns (the input ended) or the service stops. A crash
+    is logged, reported "degraded" and ``run()`` called again after ``backoff``: the service
+    never dies of its input."""
+    crashes = 0
+    while not ctx.stop.is_set():
+        try:
+            driver.run()
+            return
+        except Exception as exc:
+            log.exception("driver %s failed", ctx.settings.driver)
+            wait = backoff(crashes, ctx.settings.retry_max_s)
+            ctx.set_status("degraded", error=f"driver failed: {exc!r}", retry_in_s=wait)
+            crashes += 1
+            ctx.wait(wait)
+
+
 def backoff(attempt: int, max_s: float) -> float:
     """Wait before reconnect attempt ``attempt`` (0-based): 0.5 s doubling up to ``max_s``."""
     return min(max_s, 0.5 * 2 ** min(attempt, 10))
