@@ -39,6 +39,7 @@ from services.sensors.settings import SensorsSettings
 Emit = Callable[[Topic, dict], bool]
 Subscribe = Callable[[Topic | tuple[Topic, ...], Callable[[Topic, dict], None]], None]
 log = logging.getLogger(__name__)
+HEALTHY_RUN_S = 30.0  # wall s: a driver run this long before a crash was working (supervise)
 
 
 class DriverContext:
@@ -59,10 +60,17 @@ class DriverContext:
         self.alive = alive  # names of the services whose liveliness token is present
         self._on_state = on_state
         self.stop = stop
-        self.emit = emit
+        self._emit = emit
+        self.published = 0  # messages emit took: supervise tells a working driver by them
         self.reject = reject
         self.state = "running"  # "running" or "degraded": goes to the health message
         self.status: dict[str, Any] = {}  # shown under details on the health message
+
+    def emit(self, topic: Topic, msg: dict) -> bool:
+        """Validate and publish; False (counted by the service) if the message was refused."""
+        ok = self._emit(topic, msg)
+        self.published += ok
+        return ok
 
     def set_status(self, state: str, **status: Any) -> None:
         """Report "running" or "degraded" (e.g. device lost, retrying) with details."""
@@ -124,17 +132,23 @@ class Driver(ABC):
         return {}
 
 
-def supervise(driver: Driver, ctx: DriverContext) -> None:
+def supervise(driver: Driver, ctx: DriverContext,
+              clock: Callable[[], float] = time.monotonic) -> None:
     """Call ``driver.run()`` until it returns (the input ended) or the service stops. A crash
     is logged, reported "degraded" and ``run()`` called again after ``backoff``: the service
-    never dies of its input."""
+    never dies of its input. The back-off grows over crashes in a row only: a run that
+    published a message or lasted HEALTHY_RUN_S was a working driver, and the count starts
+    again (else, after five crashes in a voyage, each later one cost retry_max_s of data)."""
     crashes = 0
     while not ctx.stop.is_set():
+        t0, published = clock(), ctx.published
         try:
             driver.run()
             return
         except Exception as exc:
             log.exception("driver %s failed", ctx.settings.driver)
+            if ctx.published > published or clock() - t0 >= HEALTHY_RUN_S:
+                crashes = 0
             wait = backoff(crashes, ctx.settings.retry_max_s)
             ctx.set_status("degraded", error=f"driver failed: {exc!r}", retry_in_s=wait)
             crashes += 1
