@@ -3,10 +3,21 @@
 from __future__ import annotations
 
 import threading
+from pathlib import Path
+
+from driver_harness import Collected
 
 from schemas.registry import GPS
 from services.sensors.drivers.base import HEALTHY_RUN_S, Driver, DriverContext, supervise
+from services.sensors.drivers.nmea import NmeaDriver
 from services.sensors.settings import SensorsSettings
+
+
+def _nmea(body: str) -> str:
+    x = 0
+    for ch in body[1:]:
+        x ^= ord(ch)
+    return f"{body}*{x:02X}"
 
 
 class Crashing(Driver):
@@ -52,3 +63,27 @@ def test_a_run_that_published_starts_the_back_off_again() -> None:
 
 def test_a_long_run_starts_the_back_off_again() -> None:
     assert _waits(3, emits=False, run_s=HEALTHY_RUN_S) == [0.5] * 3
+
+
+def test_a_replay_restarted_after_a_crash_goes_on_where_it_was(tmp_path: Path) -> None:
+    # FileSource.open went back to line 1: after a crash every fix was published again, the
+    # 5th behind re-anchoring the stamps backwards; and the line that crashed came again
+    rmc = "$GPRMC,0947{:02d},A,5251.0093,N,00518.8170,E,5.6,230.5,200818,1.4,E,A"
+    log = tmp_path / "day.log"
+    log.write_text("".join(_nmea(rmc.format(s)) + "\n" for s in range(30, 42)))
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"file:{log}", replay_speed=0))
+    col.ctx.wait = lambda _s: col.stop.is_set()  # type: ignore[method-assign]
+    driver = NmeaDriver(col.ctx)
+    feed, fed = driver.decoder.feed, []
+
+    def crash_once(line: str, recv_s: float) -> list:
+        fed.append(line)
+        if len(fed) == 6:
+            raise RuntimeError("a decoder bug on this line")
+        return feed(line, recv_s)
+
+    driver.decoder.feed = crash_once  # type: ignore[method-assign]
+    supervise(driver, col.ctx)
+    assert driver.finished and len(fed) == 12  # each line once, the crashing one too
+    stamps = [m["stamp_ns"] for m in col.of("gps")]
+    assert stamps == sorted(set(stamps)) and len(stamps) == 11  # all but 35, which crashed

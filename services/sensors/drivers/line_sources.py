@@ -245,13 +245,20 @@ class FileSource(LineSource):
         self._times: list[float] = []
         self._i = 0
         self._wall0 = 0.0
+        self._loaded = False
 
     def open(self) -> None:
-        text = self.path.read_text(encoding="ascii", errors="replace")
-        self._lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
-        self._times = replay_times(self._lines)
-        self._i = 0
+        if not self._loaded:
+            text = self.path.read_text(encoding="ascii", errors="replace")
+            self._lines = [ln for ln in text.splitlines()
+                           if ln.strip() and not ln.startswith("#")]
+            self._times = replay_times(self._lines)
+            self._loaded = True
+        # opened again (the driver restarted after a crash): the replay goes on where it was,
+        # at its pace; from line 1 it would publish every fix again, stamps going back
         self._wall0 = time.monotonic()
+        if self.speed > 0 and self._i < len(self._times):
+            self._wall0 -= (self._times[self._i] - self._times[0]) / self.speed
 
     @property
     def done(self) -> int:

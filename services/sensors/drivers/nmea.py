@@ -13,6 +13,7 @@ from __future__ import annotations
 import datetime as dt
 import logging
 import time
+from collections import deque
 from typing import Any
 
 from services.sensors.drivers.base import Driver, DriverContext, Reconnector
@@ -43,6 +44,9 @@ class NmeaDriver(Driver):
         self.idle_timeouts = 0  # reopenings because the source sent nothing for too long
         self.silences = 0  # a UDP source's: reported degraded, nothing to reopen
         self._silence_s = s.idle_timeout_s if isinstance(self.source, UdpSource) else 0.0
+        # lines read, not yet decoded: kept over a restart after a crash (the service calls
+        # run() again), so a file replay loses none but the line it crashed on
+        self._pending: deque[tuple[float, str]] = deque()
 
     def details(self) -> dict[str, Any]:
         d = self.decoder
@@ -87,7 +91,11 @@ class NmeaDriver(Driver):
     def _read_until_stop(self) -> None:
         last, silent = time.monotonic(), False  # wall time: this is about a live link
         while not self.ctx.stop.is_set():
+            if self._pending:
+                self._decode_pending()
+                continue
             lines = self.source.read(READ_TIMEOUT_S)
+            self._pending.extend(lines)
             if lines:
                 last = time.monotonic()
                 if silent:
@@ -101,8 +109,10 @@ class NmeaDriver(Driver):
                 msg = f"{self.source.describe}: no data for {self._silence_s:g} s"
                 self.ctx.set_status("degraded", error=msg)
                 log.warning("%s", msg)
-            for recv_s, line in lines:
-                self.lines += 1
-                self._emit_all(self.decoder.feed(line, recv_s))
-                if self.ctx.stop.is_set():
-                    return
+
+    def _decode_pending(self) -> None:
+        while self._pending and not self.ctx.stop.is_set():
+            # off the queue before decoding: a line that crashed the driver is not fed again
+            recv_s, line = self._pending.popleft()
+            self.lines += 1
+            self._emit_all(self.decoder.feed(line, recv_s))
