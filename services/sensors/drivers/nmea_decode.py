@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, replace
 import pynmea2
 
 from schemas.registry import COMPASS, GPS, Topic
-from services.sensors.drivers.reanchor import Reanchor
+from services.sensors.drivers.reanchor import CYCLE_TOLERANCE_S, JumpCheck, Reanchor, iso
 from usv.geo import wrap360
 
 KNOT_MPS = 1852.0 / 3600.0
@@ -47,10 +47,6 @@ MAX_SPEED_MPS = 100.0  # a speed over ground above this (194 kn) is a corrupt fi
 _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 POSITION_TYPES = ("RMC", "GGA", "GLL")
 HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
-CYCLE_TOLERANCE_S = 0.01  # times of day closer than this are one cycle (gpsd's 10 ms)
-# a timed sentence whose time moved this much more or less than its receive time since the
-# time base's last sentence is off it: a jump, taken only once a later cycle confirms it
-TIME_JUMP_S = 5.0
 # dates taken from RMC/ZDA; outside: rejected (GPS time starts 1980; 2100 is far enough)
 DATE_RANGE = (dt.date(1980, 1, 1), dt.date(2100, 12, 31))
 
@@ -185,8 +181,7 @@ class NmeaDecoder:
         self._trigger: tuple[str, int] | None = None  # where this cycle's last report falls
         self._time_ref: tuple[int, float] | None = None  # (stamp ns, receive s) of last timed
         self._time_ref_is_host = False  # no timed sentence in the stream: host clock base
-        self._jump: tuple[int, float] | None = None  # (stamp ns, receive s) off the time base
-        self.time_jumps = 0  # timed sentences off the time base (a jump, or one confirming it)
+        self._jumps = JumpCheck()  # timed sentences off the time base (reanchor.py)
         self._first_recv: float | None = None
         self._last_stamp: dict[str, int] = {}
         self._reanchor = Reanchor()  # a run of fixes behind the last one (reanchor.py)
@@ -328,7 +323,7 @@ class NmeaDecoder:
                 self._time_ref_is_host = False
                 self._time_ref = (ns, recv_s)
             else:
-                off, moved = self._off_base(ns, recv_s)
+                off, moved = self._jumps.check(self._time_ref, ns, recv_s)
                 if off is None:
                     self._time_ref = (ns, recv_s)  # headings are stamped from here
                     if moved:  # a confirmed jump: headings follow it
@@ -354,31 +349,6 @@ class NmeaDecoder:
         else:
             self._merge(ep, st, lambda e: self._position(st, m, e))
         return out + self._after(st, marks)
-
-    def _off_base(self, ns: int, recv_s: float) -> tuple[str | None, bool]:
-        """(None, False) if a timed sentence stamped ``ns`` and received at ``recv_s`` is on the
-        time base (its time moved as its receive time did since the last one, within
-        TIME_JUMP_S); (None, True) if it confirms a jump (a later cycle on the time of the one
-        that jumped: the time base moves to it); else (why it is off, False).
-        One cycle of a receiver an hour off is then dropped, and neither its fix nor the
-        headings after it are stamped an hour away (fusion would take them for a time gap)."""
-        ref = self._time_ref
-        if ref is None:
-            return None, False
-        off_s = (ns - ref[0]) / 1e9 - (recv_s - ref[1])
-        if abs(off_s) <= TIME_JUMP_S:
-            self._jump = None
-            return None, False
-        j = self._jump
-        if j is not None and (ns - j[0]) / 1e9 > CYCLE_TOLERANCE_S and abs(
-                (ns - j[0]) / 1e9 - (recv_s - j[1])) <= TIME_JUMP_S:
-            self._jump = None  # a second cycle on the new time: the receiver's time moved
-            self.time_jumps += 1
-            return None, True
-        if j is None or abs((ns - j[0]) / 1e9) > CYCLE_TOLERANCE_S:
-            self._jump = (ns, recv_s)
-            self.time_jumps += 1
-        return f"{off_s:+.1f} s off the receive clock since {_iso(ref[0])}", False
 
     def _zda_date(self, m: pynmea2.NMEASentence) -> dt.date | None:
         if not (m.day and m.month and m.year):
@@ -537,6 +507,11 @@ class NmeaDecoder:
         return self._after("VTG", False)
 
     @property
+    def time_jumps(self) -> int:
+        """Timed sentences off the time base: a jump, or one confirming it."""
+        return self._jumps.count
+
+    @property
     def reanchors(self) -> int:
         """Times the fix stamps were re-anchored after a jump."""
         return self._reanchor.count
@@ -547,7 +522,7 @@ class NmeaDecoder:
             self._reject("nmea: no date yet", f"fix at {ep.tod_s:.0f} s of day skipped")
             return []
         if ep.jumped:
-            self._reject("nmea: time jump", f"fix at {_iso(ns)}: {ep.jumped}")
+            self._reject("nmea: time jump", f"fix at {iso(ns)}: {ep.jumped}")
             return []
         last = self._last_stamp.get(GPS.name, -1)
         if ns <= last:
@@ -556,7 +531,7 @@ class NmeaDecoder:
             elif not self._reanchor.behind(ns):
                 self._reject("gps_fix: time went backwards", f"fix at {ep.tod_s:.3f} s of day")
                 return []
-            self.last_reanchor = f"{_iso(last)} -> {_iso(ns)}"
+            self.last_reanchor = f"{iso(last)} -> {iso(ns)}"
             self._last_stamp.pop(COMPASS.name, None)  # headings were held at the wrong time too
         else:
             self._reanchor.ahead()
@@ -598,10 +573,6 @@ class NmeaDecoder:
         self.clamped += moved
         self._last_stamp[COMPASS.name] = ns
         return [compass_msg(ns, _source(self.source, m.talker), h, reference, variation)]
-
-
-def _iso(ns: int) -> str:
-    return dt.datetime.fromtimestamp(ns / 1e9, dt.UTC).isoformat(timespec="milliseconds")
 
 
 def time_of_day_s(line: str) -> float | None:
