@@ -3,6 +3,7 @@ then ?WATCH), TPV → fixes, ATT → headings, junk counted, reconnection."""
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import socket
 import threading
@@ -137,9 +138,9 @@ def test_gpsd_magnetic_heading_gets_the_latest_tpv_magvar() -> None:
         ("magnetic", -1.6), ("true", None), ("magnetic", -1.5)]
 
 
-def test_gpsd_fixes_recover_from_one_wrong_time() -> None:
-    # one TPV from 2060, then the receiver runs on in 2024: refused until five fixes in a row
-    # behind the wrong one re-anchor the stamps (the rule the NMEA decoder shares)
+def test_gpsd_one_tpv_off_its_receive_time_is_refused() -> None:
+    # one TPV from 2060, then the receiver runs on in 2024: the 2060 one is off the time base
+    # by its receive time (the rule the NMEA decoder shares) and refused, once per cycle
     rejected: list[str] = []
     d = GpsdDecoder(reject=lambda what, _why: rejected.append(what))
 
@@ -149,12 +150,45 @@ def test_gpsd_fixes_recover_from_one_wrong_time() -> None:
     times = ["2024-05-01T10:00:00.000Z", "2060-05-01T10:00:01.000Z",
              *[f"2024-05-01T10:00:{s:02d}.000Z" for s in range(2, 10)]]
     # gpsd reports each cycle three times here (a TPV after each sentence): the repeats are
-    # neither fixes nor rejections, and do not break the run of fixes that re-anchors
-    stamps = [m["stamp_ns"] for t in times for _ in range(3) for _, m in d.feed(tpv(t), 0.0)]
-    assert rejected == ["gps_fix: time went backwards"] * 4
-    assert d.reanchors == 1 and d.repeats == 2 * len(times)
-    assert stamps[0] == parse_time_ns(times[0]) and stamps[1] == parse_time_ns(times[1])
-    assert stamps[2:] == [parse_time_ns(t) for t in times[6:]]
+    # neither fixes nor rejections
+    stamps = [m["stamp_ns"] for i, t in enumerate(times) for _ in range(3)
+              for _, m in d.feed(tpv(t), float(i))]
+    assert rejected == ["gpsd: time jump"]
+    assert d.reanchors == 0 and d.repeats == 2 * len(times) and d.time_jumps == 1
+    assert stamps == [parse_time_ns(t) for t in times[:1] + times[2:]]
+
+
+def test_gpsd_tpv_an_hour_ahead_does_not_move_the_headings() -> None:
+    # the +3603 s TPV was published, the 45 headings after it stamped 3603.1... then crept on
+    # 1 us at a time, and 4 good fixes were refused as going backwards until re-anchoring
+    rejected: list[str] = []
+    d = GpsdDecoder(reject=lambda what, _why: rejected.append(what))
+    t0 = parse_time_ns("2024-05-01T12:00:00.000Z")
+    fixes, heads = [], []
+    for k in range(10):
+        t = dt.datetime(2024, 5, 1, 12, 0, 0, tzinfo=dt.UTC) + dt.timedelta(
+            seconds=k + (3600 if k == 3 else 0))
+        tpv = {"class": "TPV", "mode": 3, "time": t.isoformat().replace("+00:00", "Z"),
+               "lat": 52.1, "lon": 4.5}
+        fixes += [m["stamp_ns"] - t0 for _, m in d.feed(json.dumps(tpv), float(k))]
+        for j in range(1, 10):
+            heads += [m["stamp_ns"] - t0 for _, m in
+                      d.feed(json.dumps({"class": "ATT", "heading": 10.0}), k + j / 10)]
+    assert fixes == [k * 10**9 for k in range(10) if k != 3]
+    assert heads == [round((k + j / 10) * 1e9) for k in range(10) for j in range(1, 10)]
+    assert rejected == ["gpsd: time jump"] and d.clamped == 0
+
+
+def test_gpsd_time_that_moves_for_good_is_followed() -> None:
+    # the first TPV was the wrong one: the second on the new time confirms the jump back, and
+    # the stamps follow at once (no run of 5 fixes refused first)
+    d = GpsdDecoder()
+    times = ["2024-05-01T11:00:00.000Z",
+             *[f"2024-05-01T10:00:{s:02d}.000Z" for s in range(1, 5)]]
+    stamps = [m["stamp_ns"] for i, t in enumerate(times) for _, m in d.feed(json.dumps(
+        {"class": "TPV", "mode": 3, "time": t, "lat": 50.0, "lon": -4.0}), float(i))]
+    assert stamps == [parse_time_ns(t) for t in times[:1] + times[2:]]
+    assert d.reanchors == 1 and d.time_jumps == 2
 
 
 def _nmea(body: str) -> str:

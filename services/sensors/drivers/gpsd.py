@@ -30,6 +30,7 @@ class GpsdDriver(Driver):
     def details(self) -> dict[str, Any]:
         return {"source": f"gpsd {self.source.describe}", "reports": dict(self.decoder.classes),
                 "reconnects": self.link.reconnects, "reanchors": self.decoder.reanchors,
+                "time_jumps": self.decoder.time_jumps,
                 "tpv_repeats": self.decoder.repeats, "clamped": self.decoder.clamped}
 
     def run(self) -> None:

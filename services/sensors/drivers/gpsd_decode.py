@@ -37,7 +37,7 @@ from services.sensors.drivers.nmea_decode import (
     heading_of,
     untimed_stamp_ns,
 )
-from services.sensors.drivers.reanchor import Reanchor
+from services.sensors.drivers.reanchor import JumpCheck, Reanchor, iso
 from usv.geo import wrap360
 
 Reject = Callable[[str, str], None]
@@ -72,6 +72,8 @@ class GpsdDecoder:
         self.magvar: float | None = None  # latest TPV magvar, deg E: for mheading without one
         self._last: dict[str, int] = {}
         self._reanchor = Reanchor()
+        self._jumps = JumpCheck()  # TPV times off the time base (reanchor.py)
+        self._refused_ns = -1  # the latest TPV time refused as off the time base
         self.repeats = 0  # TPVs with the same time as the one before: the same cycle again
         self.hdop: float | None = None  # from the latest SKY
         self.used_sats: int | None = None
@@ -110,11 +112,15 @@ class GpsdDecoder:
             self._reject(f"gpsd: bad {cls}", repr(exc))
         return []
 
-    def _increasing(self, topic: Topic, ns: int) -> bool:
+    def _increasing(self, topic: Topic, ns: int, moved: bool = False) -> bool:
+        """``moved``: the fix confirms a jump of the time base (JumpCheck)."""
         last = self._last.get(topic.name, -1)
         if ns > last:
             if topic is GPS:
                 self._reanchor.ahead()
+        elif topic is GPS and moved:  # a confirmed jump back: no need for the run of 5 fixes
+            self._reanchor.confirmed()
+            self._last.pop(COMPASS.name, None)
         elif topic is GPS and self._reanchor.behind(ns):  # the last fix's time was the odd one
             self._last.pop(COMPASS.name, None)
         else:
@@ -122,6 +128,11 @@ class GpsdDecoder:
             return False
         self._last[topic.name] = ns
         return True
+
+    @property
+    def time_jumps(self) -> int:
+        """TPV times off the time base: a jump, or one confirming it."""
+        return self._jumps.count
 
     @property
     def reanchors(self) -> int:
@@ -143,7 +154,20 @@ class GpsdDecoder:
             if ("heading" in r or "mheading" in r) and ns > self._last.get(COMPASS.name, -1):
                 out += self._heading(r, recv_s)  # a heading the cycle's first TPV lacked
             return out
+        if ns == self._refused_ns:  # the refused cycle again: one rejection per cycle
+            self.repeats += 1
+            return out
+        # a time that moved unlike its receive time (one TPV an hour ahead) is refused until a
+        # later cycle confirms it, as in the NMEA decoder: taken, it stamped the fix and every
+        # heading after it an hour ahead, and the good fixes after it went backwards
+        off, moved = self._jumps.check(self._time_ref, ns, recv_s)
+        if off is not None:
+            self._refused_ns = ns
+            self._reject("gpsd: time jump", f"TPV at {iso(ns)}: {off}")
+            return out
         self._time_ref = (ns, recv_s)  # the latest TPV's time, taken as a fix or not
+        if moved:  # a confirmed jump: the headings follow it
+            self._last.pop(COMPASS.name, None)
         if "heading" in r or "mheading" in r:
             out += self._heading(r, recv_s)
         mode = r.get("mode")
@@ -166,7 +190,7 @@ class GpsdDecoder:
         if alt is None:
             alt = _num(r, "alt")
         status = r.get("status")
-        if not self._increasing(GPS, ns):
+        if not self._increasing(GPS, ns, moved):
             return out
         out.append((GPS, {
             "stamp_ns": ns, "source": self.source, "lat_deg": lat, "lon_deg": lon,
