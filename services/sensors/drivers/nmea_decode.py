@@ -43,7 +43,9 @@ from services.sensors.drivers.reanchor import CYCLE_TOLERANCE_S, JumpCheck, Rean
 from usv.geo import wrap360
 
 KNOT_MPS = 1852.0 / 3600.0
+# Limits of the fields both decoders (NMEA, gpsd) take; a value beyond is corrupt, not wrapped:
 MAX_SPEED_MPS = 100.0  # a speed over ground above this (194 kn) is a corrupt field, not a boat
+MAX_VARIATION_DEG = 180.0  # magnetic variation (and HDG deviation), east or west
 _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 POSITION_TYPES = ("RMC", "GGA", "GLL")
 HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
@@ -82,6 +84,35 @@ def _source(base: str, talker: str) -> str:
     return f"{base}.{talker}" if talker else base
 
 
+def angle_ok(deg: float) -> bool:
+    """A heading or course in [0, 360] (the fields are 0-359.9; some compasses say 360 for
+    north), give or take a float's rounding (a gpsd track of -1e-17 is 0)."""
+    return -1e-9 <= deg <= 360.0 + 1e-9
+
+
+def speed_or_none(mps: float, where: str, reject: Reject, driver: str) -> float | None:
+    """A speed over ground, or None (counted as ``<driver>: implausible speed``) when negative
+    or above MAX_SPEED_MPS: its fix keeps its position, not a corrupt speed."""
+    if 0.0 <= mps <= MAX_SPEED_MPS:
+        return mps
+    reject(f"{driver}: implausible speed", f"{where} speed {mps:.3g} m/s not used")
+    return None
+
+
+def course_or_none(deg: float, where: str, reject: Reject, driver: str) -> float | None:
+    """A course over ground (wrapped to [0, 360)), or None (counted) when not ``angle_ok``."""
+    if angle_ok(deg):
+        return wrap360(deg)
+    reject(f"{driver}: implausible course", f"{where} course {deg:g} not used")
+    return None
+
+
+def check_heading(h: float, where: str) -> None:
+    """Raise NoHeading("heading out of range") for a heading not ``angle_ok``."""
+    if not angle_ok(h):
+        raise NoHeading("heading out of range", f"{where} heading {h:g}")
+
+
 class NoHeading(Exception):
     """A heading sentence that gives no heading: ``what`` names the rejection."""
 
@@ -96,13 +127,12 @@ def heading_of(st: str, m: pynmea2.NMEASentence) -> tuple[float, str, float | No
     h = _f(m.heading)
     if h is None:
         raise NoHeading("empty heading", f"{st} without a value")
-    if not 0.0 <= h <= 360.0:  # the field is 0-359.9 (360 from some compasses for north)
-        raise NoHeading("heading out of range", f"{st} heading {h:g}")
+    check_heading(h, st)
     variation: float | None = None
     if st == "HDG":
         dev, var = _f(m.deviation), _f(m.variation)
         for name, v in (("deviation", dev), ("variation", var)):
-            if v is not None and not 0.0 <= v <= 180.0:  # magnitudes; the sign is E/W
+            if v is not None and not 0.0 <= v <= MAX_VARIATION_DEG:  # magnitudes: E/W sign
                 raise NoHeading("heading out of range", f"HDG {name} {v:g}")
         if dev is not None:
             h += dev if (m.dev_dir or "E") == "E" else -dev
@@ -299,7 +329,7 @@ class NmeaDecoder:
             return self._after(st, False) if self._epoch is not None else []
         if st == "RMC":
             var = _f(m.mag_variation)
-            if var is not None and 0.0 <= var <= 180.0:  # kept for magnetic headings that
+            if var is not None and 0.0 <= var <= MAX_VARIATION_DEG:  # kept for headings that
                 # carry none (HDM, most HDG); a magnitude beyond 180 is a corrupt field
                 self.variation = var if (m.mag_var_dir or "E") == "E" else -var
         date = self._zda_date(m) if st == "ZDA" else getattr(m, "datestamp", None)
@@ -468,24 +498,9 @@ class NmeaDecoder:
         if st == "RMC":
             sog, cog = _f(m.spd_over_grnd), _f(m.true_course)
             if sog is not None:
-                ep.speed = self._speed(sog * KNOT_MPS, "RMC")
+                ep.speed = speed_or_none(sog * KNOT_MPS, "RMC", self._reject, "nmea")
             if cog is not None:
-                ep.course = self._course(cog, "RMC")
-
-    def _speed(self, mps: float, st: str) -> float | None:
-        """A speed over ground, or None (counted) when negative or above MAX_SPEED_MPS: the
-        fix keeps its position, not a corrupt speed."""
-        if 0.0 <= mps <= MAX_SPEED_MPS:
-            return mps
-        self._reject("nmea: implausible speed", f"{st} speed {mps:.3g} m/s not used")
-        return None
-
-    def _course(self, deg: float, st: str) -> float | None:
-        """A course over ground in [0, 360] (wrapped to [0, 360)), or None (counted)."""
-        if 0.0 <= deg <= 360.0:
-            return wrap360(deg)
-        self._reject("nmea: implausible course", f"{st} course {deg:g} not used")
-        return None
+                ep.course = course_or_none(cog, "RMC", self._reject, "nmea")
 
     def _vtg(self, m: pynmea2.NMEASentence) -> list[tuple[Topic, dict]]:
         ep = self._epoch
@@ -497,11 +512,11 @@ class NmeaDecoder:
             kn, kmh, cog = (_f(m.spd_over_grnd_kts), _f(m.spd_over_grnd_kmph),
                             _f(m.true_track))
             if kn is not None:
-                e.speed = self._speed(kn * KNOT_MPS, "VTG")
+                e.speed = speed_or_none(kn * KNOT_MPS, "VTG", self._reject, "nmea")
             elif kmh is not None:
-                e.speed = self._speed(kmh / 3.6, "VTG")
+                e.speed = speed_or_none(kmh / 3.6, "VTG", self._reject, "nmea")
             if cog is not None:
-                e.course = self._course(cog, "VTG")
+                e.course = course_or_none(cog, "VTG", self._reject, "nmea")
 
         self._merge(ep, "VTG", apply)
         return self._after("VTG", False)
