@@ -270,6 +270,25 @@ def test_a_tpv_heading_also_ends_the_relayed_ones() -> None:
     assert out == [100.5, 101.0]
 
 
+def test_gpsd_impossible_values_are_refused_as_by_the_nmea_decoder() -> None:
+    # were published: speed 1e6 as it was, track -30 as course 330, ATT heading 725 as 5, and
+    # a magvar of 500 on every later magnetic heading (each then failing the schema)
+    rejected: list[str] = []
+    d = GpsdDecoder(reject=lambda what, _why: rejected.append(what))
+    tpv = {"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.000Z", "lat": 50.0,
+           "lon": -4.0, "speed": 1e6, "track": -30.0, "magvar": 500.0}
+    [(_, fix)] = d.feed(json.dumps(tpv), 1.0)
+    assert fix["speed_mps"] is None and fix["course_deg"] is None  # the position is kept
+    assert d.feed(json.dumps({"class": "ATT", "heading": 725.0}), 1.1) == []
+    [(_, head)] = d.feed(json.dumps({"class": "ATT", "mheading": 20.0}), 1.2)
+    assert head["variation_deg"] is None
+    [(_, head)] = d.feed(json.dumps({"class": "ATT", "mheading": 20.0, "magvar": -181.0}), 1.3)
+    assert head["variation_deg"] is None
+    assert rejected == ["gpsd: implausible variation", "gpsd: implausible speed",
+                        "gpsd: implausible course", "gpsd: heading out of range",
+                        "gpsd: implausible variation"]
+
+
 def test_a_track_a_hair_below_zero_is_a_course_of_zero() -> None:
     # -1e-17 % 360 is 360.0, which gps_fix's course_deg (< 360) refuses: the whole fix was lost
     d = GpsdDecoder()

@@ -32,13 +32,16 @@ import pynmea2
 from schemas.registry import COMPASS, GPS, Topic
 from services.sensors.drivers.nmea_decode import (
     HEADING_TYPES,
+    MAX_VARIATION_DEG,
     NoHeading,
+    check_heading,
     compass_msg,
+    course_or_none,
     heading_of,
+    speed_or_none,
     untimed_stamp_ns,
 )
 from services.sensors.drivers.reanchor import JumpCheck, Reanchor, iso
-from usv.geo import wrap360
 
 Reject = Callable[[str, str], None]
 # gpsd TPV "status" (gps.h STATUS_*) → GGA fix quality of the gps_fix schema: FIX 1 → GPS,
@@ -102,6 +105,8 @@ class GpsdDecoder:
         cls = rep["class"]
         self.classes[cls] += 1
         try:
+            if cls in ("TPV", "ATT"):
+                self._drop_bad_magvar(rep)
             if cls == "TPV":
                 return self._tpv(rep, recv_s)
             if cls == "ATT":
@@ -111,6 +116,15 @@ class GpsdDecoder:
         except Exception as exc:  # any field a report gets wrong: counted, never a crash
             self._reject(f"gpsd: bad {cls}", repr(exc))
         return []
+
+    def _drop_bad_magvar(self, r: dict) -> None:
+        """A magvar beyond MAX_VARIATION_DEG is a corrupt field (as in the NMEA decoder): not
+        taken as the report's nor as the latest (every later magnetic heading failed the
+        schema), counted once here."""
+        mv = _num(r, "magvar")
+        if mv is not None and not abs(mv) <= MAX_VARIATION_DEG:
+            self._reject("gpsd: implausible variation", f"{r['class']} magvar {mv:g} not used")
+            del r["magvar"]
 
     def _increasing(self, topic: Topic, ns: int, moved: bool = False) -> bool:
         """``moved``: the fix confirms a jump of the time base (JumpCheck)."""
@@ -192,13 +206,16 @@ class GpsdDecoder:
         status = r.get("status")
         if not self._increasing(GPS, ns, moved):
             return out
+        # the NMEA decoder's limits: an impossible speed or track is dropped, the fix kept
+        if speed is not None:
+            speed = speed_or_none(speed, "TPV", self._reject, "gpsd")
+        course = course_or_none(track, "TPV", self._reject, "gpsd") if track is not None else None
         out.append((GPS, {
             "stamp_ns": ns, "source": self.source, "lat_deg": lat, "lon_deg": lon,
             "alt_m": alt, "fix_quality": _QUALITY.get(status, 1) if isinstance(status, int) else 1,
             "num_sats": self.used_sats, "hdop": self.hdop,
             "accuracy_m": acc if acc and acc > 0 else None,
-            "speed_mps": speed if speed is not None and speed >= 0 else None,
-            "course_deg": wrap360(track) if track is not None else None}))
+            "speed_mps": speed, "course_deg": course}))
         return out
 
     def _sky(self, r: dict) -> None:
@@ -258,6 +275,11 @@ class GpsdDecoder:
         if h is None:
             return []
         self.own_headings = True  # an ATT's or a TPV's: two streams would interleave
+        try:
+            check_heading(h, str(r.get("class")))  # refused, not wrapped (725 was 5 deg)
+        except NoHeading as exc:
+            self._reject(f"gpsd: {exc.what}", exc.why)
+            return []
         if isinstance(r.get("time"), str):
             ns = parse_time_ns(r["time"])
             if not self._increasing(COMPASS, ns):
