@@ -12,6 +12,8 @@ from typing import Any
 
 from usv.settings import require, require_in
 
+MIN_RATE_HZ = 1e-3  # the simulated sensors' slowest rate: one sample per 1,000 s
+
 
 @dataclass
 class SensorsSettings:
@@ -113,7 +115,9 @@ class SensorsSettings:
         if not self.gps_bias_tau_s > 0:  # inf: a constant bias
             raise ValueError(f"gps_bias_tau_s must be a positive number (inf: a constant bias), "
                              f"got {self.gps_bias_tau_s!r}")
-        require_in(self, ("imu_hz",), 0.0, 1000.0, low_open=True)  # the step, whole ns
+        # the step, whole ns; at most one sample per MIN_RATE_HZ: 1e-300 Hz overflowed the
+        # period's ns (OverflowError at start, a traceback)
+        require_in(self, ("imu_hz", "gps_hz", "compass_hz", "truth_hz"), MIN_RATE_HZ, 1000.0)
         for name in ("gps_hz", "compass_hz", "truth_hz"):  # on the simulation's IMU steps
             if getattr(self, name) > self.imu_hz:
                 raise ValueError(f"{name} must be at most imu_hz ({self.imu_hz:g}), got "

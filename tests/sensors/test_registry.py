@@ -44,3 +44,21 @@ def test_driver_from_the_environment() -> None:
 def test_bad_driver_names_say_why(name, match) -> None:
     with pytest.raises(ValueError, match=match):
         registry.resolve(name)
+
+
+@pytest.mark.parametrize("source", ["udp:127.0.0.1:99999", "tcp:127.0.0.1:68483",
+                                    "udp:127.0.0.1:0", "tcp:h:\u0661\u0662"])
+def test_a_port_out_of_range_is_refused_at_start(source: str) -> None:
+    # udp:...:99999 made bind raise OverflowError on every run (a crash loop); tcp:...:68483
+    # was connected to port 2947 (68483 - 65536) without a word
+    with pytest.raises(ValueError, match="port must be 1-65535|expected HOST:PORT"):
+        NmeaDriver(Collected(SensorsSettings(driver="nmea", nmea_source=source)).ctx)
+
+
+@pytest.mark.parametrize("name", ["gps_hz", "compass_hz", "truth_hz", "imu_hz"])
+def test_a_rate_too_slow_to_have_a_period_is_refused_at_start(name: str) -> None:
+    # gps_hz = 1e-300 passed, then the period's ns overflowed at start: a traceback, not exit 2
+    slow = {name: 1e-300} if name != "imu_hz" else dict.fromkeys(
+        ("imu_hz", "gps_hz", "compass_hz", "truth_hz"), 1e-300)  # all of them at most imu_hz
+    with pytest.raises(ValueError, match=f"{name} must be in"):
+        SensorsSettings(**slow)

@@ -121,9 +121,13 @@ class SerialSource(LineSource):
 
 
 def _host_port(spec: str, what: str) -> tuple[str, int]:
+    """At start (ValueError: exit 2): a port out of 1-65535 made bind raise OverflowError (a
+    crash loop), and connect wrap it silently to another port."""
     host, _, port = spec.rpartition(":")
-    if not host or not port.isdigit():
+    if not host or not (port.isascii() and port.isdigit()):
         raise ValueError(f"{what}: expected HOST:PORT, got {spec!r}")
+    if not 1 <= int(port) <= 65535:
+        raise ValueError(f"{what}: port must be 1-65535, got {spec!r}")
     return host, int(port)
 
 
