@@ -7,6 +7,7 @@ import datetime as dt
 import json
 import socket
 import threading
+import time
 
 import pynmea2
 import pytest
@@ -111,6 +112,47 @@ def test_gpsd_not_running_is_degraded_and_retried() -> None:
     assert wait_until(lambda: col.ctx.status.get("attempts", 0) >= 2, 5.0)
     assert col.ctx.state == "degraded" and "refused" in col.ctx.status["error"].lower()
     assert r.close() < 2.0  # the 2 s stop budget
+
+
+def test_gpsd_reports_longer_than_an_nmea_line_are_read() -> None:
+    # a 50-satellite SKY (5,187 bytes) in MSS-sized segments passed the 4,096 bytes of the
+    # NMEA sources: cut, counted as bad json, and the fixes had no num_sats/hdop
+    sats = [{"PRN": p, "gnssid": g, "svid": p, "el": 45.0, "az": 180.0, "ss": 38.0,
+             "used": True, "health": 1} for g, n in ((0, 14), (2, 12), (3, 14), (6, 10))
+            for p in range(1, n + 1)]
+    sky = json.dumps({"class": "SKY", "device": "/dev/ttyACM0", "hdop": 0.7,
+                      "nSat": len(sats), "satellites": sats}) + "\r\n"
+    junk = "{" + "x" * 20000 + "}\r\n"  # beyond gpsd's 10,240: cut and counted
+
+    def tpv(s: int) -> bytes:
+        return (json.dumps({"class": "TPV", "mode": 3, "time": f"2024-05-01T12:00:{s:02d}.000Z",
+                            "lat": 50.1, "lon": -4.1}) + "\r\n").encode()
+
+    srv = socket.create_server(("127.0.0.1", 0))
+
+    def serve() -> None:
+        conn, _ = srv.accept()
+        with conn:
+            conn.recv(100)
+            for k, part in enumerate((sky.encode(), junk.encode())):
+                for i in range(0, len(part), 1448):
+                    conn.sendall(part[i:i + 1448])
+                    time.sleep(0.01)
+                conn.sendall(tpv(k))
+            conn.recv(1)  # until the client leaves
+
+    threading.Thread(target=serve, daemon=True).start()
+    col = Collected(SensorsSettings(driver="gpsd", gpsd_port=srv.getsockname()[1]))
+    drv = GpsdDriver(col.ctx)
+    run = Running(drv, col)
+    try:
+        assert wait_until(lambda: len(col.of("gps")) == 2, 5.0)
+    finally:
+        run.close()
+        srv.close()
+    assert len(sky) > 5000 and drv.decoder.classes["SKY"] == 1
+    assert [(m["num_sats"], m["hdop"]) for m in col.of("gps")] == [(50, 0.7)] * 2
+    assert drv.details()["overlong_lines"] == 1
 
 
 @pytest.mark.parametrize("status, quality", [(None, 1), (0, 1), (1, 1), (2, 2), (3, 4), (4, 5),

@@ -17,13 +17,16 @@ log = logging.getLogger(__name__)
 # json: the reports; nmea: gpsd's copy of the raw sentences too, for the headings it does not
 # report (gpsd 3.22 makes no ATT of HDT/HDG)
 WATCH = b'?WATCH={"enable":true,"json":true,"nmea":true};\n'
+# gpsd's replies are up to GPS_JSON_RESPONSE_MAX (10,240 bytes; a 50-satellite SKY is 5,187):
+# the NMEA sources' 4,096 bytes cut them; 16 KiB leaves a margin
+MAX_REPORT = 16384
 
 
 class GpsdDriver(Driver):
     def __init__(self, ctx: DriverContext) -> None:
         super().__init__(ctx)
         s = ctx.settings
-        self.source = TcpSource(f"{s.gpsd_host}:{s.gpsd_port}")
+        self.source = TcpSource(f"{s.gpsd_host}:{s.gpsd_port}", max_line=MAX_REPORT)
         self.decoder = GpsdDecoder("gpsd", ctx.reject)
         self.link = Reconnector(ctx, f"gpsd {self.source.describe}")
 
@@ -31,7 +34,8 @@ class GpsdDriver(Driver):
         return {"source": f"gpsd {self.source.describe}", "reports": dict(self.decoder.classes),
                 "reconnects": self.link.reconnects, "reanchors": self.decoder.reanchors,
                 "time_jumps": self.decoder.time_jumps,
-                "tpv_repeats": self.decoder.repeats, "clamped": self.decoder.clamped}
+                "tpv_repeats": self.decoder.repeats, "clamped": self.decoder.clamped,
+                "overlong_lines": self.source.overlong}
 
     def run(self) -> None:
         s = self.ctx.settings  # consumers first (a replay is not lost on them), not forever

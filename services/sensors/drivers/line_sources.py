@@ -61,6 +61,12 @@ class _IdleWatch:
 
 class LineSource(ABC):
     describe = ""
+    _split: _Splitter | None = None  # a stream source's
+
+    @property
+    def overlong(self) -> int:
+        """Partial lines cut because they grew past the source's longest line."""
+        return self._split.overlong if self._split is not None else 0
 
     @abstractmethod
     def open(self) -> None: ...
@@ -73,18 +79,25 @@ class LineSource(ABC):
 
 
 class _Splitter:
-    """Bytes → complete lines; a partial line waits for its end."""
+    """Bytes → complete lines; a partial line waits for its end, up to ``max_line`` bytes."""
 
-    def __init__(self) -> None:
+    def __init__(self, max_line: int = MAX_LINE) -> None:
+        self.buf = b""
+        self.max_line = max_line
+        self.overlong = 0  # partial lines cut at max_line (kept over clear: a health counter)
+
+    def clear(self) -> None:
+        """A new connection: what was left of the old one's last line is not its start."""
         self.buf = b""
 
     def feed(self, data: bytes, recv_s: float) -> Lines:
         self.buf += data
         *lines, self.buf = self.buf.replace(b"\r", b"\n").split(b"\n")
-        if len(self.buf) > MAX_LINE:
+        if len(self.buf) > self.max_line:
             # binary without a line end: keep only what may be the start of a sentence
+            self.overlong += 1
             start = max(self.buf.rfind(b"$"), self.buf.rfind(b"!"))
-            keep = start >= 0 and len(self.buf) - start <= MAX_LINE
+            keep = start >= 0 and len(self.buf) - start <= self.max_line
             self.buf = self.buf[start:] if keep else b""
         return [(recv_s, ln.decode("ascii", "replace")) for ln in lines if ln.strip()]
 
@@ -100,7 +113,7 @@ class SerialSource(LineSource):
 
     def open(self) -> None:
         self._port = serial.Serial(self.device, self.baud, timeout=0.2)
-        self._split = _Splitter()
+        self._split.clear()
         self._idle = _IdleWatch(self.describe, self.idle_timeout_s)
 
     def read(self, timeout: float) -> Lines:
@@ -182,12 +195,13 @@ class UdpSource(_SocketSource):
 
 
 class TcpSource(_SocketSource):
-    def __init__(self, spec: str, idle_timeout_s: float = 0.0) -> None:
+    def __init__(self, spec: str, idle_timeout_s: float = 0.0, max_line: int = MAX_LINE) -> None:
+        """``max_line``: the longest line taken (gpsd's JSON reports are longer than NMEA's)."""
         self.addr = _host_port(spec, "tcp source")
         self.describe = f"tcp:{spec}"
         self.idle_timeout_s = idle_timeout_s
         self._sock: socket.socket | None = None
-        self._split = _Splitter()
+        self._split = _Splitter(max_line)
         self._idle = _IdleWatch(self.describe, idle_timeout_s)
 
     def open(self) -> None:
@@ -198,7 +212,7 @@ class TcpSource(_SocketSource):
             if hasattr(socket, name):
                 s.setsockopt(socket.IPPROTO_TCP, getattr(socket, name), value)
         self._sock = s
-        self._split = _Splitter()
+        self._split.clear()
         self._idle = _IdleWatch(self.describe, self.idle_timeout_s)
 
     def read(self, timeout: float) -> Lines:

@@ -55,7 +55,7 @@ class NmeaDriver(Driver):
                 "unreported_cycles": d.unreported, "cycle_enders": d.cycle_enders,
                 "headings_clamped": d.clamped, "date_fallback": d.date_is_fallback,
                 "reanchors": d.reanchors, "time_jumps": d.time_jumps,
-                "resynced_lines": d.resynced,
+                "resynced_lines": d.resynced, "overlong_lines": self.source.overlong,
                 "reconnects": self.link.reconnects, "idle_timeouts": self.idle_timeouts,
                 "silences": self.silences, "finished": self.finished}
 
