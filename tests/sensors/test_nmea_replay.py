@@ -342,6 +342,21 @@ def test_replay_stops_promptly_mid_file(shared) -> None:
     assert r.close() < 2.0  # the 2 s stop budget
 
 
+def test_replay_stops_promptly_while_a_large_log_is_opened(tmp_path: Path) -> None:
+    # FileSource.open parsed every line of the log (replay_times) before checking the stop
+    # event: a 53 MB log took 22 s, SIGTERM was answered after 13 s
+    rmc = "$GPRMC,{:02d}{:02d}{:02d},A,5251.0093,N,00518.8170,E,5.6,230.5,200818,1.4,E,A"
+    with (tmp_path / "day.log").open("w") as f:
+        for s in range(150_000):  # about 3 s of replay_times on the development VM
+            f.write(_nmea(rmc.format(s // 3600 % 24, s // 60 % 60, s % 60)) + "\n")
+    col = Collected(SensorsSettings(driver="nmea", nmea_source=f"file:{tmp_path / 'day.log'}",
+                                    replay_speed=0.0))
+    r = Running(NmeaDriver(col.ctx), col)
+    time.sleep(0.5)
+    assert r.close(timeout=10.0) < 1.0  # within the 2 s stop budget, with room to spare
+    assert col.of("gps") == []  # stopped before the first line
+
+
 def test_a_far_future_date_is_rejected_not_taken() -> None:
     # a ZDA dated 9999 with a good checksum: taken, it stamped fixes past what msgpack packs
     rejected: list[str] = []

@@ -230,11 +230,18 @@ class TcpSource(_SocketSource):
         self._sock.sendall(data)
 
 
-def replay_times(lines: list[str]) -> list[float]:
-    """Receive times (s) for the lines of a log, rebuilt from their UTC times of day."""
+class Stopped(Exception):
+    """The service stopped while a replay was being prepared."""
+
+
+def replay_times(lines: list[str], stop: threading.Event | None = None) -> list[float]:
+    """Receive times (s) for the lines of a log, rebuilt from their UTC times of day. Raises
+    Stopped once ``stop`` is set: a day's log takes pynmea2 seconds, SIGTERM must not wait."""
     anchors: list[tuple[int, float]] = []
     offset, last = 0.0, None
     for i, ln in enumerate(lines):
+        if stop is not None and i % 1000 == 0 and stop.is_set():  # about 20 ms of parsing
+            raise Stopped
         t = time_of_day_s(ln)
         if t is None:
             continue
@@ -270,7 +277,11 @@ class FileSource(LineSource):
             text = self.path.read_text(encoding="ascii", errors="replace")
             self._lines = [ln for ln in text.splitlines()
                            if ln.strip() and not ln.startswith("#")]
-            self._times = replay_times(self._lines)
+            try:
+                self._times = replay_times(self._lines, self._stop)
+            except Stopped:  # the driver sees the stop event next and reads nothing
+                self._lines = []
+                return
             self._loaded = True
         # opened again (the driver restarted after a crash): the replay goes on where it was,
         # at its pace; from line 1 it would publish every fix again, stamps going back
