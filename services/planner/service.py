@@ -8,7 +8,9 @@ fused message's decision (and its replan). Plans: an initial one at the first fu
 position, then every ``replan_interval_s`` of simulation time (message stamps) and at once when
 the risk grade changes, decided per fused message in publication order (fused and CR come
 through one subscriber), so the replans of a run do not depend on how messages were batched.
-A CR older than ``cr_max_age_s`` (sensor time, against the fused stamp) counts as 0 %. Replans
+A CR older than ``cr_max_age_s`` (sensor time, against the fused stamp) counts as 0 %. Stamps
+behind their stream or more than ``max_lead_s`` ahead are refused, and a clock reset re-bases
+the time (``timebase.py``). Replans
 run on a helper thread that the loop waits for, and SIGTERM sets the marcher's abort flag, so the
 service exits within 2 s even mid-replan. The queryable on ``usv/plan/path``: no payload →
 the latest path (or plan_error no_plan), answered at once on Zenoh's thread; a plan_request
@@ -35,6 +37,7 @@ from schemas.registry import CR, FUSED, MAP, PATH, PLAN_ERROR, PLAN_REQUEST, PRO
 from services.planner import constrained_map, messages, planning, risk
 from services.planner.planning import Aborted, PlanError, Planner
 from services.planner.settings import PlannerSettings
+from services.planner.timebase import TimeBase, Verdict
 from usv import chart as chart_mod
 from usv.bus import Bus, Inbox
 from usv.codec import MessageError, decode, encode
@@ -79,6 +82,7 @@ class State:
         self.last_compute_ms = 0.0
         self.cr_stale = 0  # fused messages assessed with a stale CR (cr_max_age_s)
         self.cr_is_stale = False
+        self.rebases = 0  # time base restarts (services/planner/timebase.py)
 
     def next_id(self) -> int:
         with self.lock:
@@ -111,6 +115,8 @@ class PlannerService:
         self._pooled = constrained_map.pool_min(self.planner.distance, s.map_max_side)
         self._last_plan_ns: int | None = None
         self.hold = risk.GradeHold(s.grade_clear_s)  # the grade in force; under state.lock
+        self.timebase = TimeBase({CR.name: round(s.cr_reorder_s * 1e9)},
+                                 round(s.max_lead_s * 1e9), s.resync_after)
         # replies go on the concrete key: a query on a wildcard (usv/**) must not be answered
         # on that wildcard
         self._path_key = bus.key(PATH)
@@ -150,26 +156,40 @@ class PlannerService:
     def handle(self, topic: Any, msg: dict) -> bool:
         """Apply one input in order; True for an accepted fused message (a replan decision
         point)."""
+        stamp = int(msg["stamp_ns"])
+        verdict = self.timebase.judge(topic.name, stamp)
+        if verdict in (Verdict.BEHIND, Verdict.FUTURE):
+            self.bus.stats.reject(f"{topic.schema}: {verdict.value}",
+                                  f"stamp {stamp / 1e9:.3f} s against the newest accepted "
+                                  f"{(self.timebase.now or 0) / 1e9:.3f} s")
+            return False
+        if verdict is Verdict.REBASED:
+            self._rebase(topic, stamp)
         v = self.state.vessel
-        if topic is FUSED:
-            if msg["stamp_ns"] < v.stamp_ns:
-                self.bus.stats.reject("nav_fused: out of order", f"{msg['stamp_ns']} < "
-                                      f"{v.stamp_ns}")
-                return False
-            x, y = msg["cell_xy"]
-            with self.state.lock:
-                v.stamp_ns, v.cell = int(msg["stamp_ns"]), (float(x), float(y))
+        with self.state.lock:
+            if topic is FUSED:
+                x, y = msg["cell_xy"]
+                v.stamp_ns, v.cell = stamp, (float(x), float(y))
                 if v.first_stamp_ns < 0:
                     v.first_stamp_ns = v.stamp_ns
-            return True
-        if topic is CR:
-            if msg["stamp_ns"] < v.cr_stamp_ns:
-                self.bus.stats.reject("confidence_rate: out of order",
-                                      f"{msg['stamp_ns']} < {v.cr_stamp_ns}")
-                return False
-            with self.state.lock:
-                v.cr_pct, v.cr_stamp_ns = float(msg["cr_pct"]), int(msg["stamp_ns"])
-        return False
+            else:  # the last CR in the stream is in force, a late fix's slightly older one too
+                v.cr_pct, v.cr_stamp_ns = float(msg["cr_pct"]), stamp
+        return topic is FUSED
+
+    def _rebase(self, topic: Any, stamp: int) -> None:
+        """The time base restarts at ``stamp``: what was timed on the old one (the replan
+        interval, the grade hold, the CR's and first fix's ages) starts from it."""
+        with self.state.lock:
+            self.state.rebases += 1
+            n = self.state.rebases
+            v = self.state.vessel
+            v.stamp_ns, v.cr_stamp_ns, v.first_stamp_ns = (
+                min(t, stamp) for t in (v.stamp_ns, v.cr_stamp_ns, v.first_stamp_ns))
+            self.hold = risk.GradeHold(self.s.grade_clear_s)
+        self._last_plan_ns = None  # the next fused message plans at once ("initial")
+        log.warning("planner: time base restarted at %.3f s on %s (%d messages in a row behind, "
+                    "or ahead for max_lead_s %g s): %d so far", stamp / 1e9, topic.schema,
+                    self.s.resync_after, self.s.max_lead_s, n)
 
     def cr_at(self, stamp_ns: int) -> tuple[float, bool]:
         """(CR in force at sensor time ``stamp_ns``, stale?). The last CR, or initial_cr_pct
@@ -350,6 +370,7 @@ class PlannerService:
                     "queries": self.state.queries, "query_errors": dict(self.state.query_errors),
                     "last_compute_ms": self.state.last_compute_ms,
                     "cr_stale": self.state.cr_stale, "cr_is_stale": self.state.cr_is_stale,
+                    "time_rebases": self.state.rebases,
                     "ra": None if r is None else r.ra, "alpha": None if r is None else r.alpha}
 
 

@@ -38,6 +38,17 @@ class PlannerSettings:
     # grade the obstacle distance allows). 5 s is twice fusion's longest normal CR gap (its
     # outage rule starts 2.5 s after the last fix and then sends a CR every 1 s). 0: never stale.
     cr_max_age_s: float = 5.0
+    # Time base (docs/planner.md): a fused or CR message stamped more than this after the newest
+    # accepted stamp of either is refused ("future"), unless such stamps alone come for this long
+    # (the source jumped ahead). Above the longest normal spacing of fusion's output (2.5 s: a
+    # GPS-only boat's outage CR after its last fix). 0: off.
+    max_lead_s: float = 5.0
+    # This many fused/CR messages in a row behind their stream restart the time base on them
+    # (fusion's "time: reset", a replayed log restarted), as fusion's and the monitor's.
+    resync_after: int = 50
+    # A CR at most this older than the newest CR is taken as the CR in force, not refused:
+    # fusion's late fix's CR is stamped with the fix's time (fusion's reorder_window_s).
+    cr_reorder_s: float = 1.5
     # A vessel cell on land (a fix a few metres onto a quay) plans from the nearest water cell
     # within this distance, cells (replans, and queries without a start); queries with an
     # explicit start get start_on_land instead.
@@ -54,8 +65,8 @@ class PlannerSettings:
         require(self, "positive", ("d_safe_far_cells", "d_safe_near_cells", "replan_interval_s"))
         require(self, "non-negative", (
             "near_goal_radius_cells", "cr_max_age_s", "start_snap_cells", "simplify_tol_cells",
-            "query_deadline_s", "grade_clear_s", "ref_distance_m"))
-        require(self, "count", ("map_max_side", "query_queue"))
+            "query_deadline_s", "grade_clear_s", "ref_distance_m", "max_lead_s", "cr_reorder_s"))
+        require(self, "count", ("map_max_side", "query_queue", "resync_after"))
         require_in(self, ("heuristic_lambda", "alpha_small", "alpha_large", "to_obs", "to_cr"),
                    0.0, 1.0)
         require_in(self, ("initial_cr_pct",), 0.0, 100.0)

@@ -6,21 +6,16 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Iterator
 
 import msgpack
-import pytest
 import zenoh
 
 from schemas.registry import ALL_KEYS, CR, FUSED, PATH, PLAN_ERROR, example, family
 from services.planner.planning import Aborted
 from services.planner.service import PlannerService
-from services.planner.settings import PlannerSettings
 from tests.conftest import fused_at, wait_until
-from tests.planner.test_planner_service import cr, lagoon_chart, request
-from usv.bus import Bus
+from tests.planner.test_planner_service import cr, request
 from usv.codec import decode
-from usv.session import ZenohSettings, open_session
 
 
 class FakeQuery:
@@ -45,24 +40,6 @@ class FakeQuery:
         assert len(self.replies) == 1, self.replies
         kind, _key, body = self.replies[0]
         return kind, decode(PATH.schema if kind == "ok" else PLAN_ERROR.schema, body)
-
-
-@pytest.fixture
-def make_svc(router: str, tmp_path) -> Iterator:
-    """make_svc(namespace="", **settings) → a PlannerService on the lagoon chart, not started:
-    tests call its query entry points directly."""
-    sessions: list[zenoh.Session] = []
-    lagoon_chart(tmp_path / "lagoon.png")
-
-    def make(namespace: str = "", **kw) -> PlannerService:
-        session = open_session(ZenohSettings(connect=[router]))
-        sessions.append(session)
-        s = PlannerSettings(chart=str(tmp_path / "lagoon.png"), **kw)
-        return PlannerService(s, Bus(session, namespace))
-
-    yield make
-    for s in sessions:
-        s.close()
 
 
 def run_worker(svc: PlannerService, queries: list[FakeQuery]) -> None:

@@ -1,0 +1,68 @@
+"""The planner's time base over its two input streams (fused, CR): which stamps are accepted,
+which refused as behind or ahead, and when the time base restarts (pure; docs/planner.md,
+*Time base*)."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+
+class Verdict(Enum):
+    ACCEPTED = "accepted"
+    BEHIND = "out of order"  # older than its stream's newest (beyond its tolerance)
+    FUTURE = "future"  # further ahead of the newest accepted stamp than max_lead
+    REBASED = "rebased"  # accepted as the start of a new time base
+
+
+class TimeBase:
+    """Stamps of ``streams`` judged against one time base, ``now``: the newest stamp accepted on
+    any stream since the last re-base.
+
+    - A message older than its own stream's newest accepted stamp by more than that stream's
+      ``tolerance_ns`` is BEHIND. ``resync_after`` of them in a row (over all streams, nothing
+      accepted between) restart the time base on the last one (REBASED): the source's clock went
+      back for good (fusion's ``time: reset``), as fusion's and the monitor's resync_after.
+    - A message stamped more than ``max_lead_ns`` after ``now`` is FUTURE (0: never), so one
+      bogus stamp cannot make every later message BEHIND. While nothing is accepted, once the
+      refused stamps span ``max_lead_ns`` (the newest minus the first of the run) the time base
+      moves forward on the message (REBASED): the source really jumped ahead (a link pause), as
+      fusion's future rule, which loses at most ``max_lead_ns`` of messages.
+    """
+
+    def __init__(self, tolerance_ns: dict[str, int], max_lead_ns: int, resync_after: int) -> None:
+        self.tolerance_ns = tolerance_ns
+        self.max_lead_ns = max_lead_ns
+        self.resync_after = resync_after
+        self.newest: dict[str, int] = {}  # per stream, accepted since the last re-base
+        self.now: int | None = None
+        self._behind = 0  # consecutive BEHIND messages
+        self._ahead_first: int | None = None  # first FUTURE stamp since the last acceptance
+
+    def judge(self, stream: str, stamp_ns: int) -> Verdict:
+        if self.now is None:
+            return self._accept(stream, stamp_ns)
+        newest = self.newest.get(stream)
+        if newest is not None and stamp_ns < newest - self.tolerance_ns.get(stream, 0):
+            self._behind += 1
+            if self._behind >= self.resync_after:
+                return self._rebase(stream, stamp_ns)
+            return Verdict.BEHIND
+        if self.max_lead_ns > 0 and stamp_ns > self.now + self.max_lead_ns:
+            if self._ahead_first is None:
+                self._ahead_first = stamp_ns
+            if stamp_ns - self._ahead_first >= self.max_lead_ns:
+                return self._rebase(stream, stamp_ns)
+            return Verdict.FUTURE
+        return self._accept(stream, stamp_ns)
+
+    def _accept(self, stream: str, stamp_ns: int) -> Verdict:
+        self.newest[stream] = max(stamp_ns, self.newest.get(stream, stamp_ns))
+        self.now = max(stamp_ns, self.now if self.now is not None else stamp_ns)
+        self._behind, self._ahead_first = 0, None
+        return Verdict.ACCEPTED
+
+    def _rebase(self, stream: str, stamp_ns: int) -> Verdict:
+        # the other streams' newest stamps are on the old base: their next message starts anew
+        self.newest, self.now = {}, None
+        self._accept(stream, stamp_ns)
+        return Verdict.REBASED

@@ -1,0 +1,108 @@
+"""The planner's inputs through the service: its time base (services/planner/timebase.py) — a
+clock reset re-bases it, a future stamp is refused, a late fix's slightly older CR is taken, a
+real jump ahead is followed (docs/planner.md, *Time base*)."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import pytest
+
+from schemas.registry import CR, FUSED
+from services.planner.service import PlannerService
+from services.planner.settings import PlannerSettings
+from tests.conftest import fused_at
+from tests.planner.test_planner_service import cr
+
+FAR = (85.5, 85.5)  # 7 cells off the island: CR 10 % → III
+OPEN = (30.5, 30.5)  # 60 cells from land: RA 0 whatever the CR
+
+
+def feed(svc: PlannerService, t: float, cell: tuple[float, float] | None,
+         cr_pct: float | None = None) -> tuple[float, str, int] | None:
+    """A CR (if given) then a fused message at ``t``, decided and planned as the loop does."""
+    if cr_pct is not None:
+        svc.handle(CR, cr(t, cr_pct))
+    if cell is None or not svc.handle(FUSED, fused_at(svc.chart.geo, t, cell)):
+        return None
+    job = svc.decide()
+    if job is None:
+        return None
+    svc.replan(job)
+    return job.stamp_ns / 1e9, job.reason, job.risk.ra
+
+
+def rejected(svc: PlannerService) -> dict[str, int]:
+    return svc.bus.stats.snapshot()["rejected"]
+
+
+def test_a_clock_reset_rebases_after_resync_after_messages_behind(make_svc, caplog) -> None:
+    svc = make_svc(replan_interval_s=2.0, grade_clear_s=5.0, resync_after=50)
+    for t in range(101):  # 100 s at III
+        feed(svc, t, FAR, 10.0)
+    assert svc.state.risk.ra == 3
+    with caplog.at_level(logging.WARNING, logger="services.planner.service"):
+        plans = [feed(svc, t, OPEN, 95.0) for t in range(31)]  # fusion's "time: reset"
+    # messages 1..49 behind (CR 0, fused 0, ... CR 24) are refused; the 50th, fused 24 s, is the
+    # new time base: planned at once, with the grade of the new base (the old III was "assessed"
+    # at 100 s: a hold not reset would keep it until 105 s), then every 2 s of the new base
+    assert [p for p in plans if p] == [(24.0, "initial", 0), (26.0, "interval", 0),
+                                       (28.0, "interval", 0), (30.0, "interval", 0)]
+    assert rejected(svc) == {"confidence_rate: out of order": 25, "nav_fused: out of order": 24}
+    assert svc.details()["time_rebases"] == 1 and "time base restarted at 24.000 s" in caplog.text
+    assert svc.state.vessel.cell == OPEN and svc.cr_at(int(30e9)) == (95.0, False)
+
+
+def test_a_fused_stamp_far_ahead_is_refused(make_svc) -> None:
+    svc = make_svc(replan_interval_s=2.0)
+    feed(svc, 0, OPEN, 95.0)
+    assert feed(svc, 1e6, OPEN) is None  # 11 days ahead
+    plans = [feed(svc, t, (30.5 + t, 30.5), 95.0) for t in range(1, 11)]
+    assert rejected(svc) == {"nav_fused: future": 1}
+    assert [p[0] for p in plans if p] == [2.0, 4.0, 6.0, 8.0, 10.0]
+    assert svc.state.vessel.cell == (40.5, 30.5) and svc.details()["time_rebases"] == 0
+
+
+def test_a_cr_stamp_far_ahead_is_refused_and_the_stale_rule_still_works(make_svc) -> None:
+    svc = make_svc(replan_interval_s=2.0, cr_max_age_s=5.0)
+    feed(svc, 0, FAR, 95.0)
+    svc.handle(CR, cr(1e6, 95.0))
+    for t in range(1, 11):
+        feed(svc, t, FAR, 5.0)  # the real CR collapses
+    assert rejected(svc) == {"confidence_rate: future": 1}
+    assert svc.state.latest_path["risk"]["cr_pct"] == 5.0
+    for t in range(11, 17):
+        feed(svc, t, FAR)  # no CR for 6 s: stale at 16 s
+    assert svc.cr_at(int(16e9)) == (0.0, True) and svc.state.cr_stale == 1
+
+
+def test_a_late_fixs_slightly_older_cr_is_in_force_not_rejected(make_svc) -> None:
+    svc = make_svc(cr_reorder_s=1.5)
+    feed(svc, 0.0, FAR, 95.0)
+    feed(svc, 3.0, FAR, 20.0)  # an outage CR
+    svc.handle(CR, cr(2.0, 90.0))  # the late fix's own CR, stamped with the fix's time
+    assert svc.cr_at(int(3e9)) == (90.0, False) and rejected(svc) == {}
+    assert svc.state.vessel.cr_stamp_ns == int(2e9)  # its age counts from the fix
+    svc.handle(CR, cr(1.4, 50.0))  # 1.6 s older than the newest CR: out of order
+    assert rejected(svc) == {"confidence_rate: out of order": 1}
+    assert svc.cr_at(int(3e9)) == (90.0, False)
+
+
+def test_a_real_jump_ahead_is_followed_after_max_lead_s(make_svc) -> None:
+    svc = make_svc(replan_interval_s=2.0, max_lead_s=5.0)
+    for k in range(7):
+        feed(svc, k / 2, OPEN, 95.0)
+    # a 57 s link pause, then both streams on: refused until they span max_lead_s
+    plans = [feed(svc, 60 + k / 2, OPEN, 95.0 if k % 2 == 0 else None) for k in range(14)]
+    assert [p for p in plans if p] == [(65.0, "initial", 0)]  # the time base moved on
+    assert rejected(svc) == {"nav_fused: future": 10, "confidence_rate: future": 5}
+    assert svc.details()["time_rebases"] == 1 and svc.cr_at(int(66.5e9)) == (95.0, False)
+
+
+@pytest.mark.parametrize(("name", "value"), [("max_lead_s", -1.0), ("max_lead_s", math.nan),
+                                             ("resync_after", 0), ("resync_after", 2.5),
+                                             ("cr_reorder_s", -0.1)])
+def test_time_base_settings_are_checked_at_start(name: str, value: float) -> None:
+    with pytest.raises(ValueError, match=name):
+        PlannerSettings(**{name: value})
