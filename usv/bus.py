@@ -71,16 +71,27 @@ class Publisher:
 class Inbox:
     """One queue for every subscription of a service, so its loop handles them in one thread."""
 
-    def __init__(self, maxsize: int = 100_000) -> None:
+    def __init__(self, maxsize: int = 100_000, name: str = "inbox") -> None:
         self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize)
+        self.name = name
         self.dropped = 0
+        self._dropping = False  # dropped since the queue was last at most half full
 
     def put(self, topic: Topic, msg: dict, *extra: Any) -> None:
-        """Queue ``(topic, msg, *extra)``; ``get`` returns the same tuple."""
+        """Queue ``(topic, msg, *extra)``; ``get`` returns the same tuple. A full queue drops
+        it (counted in ``dropped``); the start of each overflow is logged, once until the queue
+        has drained to half (a saturated queue would otherwise log at every message)."""
         try:
             self._q.put_nowait((topic, msg, *extra))
         except queue.Full:
             self.dropped += 1
+            if not self._dropping:
+                self._dropping = True
+                log.warning("%s full (%d messages): dropping input, %d dropped so far",
+                            self.name, self._q.maxsize, self.dropped)
+            return
+        if self._dropping and self._q.qsize() <= self._q.maxsize // 2:
+            self._dropping = False
 
     def get(self, timeout: float) -> tuple[Any, ...] | None:
         try:

@@ -107,7 +107,7 @@ class PlannerService:
         self.planner = self._new_planner()
         self.planner.cell_of(self.goal, "goal")  # a goal on land is a configuration error
         self.state = State()
-        self.inbox = Inbox(10_000)
+        self.inbox = Inbox(10_000, "planner: inbox")
         # (arrival on the monotonic clock, query): a request that waited too long is not marched
         self.queries: queue.Queue[tuple[float, zenoh.Query]] = queue.Queue(max(1, s.query_queue))
         self.clock: Callable[[], float] = time.monotonic
@@ -370,7 +370,7 @@ class PlannerService:
                     "queries": self.state.queries, "query_errors": dict(self.state.query_errors),
                     "last_compute_ms": self.state.last_compute_ms,
                     "cr_stale": self.state.cr_stale, "cr_is_stale": self.state.cr_is_stale,
-                    "time_rebases": self.state.rebases,
+                    "time_rebases": self.state.rebases, "inbox_dropped": self.inbox.dropped,
                     "ra": None if r is None else r.ra, "alpha": None if r is None else r.alpha}
 
 

@@ -106,3 +106,28 @@ def test_a_real_jump_ahead_is_followed_after_max_lead_s(make_svc) -> None:
 def test_time_base_settings_are_checked_at_start(name: str, value: float) -> None:
     with pytest.raises(ValueError, match=name):
         PlannerSettings(**{name: value})
+
+
+def test_inbox_overflow_is_counted_in_health_and_logged_when_it_starts(make_svc, caplog) -> None:
+    svc = make_svc()
+    msg = fused_at(svc.chart.geo, 0.0, OPEN)
+
+    def put(n: int) -> None:
+        for _ in range(n):
+            svc.inbox.put(FUSED, msg)
+
+    def get(n: int) -> None:
+        for _ in range(n):
+            svc.inbox.get(0.0)
+
+    with caplog.at_level(logging.WARNING, logger="usv.bus"):
+        put(12_000)  # a burst while the loop is busy in a replan: 10 000 queued
+        assert svc.details()["inbox_dropped"] == 2_000
+        assert caplog.text.count("planner: inbox full (10000 messages)") == 1
+        get(4_999)  # drained to just above half, full again: the same overflow
+        put(5_000)
+        assert caplog.text.count("inbox full") == 1
+        get(5_001)  # drained to half: the next overflow is a new one, logged
+        put(5_002)
+    assert svc.details()["inbox_dropped"] == 2_002
+    assert caplog.text.count("inbox full") == 2
