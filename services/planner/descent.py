@@ -18,6 +18,7 @@ import numba as nb
 import numpy as np
 
 FAR = -1  # as fmstar.FAR (state of a cell never reached)
+FULL = -2  # _descend: the buffer filled before the goal was reached
 
 
 @nb.njit(cache=True, nogil=True)
@@ -87,7 +88,8 @@ def _cell_grad(T, state, h, w, x, y):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, nogil=True)
 def _descend(T, state, free, sx, sy, gx, gy, step, out):  # pragma: no cover - compiled
-    """Fill ``out`` with points from (sx, sy) to (gx, gy); return their count, or −1."""
+    """Fill ``out`` with points from (sx, sy) to (gx, gy); return their count, −1 (stuck in a
+    local minimum) or FULL."""
     h, w = free.shape
     cap = out.shape[0]
     px, py = sx, sy
@@ -143,7 +145,7 @@ def _descend(T, state, free, sx, sy, gx, gy, step, out):  # pragma: no cover - c
             same_cell = 0
         out[n, 0], out[n, 1] = px, py
         n += 1
-    return -1
+    return FULL
 
 
 @nb.njit(cache=True, nogil=True)
@@ -192,19 +194,38 @@ def descend(T: np.ndarray, state: np.ndarray, free: np.ndarray, start: tuple[flo
     """The descent path (N, 2) from ``start`` to ``goal`` in continuous cells, or None.
 
     ``T`` and ``state`` are the marcher's flat arrays (fmstar.Workspace); ``free`` the uint8 grid.
-    ``out`` is an optional preallocated (capacity, 2) buffer.
+    ``out`` is an optional preallocated (capacity, 2) buffer. A buffer that fills before the goal
+    (a long winding channel) is replaced by one twice as large and the descent run again, up to
+    ``max_points``.
     """
     h, w = free.shape
     if out is None:
         out = np.empty((path_capacity(h, w), 2))
-    n = _descend(T, state, free, float(start[0]), float(start[1]), float(goal[0]),
-                 float(goal[1]), float(step), out)
+    sx, sy, gx, gy = float(start[0]), float(start[1]), float(goal[0]), float(goal[1])
+    limit = max_points(T, state, w, start, step)
+    while True:
+        n = _descend(T, state, free, sx, sy, gx, gy, float(step), out)
+        if n != FULL or len(out) >= limit:
+            break
+        out = np.empty((min(2 * len(out), limit), 2))
     return None if n < 0 else out[:n].copy()
 
 
 def path_capacity(h: int, w: int) -> int:
-    """Descent buffer size: generous for winding channels (16 half-cell steps per map side)."""
+    """Descent buffer size to start with: 16 half-cell steps per map side, enough for all but
+    long winding routes (those grow it, ``descend``)."""
     return 16 * (h + w) + 16
+
+
+def max_points(T: np.ndarray, state: np.ndarray, w: int, start: tuple[float, float],
+               step: float) -> int:
+    """The most points a descent from ``start`` may take: twice the arrival time there, in
+    steps. Speeds are at most 1, so T(start) is at least the route's length: a descent that
+    long is not following T (0 if the start was never reached)."""
+    c = int(math.floor(start[1])) * w + int(math.floor(start[0]))
+    if state[c] == FAR or not math.isfinite(T[c]):
+        return 0
+    return int(math.ceil(2.0 * T[c] / step)) + 16
 
 
 def simplify(points: np.ndarray, free: np.ndarray, tol: float = 1.0) -> np.ndarray:

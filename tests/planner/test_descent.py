@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
+import cv2
 import numpy as np
 import pytest
 
 from services.planner import descent
 from services.planner.planning import PlanError, Planner
+from usv import chart as chart_mod
 
 
 def test_segment_free_exact_traversal() -> None:
@@ -86,3 +90,22 @@ def test_nearest_free(default_chart) -> None:
     sx, sy = pl.nearest_free((x + 0.5, y + 0.5), 3)
     assert free[int(sy), int(sx)] and abs(sx - x - 0.5) + abs(sy - y - 0.5) <= 3
     assert pl.nearest_free((250.5, 265.5), 3) == (250.5, 265.5)  # mid-island: too far
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.5])
+def test_a_long_winding_route_grows_the_descent_buffer(tmp_path, alpha: float) -> None:
+    # one serpentine channel across a 200 x 200 chart: walls every 6 columns, their gaps
+    # alternating top and bottom; the route is ~30 times the chart's width
+    img = np.full((200, 200), 60, np.uint8)
+    for k, x in enumerate(range(6, 194, 6)):
+        img[:, x:x + 2] = 210
+        img[(0 if k % 2 else 196):(4 if k % 2 else 200), x:x + 2] = 60
+    cv2.imwrite(str(tmp_path / "serp.png"), img)
+    (tmp_path / "serp.json").write_text(json.dumps(
+        {"width": 200, "height": 200, "cell_m": 1.0, "center_lat": 50, "center_lon": -4}))
+    chart = chart_mod.load(tmp_path / "serp.png")
+    pl = Planner(chart)
+    plan = pl.plan((2.5, 100.5), (197.5, 100.5), alpha, 1.0)  # was "internal": buffer full
+    assert len(plan.smooth) > len(pl._path_buf) and plan.length_cells > 5_000
+    assert descent.polyline_free(plan.waypoints, chart.free)
+    assert descent.polyline_free(plan.smooth, chart.free)
