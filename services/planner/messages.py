@@ -55,9 +55,17 @@ def risk_msg(risk: Risk, stamp_ns: int) -> dict:
     return {"stamp_ns": int(stamp_ns), "source": NAME, **risk.as_msg()}
 
 
+def round_in_cell(v: float) -> float:
+    """``v`` to 3 decimals, but never onto the next cell: 89.9996 is 89.999, not 90.0 (which
+    is in the next column, maybe land; the plan's checks were made on the point unrounded)."""
+    r = round(v, 3)
+    cell = math.floor(v)
+    return r if r < cell + 1 else round(cell + 0.999, 3)
+
+
 def path_msg(plan: Plan, risk: Risk, geo: GeoReference, *, stamp_ns: int, plan_id: int,
              map_id: str, reason: str) -> dict:
-    cells = [[round(float(x), 3), round(float(y), 3)] for x, y in plan.waypoints]
+    cells = [[round_in_cell(float(x)), round_in_cell(float(y))] for x, y in plan.waypoints]
     en = [list(geo.cell_to_en(x, y)) for x, y in cells]
     ll = [list(geo.en_to_latlon(e, n)) for e, n in en]
     return {

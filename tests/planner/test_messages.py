@@ -7,6 +7,7 @@ import pytest
 
 from services.planner import messages, risk
 from services.planner.planning import PlanError, Planner
+from tests.planner.test_planner_service import lagoon_chart
 from usv.codec import validate
 
 
@@ -48,3 +49,19 @@ def test_bodies_validate(default_chart) -> None:
     assert (m["width"], m["height"], m["cell_m"]) == (125, 125, 16.0)
     validate("plan_error", messages.error_msg(PlanError("unreachable", "x"), 5))
     assert np.isfinite(plan.length_cells)
+
+
+def test_round_in_cell() -> None:
+    assert [messages.round_in_cell(v) for v in (89.9996, 90.0004, 89.99949, 12.3456, -0.0001)] \
+        == [89.999, 90.0, 89.999, 12.346, -0.001]
+
+
+def test_published_waypoints_stay_in_their_cells(tmp_path) -> None:
+    chart = lagoon_chart(tmp_path / "lagoon.png")  # the island's first land column is 90
+    start = (89.9996, 100.3)  # a hair west of it, on water
+    plan = Planner(chart).plan(start, (180.5, 180.5), 0.0, 1.0)
+    msg = messages.path_msg(plan, risk.assess(100.0, chart.distance_at(*start), 40.0,
+                                              risk.RiskParams()), chart.geo, stamp_ns=0,
+                            plan_id=1, map_id="m", reason="query")
+    assert msg["cells"][0] == [89.999, 100.3]  # was [90.0, 100.3]: on the island
+    assert all(chart.is_free(x, y) for x, y in msg["cells"])
