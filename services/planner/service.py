@@ -64,7 +64,7 @@ class Replan:
     """A replan decided at one fused message."""
 
     stamp_ns: int
-    cell: tuple[float, float]
+    start: tuple[float, float]  # the vessel's cell, snapped off a quay (vessel_start)
     risk: risk.Risk
     reason: str
 
@@ -203,6 +203,11 @@ class PlannerService:
             return 0.0, True
         return cr, False
 
+    def vessel_start(self, planner: Planner, cell: tuple[float, float]) -> tuple[float, float]:
+        """Where a plan from the vessel starts: its cell, or the nearest water cell within
+        start_snap_cells of a fix on land (a quay)."""
+        return planner.nearest_free(cell, self.s.start_snap_cells)
+
     def assess(self, cell: tuple[float, float], cr_pct: float,
                goal: tuple[float, float] | None = None) -> risk.Risk:
         """Risk at ``cell`` (min_dObs from the distance map, METHOD §3); the near/far d_safe by
@@ -228,7 +233,10 @@ class PlannerService:
         with self.state.lock:
             self.state.cr_is_stale = stale
             self.state.cr_stale += stale
-        raw = self.assess(cell, cr)
+        # the risk where the plan starts: a fix on a quay is assessed at its snapped cell, as
+        # a query from the vessel is
+        start = self.vessel_start(self.planner, cell)
+        raw = self.assess(start, cr)
         with self.state.lock:  # a query peeks at the hold from the worker thread
             r = self.hold.in_force(raw, stamp)
         prev = self.state.risk
@@ -242,13 +250,12 @@ class PlannerService:
             return None
         self._last_plan_ns = stamp
         self.state.risk = r
-        return Replan(stamp, cell, r, reason)
+        return Replan(stamp, start, r, reason)
 
     def replan(self, job: Replan) -> None:
-        stamp, cell, r, reason = job.stamp_ns, job.cell, job.risk, job.reason
+        stamp, start, r, reason = job.stamp_ns, job.start, job.risk, job.reason
         self._pub_risk.put(messages.risk_msg(r, stamp))
         try:
-            start = self.planner.nearest_free(cell, self.s.start_snap_cells)
             plan = self.planner.plan(start, self.goal, r.alpha, self.s.heuristic_lambda)
         except PlanError as exc:
             self.bus.stats.reject(f"replan: {exc.code}", exc.message)
@@ -341,7 +348,7 @@ class PlannerService:
         elif cell is None:
             raise PlanError("no_position", "no start given and no fused position yet")
         else:  # the vessel's fix, snapped off a quay as replans do; an explicit start is not
-            start = planner.nearest_free(cell, self.s.start_snap_cells)
+            start = self.vessel_start(planner, cell)
         goal = messages.position_cell(geo, req["goal"], "goal")
         planner.cell_of(start, "start")  # off_map / start_on_land before the risk lookup
         r = self.assess(start, self.cr_at(stamp)[0], goal)

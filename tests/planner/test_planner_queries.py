@@ -131,6 +131,20 @@ def test_vessel_start_on_a_quay_is_snapped_an_explicit_one_is_not(make_svc) -> N
     assert (kind, err["code"]) == ("err", "start_on_land")
 
 
+def test_a_replan_and_a_query_assess_a_snapped_start_alike(make_svc) -> None:
+    svc = make_svc(start_snap_cells=3.0)
+    svc.handle(CR, cr(0.0, 95.0))
+    assert svc.handle(FUSED, fused_at(svc.chart.geo, 0.0, (90.3, 100.5)))  # onto the island
+    job = svc.decide()
+    svc.replan(job)
+    published = svc.state.latest_path
+    kind, queried = answer(svc, request({"cell": [int(svc.goal[0]), int(svc.goal[1])]}))
+    assert kind == "ok" and queried["start_cell"] == published["start_cell"] == [89.5, 100.5]
+    # both from the water cell planned from (before, the replan's risk was the land cell's:
+    # min_dobs 0, w_obs 1)
+    assert published["risk"] == queried["risk"] and published["risk"]["min_dobs_cells"] == 1.0
+
+
 def test_query_near_its_own_goal_uses_the_near_d_safe(make_svc) -> None:
     # the mission goal is (180, 180), far away; the query's goal is 15 cells from its start,
     # which is 15 cells off the island: d_safe near 10 → RA 0, far 40 would give RA ≥ 1
