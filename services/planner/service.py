@@ -187,9 +187,11 @@ class PlannerService:
                 min(t, stamp) for t in (v.stamp_ns, v.cr_stamp_ns, v.first_stamp_ns))
             self.hold = risk.GradeHold(self.s.grade_clear_s)
         self._last_plan_ns = None  # the next fused message plans at once ("initial")
-        log.warning("planner: time base restarted at %.3f s on %s (%d messages in a row behind, "
-                    "or ahead for max_lead_s %g s): %d so far", stamp / 1e9, topic.schema,
-                    self.s.resync_after, self.s.max_lead_s, n)
+        jump_s = self.timebase.jump_ns / 1e9
+        log.warning("planner: time base restarted at %.3f s on %s, %.3f s %s: %s (%d so far)",
+                    stamp / 1e9, topic.schema, abs(jump_s), "back" if jump_s < 0 else "ahead",
+                    f"{self.s.resync_after} messages in a row behind" if jump_s < 0 else
+                    f"stamps only ahead for max_lead_s {self.s.max_lead_s:g} s", n)
 
     def cr_at(self, stamp_ns: int) -> tuple[float, bool]:
         """(CR in force at sensor time ``stamp_ns``, stale?). The last CR, or initial_cr_pct

@@ -35,6 +35,7 @@ class TimeBase:
         self.resync_after = resync_after
         self.newest: dict[str, int] = {}  # per stream, accepted since the last re-base
         self.now: int | None = None
+        self.jump_ns = 0  # the last re-base's step: the new base minus the old (< 0: back)
         self._behind = 0  # consecutive BEHIND messages
         self._ahead_first: int | None = None  # first FUTURE stamp since the last acceptance
 
@@ -63,6 +64,7 @@ class TimeBase:
 
     def _rebase(self, stream: str, stamp_ns: int) -> Verdict:
         # the other streams' newest stamps are on the old base: their next message starts anew
+        self.jump_ns = stamp_ns - (self.now or 0)
         self.newest, self.now = {}, None
         self._accept(stream, stamp_ns)
         return Verdict.REBASED

@@ -50,7 +50,8 @@ def test_a_clock_reset_rebases_after_resync_after_messages_behind(make_svc, capl
     assert [p for p in plans if p] == [(24.0, "initial", 0), (26.0, "interval", 0),
                                        (28.0, "interval", 0), (30.0, "interval", 0)]
     assert rejected(svc) == {"confidence_rate: out of order": 25, "nav_fused: out of order": 24}
-    assert svc.details()["time_rebases"] == 1 and "time base restarted at 24.000 s" in caplog.text
+    assert svc.details()["time_rebases"] == 1
+    assert "time base restarted at 24.000 s on nav_fused, 76.000 s back: 50 messages" in caplog.text
     assert svc.state.vessel.cell == OPEN and svc.cr_at(int(30e9)) == (95.0, False)
 
 
@@ -98,6 +99,7 @@ def test_a_real_jump_ahead_is_followed_after_max_lead_s(make_svc) -> None:
     assert [p for p in plans if p] == [(65.0, "initial", 0)]  # the time base moved on
     assert rejected(svc) == {"nav_fused: future": 10, "confidence_rate: future": 5}
     assert svc.details()["time_rebases"] == 1 and svc.cr_at(int(66.5e9)) == (95.0, False)
+    assert svc.timebase.jump_ns == int(62e9)  # from 3.0 s to 65.0 s
 
 
 @pytest.mark.parametrize(("name", "value"), [("max_lead_s", -1.0), ("max_lead_s", math.nan),
