@@ -15,8 +15,9 @@ import logging
 import os
 import sys
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import zenoh
 
@@ -27,7 +28,8 @@ DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 CLOSE_TIMEOUT_S = 0.8
 
 log = logging.getLogger(__name__)
-_left_open = threading.Event()  # a close gave up on: the process must not wait at its exit
+_left_open = threading.Event()  # a close or call given up on: the process must not wait at its exit
+T = TypeVar("T")
 
 
 @dataclass
@@ -103,35 +105,60 @@ def open_session(s: ZenohSettings) -> zenoh.Session:
     return zenoh.open(zenoh_config(s))
 
 
+def _on_thread(fn: Callable[[], T], name: str) -> tuple[threading.Event, list]:
+    """Start ``fn()`` on a daemon thread: an event set once it has ended, and a list that then
+    holds its result or the exception it raised."""
+    done, out = threading.Event(), []
+
+    def run() -> None:
+        try:
+            out.append(fn())
+        except Exception as exc:  # noqa: BLE001 - handed to the caller
+            out.append(exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name=name, daemon=True).start()
+    return done, out
+
+
 def close_session(session: zenoh.Session, timeout_s: float = CLOSE_TIMEOUT_S) -> bool:
     """Close ``session``, waiting at most ``timeout_s``; False (logged) if that was not enough.
     Then the process should end through ``exit_process``: the interpreter's exit could wait for
     the close still going on."""
-    done = threading.Event()
-    errors: list[Exception] = []
-
-    def run() -> None:
-        try:
-            session.close()
-        except Exception as exc:  # noqa: BLE001 - zenoh.ZError, or one raised by a bug in it
-            errors.append(exc)
-        finally:
-            done.set()
-
-    threading.Thread(target=run, name="zenoh-close", daemon=True).start()
+    done, out = _on_thread(session.close, "zenoh-close")
     if not done.wait(timeout_s):
         _left_open.set()
         log.warning("the Zenoh session did not close within %.1f s (a router or peer that does "
                     "not read its link: suspended, overloaded?); leaving without it", timeout_s)
         return False
-    if errors:
-        log.warning("closing the Zenoh session: %s", errors[0])
+    if isinstance(out[0], Exception):  # zenoh.ZError, or one raised by a bug in it
+        log.warning("closing the Zenoh session: %s", out[0])
     return True
 
 
+class Stopped(Exception):
+    """``call_until_stopped``: the stop event came first."""
+
+
+def call_until_stopped(fn: Callable[[], T], stop: threading.Event, name: str) -> T:
+    """``fn()`` (its result, or its exception raised here), unless ``stop`` is set first: then
+    ``Stopped`` at once, ``fn`` left running, and ``exit_process`` will not wait for it.
+    For zenoh.open and a get: they block in Rust until Zenoh's own timeouts (a peer that accepts
+    TCP and never answers holds zenoh.open ~7 s), and no Python signal handler runs meanwhile."""
+    done, out = _on_thread(fn, name)
+    while not done.wait(0.05):  # two events cannot be waited on at once: poll the stop
+        if stop.is_set():
+            _left_open.set()
+            raise Stopped(name)
+    if isinstance(out[0], Exception):
+        raise out[0]
+    return out[0]
+
+
 def exit_process(rc: int) -> int:
-    """``rc`` back, or, if a session close was given up on, the process ends here with ``rc``
-    (``os._exit``, after flushing what was written: nothing else is left to do)."""
+    """``rc`` back, or, if a session close or a call was given up on, the process ends here
+    with ``rc`` (``os._exit``, after flushing what was written: nothing else is left to do)."""
     if not _left_open.is_set():
         return rc
     logging.shutdown()

@@ -68,3 +68,34 @@ def exit_on_signals_while_starting(name: str, signals: Iterable[int] = DEFAULT_S
 
     for sig in lines:
         signal.signal(sig, handler)
+
+
+class SignalStop:
+    """A stop event set by SIGTERM or SIGINT (through ``stop_on_signals``), remembering the first
+    one: a command-line tool then exits ``rc``, 128 + its number as a shell reports a death by
+    that signal (Ctrl-C 130, SIGTERM 143). Create from the main thread; as a context manager,
+    the previous handlers come back at its end (a tool's ``main`` called in a test's process).
+    """
+
+    def __init__(self, signals: Iterable[int] = DEFAULT_SIGNALS) -> None:
+        self.event = threading.Event()
+        self.signum: int | None = None
+        sigs = tuple(signals)
+        self._previous = {sig: signal.getsignal(sig) for sig in sigs}
+        stop_on_signals(self.event, sigs, on_signal=self._got)
+
+    def __enter__(self) -> SignalStop:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def _got(self, signum: int) -> None:
+        if self.signum is None:
+            self.signum = signum
+
+    @property
+    def rc(self) -> int:
+        """The exit status for the signal that came (0 if none did)."""
+        return 0 if self.signum is None else 128 + self.signum

@@ -25,7 +25,8 @@ from pathlib import Path
 
 import zenoh
 
-from usv.session import DEFAULT_ROUTER
+from usv.session import DEFAULT_ROUTER, Stopped, call_until_stopped
+from usv.signals import SignalStop
 
 EXIT_USAGE, EXIT_NO_CONNECTION = 2, 5  # the shore tools' exit statuses for these two
 ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")  # Zenoh's PROTOCOL/ADDRESS[#config]
@@ -72,14 +73,18 @@ def from_args(args: argparse.Namespace, env: Mapping[str, str] | None = None) ->
     return s
 
 
-def open_from_args(prog: str, args: argparse.Namespace
+def open_from_args(prog: str, args: argparse.Namespace, stop: SignalStop
                    ) -> tuple[ShoreSettings, zenoh.Session] | int:
     """A shore tool's settings and session, or its exit status after saying why not: 2 for
     what cannot be right (not an endpoint, a missing password file), 5 when the vessel cannot
-    be reached."""
+    be reached, ``stop.rc`` on SIGINT/SIGTERM meanwhile (the tool returns it through
+    ``exit_process``: the opening is left behind)."""
     try:
         settings = from_args(args)
-        return settings, open_session(settings)
+        return settings, call_until_stopped(lambda: open_session(settings), stop.event,
+                                            "zenoh-open")
+    except Stopped:
+        return stop.rc
     except ConnectionError as exc:  # an OSError too: first
         sys.stderr.write(f"{prog}: {exc}\n")
         return EXIT_NO_CONNECTION

@@ -3,7 +3,8 @@
 Sends a plan_request as the payload of a query on usv/plan/path (namespaced), prints the
 plan_path it replies with, and optionally writes it as GeoJSON or GPX. A plan_error reply is
 printed plainly and the exit status is 3; no answer within --timeout (or an error reply that
-is not a plan_error, e.g. Zenoh's own "Timeout"): 4; cannot connect: 5.
+is not a plan_error, e.g. Zenoh's own "Timeout"): 4; cannot connect: 5; Ctrl-C / SIGTERM:
+130 / 143.
 """
 
 from __future__ import annotations
@@ -18,7 +19,9 @@ from pathlib import Path
 from schemas.registry import PATH
 from usv.bus import Bus
 from usv.codec import MessageError, decode, encode
+from usv.session import Stopped, call_until_stopped, close_session, exit_process
 from usv.shore import connect, planfmt
+from usv.signals import SignalStop
 
 EXIT_PLAN_ERROR, EXIT_NO_ANSWER = 3, 4  # 2 and 5: connect.EXIT_USAGE, EXIT_NO_CONNECTION
 
@@ -54,6 +57,13 @@ def query_plan(bus: Bus, request: dict | None, timeout_s: float
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # the handlers first: a connect can hang for seconds, deaf to Ctrl-C without them
+    with SignalStop() as stop:
+        # exit_process: a close or a call (a hung connect, a query) may have been given up on
+        return exit_process(_main(argv, stop))
+
+
+def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
     p = argparse.ArgumentParser(prog="usv plan", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--to", required=True, type=_latlon, metavar="LAT,LON", help="goal, degrees")
@@ -72,16 +82,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.lam is not None and not 0.0 <= a.lam <= 1.0:
         p.error("--lambda must be within [0, 1]")
     request = planfmt.plan_request(a.to, a.start, a.lam)
-    opened = connect.open_from_args("usv plan", a)
+    opened = connect.open_from_args("usv plan", a, stop)
     if isinstance(opened, int):
         return opened
     settings, session = opened
     t0 = time.monotonic()
     bus = Bus(session, settings.namespace)
-    try:
-        path, error = query_plan(bus, request, a.timeout)
+    try:  # on a thread: the get blocks in Zenoh up to --timeout, deaf to signals
+        path, error = call_until_stopped(lambda: query_plan(bus, request, a.timeout),
+                                         stop.event, "plan-query")
+    except Stopped:
+        path = error = None
     finally:
-        session.close()
+        close_session(session)
+    if stop.signum is not None:
+        return stop.rc
     if path is None:
         if error is None:  # the timeout, or sooner: Zenoh ends a query nothing can answer
             sys.stderr.write(f"usv plan: no planner answered on {bus.key(PATH)} (after "

@@ -1,7 +1,8 @@
 """``usv status``: which services are alive (liveliness tokens on usv/alive/*), and from their
 heartbeats on usv/health/* their state, message rates and rejection counts. Listens for
 --wait seconds (two heartbeats give a rate), prints a table; exit status 0 when some service is
-alive and every live one is running, 1 otherwise, 5 when it cannot connect.
+alive and every live one is running, 1 otherwise, 5 when it cannot connect, 130 / 143 on
+Ctrl-C / SIGTERM.
 """
 
 from __future__ import annotations
@@ -10,17 +11,25 @@ import argparse
 import json
 import sys
 import threading
-import time
 from collections import defaultdict
 from collections.abc import Sequence
 
 from schemas.registry import HEALTH, Topic
 from usv.bus import Bus
+from usv.session import Stopped, call_until_stopped, close_session, exit_process
 from usv.shore import connect
 from usv.shore.views import details_of, format_status, status_exit_code, status_rows
+from usv.signals import SignalStop
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # the handlers first: a connect can hang for seconds, deaf to Ctrl-C without them
+    with SignalStop() as stop:
+        # exit_process: a close or a call (a hung connect, a query) may have been given up on
+        return exit_process(_main(argv, stop))
+
+
+def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
     p = argparse.ArgumentParser(prog="usv status", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--wait", type=float, default=2.5, metavar="S",
@@ -30,7 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = p.parse_args(argv)
     if not a.wait >= 0:
         p.error("--wait must be at least 0 seconds")
-    opened = connect.open_from_args("usv status", a)
+    opened = connect.open_from_args("usv status", a, stop)
     if isinstance(opened, int):
         return opened
     settings, session = opened
@@ -42,13 +51,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             health[msg["service"]] = [*health[msg["service"]], msg][-2:]
 
     bus = Bus(session, settings.namespace, "status")
+    alive: list[str] = []
     try:
         bus.subscribe(HEALTH, on_health)
-        time.sleep(max(0.0, a.wait))
-        alive = bus.alive_services(timeout=2.0)
+        if not stop.event.wait(a.wait):
+            alive = call_until_stopped(lambda: bus.alive_services(timeout=2.0), stop.event,
+                                       "status-alive")
+    except Stopped:
+        pass
     finally:
         bus.close()
-        session.close()
+        close_session(session)
+    if stop.signum is not None:  # interrupted: no table from half the listening
+        return stop.rc
     with lock:
         rows = status_rows(alive, health)
         details = details_of(health)

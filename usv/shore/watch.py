@@ -1,7 +1,7 @@
 """``usv watch``: a live terminal view of the vessel: position (usv/nav/fused), CR (usv/nav/cr),
 risk grade (usv/plan/risk), the plan (usv/plan/path) and the monitor's alerts
 (usv/monitor/alerts). Redraws in place on a terminal, prints a block per refresh otherwise.
-Ctrl-C (or --duration) stops it.
+Ctrl-C or SIGTERM (exit status 130, 143) or --duration (0) stops it.
 """
 
 from __future__ import annotations
@@ -14,10 +14,11 @@ from collections.abc import Callable, Sequence
 
 from schemas.registry import ALERTS, CR, FUSED, PATH, RISK, Topic
 from usv.bus import Bus
+from usv.session import close_session, exit_process
 from usv.shore import connect
 from usv.shore.plan import query_plan
 from usv.shore.views import WatchState, render_watch
-from usv.signals import stop_on_signals
+from usv.signals import SignalStop
 
 TOPICS = (FUSED, CR, RISK, PATH, ALERTS)
 
@@ -33,6 +34,13 @@ def _fetch_latest_path(bus: Bus, on: Callable[[dict], None]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # the handlers first: a connect can hang for seconds, deaf to Ctrl-C without them
+    with SignalStop() as stop:
+        # exit_process: a close or a call (a hung connect, a query) may have been given up on
+        return exit_process(_main(argv, stop))
+
+
+def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
     p = argparse.ArgumentParser(prog="usv watch", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--period", type=float, default=0.5, metavar="S", help="refresh period")
@@ -45,9 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.error("--period must be above 0 seconds")
     if a.duration is not None and not a.duration >= 0:
         p.error("--duration must be at least 0 seconds")
-    stop = threading.Event()
-    stop_on_signals(stop)
-    opened = connect.open_from_args("usv watch", a)
+    opened = connect.open_from_args("usv watch", a, stop)
     if isinstance(opened, int):
         return opened
     settings, session = opened
@@ -71,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         threading.Thread(target=_fetch_latest_path, args=(bus, on_latest), name="watch-latest-path",
                          daemon=True).start()
         t_end = None if a.duration is None else time.monotonic() + a.duration
-        while not stop.wait(a.period):
+        while not stop.event.wait(a.period):
             with lock:
                 lines = render_watch(state)
             rejected = bus.stats.snapshot()["rejected"]
@@ -84,8 +90,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 break
     finally:
         bus.close()
-        session.close()
-    return 0
+        close_session(session)  # bounded: a router that does not read must not hold the exit
+    return stop.rc  # Ctrl-C: 130, like every tool; --duration over: 0
 
 
 if __name__ == "__main__":
