@@ -76,20 +76,42 @@ def test_gpx_route_round_trips() -> None:
 
 
 def test_watch_screen() -> None:
-    s = views.WatchState(max_alerts=2)
-    assert views.render_watch(s)[0].startswith("position     waiting")
-    s.on("fused", example("nav_fused"))
-    s.on("cr", example("confidence_rate"))
-    s.on("risk", example("risk_assessment"))
-    s.on("path", {**example("plan_path"), "stamp_ns": 0})
+    s = views.WatchState(max_alerts=2, started=100.0)
+    assert views.render_watch(s, 101.0)[1].startswith("position     waiting")
+    s.on("fused", example("nav_fused"), 101.0)
+    s.on("cr", example("confidence_rate"), 101.0)
+    s.on("risk", example("risk_assessment"), 101.0)
+    s.on("path", {**example("plan_path"), "stamp_ns": 0}, 101.0)
     for i in range(3):
-        s.on("alerts", {**example("monitor_alert"), "reason": f"alert {i}"})
-    lines = views.render_watch(s)
-    assert "position 50.357400,-4.152100" in lines[0] and "heading 60 deg" in lines[0]
-    assert lines[1] == "CR            97.5 %  (update)"
-    assert lines[2].startswith("risk grade   RA 1 (grade I)  alpha 0.076")
-    assert lines[3] == "plan         #1 (initial) 1389 m 1 s old"
-    assert [ln.split(": ")[-1] for ln in lines[5:]] == ["alert 2", "alert 1"]
+        s.on("alerts", {**example("monitor_alert"), "reason": f"alert {i}"}, 101.0)
+    lines = views.render_watch(s, 101.2)
+    assert lines[0] == "link         last message 0.2 s ago (wall clock)"
+    assert "position 50.357400,-4.152100" in lines[1] and "heading 60 deg" in lines[1]
+    assert lines[2] == "CR            97.5 %  (update)"
+    assert lines[3].startswith("risk grade   RA 1 (grade I)  alpha 0.076")
+    assert lines[4] == "plan         #1 (initial) 1389 m 1 s old"
+    assert [ln.split(": ")[-1] for ln in lines[6:]] == ["alert 2", "alert 1"]
+    assert "STALE" not in "\n".join(lines)
+
+
+def test_watch_marks_what_stopped_arriving() -> None:
+    """One fused and one CR message, then silence: the values stay (from their own stamps, "GPS
+    age 0.0 s" too) but the screen says, in wall time, that they are old."""
+    s = views.WatchState(started=0.0)
+    assert views.render_watch(s, 4.0)[0] == (
+        "link         nothing received yet (4.0 s, wall clock)")
+    s.on("fused", {**example("nav_fused"), "gps_age_s": 0.0}, 10.0)
+    s.on("cr", example("confidence_rate"), 10.0)
+    assert "STALE" not in "\n".join(views.render_watch(s, 10.9))
+    link, pos, cr, *_ = views.render_watch(s, 12.0)  # fused (10 Hz) is 1 s late, CR not yet
+    assert link == "link         last message 2.0 s ago (wall clock)"
+    assert pos.endswith("GPS age 0.0 s  STALE 2.0 s") and "STALE" not in cr
+    link, pos, cr, *_ = views.render_watch(s, 16.0)
+    assert link.startswith("link         STALE: no message for 6.0 s (wall clock)")
+    assert pos.endswith("STALE 6.0 s") and cr.endswith("(update)  STALE 6.0 s")
+    s.on("fused", example("nav_fused"), 16.5)  # it comes back
+    link, pos, cr, *_ = views.render_watch(s, 16.6)
+    assert "STALE" not in link + pos and "STALE" in cr
 
 
 def _beat(uptime: float, received: int, published: int, rejected: dict | None = None,

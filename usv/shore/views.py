@@ -7,13 +7,22 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from schemas.registry import FUSED
+from schemas.registry import CR, FUSED
 from usv.shore.planfmt import RA_TEXT
+
+# A kind with a nominal rate is STALE after 3 of its periods without a message, never sooner
+# than 1 s (a shore link's jitter): fused (10 Hz) 1 s, CR (1 Hz) 3 s. The screen is STALE when
+# nothing at all came for the longest of these. Kinds sent on events have no such deadline.
+STALE_PERIODS, MIN_STALE_S = 3.0, 1.0
+STALE_AFTER_S = {t.name: max(STALE_PERIODS / t.rate_hz, MIN_STALE_S)
+                 for t in (FUSED, CR) if t.rate_hz}
+LINK_STALE_S = max(STALE_AFTER_S.values())
 
 
 @dataclass
 class WatchState:
-    """The latest message of each kind ``usv watch`` shows (message dicts as decoded)."""
+    """The latest message of each kind ``usv watch`` shows (message dicts as decoded), and
+    when each arrived on this computer (``time.monotonic()``, passed in: the views stay pure)."""
 
     fused: dict | None = None
     cr: dict | None = None
@@ -21,27 +30,52 @@ class WatchState:
     path: dict | None = None
     alerts: list[dict] = field(default_factory=list)  # newest last
     max_alerts: int = 5
+    started: float = 0.0  # monotonic time the watch began
+    arrived: dict[str, float] = field(default_factory=dict)  # kind -> monotonic arrival
 
-    def on(self, name: str, msg: dict) -> None:
+    def on(self, name: str, msg: dict, at: float) -> None:
+        self.arrived[name] = at
         if name == "alerts":
             self.alerts = [*self.alerts, msg][-self.max_alerts:]
         else:
             setattr(self, name, msg)
 
 
-def render_watch(s: WatchState) -> list[str]:
+def _link_line(s: WatchState, now: float) -> str:
+    """How long since anything arrived, in wall time here: the message stamps are sensor time
+    on the vessel, and a link that went silent leaves them (and "GPS age") frozen."""
+    if not s.arrived:
+        return f"link         nothing received yet ({now - s.started:.1f} s, wall clock)"
+    age = now - max(s.arrived.values())
+    if age > LINK_STALE_S:
+        return (f"link         STALE: no message for {age:.1f} s (wall clock); below: the last "
+                f"received")
+    return f"link         last message {age:.1f} s ago (wall clock)"
+
+
+def _stale(s: WatchState, name: str, now: float) -> str:
+    """`` STALE n s`` after a block whose kind is overdue, else nothing."""
+    limit, at = STALE_AFTER_S.get(name), s.arrived.get(name)
+    if limit is None or at is None or now - at <= limit:
+        return ""
+    return f"  STALE {now - at:.1f} s"
+
+
+def render_watch(s: WatchState, now: float) -> list[str]:
+    """The screen at monotonic time ``now``; every value but the link ages from the messages."""
     f, cr, risk, path = s.fused, s.cr, s.risk, s.path
-    out = []
+    out = [_link_line(s, now)]
     if f:
         hdg = "-" if f["heading_deg"] is None else f"{f['heading_deg']:.0f} deg"
         age = "-" if f["gps_age_s"] is None else f"{f['gps_age_s']:.1f} s"
         out.append(f"t {f['stamp_ns'] / 1e9:9.1f} s   position {f['lat_deg']:.6f},"
                    f"{f['lon_deg']:.6f}  cell ({f['cell_xy'][0]:.0f},{f['cell_xy'][1]:.0f})  "
-                   f"{f['speed_mps']:.1f} m/s  heading {hdg}  GPS age {age}")
+                   f"{f['speed_mps']:.1f} m/s  heading {hdg}  GPS age {age}"
+                   f"{_stale(s, FUSED.name, now)}")
     else:
         out.append(f"position     waiting for {FUSED.key}")
     if cr:
-        out.append(f"CR           {cr['cr_pct']:5.1f} %  ({cr['mode']})")
+        out.append(f"CR           {cr['cr_pct']:5.1f} %  ({cr['mode']}){_stale(s, CR.name, now)}")
     else:
         out.append("CR           -")
     if risk:

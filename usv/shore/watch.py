@@ -57,16 +57,18 @@ def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
     if isinstance(opened, int):
         return opened
     settings, session = opened
-    state, lock = WatchState(max_alerts=a.alerts), threading.Lock()
+    # arrivals in monotonic time: the screen says how old the link's news is (STALE)
+    state = WatchState(max_alerts=a.alerts, started=time.monotonic())
+    lock = threading.Lock()
 
     def on(topic: Topic, msg: dict) -> None:
         with lock:
-            state.on(topic.name, msg)
+            state.on(topic.name, msg, time.monotonic())
 
     def on_latest(msg: dict) -> None:  # a path that came on the subscription meanwhile wins
         with lock:
             if state.path is None or state.path["stamp_ns"] < msg["stamp_ns"]:
-                state.on(PATH.name, msg)
+                state.on(PATH.name, msg, time.monotonic())
 
     bus = Bus(session, settings.namespace, "watch")
     tty = sys.stdout.isatty()
@@ -79,7 +81,7 @@ def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
         t_end = None if a.duration is None else time.monotonic() + a.duration
         while not stop.event.wait(a.period):
             with lock:
-                lines = render_watch(state)
+                lines = render_watch(state, time.monotonic())
             rejected = bus.stats.snapshot()["rejected"]
             if rejected:
                 lines.append(f"rejected     {sum(rejected.values())} malformed messages")
