@@ -9,7 +9,7 @@ import pytest
 
 from services.monitor import logtool
 from usv import cli
-from usv.shore import status, watch
+from usv.shore import plan, status, views, watch
 
 
 def _exit(fn, argv: list[str]) -> int:
@@ -24,6 +24,47 @@ def _exit(fn, argv: list[str]) -> int:
 def test_watch_refuses_a_period_it_cannot_keep(argv, capsys) -> None:
     assert _exit(watch.main, argv) == 2
     assert "must be" in capsys.readouterr().err
+
+
+TO = ["--to", "50,-4"]
+BAD_NUMBERS = [
+    (watch.main, ["--period", "inf"]), (watch.main, ["--period", "1e12"]),
+    (watch.main, ["--period", "nan"]), (watch.main, ["--duration", "nan"]),
+    (watch.main, ["--alerts", "-1", "--duration", "0.3"]),
+    (watch.main, ["--alerts", "two", "--duration", "0.3"]),
+    (status.main, ["--wait", "inf"]), (status.main, ["--wait", "1e12"]),
+    (plan.main, [*TO, "--timeout", "-1"]), (plan.main, [*TO, "--timeout", "nan"]),
+    (plan.main, [*TO, "--timeout", "inf"]), (plan.main, [*TO, "--timeout", "0"])]
+
+
+@pytest.mark.parametrize("main, argv", BAD_NUMBERS,
+                         ids=[f"{m.__module__.rsplit('.')[-1]} {' '.join(a)}"
+                              for m, a in BAD_NUMBERS])
+def test_numbers_out_of_range_are_usage_errors(router: str, main, argv, capsys) -> None:
+    """Against a real router: they were OverflowError / ValueError tracebacks once connected
+    (inf, 1e12 overflow Event.wait and Zenoh's timeouts), or a watch showing no alerts."""
+    assert _exit(main, [*argv, "-e", router]) == 2
+    err = capsys.readouterr().err
+    assert "must be" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("ns", ["a#b", "a?b", "boat//1"])
+@pytest.mark.parametrize("main, argv", [(status.main, ["--wait", "0"]),
+                                        (plan.main, [*TO, "--timeout", "1"]),
+                                        (watch.main, ["--duration", "0.3"])],
+                         ids=["status", "plan", "watch"])
+def test_a_namespace_that_is_no_key_prefix(router: str, main, argv, ns: str, capsys) -> None:
+    """It was a zenoh.ZError traceback at the first key."""
+    assert _exit(main, [*argv, "-e", router, "--namespace", ns]) == 2
+    err = capsys.readouterr().err
+    assert f"namespace {ns!r} is not a key prefix" in err, err
+
+
+def test_no_alerts_kept_for_0() -> None:
+    s = views.WatchState(max_alerts=0)
+    for _ in range(100):
+        s.on("alerts", {"stamp_ns": 0, "level": "warning", "kind": "k", "reason": "r"}, 0.0)
+    assert s.alerts == [] and views.render_watch(s, 0.0)[-1] == "alerts       none"
 
 
 def test_status_refuses_bad_arguments(capsys) -> None:

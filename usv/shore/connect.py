@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +31,37 @@ from usv.signals import SignalStop
 
 EXIT_USAGE, EXIT_NO_CONNECTION = 2, 5  # the shore tools' exit statuses for these two
 ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")  # Zenoh's PROTOCOL/ADDRESS[#config]
+# The longest wait a shore tool takes (--period, --wait, --timeout): an hour. Beyond what a
+# person waits for, and inf or 1e12 overflow Event.wait and Zenoh's timeouts (tracebacks).
+MAX_WAIT_S = 3600.0
+
+
+def seconds(minimum: float = 0.0, *, above: bool = False, maximum: float = MAX_WAIT_S
+            ) -> Callable[[str], float]:
+    """An argparse type: seconds at least (``above``: more than) ``minimum`` and at most
+    ``maximum``; nan is refused, like any value outside."""
+    def parse(text: str) -> float:
+        try:
+            val = float(text)
+        except ValueError:
+            val = math.nan
+        if (val > minimum if above else val >= minimum) and val <= maximum:
+            return val
+        raise argparse.ArgumentTypeError(
+            f"must be {'above' if above else 'at least'} {minimum:g} and at most {maximum:g} "
+            f"seconds, got {text!r}")
+    return parse
+
+
+def count(text: str) -> int:
+    """An argparse type: a whole number, 0 or more."""
+    try:
+        val = int(text)
+    except ValueError:
+        val = -1
+    if val < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number, 0 or more, got {text!r}")
+    return val
 
 
 @dataclass
@@ -67,6 +99,12 @@ def from_args(args: argparse.Namespace, env: Mapping[str, str] | None = None) ->
     if getattr(args, "password_file", None):
         s.password = Path(args.password_file).read_text().strip()
     s.namespace = s.namespace.strip("/")
+    if s.namespace:  # Zenoh's own check, here rather than a ZError traceback at the first key
+        try:
+            zenoh.KeyExpr(f"{s.namespace}/usv")
+        except zenoh.ZError as exc:
+            raise ValueError(f"namespace {s.namespace!r} is not a key prefix: "
+                             f"{_reason(exc).split(': ', 1)[-1]}") from None
     if s.connect and not ENDPOINT.fullmatch(s.connect):
         raise ValueError(f"endpoint {s.connect!r} is not a Zenoh endpoint (PROTOCOL/ADDRESS, "
                          f"e.g. {DEFAULT_ROUTER} or tls/HOST:7448)")
@@ -126,4 +164,9 @@ def open_session(s: ShoreSettings) -> zenoh.Session:
                               else DEFAULT_ROUTER)
         raise ConnectionError(
             f"cannot connect to {where}: refused or unreachable (wrong endpoint, credentials, "
-            f"CA or protocol?) [{str(exc).split(' at ')[0]}]") from None
+            f"CA or protocol?) [{_reason(exc)}]") from None
+
+
+def _reason(exc: zenoh.ZError) -> str:
+    """A ZError's text without the Rust source location Zenoh appends."""
+    return str(exc).split(" at ")[0]

@@ -75,7 +75,7 @@ def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
     p.add_argument("--gpx", type=Path, metavar="FILE", help="also write the path as a GPX route")
     p.add_argument("--json", action="store_true", help="print the plan_path message as JSON")
     p.add_argument("--no-waypoints", action="store_true", help="print the summary only")
-    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+    p.add_argument("--timeout", type=connect.seconds(0, above=True), default=10.0, metavar="S",
                    help="seconds to wait for the planner (default 10)")
     connect.add_args(p)
     a = p.parse_args(argv)

@@ -32,13 +32,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
     p = argparse.ArgumentParser(prog="usv status", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--wait", type=float, default=2.5, metavar="S",
+    p.add_argument("--wait", type=connect.seconds(0), default=2.5, metavar="S",
                    help="seconds to listen for heartbeats (default 2.5: two of them at 1 Hz)")
     p.add_argument("--json", action="store_true", help="print rows and details as JSON")
     connect.add_args(p)
     a = p.parse_args(argv)
-    if not a.wait >= 0:
-        p.error("--wait must be at least 0 seconds")
     opened = connect.open_from_args("usv status", a, stop)
     if isinstance(opened, int):
         return opened

@@ -35,8 +35,8 @@ class WatchState:
 
     def on(self, name: str, msg: dict, at: float) -> None:
         self.arrived[name] = at
-        if name == "alerts":
-            self.alerts = [*self.alerts, msg][-self.max_alerts:]
+        if name == "alerts":  # [-0:] would keep them all
+            self.alerts = [*self.alerts, msg][-self.max_alerts:] if self.max_alerts > 0 else []
         else:
             setattr(self, name, msg)
 

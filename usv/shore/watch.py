@@ -7,6 +7,7 @@ Ctrl-C or SIGTERM (exit status 130, 143) or --duration (0) stops it.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import threading
 import time
@@ -43,16 +44,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
     p = argparse.ArgumentParser(prog="usv watch", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--period", type=float, default=0.5, metavar="S", help="refresh period")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop after S seconds (default: until Ctrl-C)")
-    p.add_argument("--alerts", type=int, default=5, metavar="N", help="alerts shown")
+    # --period 0 made it print as fast as it could, and --duration never came
+    p.add_argument("--period", type=connect.seconds(0, above=True), default=0.5, metavar="S",
+                   help="refresh period")
+    p.add_argument("--duration", type=connect.seconds(0, maximum=math.inf), default=None,
+                   metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--alerts", type=connect.count, default=5, metavar="N",
+                   help="alerts shown (0: none)")
     connect.add_args(p)
     a = p.parse_args(argv)
-    if not a.period > 0:  # 0 made it print as fast as it could, and --duration never came
-        p.error("--period must be above 0 seconds")
-    if a.duration is not None and not a.duration >= 0:
-        p.error("--duration must be at least 0 seconds")
     opened = connect.open_from_args("usv watch", a, stop)
     if isinstance(opened, int):
         return opened
