@@ -67,6 +67,23 @@ def test_no_alerts_kept_for_0() -> None:
     assert s.alerts == [] and views.render_watch(s, 0.0)[-1] == "alerts       none"
 
 
+def test_a_zenoh_config_missing_or_malformed_is_a_usage_error(tmp_path, capsys) -> None:
+    """It was "cannot connect ... refused or unreachable", exit 5; and Zenoh's parse error
+    quotes the offending line, which can be the password's."""
+    bad = tmp_path / "bad.json5"
+    bad.write_text('{\n  transport: {auth: {usrpwd: {user: "u", password: "s3cretPW" x}}}\n}\n')
+    unknown = tmp_path / "unknown.json5"
+    unknown.write_text('{mode_typo: "client"}\n')
+    for f, why in ((tmp_path / "none.json5", "No such file"), (bad, "line 2, column"),
+                   (unknown, "line 1, column 2: unknown field `mode_typo`")):
+        for main, argv in ((status.main, ["--wait", "0"]), (plan.main, TO),
+                           (watch.main, ["--duration", "0"])):
+            assert _exit(main, [*argv, "--zenoh-config", str(f)]) == 2
+            err = capsys.readouterr().err
+            assert f"Zenoh config {f} not usable: {why}" in err, err
+            assert "s3cretPW" not in err and "cannot connect" not in err
+
+
 def test_status_refuses_bad_arguments(capsys) -> None:
     assert _exit(status.main, ["--wait", "-1"]) == 2
     assert _exit(status.main, ["-e", "bogus:x"]) == 2

@@ -156,9 +156,16 @@ def zenoh_config(s: ShoreSettings) -> zenoh.Config:
 
 
 def open_session(s: ShoreSettings) -> zenoh.Session:
-    """A client session, or ``ConnectionError`` with the reason a person can act on."""
+    """A client session, or ``ConnectionError`` with the reason a person can act on;
+    ``ValueError`` for a config file that is missing or that Zenoh cannot parse (a bad argument,
+    not an unreachable vessel)."""
     try:
-        return zenoh.open(zenoh_config(s))
+        conf = zenoh_config(s)
+    except zenoh.ZError as exc:
+        raise ValueError(f"Zenoh config {s.config_file or '(from flags)'} not usable: "
+                         f"{_config_error(exc)}") from None
+    try:
+        return zenoh.open(conf)
     except zenoh.ZError as exc:
         where = s.connect or (f"the endpoint in {s.config_file}" if s.config_file
                               else DEFAULT_ROUTER)
@@ -170,3 +177,18 @@ def open_session(s: ShoreSettings) -> zenoh.Session:
 def _reason(exc: zenoh.ZError) -> str:
     """A ZError's text without the Rust source location Zenoh appends."""
     return str(exc).split(" at ")[0]
+
+
+def _config_error(exc: zenoh.ZError) -> str:
+    """Why Zenoh refused a config file, without the source line its JSON5 parser quotes: that
+    line can be the one holding the password."""
+    text = _reason(exc)
+    syntax = re.search(r"-->\s*(\d+):(\d+).*?=\s*(.+)", text, re.S)
+    if syntax:
+        return f"line {syntax[1]}, column {syntax[2]}: {syntax[3].strip()}"
+    # serde's: Message { msg: "unknown field ...", location: Some(Location { line: 4, ... }) }
+    field = re.search(r'msg: "(.*)", location: Some\(Location \{ line: (\d+), column: (\d+)',
+                      text)
+    if field:
+        return f"line {field[2]}, column {field[3]}: {field[1]}"
+    return text.strip().splitlines()[0] if text.strip() else text
