@@ -3,8 +3,10 @@ and never overwritten by accident, and every generated config is accepted by Zen
 
 from __future__ import annotations
 
+import datetime as dt
 import ipaddress
 import json
+import logging
 import stat
 
 import pytest
@@ -160,7 +162,7 @@ def test_generated_configs_are_valid_zenoh_configs() -> None:
 
 
 def test_gateway_config_completes_and_checks_file(tmp_path) -> None:
-    _gen(tmp_path)
+    _gen(tmp_path, router_dir=str(tmp_path / "k"))  # the gateway reads its certificate
     f = str(tmp_path / "k" / "router-shore.json5")
     conf = gateway.gateway_config(f, "abcdef0123456789", ["tcp/127.0.0.1:7447"])
     subjects = json.loads(conf.get_json("access_control/subjects"))
@@ -176,6 +178,43 @@ def test_gateway_config_completes_and_checks_file(tmp_path) -> None:
         bad.write_text(json.dumps(broken))
         with pytest.raises(ValueError):
             gateway.gateway_config(str(bad), "abcdef0123456789", ["tcp/127.0.0.1:7447"])
+
+
+def _server_cert(age_days: float) -> bytes:
+    """A server certificate issued ``age_days`` ago (negative: in the future)."""
+    now = dt.datetime.now(dt.UTC) - dt.timedelta(days=age_days)
+    return pki.make_server(pki.make_ca(now=now), ["localhost"], now=now).cert_pem
+
+
+def test_server_certificate_validity() -> None:
+    assert pki.validity_problem(_server_cert(0)) is None
+    soon = pki.validity_problem(_server_cert(pki.SERVER_DAYS - 10))
+    assert soon is not None and soon.endswith("in 9 days")
+    with pytest.raises(ValueError, match="expired on"):
+        pki.validity_problem(_server_cert(pki.SERVER_DAYS + 1))
+    with pytest.raises(ValueError, match="not valid before"):
+        pki.validity_problem(_server_cert(-1))
+    with pytest.raises(ValueError, match="not a PEM certificate"):
+        pki.validity_problem(b"junk")
+
+
+def test_gateway_refuses_an_expired_certificate_and_warns_of_one_expiring(tmp_path,
+                                                                          caplog) -> None:
+    _gen(tmp_path, router_dir=str(tmp_path / "k"))
+    f = str(tmp_path / "k" / "router-shore.json5")
+    pem = tmp_path / "k" / "server.pem"
+    pem.write_bytes(_server_cert(pki.SERVER_DAYS - 10))
+    with caplog.at_level(logging.WARNING, "usv.shore.gateway"):
+        gateway.gateway_config(f, "abcdef0123456789", ["tcp/127.0.0.1:7447"])
+    assert f"server certificate {pem} expires on" in caplog.text
+    for cert, why in ((_server_cert(pki.SERVER_DAYS + 1), "expired on"),
+                      (_server_cert(-1), "not valid before"), (None, "No such file")):
+        if cert is None:
+            pem.unlink()
+        else:
+            pem.write_bytes(cert)
+        with pytest.raises(ValueError, match=why):
+            gateway.gateway_config(f, "abcdef0123456789", ["tcp/127.0.0.1:7447"])
 
 
 def test_local_endpoints() -> None:

@@ -331,6 +331,30 @@ def test_router_refuses_a_shore_config_without_tls_or_acl(tmp_path) -> None:
         procs.stop(proc)
 
 
+def test_router_refuses_an_expired_server_certificate(tmp_path) -> None:
+    """It listened with it, logged only "listening", and every shore client was refused."""
+    import datetime as dt
+
+    from .conftest import make_keys
+
+    keydir = tmp_path / "k"
+    make_keys(keydir, procs.free_port())
+    ca = pki.KeyPair((keydir / "ca.key").read_bytes(), (keydir / "ca.pem").read_bytes())
+    old = pki.make_server(ca, ["localhost", "127.0.0.1"],
+                          now=dt.datetime.now(dt.UTC) - dt.timedelta(days=900))
+    pki.write_secret(keydir / "server.pem", old.cert_pem)
+    pki.write_secret(keydir / "server.key", old.key_pem)
+    log = tmp_path / "r.log"
+    proc = procs.spawn_router(procs.free_port(),
+                              extra=["--shore-config", str(keydir / "router-shore.json5")],
+                              log=log)
+    try:
+        assert proc.wait(timeout=20) == 2, log.read_text()
+        assert f"server certificate {keydir / 'server.pem'}: expired on" in log.read_text()
+    finally:
+        procs.stop(proc)
+
+
 def test_user_missing_from_the_acl_gets_nothing(tmp_path) -> None:
     """A password in the dictionary authenticates, but only the ACL's users get any rights."""
     r, proc = start_shore_router(tmp_path, unlisted={"eve": "evepassword"})

@@ -9,9 +9,11 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Sequence
+from pathlib import Path
 
 import zenoh
 
+from usv.shore import pki
 from usv.shore.zconfig import VESSEL_SUBJECT
 
 log = logging.getLogger(__name__)
@@ -46,6 +48,8 @@ def gateway_config(config_file: str, vessel_zid: str, vessel_endpoints: Sequence
         raise ValueError(f"{config_file}: access_control must be enabled, default deny")
     if not usrpwd.get("dictionary_file"):
         raise ValueError(f"{config_file}: transport/auth/usrpwd/dictionary_file is required")
+    _check_certificate(json.loads(conf.get_json("transport/link/tls/listen_certificate")
+                                  or "null"))
     subjects = acl.get("subjects") or []
     vessel = [s for s in subjects if s.get("id") == VESSEL_SUBJECT]
     if len(vessel) != 1:
@@ -59,6 +63,21 @@ def gateway_config(config_file: str, vessel_zid: str, vessel_endpoints: Sequence
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     return conf
+
+
+def _check_certificate(path: str | None) -> None:
+    """Refuse a server certificate out of its validity (the gateway listened with an expired
+    one, and every shore client was refused with nothing but "listening" in the log); warn
+    when it expires soon."""
+    if not path:  # no file: Zenoh says what is missing
+        return
+    try:
+        problem = pki.validity_problem(Path(path).read_bytes())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"server certificate {path}: {exc}") from None
+    if problem:
+        log.warning("server certificate %s %s: issue a new one with usv shore-keys", path,
+                    problem)
 
 
 def open_gateway(config_file: str, vessel: zenoh.Session, vessel_listen: Sequence[str]

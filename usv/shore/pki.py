@@ -21,6 +21,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 CA_DAYS = 3650  # the CA outlives server certificates; re-issue servers with the same CA
 SERVER_DAYS = 825  # the longest lifetime common TLS clients accept for a server certificate
+EXPIRY_WARNING_DAYS = 30  # the gateway warns this long before its certificate expires
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,27 @@ def make_server(ca: KeyPair, names: list[str], now: dt.datetime | None = None) -
                 ca_cert.public_key()), critical=False)  # type: ignore[arg-type]
             .sign(ca_key, hashes.SHA256()))  # type: ignore[arg-type]
     return KeyPair(_key_pem(key), cert.public_bytes(serialization.Encoding.PEM))
+
+
+def validity_problem(cert_pem: bytes, now: dt.datetime | None = None,
+                     warn_days: int = EXPIRY_WARNING_DAYS) -> str | None:
+    """Why a certificate is not one to serve with: ``ValueError`` when it has expired or is not
+    valid yet (clients refuse it during the handshake, so nobody could connect); a warning
+    text when it expires within ``warn_days``; None when it is fine."""
+    try:
+        cert = x509.load_pem_x509_certificate(cert_pem)
+    except ValueError:
+        raise ValueError("not a PEM certificate") from None
+    now = now or dt.datetime.now(dt.UTC)
+    start, end = cert.not_valid_before_utc, cert.not_valid_after_utc
+    if now < start:
+        raise ValueError(f"not valid before {start:%Y-%m-%d %H:%M} UTC (a clock behind?)")
+    if now > end:
+        raise ValueError(f"expired on {end:%Y-%m-%d %H:%M} UTC: issue a new one "
+                         f"(usv shore-keys)")
+    if end - now < dt.timedelta(days=warn_days):
+        return f"expires on {end:%Y-%m-%d %H:%M} UTC, in {(end - now).days} days"
+    return None
 
 
 def new_password() -> str:
