@@ -89,6 +89,27 @@ def test_cli_writes_keys(tmp_path, capsys) -> None:
     assert keys.main([str(tmp_path / "k")]) == 2  # exists: refused
 
 
+@pytest.mark.parametrize("bad", [
+    ["--connect", "tcp/localhost:7448"], ["--user", "a:b"], ["--user", "a/b"],
+    ["--listen", "tcp/0.0.0.0:7448"],
+    ["--host", "usv1.example.org", "--connect", "tls/other.example.org:7448"]])
+def test_cli_checks_everything_before_writing(tmp_path, bad, capsys) -> None:
+    """A bad argument left ca.key, server.key... behind, and the next run then failed with
+    "ca.pem exists"; a --connect host missing from the certificate was accepted (exit 0)
+    though no client could then pass the name check."""
+    d = tmp_path / "k"
+    assert keys.main([str(d), *bad]) == 2
+    assert "usv shore-keys:" in capsys.readouterr().err
+    assert not d.exists() or not any(d.iterdir())
+    assert keys.main([str(d)]) == 0  # the same run without the mistake
+
+
+def test_connect_host_is_one_of_the_certificate_names(tmp_path) -> None:
+    for hosts, endpoint in ((["usv1.example.org"], "tls/USV1.example.org:7448"),
+                            (["::1"], "tls/[::1]:7448"), (["10.0.0.5"], "tls/10.0.0.5:7448")):
+        _gen(tmp_path, hosts=hosts, connect=endpoint, force=True)
+
+
 def test_namespaced_keys() -> None:
     nav = family(FUSED.key)
     assert zconfig.namespaced([nav], [""]) == [nav]

@@ -22,6 +22,7 @@ mounted there in a container.
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -32,46 +33,67 @@ from usv.shore import pki, zconfig
 DEFAULT_SHORE_PORT = 7448  # beside the vessel router's 7447
 DEFAULT_HOSTS = ("localhost", "127.0.0.1")
 
-FILES = ("ca.pem", "ca.key", "server.pem", "server.key", "shore-users.txt", "router-shore.json5")
+
+def _connect_host(endpoint: str) -> str:
+    """HOST of ``tls/HOST:PORT[#config]`` (an IPv6 address without its brackets)."""
+    addr = endpoint.partition("/")[2].partition("#")[0]
+    host = addr.rpartition(":")[0] or addr
+    return host[1:-1] if host.startswith("[") and host.endswith("]") else host
+
+
+def _same_host(a: str, b: str) -> bool:
+    try:
+        return ipaddress.ip_address(a) == ipaddress.ip_address(b)
+    except ValueError:
+        return a.lower().rstrip(".") == b.lower().rstrip(".")
 
 
 def generate(out: Path, *, hosts: Sequence[str], users: Sequence[str], listen: str,
              connect: str, namespaces: Sequence[str], router_dir: str, client_dir: str,
              force: bool = False, strict_acl: bool = False) -> list[Path]:
     """Write every file; returns their paths. Refuses to overwrite unless ``force``.
-    ``strict_acl``: the gateway's ACL without health and liveliness (``zconfig.shore_rules``)."""
+    ``strict_acl``: the gateway's ACL without health and liveliness (``zconfig.shore_rules``).
+    Everything is made and checked before the first file is written: a bad argument found
+    after the keys were written left them behind, and the re-run then met "ca.pem exists"."""
     if len(set(users)) != len(users):
         raise ValueError("user names must be distinct")
-    targets = [out / f for f in FILES] + [out / f"shore-{u}.json5" for u in users]
-    existing = [p for p in targets if p.exists()]
-    if existing and not force:
-        raise FileExistsError(f"{existing[0]} exists (use --force to replace every file)")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / ".gitignore").write_text("# secrets: never commit\n*\n")
+    if any("/" in u for u in users):  # it names a file, shore-<user>.json5
+        raise ValueError(f"a user name cannot contain '/': {[u for u in users if '/' in u]}")
+    host = _connect_host(connect)
+    if not any(_same_host(host, h) for h in hosts):  # clients check the name in the certificate
+        raise ValueError(f"--connect {connect}: {host!r} is not one of the certificate's names "
+                         f"(--host {', '.join(hosts)}): shore clients would refuse the server")
     ca = pki.make_ca()
     server = pki.make_server(ca, list(hosts))
     creds = {u: pki.new_password() for u in users}
-    pki.write_secret(out / "ca.pem", ca.cert_pem)
-    pki.write_secret(out / "ca.key", ca.key_pem)
-    pki.write_secret(out / "server.pem", server.cert_pem)
-    pki.write_secret(out / "server.key", server.key_pem)
-    pki.write_secret(out / "shore-users.txt", pki.dictionary_text(creds))
     r = router_dir.rstrip("/")
     gw = zconfig.gateway_config(listen=[listen], cert=f"{r}/server.pem", key=f"{r}/server.key",
                                 dictionary=f"{r}/shore-users.txt", users=list(users),
                                 namespaces=namespaces, strict=strict_acl)
     acl = ("strict: the issue's list, no health or liveliness" if strict_acl
            else "with health and liveliness for usv status")
-    pki.write_secret(out / "router-shore.json5", zconfig.to_json5(gw, (
-        "Shore gateway of the vessel router (usv shore-keys). Run with:\n"
-        f"  usv router --listen tcp/127.0.0.1:7447 --shore-config {r}/router-shore.json5\n"
-        f"Shore users: TLS + user/password, read-only ACL ({acl}; docs/shore.md).")))
+    files: dict[str, bytes | str] = {
+        "ca.pem": ca.cert_pem, "ca.key": ca.key_pem,
+        "server.pem": server.cert_pem, "server.key": server.key_pem,
+        "shore-users.txt": pki.dictionary_text(creds),
+        "router-shore.json5": zconfig.to_json5(gw, (
+            "Shore gateway of the vessel router (usv shore-keys). Run with:\n"
+            f"  usv router --listen tcp/127.0.0.1:7447 --shore-config {r}/router-shore.json5\n"
+            f"Shore users: TLS + user/password, read-only ACL ({acl}; docs/shore.md)."))}
     c = client_dir.rstrip("/")
     for u, pw in creds.items():
         cc = zconfig.client_config(endpoint=connect, ca=f"{c}/ca.pem", user=u, password=pw)
-        pki.write_secret(out / f"shore-{u}.json5", zconfig.to_json5(cc, (
+        files[f"shore-{u}.json5"] = zconfig.to_json5(cc, (
             f"Shore client config of user {u!r} (usv shore-keys): contains the password.\n"
-            f"  usv status --zenoh-config shore-{u}.json5")))
+            f"  usv status --zenoh-config shore-{u}.json5"))
+    targets = [out / f for f in files]
+    existing = [p for p in targets if p.exists()]
+    if existing and not force:
+        raise FileExistsError(f"{existing[0]} exists (use --force to replace every file)")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / ".gitignore").write_text("# secrets: never commit\n*\n")
+    for name, data in files.items():
+        pki.write_secret(out / name, data)
     return [*targets, out / ".gitignore"]
 
 
