@@ -7,6 +7,7 @@ import datetime as dt
 import ipaddress
 import json
 import logging
+import os
 import stat
 
 import pytest
@@ -79,6 +80,27 @@ def test_generate_writes_private_files_and_refuses_overwrite(tmp_path) -> None:
     assert (d / "ca.key").read_bytes() == before
     _gen(tmp_path, force=True)
     assert (d / "ca.key").read_bytes() != before
+
+
+def test_a_secret_never_goes_into_an_existing_file(tmp_path) -> None:
+    """With --force, the key went into the existing file while it was still 0644 (chmod came
+    after the write); a symlink at the path was written through."""
+    old = tmp_path / "server.key"
+    old.write_text("old")
+    old.chmod(0o644)
+    seen = tmp_path / "other-name"  # a second name of the old file: what a reader held open
+    os.link(old, seen)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.write_text("not a key")
+    (tmp_path / "ca.key").symlink_to(elsewhere)
+    for name in ("server.key", "ca.key"):
+        pki.write_secret(tmp_path / name, b"SECRET")
+        f = tmp_path / name
+        assert f.read_bytes() == b"SECRET" and not f.is_symlink()
+        assert stat.S_IMODE(f.stat().st_mode) == 0o600
+    assert seen.read_text() == "old" and elsewhere.read_text() == "not a key"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "ca.key", "elsewhere", "other-name", "server.key"]  # no temporary file left
 
 
 def test_cli_writes_keys(tmp_path, capsys) -> None:

@@ -132,10 +132,18 @@ def dictionary_text(credentials: dict[str, str]) -> str:
 
 
 def write_secret(path: Path, data: bytes | str) -> None:
-    """Write a file readable by its owner only (0600), created so from the start."""
+    """Write a file readable by its owner only (0600): a new file beside ``path``, created 0600
+    (``O_EXCL | O_NOFOLLOW``), then renamed over it. Opening ``path`` itself wrote the secret
+    into an existing file while it was still, say, 0644 (``--force``), or through a symlink."""
     raw = data.encode() if isinstance(data, str) else data
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "wb") as f:
-        f.write(raw)
-    os.chmod(path, 0o600)
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+    try:
+        os.fchmod(fd, 0o600)  # exactly: a umask only clears bits, but may clear the owner's
+        with os.fdopen(fd, "wb") as f:
+            f.write(raw)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
