@@ -98,6 +98,10 @@ class SensorsSettings:
     # --- gpsd driver ---------------------------------------------------------------------------
     gpsd_host: str = "127.0.0.1"  # where gpsd listens
     gpsd_port: int = 2947  # gpsd's TCP port
+    # the receiver to follow when gpsd reads several (its path, as gpsd names it: /dev/ttyUSB0,
+    # tcp://host:port); empty: the first device that reports a fix (headings: the first that
+    # reports a heading), the others' reports ignored (counted)
+    gpsd_device: str = ""
 
     def __post_init__(self) -> None:
         require(self, "finite", ("start_heading_deg", "compass_bias_deg"))
@@ -124,3 +128,7 @@ class SensorsSettings:
                                  f"{getattr(self, name)!r}")
         require(self, "count", ("gpsd_port",))
         require_in(self, ("gpsd_port",), 1, 65535)
+        if self.gpsd_device != self.gpsd_device.strip() or not self.gpsd_device.isprintable():
+            # a path with a stray space or newline names no device gpsd has: silence
+            raise ValueError(f"gpsd_device: a device path without spaces around it or control "
+                             f"characters, got {self.gpsd_device!r}")

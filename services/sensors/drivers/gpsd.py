@@ -6,6 +6,7 @@ A lost connection is retried with back-off and reported as "degraded" on the hea
 
 from __future__ import annotations
 
+import json
 import logging
 from typing import Any
 
@@ -14,12 +15,19 @@ from services.sensors.drivers.gpsd_decode import GpsdDecoder
 from services.sensors.drivers.line_sources import TcpSource
 
 log = logging.getLogger(__name__)
-# json: the reports; nmea: gpsd's copy of the raw sentences too, for the headings it does not
-# report (gpsd 3.22 makes no ATT of HDT/HDG)
-WATCH = b'?WATCH={"enable":true,"json":true,"nmea":true};\n'
 # gpsd's replies are up to GPS_JSON_RESPONSE_MAX (10,240 bytes; a 50-satellite SKY is 5,187):
 # the NMEA sources' 4,096 bytes cut them; 16 KiB leaves a margin
 MAX_REPORT = 16384
+
+
+def watch_command(device: str = "") -> bytes:
+    """json: the reports; nmea: gpsd's copy of the raw sentences too, for the headings it does
+    not report (gpsd 3.22 makes no ATT of HDT/HDG); device: only that receiver's reports and
+    sentences (gpsd 3.22 then sends no other's; the relayed sentences carry no device name)."""
+    watch: dict[str, Any] = {"enable": True, "json": True, "nmea": True}
+    if device:
+        watch["device"] = device
+    return b"?WATCH=" + json.dumps(watch, separators=(",", ":")).encode() + b";\n"
 
 
 class GpsdDriver(Driver):
@@ -27,7 +35,9 @@ class GpsdDriver(Driver):
         super().__init__(ctx)
         s = ctx.settings
         self.source = TcpSource(f"{s.gpsd_host}:{s.gpsd_port}", max_line=MAX_REPORT)
-        self.decoder = GpsdDecoder("gpsd", ctx.reject)
+        self.decoder = GpsdDecoder("gpsd", ctx.reject, device=s.gpsd_device)
+        self._devices_logged: set[str] = set()  # devices named in the log (followed, ignored)
+        self._error_logged = ""
         self.link = Reconnector(ctx, f"gpsd {self.source.describe}")
 
     def details(self) -> dict[str, Any]:
@@ -35,7 +45,8 @@ class GpsdDriver(Driver):
                 "reconnects": self.link.reconnects, "reanchors": self.decoder.reanchors,
                 "time_jumps": self.decoder.time_jumps,
                 "tpv_repeats": self.decoder.repeats, "clamped": self.decoder.clamped,
-                "overlong_lines": self.source.overlong}
+                "overlong_lines": self.source.overlong, "devices": dict(self.decoder.devices),
+                "ignored_devices": dict(self.decoder.ignored_devices)}
 
     def run(self) -> None:
         s = self.ctx.settings  # consumers first (a replay is not lost on them), not forever
@@ -44,11 +55,29 @@ class GpsdDriver(Driver):
 
     def _open(self) -> None:
         self.source.open()
-        self.source.send(WATCH)
+        self.source.send(watch_command(self.ctx.settings.gpsd_device))
 
     def _serve(self) -> bool:
         while not self.ctx.stop.is_set():
             for recv_s, line in self.source.read(0.2):
                 for topic, msg in self.decoder.feed(line, recv_s):
                     self.ctx.emit(topic, msg)
+                self._log_news()
         return True
+
+    def _log_news(self) -> None:
+        """Once per device: which one a stream follows, and each one whose reports are ignored
+        (a second receiver on this gpsd: its fixes would interleave with the first's); gpsd's
+        ERROR reports (the decoder does no I/O)."""
+        d = self.decoder
+        if d.error != self._error_logged:
+            self._error_logged = d.error
+            log.warning("gpsd says: %s", d.error)
+        for stream, dev in d.devices.items():
+            if f"{stream} {dev}" not in self._devices_logged:
+                self._devices_logged.add(f"{stream} {dev}")
+                log.info("gpsd: %s from %s", "fixes" if stream == "fix" else "headings", dev)
+        for dev in d.ignored_devices.keys() - self._devices_logged:
+            self._devices_logged.add(dev)
+            log.warning("gpsd: reports of %s ignored (following %s; gpsd_device chooses)", dev,
+                        ", ".join(sorted(set(d.devices.values()))) or "none")

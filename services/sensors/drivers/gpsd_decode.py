@@ -16,6 +16,10 @@ A heading without ``time`` (ATT, NMEA) is stamped like an untimed NMEA sentence:
 time plus the receive time since it (docs/sensors.md, "Stamping"); one not after the previous
 heading is moved 1 µs past it (``clamped``), as in the NMEA decoder.
 A relayed sentence behind an NMEA 4 tag block is read without it (the block's time is not used).
+Several receivers on one gpsd: fixes follow one device (a TPV's, SKY's or ATT's ``device``),
+headings one device: ``device`` if given, else the first that reports a fix (a heading); the
+other devices' reports are ignored, counted per device (``ignored_devices``), so their fixes,
+SKY data and headings never interleave in one stream. Reports without a ``device`` are taken.
 Other classes (VERSION, DEVICES, WATCH, ...) are ignored; bad JSON is rejected.
 """
 
@@ -68,8 +72,14 @@ def _num(d: dict, k: str) -> float | None:
 
 
 class GpsdDecoder:
-    def __init__(self, source: str = "gpsd", reject: Reject | None = None) -> None:
+    def __init__(self, source: str = "gpsd", reject: Reject | None = None,
+                 device: str = "") -> None:
+        """``device``: the one receiver to follow; empty: the first to report (module doc)."""
         self.source = source
+        # the device each stream follows: "fix" (TPV, SKY) and "heading" (ATT, a TPV's heading)
+        self.devices: dict[str, str] = {"fix": device, "heading": device} if device else {}
+        self.ignored_devices: Counter[str] = Counter()  # reports of the devices not followed
+        self.error = ""  # gpsd's latest ERROR report
         self._reject = reject or (lambda what, why: None)
         self._time_ref: tuple[int, float] | None = None
         self.magvar: float | None = None  # latest TPV magvar, deg E: for mheading without one
@@ -78,8 +88,8 @@ class GpsdDecoder:
         self._jumps = JumpCheck()  # TPV times off the time base (reanchor.py)
         self._refused_ns = -1  # the latest TPV time refused as off the time base
         self.repeats = 0  # TPVs with the same time as the one before: the same cycle again
-        self.hdop: float | None = None  # from the latest SKY
-        self.used_sats: int | None = None
+        # (hdop, satellites used) of each device's latest SKY; "" a SKY without a device
+        self._sky: dict[str, tuple[float | None, int | None]] = {}
         self.classes: Counter[str] = Counter()  # reports by class; raw sentences as "NMEA"
         self.own_headings = False  # gpsd reports headings (ATT, TPV): raw NMEA ones not used
         self.clamped = 0
@@ -108,14 +118,37 @@ class GpsdDecoder:
             if cls in ("TPV", "ATT"):
                 self._drop_bad_magvar(rep)
             if cls == "TPV":
-                return self._tpv(rep, recv_s)
+                if self._follows("fix", rep, claim=_num(rep, "lat") is not None
+                                 and isinstance(rep.get("mode"), int) and rep["mode"] >= 2):
+                    return self._tpv(rep, recv_s)
+                return self._heading(rep, recv_s, count=False)  # counted once: the TPV
             if cls == "ATT":
                 return self._heading(rep, recv_s)
-            if cls == "SKY":
-                self._sky(rep)
+            if cls == "SKY" and self._follows("fix", rep, claim=False):
+                self._read_sky(rep)
+            if cls == "ERROR":  # e.g. "No such device as /dev/ttyX": the driver logs it
+                self.error = str(rep.get("message"))[:200]
         except Exception as exc:  # any field a report gets wrong: counted, never a crash
             self._reject(f"gpsd: bad {cls}", repr(exc))
         return []
+
+    def _follows(self, stream: str, r: dict, claim: bool, count: bool = True) -> bool:
+        """Is report ``r`` one of the device ``stream`` follows? A report that ``claim``s the
+        stream (a fix, a heading) makes its device the stream's when none is yet. Reports
+        without a device are taken (nothing to tell them apart by), and before a stream has a
+        device. ``count``: a report not taken is counted as ignored."""
+        dev = r.get("device")
+        if not isinstance(dev, str) or not dev:
+            return True
+        if stream not in self.devices:
+            if not claim:
+                return True
+            self.devices[stream] = dev
+        if dev == self.devices[stream]:
+            return True
+        if count:
+            self.ignored_devices[dev] += 1
+        return False
 
     def _drop_bad_magvar(self, r: dict) -> None:
         """A magvar beyond MAX_VARIATION_DEG is a corrupt field (as in the NMEA decoder): not
@@ -166,7 +199,8 @@ class GpsdDecoder:
         if self._time_ref is not None and ns == self._time_ref[0]:  # the same cycle again
             self.repeats += 1
             if ("heading" in r or "mheading" in r) and ns > self._last.get(COMPASS.name, -1):
-                out += self._heading(r, recv_s)  # a heading the cycle's first TPV lacked
+                # a heading the cycle's first TPV lacked
+                out += self._heading(r, recv_s, count=False)
             return out
         if ns == self._refused_ns:  # the refused cycle again: one rejection per cycle
             self.repeats += 1
@@ -183,7 +217,7 @@ class GpsdDecoder:
         if moved:  # a confirmed jump: the headings follow it
             self._last.pop(COMPASS.name, None)
         if "heading" in r or "mheading" in r:
-            out += self._heading(r, recv_s)
+            out += self._heading(r, recv_s, count=False)
         mode = r.get("mode")
         lat, lon = _num(r, "lat"), _num(r, "lon")
         if not isinstance(mode, int) or mode < 2:
@@ -206,6 +240,7 @@ class GpsdDecoder:
         status = r.get("status")
         if not self._increasing(GPS, ns, moved):
             return out
+        hdop, sats = self._sky_of(r.get("device"))
         # the NMEA decoder's limits: an impossible speed or track is dropped, the fix kept
         if speed is not None:
             speed = speed_or_none(speed, "TPV", self._reject, "gpsd")
@@ -213,20 +248,30 @@ class GpsdDecoder:
         out.append((GPS, {
             "stamp_ns": ns, "source": self.source, "lat_deg": lat, "lon_deg": lon,
             "alt_m": alt, "fix_quality": _QUALITY.get(status, 1) if isinstance(status, int) else 1,
-            "num_sats": self.used_sats, "hdop": self.hdop,
+            "num_sats": sats, "hdop": hdop,
             "accuracy_m": acc if acc and acc > 0 else None,
             "speed_mps": speed, "course_deg": course}))
         return out
 
-    def _sky(self, r: dict) -> None:
-        hdop = _num(r, "hdop")
-        if hdop is not None and hdop >= 0:
-            self.hdop = hdop
-        used, sats = r.get("uSat"), r.get("satellites")
-        if (isinstance(used, bool) or not isinstance(used, int)) and isinstance(sats, list):
-            used = sum(1 for x in sats if isinstance(x, dict) and x.get("used") is True)
+    def _read_sky(self, r: dict) -> None:
+        dev = r.get("device") if isinstance(r.get("device"), str) else ""
+        hdop, sats = self._sky.get(dev, (None, None))
+        new_hdop = _num(r, "hdop")
+        if new_hdop is not None and new_hdop >= 0:
+            hdop = new_hdop
+        used, listed = r.get("uSat"), r.get("satellites")
+        if (isinstance(used, bool) or not isinstance(used, int)) and isinstance(listed, list):
+            used = sum(1 for x in listed if isinstance(x, dict) and x.get("used") is True)
         if isinstance(used, int) and not isinstance(used, bool) and used >= 0:
-            self.used_sats = used
+            sats = used
+        self._sky[dev] = self._sky["*"] = (hdop, sats)  # "*": the latest of any device
+
+    def _sky_of(self, dev: object) -> tuple[float | None, int | None]:
+        """(hdop, satellites used) for a TPV of ``dev``: its device's latest SKY, else that of
+        a SKY naming no device; a TPV naming none: the latest SKY."""
+        if isinstance(dev, str) and dev:
+            return self._sky.get(dev) or self._sky.get("", (None, None))
+        return self._sky.get("*", (None, None))
 
     def _nmea(self, line: str, recv_s: float) -> list[tuple[Topic, dict]]:
         """gpsd's copy of a raw sentence: only headings are used (positions come as TPV)."""
@@ -268,11 +313,13 @@ class GpsdDecoder:
         own = _num(r, "magvar")
         return own if own is not None or ref == "true" else self.magvar
 
-    def _heading(self, r: dict, recv_s: float) -> list[tuple[Topic, dict]]:
+    def _heading(self, r: dict, recv_s: float, count: bool = True) -> list[tuple[Topic, dict]]:
+        """``count``: a heading of a device not followed is counted as an ignored report (not
+        for a TPV's: the TPV is taken or counted as a fix)."""
         h, ref = _num(r, "heading"), "true"
         if h is None:
             h, ref = _num(r, "mheading"), "magnetic"
-        if h is None:
+        if h is None or not self._follows("heading", r, claim=True, count=count):
             return []
         self.own_headings = True  # an ATT's or a TPV's: two streams would interleave
         try:
