@@ -41,7 +41,9 @@ from services.sensors.drivers.nmea_decode import (
     check_heading,
     compass_msg,
     course_or_none,
+    hdop_or_none,
     heading_of,
+    sats_or_none,
     speed_or_none,
     untimed_stamp_ns,
 )
@@ -256,14 +258,14 @@ class GpsdDecoder:
     def _read_sky(self, r: dict) -> None:
         dev = r.get("device") if isinstance(r.get("device"), str) else ""
         hdop, sats = self._sky.get(dev, (None, None))
-        new_hdop = _num(r, "hdop")
-        if new_hdop is not None and new_hdop >= 0:
-            hdop = new_hdop
+        # a field it has replaces the last one's, an invalid one by null (counted, as NMEA's)
+        if "hdop" in r:
+            hdop = hdop_or_none(r["hdop"], "SKY", self._reject, "gpsd")
         used, listed = r.get("uSat"), r.get("satellites")
-        if (isinstance(used, bool) or not isinstance(used, int)) and isinstance(listed, list):
+        if used is None and isinstance(listed, list):
             used = sum(1 for x in listed if isinstance(x, dict) and x.get("used") is True)
-        if isinstance(used, int) and not isinstance(used, bool) and used >= 0:
-            sats = used
+        if used is not None:
+            sats = sats_or_none(used, "SKY", self._reject, "gpsd")
         self._sky[dev] = self._sky["*"] = (hdop, sats)  # "*": the latest of any device
 
     def _sky_of(self, dev: object) -> tuple[float | None, int | None]:

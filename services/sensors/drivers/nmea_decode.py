@@ -46,6 +46,7 @@ KNOT_MPS = 1852.0 / 3600.0
 # Limits of the fields both decoders (NMEA, gpsd) take; a value beyond is corrupt, not wrapped:
 MAX_SPEED_MPS = 100.0  # a speed over ground above this (194 kn) is a corrupt field, not a boat
 MAX_VARIATION_DEG = 180.0  # magnetic variation (and HDG deviation), east or west
+MAX_SATS = 255  # satellites used: some 150 GNSS satellites orbit; 10**30 made the fix unpackable
 _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 POSITION_TYPES = ("RMC", "GGA", "GLL")
 HEADING_TYPES = ("HDT", "THS", "HDG", "HDM")
@@ -104,6 +105,33 @@ def course_or_none(deg: float, where: str, reject: Reject, driver: str) -> float
     if angle_ok(deg):
         return wrap360(deg)
     reject(f"{driver}: implausible course", f"{where} course {deg:g} not used")
+    return None
+
+
+def sats_or_none(raw: object, where: str, reject: Reject, driver: str) -> int | None:
+    """A count of satellites used (an int, or a field of digits) up to MAX_SATS; None when
+    absent, or (counted as ``<driver>: bad satellites``) when not such a count (-1, "x", 7.5):
+    its fix keeps its position (gps_fix's num_sats >= 0 refused the whole fix)."""
+    if raw is None or raw == "":
+        return None
+    n = raw if isinstance(raw, int) and not isinstance(raw, bool) else None
+    if isinstance(raw, str) and raw.strip().isascii() and raw.strip().isdigit():
+        n = int(raw)
+    if n is not None and 0 <= n <= MAX_SATS:
+        return n
+    reject(f"{driver}: bad satellites", f"{where} satellites {str(raw)[:20]!r} not used")
+    return None
+
+
+def hdop_or_none(raw: object, where: str, reject: Reject, driver: str) -> float | None:
+    """An HDOP (a finite number >= 0, or a field of one); None when absent, or (counted as
+    ``<driver>: bad hdop``) when not such a number."""
+    if raw is None or raw == "":
+        return None
+    x = None if isinstance(raw, bool) else _f(raw)
+    if x is not None and x >= 0:
+        return x
+    reject(f"{driver}: bad hdop", f"{where} hdop {str(raw)[:20]!r} not used")
     return None
 
 
@@ -483,8 +511,8 @@ class NmeaDecoder:
                 self._void("GGA quality 0")
                 return
             ep.quality = q
-            ep.sats = int(m.num_sats) if str(m.num_sats or "").strip() else None
-            ep.hdop = _f(m.horizontal_dil)
+            ep.sats = sats_or_none(m.num_sats, "GGA", self._reject, "nmea")
+            ep.hdop = hdop_or_none(m.horizontal_dil, "GGA", self._reject, "nmea")
             ep.alt = _f(m.altitude)
         if not (m.lat and m.lat_dir and m.lon and m.lon_dir):
             self._void(f"{st} without position")
@@ -555,7 +583,7 @@ class NmeaDecoder:
         msg = {"stamp_ns": ns, "source": _source(self.source, ep.talker),
                "lat_deg": ep.lat, "lon_deg": ep.lon,
                "alt_m": ep.alt, "fix_quality": ep.quality if ep.quality in range(1, 9) else 1,
-               "num_sats": ep.sats, "hdop": ep.hdop if ep.hdop is None or ep.hdop >= 0 else None,
+               "num_sats": ep.sats, "hdop": ep.hdop,
                "accuracy_m": ep.accuracy, "speed_mps": speed,
                "course_deg": ep.course if ep.course is None or ep.course < 360 else 0.0}
         return [(GPS, msg)]
