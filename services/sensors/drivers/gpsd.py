@@ -2,6 +2,10 @@
 and turn its TPV and ATT reports, and the headings among the raw sentences it relays, into
 usv/sensors/gps and usv/sensors/compass (gpsd_decode.py).
 A lost connection is retried with back-off and reported as "degraded" on the health message.
+gpsd sends nothing while its receivers are silent (or it has none), so a connection without a
+line for ``idle_timeout_s`` is asked ``?VERSION;``: answered, gpsd is alive and the driver
+reports "degraded" (no reports) until a report comes; unanswered for another
+``idle_timeout_s``, the daemon is hung or the link dead, and the connection is reopened.
 """
 
 from __future__ import annotations
@@ -12,12 +16,14 @@ from typing import Any
 
 from services.sensors.drivers.base import Driver, DriverContext, Reconnector
 from services.sensors.drivers.gpsd_decode import GpsdDecoder
-from services.sensors.drivers.line_sources import TcpSource
+from services.sensors.drivers.line_sources import Silence, TcpSource
 
 log = logging.getLogger(__name__)
 # gpsd's replies are up to GPS_JSON_RESPONSE_MAX (10,240 bytes; a 50-satellite SKY is 5,187):
 # the NMEA sources' 4,096 bytes cut them; 16 KiB leaves a margin
 MAX_REPORT = 16384
+PROBE = b"?VERSION;\n"  # any gpsd answers it at once, watching or not
+ANSWER = '{"class":"VERSION"'  # the probe's answer (gpsd's compact JSON): not a report
 
 
 def watch_command(device: str = "") -> bytes:
@@ -34,7 +40,10 @@ class GpsdDriver(Driver):
     def __init__(self, ctx: DriverContext) -> None:
         super().__init__(ctx)
         s = ctx.settings
-        self.source = TcpSource(f"{s.gpsd_host}:{s.gpsd_port}", max_line=MAX_REPORT)
+        self.source = TcpSource(f"{s.gpsd_host}:{s.gpsd_port}", idle_timeout_s=s.idle_timeout_s,
+                                max_line=MAX_REPORT)
+        self.silences = 0  # spells of idle_timeout_s without a report, gpsd still answering
+        self.idle_timeouts = 0  # reopenings: the probe not answered either
         self.decoder = GpsdDecoder("gpsd", ctx.reject, device=s.gpsd_device)
         self._devices_logged: set[str] = set()  # devices named in the log (followed, ignored)
         self._error_logged = ""
@@ -46,7 +55,8 @@ class GpsdDriver(Driver):
                 "time_jumps": self.decoder.time_jumps,
                 "tpv_repeats": self.decoder.repeats, "clamped": self.decoder.clamped,
                 "overlong_lines": self.source.overlong, "devices": dict(self.decoder.devices),
-                "ignored_devices": dict(self.decoder.ignored_devices)}
+                "ignored_devices": dict(self.decoder.ignored_devices),
+                "silences": self.silences, "idle_timeouts": self.idle_timeouts}
 
     def run(self) -> None:
         s = self.ctx.settings  # consumers first (a replay is not lost on them), not forever
@@ -58,8 +68,33 @@ class GpsdDriver(Driver):
         self.source.send(watch_command(self.ctx.settings.gpsd_device))
 
     def _serve(self) -> bool:
+        silent = probed = False  # no report for idle_timeout_s; a probe unanswered
         while not self.ctx.stop.is_set():
-            for recv_s, line in self.source.read(0.2):
+            try:
+                lines = self.source.read(0.2)
+            except Silence:
+                if probed:  # not even an answer: hung or cut off; the link reopens
+                    self.idle_timeouts += 1
+                    raise
+                # a live gpsd whose receivers are silent (or that has none) sends nothing too:
+                # ask it, rather than reopen every idle_timeout_s for as long as they are
+                probed = True
+                self.source.send(PROBE)
+                self.source.restart_idle()
+                if not silent:
+                    silent = True
+                    self.silences += 1
+                    msg = (f"gpsd {self.source.describe}: no reports for "
+                           f"{self.ctx.settings.idle_timeout_s:g} s")
+                    self.ctx.set_status("degraded", error=msg)
+                    log.warning("%s", msg)
+                continue
+            probed = probed and not lines
+            for recv_s, line in lines:
+                if silent and not line.startswith(ANSWER):
+                    silent = False
+                    self.ctx.set_status("running")
+                    log.info("gpsd %s: reports again", self.source.describe)
                 for topic, msg in self.decoder.feed(line, recv_s):
                     self.ctx.emit(topic, msg)
                 self._log_news()

@@ -229,6 +229,10 @@ class TcpSource(_SocketSource):
         assert self._sock is not None
         self._sock.sendall(data)
 
+    def restart_idle(self) -> None:
+        """Count the idle timeout from now (a request sent: its answer gets the full time)."""
+        self._idle.last = time.monotonic()
+
 
 class Stopped(Exception):
     """The service stopped while a replay was being prepared."""
