@@ -180,6 +180,8 @@ class Reconnector:
                 open_()
             except open_errors as exc:
                 close()
+                if ctx.stop.is_set():  # e.g. a name lookup given up for the stop: no failure
+                    return
                 wait = backoff(attempt, ctx.settings.retry_max_s)
                 ctx.set_status("degraded", error=f"{self.what}: {exc}", retry_in_s=wait,
                                attempts=attempt + 1)

@@ -41,7 +41,7 @@ class GpsdDriver(Driver):
         super().__init__(ctx)
         s = ctx.settings
         self.source = TcpSource(f"{s.gpsd_host}:{s.gpsd_port}", idle_timeout_s=s.idle_timeout_s,
-                                max_line=MAX_REPORT)
+                                max_line=MAX_REPORT, stop=ctx.stop)
         self.silences = 0  # spells of idle_timeout_s without a report, gpsd still answering
         self.idle_timeouts = 0  # reopenings: the probe not answered either
         self.decoder = GpsdDecoder("gpsd", ctx.reject, device=s.gpsd_device)

@@ -34,6 +34,8 @@ from services.sensors.drivers.nmea_decode import time_of_day_s
 
 Lines = list[tuple[float, str]]
 MAX_LINE = 4096  # longer than any NMEA sentence (82 chars) by far: garbage, dropped
+# a name lookup taking longer is reported (degraded) and waited for again at the next attempt
+LOOKUP_LIMIT_S = 5.0
 # TCP keepalive probes (Linux): first after 10 s idle, then every 5 s, gone after 3 unanswered
 KEEPALIVE = (("TCP_KEEPIDLE", 10), ("TCP_KEEPINTVL", 5), ("TCP_KEEPCNT", 3))
 
@@ -194,10 +196,49 @@ class UdpSource(_SocketSource):
         return split.feed(data + b"\n", time.monotonic())
 
 
+class _Lookup:
+    """getaddrinfo on a daemon thread: it has no timeout (create_connection's does not cover
+    it), and a host name whose lookup hangs held the driver, on the service's main thread, and
+    with it SIGTERM. The caller waits in steps, watching its stop event; a lookup still running
+    is waited for again by the next call, not started twice."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self.host, self.port = host, port
+        self._done: threading.Event | None = None
+        self._result: list | OSError = []
+
+    def _run(self, done: threading.Event) -> None:
+        try:
+            self._result = socket.getaddrinfo(self.host, self.port, 0, socket.SOCK_STREAM)
+        except OSError as exc:  # socket.gaierror
+            self._result = exc
+        done.set()
+
+    def resolve(self, stop: threading.Event, limit_s: float) -> list:
+        if self._done is None:
+            self._done = threading.Event()
+            threading.Thread(target=self._run, args=(self._done,), name="tcp-lookup",
+                             daemon=True).start()
+        t0 = time.monotonic()
+        while not self._done.wait(0.05):
+            if stop.is_set():
+                raise InterruptedError(f"{self.host}: stopping during the name lookup")
+            if time.monotonic() - t0 > limit_s:
+                raise TimeoutError(f"{self.host}: name lookup took over {limit_s:g} s")
+        self._done, result = None, self._result
+        if isinstance(result, OSError):
+            raise result
+        return result
+
+
 class TcpSource(_SocketSource):
-    def __init__(self, spec: str, idle_timeout_s: float = 0.0, max_line: int = MAX_LINE) -> None:
-        """``max_line``: the longest line taken (gpsd's JSON reports are longer than NMEA's)."""
+    def __init__(self, spec: str, idle_timeout_s: float = 0.0, max_line: int = MAX_LINE,
+                 stop: threading.Event | None = None) -> None:
+        """``max_line``: the longest line taken (gpsd's JSON reports are longer than NMEA's);
+        ``stop``: watched during a name lookup (the service's stop event)."""
         self.addr = _host_port(spec, "tcp source")
+        self._lookup = _Lookup(*self.addr)
+        self._stop = stop or threading.Event()
         self.describe = f"tcp:{spec}"
         self.idle_timeout_s = idle_timeout_s
         self._sock: socket.socket | None = None
@@ -206,7 +247,7 @@ class TcpSource(_SocketSource):
 
     def open(self) -> None:
         # short: SIGTERM must stop the service within 2 s even mid-connect; retried anyway
-        s = socket.create_connection(self.addr, timeout=1.0)
+        s = self._connect(self._lookup.resolve(self._stop, LOOKUP_LIMIT_S), 1.0)
         s.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
         for name, value in KEEPALIVE:  # the kernel's default waits 2 h before the first probe
             if hasattr(socket, name):
@@ -214,6 +255,24 @@ class TcpSource(_SocketSource):
         self._sock = s
         self._split.clear()
         self._idle = _IdleWatch(self.describe, self.idle_timeout_s)
+
+    @staticmethod
+    def _connect(infos: list, timeout: float) -> socket.socket:
+        """The first address of ``infos`` (getaddrinfo's) that takes the connection, as
+        socket.create_connection does with the addresses it looks up itself."""
+        error: OSError = OSError("no address")
+        for family, kind, proto, _, sockaddr in infos:
+            s = socket.socket(family, kind, proto)
+            s.settimeout(timeout)
+            try:
+                s.connect(sockaddr)
+            except OSError as exc:
+                s.close()
+                error = exc
+                continue
+            s.settimeout(None)
+            return s
+        raise error
 
     def read(self, timeout: float) -> Lines:
         data = self._recv(timeout)
@@ -328,7 +387,7 @@ def make_source(spec: str, *, baud: int = 4800, replay_speed: float = 1.0,
     if kind == "udp":
         return UdpSource(rest)
     if kind == "tcp":
-        return TcpSource(rest, idle_timeout_s)
+        return TcpSource(rest, idle_timeout_s, stop=stop)
     if kind == "file" and rest:
         return FileSource(rest, replay_speed, stop)
     raise ValueError(f"nmea_source {spec!r}: expected serial:DEVICE, udp:HOST:PORT, "
