@@ -56,16 +56,20 @@ class FakeGpsd:
             with conn:
                 conn.sendall(b'{"class":"VERSION","release":"3.25","proto_major":3,'
                              b'"proto_minor":15}\n')
-                conn.settimeout(5.0)
-                self.watch.append(conn.recv(4096).decode())
-                body = "".join(json.dumps(r) + "\n" for r in REPORTS) + "{not json\n"
-                conn.sendall(body.encode())
-                if self.connections == 1:
-                    continue  # hang up: the driver must reconnect
-                try:
-                    conn.recv(1)  # keep the second connection open until the client leaves
-                except OSError:
-                    pass
+                self._talk(conn)
+
+    def _talk(self, conn: socket.socket) -> None:
+        """After VERSION: read the WATCH, send the reports (a subclass: its own talk)."""
+        conn.settimeout(5.0)
+        self.watch.append(conn.recv(4096).decode())
+        body = "".join(json.dumps(r) + "\n" for r in REPORTS) + "{not json\n"
+        conn.sendall(body.encode())
+        if self.connections == 1:
+            return  # hang up: the driver must reconnect
+        try:
+            conn.recv(1)  # keep the second connection open until the client leaves
+        except OSError:
+            pass
 
     def close(self) -> None:
         self.srv.close()

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import json
 import socket
-import threading
 
 from driver_harness import Collected, Running
+from test_gpsd import FakeGpsd
 
 from services.sensors.drivers.gpsd import GpsdDriver
 from services.sensors.settings import SensorsSettings
@@ -19,42 +19,28 @@ TPV = json.dumps({"class": "TPV", "mode": 3, "time": "2024-05-01T10:00:01.000Z",
                   "lon": -4.0}).encode() + b"\n"
 
 
-class QuietGpsd:
+class QuietGpsd(FakeGpsd):
     """VERSION on connect, then nothing; ``answers``: replies to ?VERSION; as gpsd does."""
 
     def __init__(self, answers: bool) -> None:
-        self.srv = socket.create_server(("127.0.0.1", 0))
-        self.port = self.srv.getsockname()[1]
         self.answers = answers
-        self.connections = 0
         self.probes = 0
         self.conn: socket.socket | None = None
-        threading.Thread(target=self._serve, daemon=True).start()
-
-    def _serve(self) -> None:
-        while True:
-            try:
-                conn, _ = self.srv.accept()
-            except OSError:
-                return
-            self.connections += 1
-            self.conn = conn
-            conn.sendall(VERSION)
-            threading.Thread(target=self._talk, args=(conn,), daemon=True).start()
+        super().__init__()
 
     def _talk(self, conn: socket.socket) -> None:
-        with conn:
-            while True:
-                try:
-                    data = conn.recv(4096)
-                except OSError:
-                    return
-                if not data:
-                    return
-                if b"?VERSION;" in data:
-                    self.probes += 1
-                    if self.answers:
-                        conn.sendall(VERSION)
+        self.conn = conn
+        while True:
+            try:
+                data = conn.recv(4096)
+            except OSError:
+                return
+            if not data:
+                return
+            if b"?VERSION;" in data:
+                self.probes += 1
+                if self.answers:
+                    conn.sendall(VERSION)
 
 
 def _driver(gpsd: QuietGpsd) -> tuple[Collected, GpsdDriver, Running]:
