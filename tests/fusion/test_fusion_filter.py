@@ -11,7 +11,7 @@ from fusion_msgs import GEO, NS, compass, gps, imu
 
 from schemas.registry import COMPASS, GPS, IMU
 from services.fusion.engine import FusionEngine
-from services.fusion.filter import PositionFilter, mahalanobis2
+from services.fusion.filter import PositionFilter, inv2, mahalanobis2
 from services.fusion.settings import FusionSettings
 
 
@@ -145,6 +145,29 @@ def test_closed_form_mahalanobis_equals_numpy_solve() -> None:
 def test_closed_form_mahalanobis_of_a_singular_covariance(c: np.ndarray) -> None:
     assert math.isnan(mahalanobis2(np.ones(2), c))
     assert mahalanobis2(np.ones(2), c, math.inf) == math.inf
+
+
+def test_closed_form_inverse_equals_numpy() -> None:
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        a = rng.standard_normal((2, 2)) * 10.0 ** rng.uniform(-3, 3)
+        c = a @ a.T + 1e-6 * np.eye(2)
+        c[0, 1] += 1e-9
+        np.testing.assert_allclose(inv2(c), np.linalg.inv(c), rtol=1e-7,
+                                   atol=1e-12 * np.abs(np.linalg.inv(c)).max())
+
+
+def test_closed_form_inverse_of_a_singular_matrix_is_nan() -> None:
+    assert np.isnan(inv2(np.zeros((2, 2)))).all()  # np.linalg.inv raised LinAlgError
+    assert np.isnan(inv2(np.array([[math.nan, 0.0], [0.0, 1.0]]))).any()
+
+
+def test_a_fix_beside_a_singular_prediction_is_refused_with_no_fused_position() -> None:
+    f = PositionFilter()
+    f.init(np.zeros(2), np.zeros((2, 2)), np.zeros(2), 1.0)
+    res = f.fix(np.array([1.0, 1.0]), np.zeros((2, 2)), 5.0)  # S = 0: no distance, no gain
+    assert not res.accepted and math.isnan(res.mahalanobis)
+    assert np.isnan(res.mu_f).all()
 
 
 @pytest.mark.parametrize("gate", [5.0, 0.0])
