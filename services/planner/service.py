@@ -188,10 +188,9 @@ class PlannerService:
             self.hold = risk.GradeHold(self.s.grade_clear_s)
         self._last_plan_ns = None  # the next fused message plans at once ("initial")
         jump_s = self.timebase.jump_ns / 1e9
-        log.warning("planner: time base restarted at %.3f s on %s, %.3f s %s: %s (%d so far)",
-                    stamp / 1e9, topic.schema, abs(jump_s), "back" if jump_s < 0 else "ahead",
-                    f"{self.s.resync_after} messages in a row behind" if jump_s < 0 else
-                    f"stamps only ahead for max_lead_s {self.s.max_lead_s:g} s", n)
+        log.warning("planner: time base restarted at %.3f s on %s, %.3f s back: %d messages in "
+                    "a row behind (%d so far)", stamp / 1e9, topic.schema, -jump_s,
+                    self.s.resync_after, n)
 
     def cr_at(self, stamp_ns: int) -> tuple[float, bool]:
         """(CR in force at sensor time ``stamp_ns``, stale?). The last CR, or initial_cr_pct

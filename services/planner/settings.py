@@ -39,9 +39,8 @@ class PlannerSettings:
     # outage rule starts 2.5 s after the last fix and then sends a CR every 1 s). 0: never stale.
     cr_max_age_s: float = 5.0
     # Time base (docs/planner.md): a fused or CR message stamped more than this after the newest
-    # accepted stamp of either is refused ("future"), unless such stamps alone come for this long
-    # (the source jumped ahead). Above the longest normal spacing of fusion's output (2.5 s: a
-    # GPS-only boat's outage CR after its last fix). 0: off.
+    # accepted stamp is refused ("future") unless it confirms the one refused just before it (a
+    # pause of fusion's output costs one message, a bogus stamp only itself). 0: off.
     max_lead_s: float = 5.0
     # This many fused/CR messages in a row behind their stream restart the time base on them
     # (fusion's "time: reset", a replayed log restarted), as fusion's and the monitor's.

@@ -68,7 +68,7 @@ def test_big_chart_queries_and_sigterm(router, tmp_path, shared) -> None:
 
         # 2. SIGTERM while the vessel's own replan is a full-field march
         n = len(got["risk"])
-        # (the replan interval on: 2 s; a step beyond max_lead_s would be refused as "future")
+        # the replan interval (2 s) on: a replan, the first message of a pause would not be
         pub.put(fused(geo, stamp + 2.0, (START[0] + 0.5, START[1] + 0.5)))
         # risk_assessment is published as the replan starts, its path when it ends
         assert wait_until(lambda: len(got["risk"]) > n, 20, step=0.01), log.read_text()

@@ -1,6 +1,6 @@
 """The planner's inputs through the service: its time base (services/planner/timebase.py) — a
 clock reset re-bases it, a future stamp is refused, a late fix's slightly older CR is taken, a
-real jump ahead is followed (docs/planner.md, *Time base*)."""
+pause of fusion's output costs its first message (docs/planner.md, *Time base*)."""
 
 from __future__ import annotations
 
@@ -90,16 +90,36 @@ def test_a_late_fixs_slightly_older_cr_is_in_force_not_rejected(make_svc) -> Non
     assert svc.cr_at(int(3e9)) == (90.0, False)
 
 
-def test_a_real_jump_ahead_is_followed_after_max_lead_s(make_svc) -> None:
+def test_a_pause_of_fusions_output_costs_only_its_first_message(make_svc) -> None:
+    # a GPS-only boat, 1 Hz, as fusion publishes: each fix's fused, then its CR; no fix from
+    # 10 s to 20 s (fusion sends nothing then: no IMU or compass for an outage CR)
+    svc = make_svc(replan_interval_s=2.0, max_lead_s=5.0)
+    geo, plans = svc.chart.geo, []
+    for t in [*range(10), *range(20, 26)]:
+        if svc.handle(FUSED, fused_at(geo, t, (30.5 + t, 30.5))) and (job := svc.decide()):
+            svc.replan(job)
+            plans.append((t, job.reason))
+        svc.handle(CR, cr(t, 95.0))
+    # the fused of 20 s is refused, its CR confirms the new time: 21 s plans, and so on
+    assert rejected(svc) == {"nav_fused: future": 1}
+    assert plans == [(0, "initial"), *((t, "interval") for t in (2, 4, 6, 8, 21, 23, 25))]
+    assert svc.state.vessel.cell == (55.5, 30.5) and svc.details()["time_rebases"] == 0
+    assert svc.cr_at(int(25e9)) == (95.0, False)
+
+
+def test_a_jump_ahead_on_one_stream_is_confirmed_by_the_next_message_of_either(make_svc) -> None:
     svc = make_svc(replan_interval_s=2.0, max_lead_s=5.0)
     for k in range(7):
-        feed(svc, k / 2, OPEN, 95.0)
-    # a 57 s link pause, then both streams on: refused until they span max_lead_s
-    plans = [feed(svc, 60 + k / 2, OPEN, 95.0 if k % 2 == 0 else None) for k in range(14)]
-    assert [p for p in plans if p] == [(65.0, "initial", 0)]  # the time base moved on
-    assert rejected(svc) == {"nav_fused: future": 10, "confidence_rate: future": 5}
-    assert svc.details()["time_rebases"] == 1 and svc.cr_at(int(66.5e9)) == (95.0, False)
-    assert svc.timebase.jump_ns == int(62e9)  # from 3.0 s to 65.0 s
+        feed(svc, k / 2, OPEN, 95.0)  # a CR then a fused every 0.5 s
+    # 57 s of silence, then a fused alone, then both again: the first refused, the next taken
+    assert feed(svc, 60.0, OPEN) is None
+    assert feed(svc, 60.5, OPEN) == (60.5, "interval", 0)
+    assert rejected(svc) == {"nav_fused: future": 1}
+    # an isolated bogus stamp in between is refused and confirms nothing later
+    svc.handle(CR, cr(1e6, 95.0))
+    assert feed(svc, 61.0, OPEN, 95.0) is None  # (planned at 60.5: the interval is 2 s)
+    assert rejected(svc) == {"nav_fused: future": 1, "confidence_rate: future": 1}
+    assert svc.timebase.now == int(61e9) and svc.details()["time_rebases"] == 0
 
 
 @pytest.mark.parametrize(("name", "value"), [("max_lead_s", -1.0), ("max_lead_s", math.nan),
