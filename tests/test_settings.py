@@ -117,6 +117,7 @@ OUT_OF_RANGE = [
     (PlannerSettings, "to_cr", math.nan),
     (PlannerSettings, "descent_step_cells", 0.0),
     (PlannerSettings, "map_max_side", 0),
+    (PlannerSettings, "map_max_side", 4097),  # beyond the constrained_map schema's bound
     (PlannerSettings, "query_queue", 0),  # silently 1
     (MonitorSettings, "rotate_size_mib", math.inf),  # OverflowError, exit 1
     (MonitorSettings, "rotate_size_mib", 0.0),  # a new file every flush

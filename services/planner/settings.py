@@ -4,7 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from schemas.registry import load_schema
 from usv.settings import require, require_in
+
+# the largest side a constrained_map image may have (its schema's bound)
+MAP_SIDE_LIMIT = load_schema("constrained_map")["properties"]["width"]["maximum"]
 
 
 @dataclass
@@ -68,6 +72,7 @@ class PlannerSettings:
         require(self, "count", ("map_max_side", "query_queue", "resync_after"))
         require_in(self, ("heuristic_lambda", "alpha_small", "alpha_large", "to_obs", "to_cr"),
                    0.0, 1.0)
+        require_in(self, ("map_max_side",), 1, MAP_SIDE_LIMIT)
         require_in(self, ("initial_cr_pct",), 0.0, 100.0)
         require_in(self, ("a_pct",), 0.0, 100.0, low_open=True)
         require_in(self, ("descent_step_cells",), 0.0, 1.0, low_open=True)

@@ -13,6 +13,7 @@ import pytest
 from schemas.registry import load_schema
 from services.monitor import foxglove_convert as fx
 from services.monitor.foxglove_schemas import SCHEMAS
+from usv.codec import MessageError, encode
 
 
 def example(name: str) -> dict:
@@ -103,6 +104,16 @@ def test_grid_reads_the_size_from_the_png_header_before_decoding(monkeypatch) ->
     m["png_b64"] = base64.b64encode(b"\x89PNG\r\n\x1a\n").decode()  # no header
     with pytest.raises(ValueError, match="not a PNG image"):
         fx.grid_from_map(m)
+
+
+
+def test_a_map_claiming_more_than_4096_cells_a_side_is_refused_by_its_schema() -> None:
+    # the size check above compares the PNG with the message: the message's size is bounded
+    m = example("constrained_map")
+    for side in ("width", "height"):
+        big = {**m, side: 16_000}
+        with pytest.raises(MessageError, match=side):
+            encode("constrained_map", big)
 
 
 def test_alert_log_levels() -> None:
