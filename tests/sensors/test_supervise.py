@@ -8,7 +8,13 @@ from pathlib import Path
 from driver_harness import Collected
 
 from schemas.registry import GPS
-from services.sensors.drivers.base import HEALTHY_RUN_S, Driver, DriverContext, supervise
+from services.sensors.drivers.base import (
+    HEALTHY_RUN_S,
+    PUBLISHING_RUN_S,
+    Driver,
+    DriverContext,
+    supervise,
+)
 from services.sensors.drivers.nmea import NmeaDriver
 from services.sensors.settings import SensorsSettings
 
@@ -58,7 +64,12 @@ def test_crashes_in_a_row_back_off_up_to_retry_max_s() -> None:
 
 def test_a_run_that_published_starts_the_back_off_again() -> None:
     # a voyage's occasional crash costs 0.5 s, not retry_max_s once five have happened
-    assert _waits(7, emits=True) == [0.5] * 7
+    assert _waits(7, emits=True, run_s=PUBLISHING_RUN_S) == [0.5] * 7
+
+
+def test_a_driver_that_publishes_and_crashes_at_once_still_backs_off() -> None:
+    # else a restart every 0.5 s, a traceback each, for ever
+    assert _waits(7, emits=True, run_s=0.1) == [0.5, 1.0, 2.0, 4.0, 8.0, 10.0, 10.0]
 
 
 def test_a_long_run_starts_the_back_off_again() -> None:

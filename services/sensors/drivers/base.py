@@ -40,6 +40,7 @@ Emit = Callable[[Topic, dict], bool]
 Subscribe = Callable[[Topic | tuple[Topic, ...], Callable[[Topic, dict], None]], None]
 log = logging.getLogger(__name__)
 HEALTHY_RUN_S = 30.0  # wall s: a driver run this long before a crash was working (supervise)
+PUBLISHING_RUN_S = 5.0  # wall s: as long, if it published: it was working (supervise)
 
 
 class DriverContext:
@@ -136,9 +137,10 @@ def supervise(driver: Driver, ctx: DriverContext,
               clock: Callable[[], float] = time.monotonic) -> None:
     """Call ``driver.run()`` until it returns (the input ended) or the service stops. A crash
     is logged, reported "degraded" and ``run()`` called again after ``backoff``: the service
-    never dies of its input. The back-off grows over crashes in a row only: a run that
-    published a message or lasted HEALTHY_RUN_S was a working driver, and the count starts
-    again (else, after five crashes in a voyage, each later one cost retry_max_s of data)."""
+    never dies of its input. The back-off grows over crashes in a row only: a run that lasted
+    HEALTHY_RUN_S, or PUBLISHING_RUN_S and published a message, was a working driver, and the
+    count starts again (else, after five crashes in a voyage, each later one cost retry_max_s
+    of data); one that publishes and crashes at once, every time, still backs off."""
     crashes = 0
     while not ctx.stop.is_set():
         t0, published = clock(), ctx.published
@@ -147,7 +149,8 @@ def supervise(driver: Driver, ctx: DriverContext,
             return
         except Exception as exc:
             log.exception("driver %s failed", ctx.settings.driver)
-            if ctx.published > published or clock() - t0 >= HEALTHY_RUN_S:
+            ran_s = clock() - t0
+            if ran_s >= HEALTHY_RUN_S or (ctx.published > published and ran_s >= PUBLISHING_RUN_S):
                 crashes = 0
             wait = backoff(crashes, ctx.settings.retry_max_s)
             ctx.set_status("degraded", error=f"driver failed: {exc!r}", retry_in_s=wait)
