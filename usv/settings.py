@@ -24,6 +24,9 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 SHARED = "vessel"  # the table and env prefix that apply to every service
+# the services a vessel settings file has a table for (usv up starts them in this order:
+# consumers first, so nothing is missed)
+SERVICES = ("monitor", "planner", "fusion", "sensors")
 
 
 def _base_type(tp: Any) -> tuple[Any, bool]:

@@ -28,7 +28,7 @@ from usv.entry import setup_logging
 from usv.session import ZenohSettings, close_session, exit_process, open_session
 from usv.signals import stop_on_signals
 
-SERVICES = ("monitor", "planner", "fusion", "sensors")  # consumers first, so nothing is missed
+SERVICES = settings_mod.SERVICES
 
 
 class Status:

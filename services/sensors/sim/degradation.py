@@ -25,7 +25,8 @@ error (default false: like most receivers, the simulated one does not notice).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+import numbers
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +39,25 @@ _FIELDS = {
     "compass": {"offset_deg", "noise_deg"},
     "freeze": set(),
 }
+# (valid?, what it must be) per numeric field; NaN fails every rule
+_NUMBERS: dict[str, tuple[Callable[[float], bool], str]] = {
+    "start_s": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0 (sim time starts at 0)"),
+    "end_s": (lambda v: v > 0, "a number > 0 (inf: never)"),
+    "within_m": (lambda v: math.isfinite(v) and v > 0, "a positive number"),
+    "range_m": (lambda v: math.isfinite(v) and v > 0, "a positive number"),
+    "tau_s": (lambda v: math.isfinite(v) and v > 0, "a positive number"),
+    "extra_m": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
+    "noise_deg": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
+    "offset_deg": (math.isfinite, "a finite number"),
+}
+_VECTORS = {"region_xy": (4, "[x0, y0, x1, y1]"), "offset_en_m": (2, "[east, north]")}
+
+
+def _number(kind: str, key: str, v: Any, ok: Callable[[float], bool], what: str) -> float:
+    # bool is an int in Python: `start_s = true` must not read as 1 s
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not ok(float(v)):
+        raise ValueError(f"{kind}: {key} must be {what}, got {v!r}")
+    return float(v)
 
 
 @dataclass(frozen=True)
@@ -57,34 +77,40 @@ class Episode:
     noise_deg: float = 0.0
 
     @classmethod
-    def from_table(cls, t: Mapping[str, Any]) -> Episode:
+    def from_table(cls, t: Any) -> Episode:
+        """An episode from its TOML table; ``ValueError`` naming the field for anything else
+        (a wrong type, NaN, a sign that means nothing, an unknown key): checked here, a bad
+        value would otherwise disable a GPS or an episode silently, or crash the loop."""
+        if not isinstance(t, Mapping):
+            raise ValueError(f"an episode is a table with a kind, got {t!r}")
         kind = t.get("kind")
-        if kind not in KINDS:
-            raise ValueError(f"degradation: kind must be one of {KINDS}, got {kind!r}")
-        unknown = set(t) - _FIELDS["common"] - _FIELDS[kind]
+        if not isinstance(kind, str) or kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        known = _FIELDS["common"] | _FIELDS[kind]
+        unknown = set(t) - known
         if unknown:
-            raise ValueError(f"degradation {kind}: unknown fields {sorted(unknown)}")
-        kw: dict[str, Any] = {k: v for k, v in t.items()}
+            raise ValueError(f"{kind}: unknown fields {sorted(unknown)}; known: {sorted(known)}")
+        kw: dict[str, Any] = {"kind": kind}
+        for k, v in t.items():
+            if k in ("report", "name"):
+                tp = bool if k == "report" else str
+                if not isinstance(v, tp):  # TOML has both: never coerce ("no" is not false)
+                    raise ValueError(f"{kind}: {k} must be a {tp.__name__}, got {v!r}")
+                kw[k] = v
+            elif k in _VECTORS:
+                n, what = _VECTORS[k]
+                if not isinstance(v, (list, tuple)) or len(v) != n:
+                    raise ValueError(f"{kind}: {k} must be {what}, got {v!r}")
+                kw[k] = tuple(_number(kind, k, x, math.isfinite, f"{what} of finite numbers")
+                              for x in v)
+            elif k in _NUMBERS:
+                kw[k] = _number(kind, k, v, *_NUMBERS[k])
         if "region_xy" in kw:
-            r = [float(v) for v in kw["region_xy"]]
-            if len(r) != 4:
-                raise ValueError("degradation: region_xy is [x0, y0, x1, y1]")
-            kw["region_xy"] = (min(r[0], r[2]), min(r[1], r[3]), max(r[0], r[2]),
-                               max(r[1], r[3]))
-        if "offset_en_m" in kw:
-            o = [float(v) for v in kw["offset_en_m"]]
-            if len(o) != 2:
-                raise ValueError("degradation: offset_en_m is [east, north]")
-            kw["offset_en_m"] = (o[0], o[1])
-        for k in ("start_s", "end_s", "within_m", "range_m", "extra_m", "tau_s", "offset_deg",
-                  "noise_deg"):
-            if k in kw:
-                kw[k] = float(kw[k])
+            x0, y0, x1, y1 = kw["region_xy"]
+            kw["region_xy"] = (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
         ep = cls(**kw)
         if ep.end_s <= ep.start_s:
-            raise ValueError(f"degradation {kind}: end_s must be after start_s")
-        if ep.range_m <= 0 or ep.tau_s <= 0:
-            raise ValueError(f"degradation {kind}: range_m and tau_s must be positive")
+            raise ValueError(f"{kind}: end_s must be after start_s")
         return ep
 
     def active(self, t_s: float, cell_xy: tuple[float, float], land_m: float) -> bool:

@@ -1,26 +1,94 @@
 """Reading the simulation's setup from settings: chart, start point, degradation episodes.
 
 A scenario file is TOML with ``[[sensors.degradation]]`` tables (so the same file can be passed
-to the whole vessel with ``--settings``) or bare ``[[degradation]]`` tables.
+to the whole vessel with ``--settings``) or bare ``[[degradation]]`` tables. Its other tables
+are other services' settings; the sensors service reads only the episodes, but refuses a table
+or a ``[sensors]`` key it does not know (a misspelt ``[[sensors.degradaton]]`` would otherwise
+give a "degraded" run with no degradation).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
+from collections.abc import Sequence
+from typing import Any
 
 from services.sensors.settings import SensorsSettings
-from services.sensors.sim.degradation import Episode, parse
+from services.sensors.sim.degradation import Episode
 from usv import chart as chart_mod
 from usv.paths import resolve
+from usv.settings import SERVICES, SHARED
+
+_TOP = sorted({"degradation", SHARED, *SERVICES})  # the tables a scenario file may have
+_SENSORS = sorted(f.name for f in dataclasses.fields(SensorsSettings))
+
+
+def _closed(where: str, table: Any, known: Sequence[str]) -> dict[str, Any]:
+    if not isinstance(table, dict):
+        raise ValueError(f"{where} must be a table, got {table!r}")
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown {', '.join(map(repr, unknown))}; known: "
+                         f"{', '.join(known)}")
+    return table
+
+
+def _tables(where: str, v: Any) -> list[tuple[str, Any]]:
+    """(label, entry) per entry of an array of tables."""
+    if not isinstance(v, list):
+        raise ValueError(f"{where} must be an array of tables ([[...]]), got {v!r}")
+    return [(f"{where} #{i}", t) for i, t in enumerate(v, 1)]
 
 
 def episodes(s: SensorsSettings) -> list[Episode]:
-    tables = list(s.degradation)
+    """The scenario file's episodes, then the settings' own; ``ValueError`` naming the file,
+    the episode and the field for a bad one, and for two outages at once or an episode that
+    starts at or after ``duration_s`` (it would never be in force)."""
+    labelled: list[tuple[str, Any]] = []
     if s.scenario:
-        data = tomllib.loads(resolve(s.scenario).read_text())
-        tables = list(data.get("sensors", {}).get("degradation", [])) + \
-            list(data.get("degradation", [])) + tables
-    return parse(tables)
+        path = resolve(s.scenario)
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"scenario {path}: {exc}") from None
+        _closed(f"scenario {path}", data, _TOP)
+        sensors = _closed(f"scenario {path}: [sensors]", data.get("sensors", {}), _SENSORS)
+        labelled += _tables(f"scenario {path}: [[sensors.degradation]]",
+                            sensors.get("degradation", []))
+        labelled += _tables(f"scenario {path}: [[degradation]]", data.get("degradation", []))
+    labelled += _tables("settings: [[sensors.degradation]]", s.degradation)
+    out: list[tuple[str, Episode]] = []
+    for label, t in labelled:
+        try:
+            out.append((label, Episode.from_table(t)))
+        except ValueError as exc:
+            raise ValueError(f"{label}: {exc}") from None
+    _check_schedule(out, s.duration_s)
+    return [ep for _, ep in out]
+
+
+def _check_schedule(eps: list[tuple[str, Episode]], duration_s: float) -> None:
+    if duration_s > 0:
+        for label, ep in eps:
+            if ep.start_s >= duration_s:
+                raise ValueError(f"{label}: starts at start_s = {ep.start_s:g}, not before "
+                                 f"duration_s = {duration_s:g}: it would never be in force")
+    outages = sorted((ep.start_s, label, ep) for label, ep in eps if ep.kind == "outage")
+    for i, (_, la, a) in enumerate(outages):
+        for _, lb, b in outages[i + 1:]:
+            if b.start_s >= a.end_s:
+                break
+            if _boxes_meet(a.region_xy, b.region_xy):  # in disjoint boxes: never both at once
+                raise ValueError(f"{lb}: outage {b.start_s:g}-{b.end_s:g} s overlaps {la} "
+                                 f"({a.start_s:g}-{a.end_s:g} s): make them one outage")
+
+
+def _boxes_meet(a: tuple[float, ...] | None, b: tuple[float, ...] | None) -> bool:
+    """Could both boxes hold at once? None is everywhere."""
+    if a is None or b is None:
+        return True
+    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
 
 
 def load_chart(s: SensorsSettings) -> chart_mod.Chart:
