@@ -24,7 +24,7 @@ from typing import Any
 
 from schemas.registry import PATH, PROGRESS, Topic
 from services.sensors.drivers.base import Driver, DriverContext
-from services.sensors.sim.engine import Simulation
+from services.sensors.sim.engine import Simulation, end_ns
 
 log = logging.getLogger(__name__)
 MAX_LAG_S = 1.0  # further behind the wall clock than this: re-anchor instead of bursting
@@ -183,7 +183,7 @@ class SimDriver(Driver):
     def run(self) -> None:
         s, sim, stop = self.ctx.settings, self.sim, self.ctx.stop
         factor = s.speed_factor
-        end_ns = int(s.duration_s * 1e9) if s.duration_s > 0 else None
+        last_ns = end_ns(s.duration_s) if s.duration_s > 0 else None
         if self.lockstep and not self._wait_for_services():
             return
         wall0, sim0 = time.monotonic(), sim.t_ns
@@ -192,7 +192,7 @@ class SimDriver(Driver):
             if self._paced and not self._wait_for_planner():
                 return
             self._apply_due()
-            if end_ns is not None and sim.t_ns > end_ns:
+            if last_ns is not None and sim.t_ns > last_ns:
                 self.finished = True
                 log.info("simulation reached duration_s = %.1f", s.duration_s)
                 return

@@ -36,6 +36,12 @@ def _period_ns(hz: float, what: str) -> int:
     return int(round(1e9 / hz))
 
 
+def end_ns(duration_s: float) -> int:
+    """Sim time of the last step of a run of ``duration_s``, live and offline alike: rounded
+    like the periods above (int() made 4.1 s 4.099999999 s and lost the step at 4.10 s)."""
+    return int(round(duration_s * 1e9))
+
+
 class Simulation:
     def __init__(self, s: SensorsSettings, chart: Chart | None = None) -> None:
         self.s = s

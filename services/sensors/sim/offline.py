@@ -18,7 +18,7 @@ from collections.abc import Iterator
 
 from schemas.registry import Topic
 from services.sensors.settings import SensorsSettings
-from services.sensors.sim.engine import Simulation
+from services.sensors.sim.engine import Simulation, end_ns
 from usv.chart import Chart
 
 
@@ -42,6 +42,6 @@ def run(settings: SensorsSettings, duration_s: float,
         path = (path or [pos]) + [tuple(goal_en)]
     if path:
         sim.set_path(path)
-    end_ns = int(round(duration_s * 1e9))
-    while sim.t_ns <= end_ns:
+    last_ns = end_ns(duration_s)
+    while sim.t_ns <= last_ns:
         yield from sim.step()
