@@ -108,3 +108,15 @@ def test_a_new_path_is_followed_from_its_nearest_segment() -> None:
     assert g.k == 1
     cmd = g.command((150.0, 5.0), math.radians(90), 1.5)
     assert 90 < math.degrees(cmd.heading_rad) < 180  # east, turning back down to the line
+
+
+@pytest.mark.parametrize("offset_m", [0.0, 2.0])  # at the goal; inside goal_radius_m (4 m)
+def test_a_goal_already_reached_is_arrived_at_without_a_crash(offset_m: float) -> None:
+    # was ZeroDivisionError: a one-point path at the vessel's position is a zero-length segment
+    g = Guidance(GuidanceParams(), home=(0.0, 0.0))
+    g.set_path([(10.0 + offset_m, 20.0)], (10.0, 20.0))  # a live one-point path
+    assert g.command((10.0, 20.0), 0.0, 1.5).speed_mps == 0.0 and g.state == "arrived"
+    s = SensorsSettings(seed=1)
+    v = Simulation(s).vessel
+    tr = _truth(s, 1.0, goal_en=(v.east_m + offset_m, v.north_m))  # offline, goal = start
+    assert tr[-1]["state"] == "arrived"

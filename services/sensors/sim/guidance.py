@@ -105,7 +105,10 @@ class Guidance:
 def _along(a: EN, b: EN, pos: EN) -> float:
     """Fraction of segment a→b covered by the projection of ``pos`` on it."""
     dx, dy = b[0] - a[0], b[1] - a[1]
-    return ((pos[0] - a[0]) * dx + (pos[1] - a[1]) * dy) / (dx * dx + dy * dy)
+    len2 = dx * dx + dy * dy
+    if len2 == 0.0:  # a one-point path at the vessel's position: covered (then "arrived")
+        return 1.0
+    return ((pos[0] - a[0]) * dx + (pos[1] - a[1]) * dy) / len2
 
 
 def _nearest_segment(pts: list[EN], pos: EN) -> int:
