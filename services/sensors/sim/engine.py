@@ -8,6 +8,7 @@ stamped with simulation time (stamp_ns from 0).
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Sequence
 
@@ -28,6 +29,8 @@ from services.sensors.sim.sensor_models import (
 )
 from services.sensors.sim.vessel import VesselParams, VesselState, step
 from usv.chart import Chart
+
+log = logging.getLogger(__name__)
 
 
 def _period_ns(hz: float, what: str) -> int:
@@ -79,6 +82,7 @@ class Simulation:
         self.t_ns = 0
         self.fx = Effects()
         self.plans = 0
+        self.aground = 0  # steps with the true position on a land cell (the vessel is kinematic)
 
     # --- inputs ------------------------------------------------------------------------------
     def set_path(self, en_m: Sequence[Sequence[float]]) -> None:
@@ -103,14 +107,19 @@ class Simulation:
         v = self.vessel
         return {"sim_time_s": self.t_ns / 1e9, "vessel_state": self.state, "plans": self.plans,
                 "goal_distance_m": None if g is None else math.dist(g, (v.east_m, v.north_m)),
-                "land_distance_m": self.land_distance_m(), "degraded_by": list(self.fx.active)}
+                "land_distance_m": self.land_distance_m(), "degraded_by": list(self.fx.active),
+                "aground": self.aground}
 
     # --- one step ----------------------------------------------------------------------------
     def step(self) -> list[tuple[Topic, dict]]:
         """Messages due at the current sim time, then advance the vessel one IMU period."""
         t_ns, v = self.t_ns, self.vessel
         t_s = t_ns / 1e9
-        self.fx = effects(self.episodes, t_s, self.cell_xy, self.land_distance_m())
+        cell = self.cell_xy  # once per step: it is most of the step's chart cost
+        land_cells = self.chart.distance_at(*cell)  # 0 on land (and off the chart)
+        self.fx = effects(self.episodes, t_s, cell, land_cells * self.geo.cell_m)
+        if land_cells == 0.0 and self.geo.contains_cell(*cell):
+            self._aground(t_s, cell)
         out: list[tuple[Topic, dict]] = []
         heading_deg = math.degrees(v.heading_rad) % 360.0
         if t_ns >= self._due[TRUTH.name]:
@@ -134,6 +143,14 @@ class Simulation:
         self.vessel = step(v, self.vp, cmd.heading_rad, cmd.speed_mps, self.step_ns / 1e9)
         self.t_ns += self.step_ns
         return out
+
+    def _aground(self, t_s: float, cell: tuple[float, float]) -> None:
+        """Count a step on land: nothing stops the kinematic vessel there, so a path or start
+        across land would otherwise go unnoticed. Off the chart is not counted."""
+        self.aground += 1
+        if self.aground == 1:
+            log.warning("vessel aground at t=%.2f s: true position on land cell (%d, %d)", t_s,
+                        *map(math.floor, cell))
 
     def _truth(self, t_ns: int, heading_deg: float) -> dict:
         v = self.vessel
