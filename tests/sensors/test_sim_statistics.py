@@ -72,6 +72,21 @@ def test_gps_bias_is_gauss_markov_with_configured_sigma_and_tau() -> None:
     assert reported == pytest.approx(2.0)
 
 
+@pytest.mark.parametrize(("sigmas", "want"), [
+    ((6.0, 0.0), math.exp(-1)),  # a second episode active but adding nothing (out of range)
+    ((6.0, 4.0), (36 * math.exp(-1) + 16 * math.exp(-8)) / 52),
+])
+def test_overlapping_multipath_episodes_add_each_with_its_own_tau(sigmas, want) -> None:
+    # episodes 0 (tau 8 s) and 1 (tau 1 s) at once: one process with the last one's tau made
+    # the 8 s multipath white (lag-8 autocorrelation ~0 instead of 1/e)
+    model = GpsModel(GpsParams(noise_m=0.0, bias_m=0.0), np.random.default_rng(3))
+    fx = Effects(multipath=((0, sigmas[0], 8.0), (1, sigmas[1], 1.0)))
+    xs = np.array([model.measure(float(t), 0.0, 0.0, (0.0, 0.0), fx)["east_m"]
+                   for t in range(40000)])
+    assert xs.std() == pytest.approx(math.hypot(*sigmas), rel=0.05)
+    assert np.corrcoef(xs[:-8], xs[8:])[0, 1] == pytest.approx(want, abs=0.04)
+
+
 def test_imu_at_rest_noise_and_gravity(held) -> None:
     acc = np.array([m["accel_mps2"] for m in held["imu"]])
     gyr = np.array([m["gyro_radps"] for m in held["imu"]])

@@ -133,8 +133,9 @@ class Effects:
     gps_out: bool = False
     gps_frozen: bool = False  # the position repeats the last one before the freeze
     gps_offset_en_m: tuple[float, float] = (0.0, 0.0)
-    multipath_sigma_m: float = 0.0  # combined (root-sum-square) extra coloured noise
-    multipath_tau_s: float = 5.0
+    # (episode index, σ here, τ) of each active multipath episode, in episode order: each is its
+    # own coloured process (sensor_models.GpsModel), so overlapping ones add with their own τ
+    multipath: tuple[tuple[int, float, float], ...] = ()
     compass_offset_deg: float = 0.0
     compass_noise_deg: float = 0.0
     reported_extra_m: float = 0.0  # extra error the receiver admits to (report = true)
@@ -144,9 +145,9 @@ class Effects:
 def effects(episodes: Iterable[Episode], t_s: float, cell_xy: tuple[float, float],
             land_m: float) -> Effects:
     fx = Effects()
-    mp2, rep2, names = 0.0, 0.0, []
+    rep2, names, mp = 0.0, [], []
     oe, on = 0.0, 0.0
-    for ep in episodes:
+    for i, ep in enumerate(episodes):
         if not ep.active(t_s, cell_xy, land_m):
             continue
         names.append(ep.name or ep.kind)
@@ -160,15 +161,14 @@ def effects(episodes: Iterable[Episode], t_s: float, cell_xy: tuple[float, float
                 rep2 += ep.offset_en_m[0] ** 2 + ep.offset_en_m[1] ** 2
         elif ep.kind == "multipath":
             s = ep.multipath_sigma_m(land_m)
-            mp2 += s * s
-            fx.multipath_tau_s = ep.tau_s
+            mp.append((i, s, ep.tau_s))
             if ep.report:
                 rep2 += s * s
         elif ep.kind == "compass":
             fx.compass_offset_deg += ep.offset_deg
             fx.compass_noise_deg = math.hypot(fx.compass_noise_deg, ep.noise_deg)
     fx.gps_offset_en_m = (oe, on)
-    fx.multipath_sigma_m = math.sqrt(mp2)
+    fx.multipath = tuple(mp)
     fx.reported_extra_m = math.sqrt(rep2)
     fx.active = tuple(names)
     return fx

@@ -3,8 +3,9 @@ a measurement out (as the numbers of the message, without stamp/source).
 
 GPS: position = truth + white noise + a wandering bias (first-order Gauss-Markov, exact
 discretisation: b_k+1 = phi b_k + sqrt(1 - phi^2) sigma w, phi = exp(-dt / tau)) + whatever the
-active degradation adds. Reported accuracy (1-sigma per axis) = sqrt(noise^2 + bias^2), plus any
-extra error an episode marked ``report`` admits.
+active degradation adds (each multipath episode its own coloured process). Reported accuracy
+(1-sigma per axis) = sqrt(noise^2 + bias^2), plus any extra error an episode marked ``report``
+admits.
 IMU: body FRD specific force of the kinematic hull (surge acceleration; centripetal u*r to
 starboard; +g on z as the schema states) and yaw rate, plus a per-run constant bias and white
 noise per sample.
@@ -22,6 +23,7 @@ from services.sensors.sim.degradation import Effects
 from usv.geo import wrap360
 
 G_MPS2 = 9.80665
+NO_MULTIPATH_TAU_S = 5.0  # τ of the first multipath process while no episode is active
 
 
 @dataclass
@@ -37,21 +39,48 @@ class GpsModel:
     def __init__(self, p: GpsParams, rng: np.random.Generator) -> None:
         self.p, self.rng = p, rng
         self.bias = rng.standard_normal(2) * p.bias_m  # start in the stationary distribution
-        self.multipath = np.zeros(2)  # unit-variance coloured process, scaled by the episode
+        # unit-variance coloured processes, scaled by their multipath episode's σ: the first
+        # active episode's (in episode order) and, while episodes overlap, one per further one
+        self.multipath = np.zeros(2)
+        self._more: dict[int, tuple[float, np.ndarray]] = {}  # episode index: (t_s, state)
         self._t: float | None = None
         self._last_en: tuple[float, float] | None = None  # the last fix's position (a freeze)
 
     def _advance(self, t_s: float, fx: Effects) -> None:
         dt = 0.0 if self._t is None else t_s - self._t
         self._t = t_s
-        if dt <= 0:
-            return
-        phi = math.exp(-dt / self.p.bias_tau_s)
-        self.bias = phi * self.bias + math.sqrt(1 - phi * phi) * self.p.bias_m * \
-            self.rng.standard_normal(2)
-        phi_m = math.exp(-dt / fx.multipath_tau_s)
-        self.multipath = phi_m * self.multipath + math.sqrt(1 - phi_m * phi_m) * \
-            self.rng.standard_normal(2)
+        if dt > 0:
+            phi = math.exp(-dt / self.p.bias_tau_s)
+            self.bias = phi * self.bias + math.sqrt(1 - phi * phi) * self.p.bias_m * \
+                self.rng.standard_normal(2)
+            first = fx.multipath[0][2] if fx.multipath else NO_MULTIPATH_TAU_S
+            self.multipath = _gauss_markov(self.multipath, dt, first, self.rng)
+        self._advance_more(t_s, fx)
+
+    def _advance_more(self, t_s: float, fx: Effects) -> None:
+        """The processes of the multipath episodes active beside the first: each from a
+        stationary draw when it starts beside another, then with its own τ (one process for
+        all, with the last episode's τ, made an 8 s multipath white beside a 1 s one). Drawn
+        only while episodes overlap, so a run without overlaps draws what it always drew. An
+        episode that becomes the first one takes over the first process."""
+        more = {}
+        for i, _, tau in fx.multipath[1:]:
+            prev = self._more.get(i)
+            if prev is None:
+                more[i] = (t_s, self.rng.standard_normal(2))
+            elif t_s > prev[0]:
+                more[i] = (t_s, _gauss_markov(prev[1], t_s - prev[0], tau, self.rng))
+            else:  # the same instant again
+                more[i] = prev
+        self._more = more
+
+    def _multipath_error(self, fx: Effects) -> np.ndarray:
+        if not fx.multipath:
+            return np.zeros(2)
+        err = fx.multipath[0][1] * self.multipath
+        for i, sigma, _ in fx.multipath[1:]:
+            err = err + sigma * self._more[i][1]
+        return err
 
     def measure(self, t_s: float, east_m: float, north_m: float, vel_en: tuple[float, float],
                 fx: Effects) -> dict | None:
@@ -61,7 +90,7 @@ class GpsModel:
         vel_noise = self.rng.standard_normal(2) * self.p.speed_noise_mps
         if fx.gps_out:
             return None
-        err = white + self.bias + fx.multipath_sigma_m * self.multipath
+        err = white + self.bias + self._multipath_error(fx)
         ve, vn = vel_en[0] + vel_noise[0], vel_en[1] + vel_noise[1]
         sog = math.hypot(ve, vn)
         accuracy = math.sqrt(self.p.noise_m ** 2 + self.p.bias_m ** 2 + fx.reported_extra_m ** 2)
@@ -119,3 +148,10 @@ class CompassModel:
         h = heading_deg + self.p.bias_deg + n[0] * self.p.noise_deg + fx.compass_offset_deg + \
             n[1] * fx.compass_noise_deg
         return wrap360(h), max(self.p.noise_deg, 0.01)
+
+
+def _gauss_markov(x: np.ndarray, dt: float, tau_s: float, rng: np.random.Generator
+                  ) -> np.ndarray:
+    """A unit-variance first-order Gauss-Markov process (2 axes) advanced by dt."""
+    phi = math.exp(-dt / tau_s)
+    return phi * x + math.sqrt(1 - phi * phi) * rng.standard_normal(2)
