@@ -87,6 +87,22 @@ def test_overlapping_multipath_episodes_add_each_with_its_own_tau(sigmas, want) 
     assert np.corrcoef(xs[:-8], xs[8:])[0, 1] == pytest.approx(want, abs=0.04)
 
 
+def test_a_multipath_process_runs_on_while_an_earlier_episode_starts_and_stops() -> None:
+    # episode 1 (tau 60 s) all along, episode 0 only at 100-200 s adding nothing: episode 1's
+    # error must run on through both instants (its process was handed over at each: ~0.01)
+    always, brief = (1, 1.0, 60.0), (0, 0.0, 1.0)
+    at: dict[int, list[float]] = {99: [], 100: [], 199: [], 200: []}
+    for seed in range(300):
+        model = GpsModel(GpsParams(noise_m=0.0, bias_m=0.0), np.random.default_rng(seed))
+        for t in range(201):
+            on = (brief, always) if 100 <= t < 200 else (always,)
+            e = model.measure(float(t), 0.0, 0.0, (0.0, 0.0), Effects(multipath=on))["east_m"]
+            if t in at:
+                at[t].append(e)
+    for t in (100, 200):
+        assert np.corrcoef(at[t - 1], at[t])[0, 1] > 0.95  # exp(-1/60) = 0.983
+
+
 def test_imu_at_rest_noise_and_gravity(held) -> None:
     acc = np.array([m["accel_mps2"] for m in held["imu"]])
     gyr = np.array([m["gyro_radps"] for m in held["imu"]])

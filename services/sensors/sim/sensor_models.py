@@ -39,9 +39,11 @@ class GpsModel:
     def __init__(self, p: GpsParams, rng: np.random.Generator) -> None:
         self.p, self.rng = p, rng
         self.bias = rng.standard_normal(2) * p.bias_m  # start in the stationary distribution
-        # unit-variance coloured processes, scaled by their multipath episode's σ: the first
-        # active episode's (in episode order) and, while episodes overlap, one per further one
+        # unit-variance coloured processes, scaled by their multipath episode's σ: the first,
+        # drawn at every fix (a run without overlaps draws as it always did), is owned by one
+        # active episode; while episodes overlap, each other one has its own
         self.multipath = np.zeros(2)
+        self._owner: int | None = None  # index of the episode owning self.multipath
         self._more: dict[int, tuple[float, np.ndarray]] = {}  # episode index: (t_s, state)
         self._t: float | None = None
         self._last_en: tuple[float, float] | None = None  # the last fix's position (a freeze)
@@ -49,22 +51,28 @@ class GpsModel:
     def _advance(self, t_s: float, fx: Effects) -> None:
         dt = 0.0 if self._t is None else t_s - self._t
         self._t = t_s
+        taus = {i: tau for i, _, tau in fx.multipath}
+        if self._owner not in taus:  # its episode ended: the next to start without one takes it
+            self._owner = None
+        if self._owner is None:
+            self._owner = next((i for i in taus if i not in self._more), None)
         if dt > 0:
             phi = math.exp(-dt / self.p.bias_tau_s)
             self.bias = phi * self.bias + math.sqrt(1 - phi * phi) * self.p.bias_m * \
                 self.rng.standard_normal(2)
-            first = fx.multipath[0][2] if fx.multipath else NO_MULTIPATH_TAU_S
-            self.multipath = _gauss_markov(self.multipath, dt, first, self.rng)
-        self._advance_more(t_s, fx)
+            tau = NO_MULTIPATH_TAU_S if self._owner is None else taus[self._owner]
+            self.multipath = _gauss_markov(self.multipath, dt, tau, self.rng)
+        self._advance_more(t_s, taus)
 
-    def _advance_more(self, t_s: float, fx: Effects) -> None:
-        """The processes of the multipath episodes active beside the first: each from a
-        stationary draw when it starts beside another, then with its own τ (one process for
-        all, with the last episode's τ, made an 8 s multipath white beside a 1 s one). Drawn
-        only while episodes overlap, so a run without overlaps draws what it always drew. An
-        episode that becomes the first one takes over the first process."""
+    def _advance_more(self, t_s: float, taus: dict[int, float]) -> None:
+        """The processes of the active multipath episodes but the owner of the first: each from
+        a stationary draw when it starts beside another, then with its own τ, kept as long as
+        its episode is active (one process for all, with the last episode's τ, made an 8 s
+        multipath white beside a 1 s one). Drawn only while episodes overlap."""
         more = {}
-        for i, _, tau in fx.multipath[1:]:
+        for i, tau in taus.items():
+            if i == self._owner:
+                continue
             prev = self._more.get(i)
             if prev is None:
                 more[i] = (t_s, self.rng.standard_normal(2))
@@ -75,11 +83,9 @@ class GpsModel:
         self._more = more
 
     def _multipath_error(self, fx: Effects) -> np.ndarray:
-        if not fx.multipath:
-            return np.zeros(2)
-        err = fx.multipath[0][1] * self.multipath
-        for i, sigma, _ in fx.multipath[1:]:
-            err = err + sigma * self._more[i][1]
+        err = np.zeros(2)
+        for i, sigma, _ in fx.multipath:
+            err = err + sigma * (self.multipath if i == self._owner else self._more[i][1])
         return err
 
     def measure(self, t_s: float, east_m: float, north_m: float, vel_en: tuple[float, float],
