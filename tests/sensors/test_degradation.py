@@ -147,6 +147,8 @@ def test_default_scenario_file_has_the_three_kinds_fusion_needs() -> None:
 @pytest.mark.parametrize("path", sorted(str(p.relative_to(ROOT))
                                         for p in (ROOT / "scenarios").glob("*.toml")))
 def test_every_scenario_file_parses(path: str) -> None:
-    # the benchmarks' hold-outs are run by hand: a broken one should fail here, not there
-    for e in episodes(SensorsSettings(scenario=path)):
-        assert e.start_s < e.end_s
+    # the benchmarks' hold-outs are run by hand: a broken one should fail here, not there; at
+    # the CR benchmark's 600 s too (plymouth's and harbour's compass episode starts at 600 s)
+    for duration_s in (0.0, 600.0):
+        for e in episodes(SensorsSettings(scenario=path, duration_s=duration_s)):
+            assert e.start_s < e.end_s

@@ -59,19 +59,24 @@ def test_a_malformed_scenario_file_is_refused_naming_it(tmp_path: Path, text: st
         episodes(SensorsSettings(scenario=str(f)))
 
 
-def test_overlapping_outages_are_refused_unless_their_boxes_are_apart() -> None:
-    a = {"kind": "outage", "start_s": 10.0, "end_s": 50.0}
-    with pytest.raises(ValueError, match="#2: outage 20-60 s overlaps .*#1 .*10-50 s"):
-        episodes(SensorsSettings(degradation=[a, {**a, "start_s": 20.0, "end_s": 60.0}]))
-    episodes(SensorsSettings(degradation=[a, {**a, "start_s": 50.0, "end_s": 60.0}]))  # abut
-    episodes(SensorsSettings(degradation=[{**a, "region_xy": [0, 0, 10, 10]},
-                                          {**a, "region_xy": [20, 0, 30, 10]}]))
+def test_overlapping_outages_are_taken_they_combine() -> None:
+    # one near land and one timed can only be written as two (the review of the first version)
+    near = {"kind": "outage", "start_s": 0.0, "within_m": 10.0}
+    assert len(episodes(SensorsSettings(degradation=[
+        near, {"kind": "outage", "start_s": 5.0, "end_s": 9.0}]))) == 2
+
+
+def test_hyphenated_sensors_keys_in_a_scenario_file_are_taken(tmp_path: Path) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text('[sensors]\ngps-noise-m = 2.0\n[[sensors.degradation]]\nkind = "outage"\n')
+    assert [ep.kind for ep in episodes(SensorsSettings(scenario=str(f)))] == ["outage"]
 
 
 def test_an_episode_after_the_duration_is_refused() -> None:
-    late = {"kind": "outage", "start_s": 100.0, "end_s": 200.0}
-    with pytest.raises(ValueError, match="start_s = 100, not before duration_s = 100"):
+    late = {"kind": "outage", "start_s": 100.5, "end_s": 200.0}
+    with pytest.raises(ValueError, match="start_s = 100.5, after duration_s = 100"):
         episodes(SensorsSettings(duration_s=100.0, degradation=[late]))
+    # one at the duration is in force at the last step (plymouth.toml's compass at 600 s)
     assert episodes(SensorsSettings(duration_s=100.5, degradation=[late]))
     assert episodes(SensorsSettings(degradation=[late]))  # 0: runs for ever
 

@@ -27,7 +27,8 @@ _SENSORS = sorted(f.name for f in dataclasses.fields(SensorsSettings))
 def _closed(where: str, table: Any, known: Sequence[str]) -> dict[str, Any]:
     if not isinstance(table, dict):
         raise ValueError(f"{where} must be a table, got {table!r}")
-    unknown = sorted(set(table) - set(known))
+    # a settings key may be written with hyphens (usv/settings.py reads gps-noise-m as gps_noise_m)
+    unknown = sorted(k for k in table if k.replace("-", "_") not in known)
     if unknown:
         raise ValueError(f"{where}: unknown {', '.join(map(repr, unknown))}; known: "
                          f"{', '.join(known)}")
@@ -69,26 +70,11 @@ def episodes(s: SensorsSettings) -> list[Episode]:
 
 
 def _check_schedule(eps: list[tuple[str, Episode]], duration_s: float) -> None:
-    if duration_s > 0:
+    if duration_s > 0:  # the last step is at duration_s (engine.end_ns): start_s = it is in force
         for label, ep in eps:
-            if ep.start_s >= duration_s:
-                raise ValueError(f"{label}: starts at start_s = {ep.start_s:g}, not before "
+            if ep.start_s > duration_s:
+                raise ValueError(f"{label}: starts at start_s = {ep.start_s:g}, after "
                                  f"duration_s = {duration_s:g}: it would never be in force")
-    outages = sorted((ep.start_s, label, ep) for label, ep in eps if ep.kind == "outage")
-    for i, (_, la, a) in enumerate(outages):
-        for _, lb, b in outages[i + 1:]:
-            if b.start_s >= a.end_s:
-                break
-            if _boxes_meet(a.region_xy, b.region_xy):  # in disjoint boxes: never both at once
-                raise ValueError(f"{lb}: outage {b.start_s:g}-{b.end_s:g} s overlaps {la} "
-                                 f"({a.start_s:g}-{a.end_s:g} s): make them one outage")
-
-
-def _boxes_meet(a: tuple[float, ...] | None, b: tuple[float, ...] | None) -> bool:
-    """Could both boxes hold at once? None is everywhere."""
-    if a is None or b is None:
-        return True
-    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
 
 
 def load_chart(s: SensorsSettings) -> chart_mod.Chart:
