@@ -3,7 +3,10 @@ near land, an outage, a position jump, a compass disturbance), through the fusio
 
 Prints Spearman's rho between CR and the true position error of the fused estimate at each CR
 message, and the ROC AUC of (100 - CR) for detecting "true error > 2x nominal GPS error", against
-a naive baseline: confidence from the covariance trace alone (-sigma(P_pos)).
+a naive baseline: confidence from the covariance trace alone (-sigma(P_pos)). Beside them, two
+bounds no CR can pass in practice: a perfect yes/no detector of those samples, and an oracle that
+knows every part of the fused error but the simulated receiver's wandering bias (read from the
+simulator), which no input observes: it ranks by |fused error - bias|.
 Goal (issue 4): rho <= -0.6 and AUC >= 0.85.
 
     python bench/fusion_cr.py [--duration 600] [--seed 0 [1 2 ...]] [--set fusion_setting=value ...]
@@ -28,6 +31,7 @@ from services.fusion import confidence  # noqa: E402
 from services.fusion.engine import FusionEngine  # noqa: E402
 from services.fusion.settings import FusionSettings  # noqa: E402
 from services.sensors.settings import SensorsSettings  # noqa: E402
+from services.sensors.sim.engine import Simulation  # noqa: E402
 from services.sensors.sim.offline import run  # noqa: E402
 from usv import chart as chart_mod  # noqa: E402
 from usv import settings as settings_mod  # noqa: E402
@@ -53,11 +57,12 @@ def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> di
     ch = chart_mod.load(ss.chart)
     path = [ch.geo.cell_to_en(x + 0.5, y + 0.5) for x, y in PATH_XY]
     eng = FusionEngine(fs, ch.geo)
+    sim = Simulation(ss, ch)
     truth_t: list[int] = []
     truth_en: list[tuple[float, float]] = []
-    samples = []  # (stamp, cr, mode, fused e, n, sigma(P_pos))
+    samples = []  # (stamp, cr, mode, fused e, n, sigma(P_pos), receiver bias e, n)
     fixes: list[tuple[int, float, float]] = []  # raw GPS fixes, east/north
-    for topic, msg in run(ss, duration, path_en=path, chart=ch):
+    for topic, msg in run(ss, duration, path_en=path, chart=ch, sim=sim):
         if topic is TRUTH:
             truth_t.append(msg["stamp_ns"])
             truth_en.append((msg["east_m"], msg["north_m"]))
@@ -67,8 +72,10 @@ def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> di
         for out_topic, out in eng.handle(topic, msg):
             if out_topic is CR:
                 x = eng.kf.x[:, 0]
+                b = sim.gps.bias  # the simulated receiver's own bias at its latest fix
                 samples.append((out["stamp_ns"], out["cr_pct"], out["mode"], float(x[0]),
-                                float(x[1]), confidence.sigma(eng.kf.P[:2, :2])))
+                                float(x[1]), confidence.sigma(eng.kf.P[:2, :2]), float(b[0]),
+                                float(b[1])))
 
     def truth_at(t: int) -> tuple[float, float]:
         i = min(max(bisect.bisect_left(truth_t, t), 1), len(truth_t) - 1)
@@ -77,17 +84,23 @@ def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> di
         (e0, n0), (e1, n1) = truth_en[i - 1], truth_en[i]
         return e0 + w * (e1 - e0), n0 + w * (n1 - n0)
 
-    err = [math.hypot(e - truth_at(t)[0], n - truth_at(t)[1]) for t, _, _, e, n, _ in samples]
+    err = [math.hypot(e - truth_at(t)[0], n - truth_at(t)[1]) for t, _, _, e, n, *_ in samples]
+    # the fused error less the receiver's bias (which the filter passes nearly whole: τ 120 s):
+    # every part of the error but the one no input observes
+    unbiased = [math.hypot(e - truth_at(t)[0] - be, n - truth_at(t)[1] - bn)
+                for t, _, _, e, n, _, be, bn in samples]
     raw = [math.hypot(e - truth_at(t)[0], n - truth_at(t)[1]) for t, e, n in fixes]
     return {"t": np.array([s[0] for s in samples]) * 1e-9, "cr": np.array([s[1] for s in samples]),
             "mode": np.array([s[2] for s in samples]), "err": np.array(err),
             "sigma": np.array([s[5] for s in samples]), "raw": np.array(raw),
+            "unbiased": np.array(unbiased),
             # nominal GPS error: horizontal RMS of a healthy fix, sqrt(2) x the per-axis 1-sigma
             "nominal": math.sqrt(2.0) * math.hypot(ss.gps_noise_m, ss.gps_bias_m)}
 
 
-def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
-    """Print the run's numbers; returns (rho, AUC, naive rho, naive AUC)."""
+def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
+    """Print the run's numbers; returns (rho, AUC, naive rho, naive AUC, the perfect detector's
+    rho, the all-but-bias oracle's rho)."""
     err_a, cr_a, naive_a, modes = d["err"], d["cr"], -d["sigma"], d["mode"]
     raw, nominal = d["raw"], d["nominal"]
     fused_upd = err_a[modes == "update"]
@@ -95,8 +108,16 @@ def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
     rho = spearmanr(cr_a, err_a).statistic
     rho_n = spearmanr(naive_a, err_a).statistic
     auc, auc_n = roc_auc(bad, -cr_a), roc_auc(bad, -naive_a)
+    # what rho a perfect yes/no detector of the positives would reach: within the healthy
+    # majority a consistency measure cannot rank (the innovation is independent of the error)
+    rho_o = spearmanr(-bad.astype(float), err_a).statistic
+    # ...and a score that knows every part of the fused error exactly but the receiver's bias:
+    # E|b + m| given m, b ~ N(0, bias² I), rises with |m|, so -|m| ranks as it does
+    score_u = -d["unbiased"]
+    rho_u = spearmanr(score_u, err_a).statistic
+    out = (rho, auc, rho_n, auc_n, rho_o, rho_u)
     if not verbose:
-        return rho, auc, rho_n, auc_n
+        return out
     print(f"filter sanity: raw fix error RMS / median {math.sqrt(float(np.mean(raw ** 2))):.2f}"
           f" / {np.median(raw):.2f} m over {len(raw)} fixes; fused error at the "
           f"{len(fused_upd)} fused fixes {math.sqrt(float(np.mean(fused_upd ** 2))):.2f} / "
@@ -114,10 +135,9 @@ def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
         print(f"  {m:9} n {int(sel.sum()):4}  mean CR {cr_a[sel].mean():6.1f}  mean error "
               f"{err_a[sel].mean():6.2f} m  error > threshold {int(bad[sel].sum()):4}  of which "
               f"CR >= 80: {int((bad & sel & (cr_a >= 80)).sum())}")
-    # what rho a perfect yes/no detector of the positives would reach: within the healthy
-    # majority a consistency measure cannot rank (the innovation is independent of the error)
-    rho_o = spearmanr(-bad.astype(float), err_a).statistic
     print(f"{'bound: perfect detector':24}{rho_o:>14.3f}{1.0:>10.3f}  (binary: 1 if positive)")
+    print(f"{'bound: all but bias':24}{rho_u:>14.3f}{roc_auc(bad, -score_u):>10.3f}  "
+          "(-|fused error - receiver bias|: an oracle)")
     # ...and the CR among the healthy update samples (true error below the threshold), which
     # that argument says it cannot rank
     ok = ~bad & (modes == "update")
@@ -134,7 +154,7 @@ def report(d: dict, verbose: bool = True) -> tuple[float, float, float, float]:
     print(f"goal rho <= -0.6: {'met' if rho <= -0.6 else 'NOT met'}; AUC >= 0.85: "
           f"{'met' if auc >= 0.85 else 'NOT met'}; vs naive: rho {rho / rho_n:.2f}x, "
           f"AUC {auc / auc_n:.2f}x")
-    return rho, auc, rho_n, auc_n
+    return out
 
 
 def spans(t: np.ndarray, mask: np.ndarray, gap_s: float = 3.0) -> list[tuple[float, float, int]]:
@@ -183,11 +203,14 @@ def main(argv: list[str] | None = None) -> int:
             print_spans(d)
     if len(rows) > 1:
         print(f"summary {a.scenario} {' '.join(a.set)}")
-        print(f"{'seed':>6}{'CR rho':>9}{'CR AUC':>9}{'naive rho':>11}{'naive AUC':>11}")
-        for seed, rho, auc, rho_n, auc_n in rows:
-            print(f"{seed:>6}{rho:>9.3f}{auc:>9.3f}{rho_n:>11.3f}{auc_n:>11.3f}")
+        print(f"{'seed':>6}{'CR rho':>9}{'CR AUC':>9}{'naive rho':>11}{'naive AUC':>11}"
+              f"{'rho bounds: yes/no':>20}{'all but bias':>14}")
+        for seed, rho, auc, rho_n, auc_n, rho_o, rho_u in rows:
+            print(f"{seed:>6}{rho:>9.3f}{auc:>9.3f}{rho_n:>11.3f}{auc_n:>11.3f}{rho_o:>20.3f}"
+                  f"{rho_u:>14.3f}")
         m = np.array([r[1:] for r in rows]).mean(axis=0)
-        print(f"{'mean':>6}{m[0]:>9.3f}{m[1]:>9.3f}{m[2]:>11.3f}{m[3]:>11.3f}")
+        print(f"{'mean':>6}{m[0]:>9.3f}{m[1]:>9.3f}{m[2]:>11.3f}{m[3]:>11.3f}{m[4]:>20.3f}"
+              f"{m[5]:>14.3f}")
     return 0
 
 
