@@ -6,11 +6,14 @@ message, and the ROC AUC of (100 - CR) for detecting "true error > 2x nominal GP
 a naive baseline: confidence from the covariance trace alone (-sigma(P_pos)). Beside them, two
 bounds no CR can pass in practice: a perfect yes/no detector of those samples, and an oracle that
 knows every part of the fused error but the simulated receiver's wandering bias (read from the
-simulator), which no input observes: it ranks by |fused error - bias|.
+simulator), which no input observes: it ranks by |fused error - bias|. With --state-bound K, a
+third: a score that knows the degradation state exactly (where, when and how much multipath, the
+outage, the jump) but no noise of this run: the mean true error at each stamp over K runs of
+other seeds (the same path and schedule; the simulated vessel steers by its true state).
 Goal (issue 4): rho <= -0.6 and AUC >= 0.85.
 
     python bench/fusion_cr.py [--duration 600] [--seed 0 [1 2 ...]] [--set fusion_setting=value ...]
-        [--scenario scenarios/degraded_default.toml] [--spans]
+        [--scenario scenarios/degraded_default.toml] [--spans] [--state-bound K]
 """
 
 from __future__ import annotations
@@ -35,6 +38,9 @@ from services.sensors.sim.engine import Simulation  # noqa: E402
 from services.sensors.sim.offline import run  # noqa: E402
 from usv import chart as chart_mod  # noqa: E402
 from usv import settings as settings_mod  # noqa: E402
+
+# First seed of --state-bound's runs: far from the seeds a benchmark reports
+STATE_SEED0 = 1000
 
 # Waypoints (grid cells of the default chart): along the breakwater, through its gap, past the
 # island — within the scenario's 60 m multipath range of land for much of the run.
@@ -100,7 +106,7 @@ def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> di
 
 def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
     """Print the run's numbers; returns (rho, AUC, naive rho, naive AUC, the perfect detector's
-    rho, the all-but-bias oracle's rho)."""
+    rho, the all-but-bias oracle's rho, the state-known score's rho: NaN without d["expected"])."""
     err_a, cr_a, naive_a, modes = d["err"], d["cr"], -d["sigma"], d["mode"]
     raw, nominal = d["raw"], d["nominal"]
     fused_upd = err_a[modes == "update"]
@@ -115,7 +121,9 @@ def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
     # E|b + m| given m, b ~ N(0, bias² I), rises with |m|, so -|m| ranks as it does
     score_u = -d["unbiased"]
     rho_u = spearmanr(score_u, err_a).statistic
-    out = (rho, auc, rho_n, auc_n, rho_o, rho_u)
+    expected = d.get("expected")
+    rho_s = math.nan if expected is None else spearmanr(-expected, err_a).statistic
+    out = (rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s)
     if not verbose:
         return out
     print(f"filter sanity: raw fix error RMS / median {math.sqrt(float(np.mean(raw ** 2))):.2f}"
@@ -138,6 +146,9 @@ def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
     print(f"{'bound: perfect detector':24}{rho_o:>14.3f}{1.0:>10.3f}  (binary: 1 if positive)")
     print(f"{'bound: all but bias':24}{rho_u:>14.3f}{roc_auc(bad, -score_u):>10.3f}  "
           "(-|fused error - receiver bias|: an oracle)")
+    if expected is not None:
+        print(f"{'bound: state known':24}{rho_s:>14.3f}{roc_auc(bad, expected):>10.3f}  "
+              "(-mean error at the stamp over other seeds' runs)")
     # ...and the CR among the healthy update samples (true error below the threshold), which
     # that argument says it cannot rank
     ok = ~bad & (modes == "update")
@@ -189,28 +200,34 @@ def main(argv: list[str] | None = None) -> int:
                    help="a fusion setting, e.g. cr_k=1.5")
     p.add_argument("--spans", action="store_true",
                    help="also print where the CR misses and where it raises false alarms")
+    p.add_argument("--state-bound", type=int, default=0, metavar="K",
+                   help="also the bound of a score knowing the degradation state: the mean error "
+                        f"over K runs of seeds {STATE_SEED0}, {STATE_SEED0 + 1}, ...")
     a = p.parse_args(argv)
     fs = settings_mod.load(FusionSettings, "fusion", env={},
                            flags=dict(kv.split("=", 1) for kv in a.set))
     rows = []
     print(f"CR settings: cr_profile {fs.cr_profile}, cr_k {fs.cr_k:.3f}, cr_reset_hold_s "
           f"{fs.cr_reset_hold_s}, cr_window_s {fs.cr_window_s}, outage_k {fs.outage_k:.3f}")
+    others = [collect(a.scenario, STATE_SEED0 + j, a.duration, fs) for j in range(a.state_bound)]
     for seed in a.seed:
         print(f"--- {a.scenario}, seed {seed}")
         d = collect(a.scenario, seed, a.duration, fs)
+        if others:  # every run has its own CR stamps (rejections, outages): interpolated
+            d["expected"] = np.mean([np.interp(d["t"], o["t"], o["err"]) for o in others], axis=0)
         rows.append((seed, *report(d)))
         if a.spans:
             print_spans(d)
     if len(rows) > 1:
         print(f"summary {a.scenario} {' '.join(a.set)}")
         print(f"{'seed':>6}{'CR rho':>9}{'CR AUC':>9}{'naive rho':>11}{'naive AUC':>11}"
-              f"{'rho bounds: yes/no':>20}{'all but bias':>14}")
-        for seed, rho, auc, rho_n, auc_n, rho_o, rho_u in rows:
+              f"{'rho bounds: yes/no':>20}{'all but bias':>14}{'state known':>13}")
+        for seed, rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s in rows:
             print(f"{seed:>6}{rho:>9.3f}{auc:>9.3f}{rho_n:>11.3f}{auc_n:>11.3f}{rho_o:>20.3f}"
-                  f"{rho_u:>14.3f}")
+                  f"{rho_u:>14.3f}{rho_s:>13.3f}")
         m = np.array([r[1:] for r in rows]).mean(axis=0)
         print(f"{'mean':>6}{m[0]:>9.3f}{m[1]:>9.3f}{m[2]:>11.3f}{m[3]:>11.3f}{m[4]:>20.3f}"
-              f"{m[5]:>14.3f}")
+              f"{m[5]:>14.3f}{m[6]:>13.3f}")
     return 0
 
 
