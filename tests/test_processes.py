@@ -269,6 +269,20 @@ def test_usv_up_says_why_its_router_did_not_start(tmp_path) -> None:
     assert took < 8.0  # the router's start and failure, not a 10 s wait
 
 
+@pytest.mark.parametrize("port", ["70000", "-1", "0", "x"])
+def test_usv_up_refuses_a_port_that_is_not_one(tmp_path, port: str, capsys) -> None:
+    # 70000 and -1 ended in an OverflowError traceback from the port check; 0 (any port) in a
+    # TimeoutError 10 s later: usv up waits on the port it asked for
+    from usv import up
+
+    with pytest.raises(SystemExit) as exc:
+        up.main(["--port", port, "--quiet", "--log-dir", str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--port" in err and "Traceback" not in err
+    assert not (tmp_path / "router.log").exists()
+
+
 def test_waiting_for_a_port_ends_with_a_stop_or_with_its_process() -> None:
     import subprocess
     import sys

@@ -98,10 +98,21 @@ def _last_line(path: Path, start: int = 0) -> str:
     return lines[-1].strip() if lines else "(nothing logged this run)"
 
 
+def _port(text: str) -> int:
+    """A TCP port for the router: 0 (any) is refused too, usv up must know where it listens."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is 1 to 65535, got {port}")
+    return port
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="usv up", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--port", type=int, default=7447, help="router port on 127.0.0.1")
+    p.add_argument("--port", type=_port, default=7447, help="router port on 127.0.0.1")
     p.add_argument("--settings", "--scenario", metavar="FILE",
                    help="TOML file with a table per service, e.g. scenarios/*.toml")
     p.add_argument("--namespace", default="", help="key prefix of this vessel")
