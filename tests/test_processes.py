@@ -269,6 +269,46 @@ def test_usv_up_says_why_its_router_did_not_start(tmp_path) -> None:
     assert took < 8.0  # the router's start and failure, not a 10 s wait
 
 
+def test_usv_up_says_its_router_failed_to_start_not_vessel_stopped(tmp_path) -> None:
+    # it said "vessel stopped" (and, for a router alive but not listening, ended in a
+    # TimeoutError traceback after 10 s) though no vessel had been started
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as other:  # bound, not listening: the router cannot bind
+        other.bind(("127.0.0.1", 0))
+        port = other.getsockname()[1]
+        out = subprocess.run([sys.executable, "-m", "usv", "up", "--port", str(port), "--quiet",
+                              "--log-dir", str(tmp_path)], capture_output=True, text=True,
+                             timeout=60, env=procs.child_env(None))
+    assert out.returncode == 1, out
+    assert "usv up: the router failed to start" in out.stderr
+    assert "vessel stopped" not in out.stdout + out.stderr
+
+
+def test_usv_up_gives_up_on_a_router_that_never_listens(tmp_path, monkeypatch, capsys) -> None:
+    from usv import up
+
+    def deaf_router(port: int, **kw):  # alive, never listening
+        return procs.spawn(["-c", "import time; time.sleep(30)"], log=kw.get("log"))
+
+    real_wait = procs.wait_for_port
+    monkeypatch.setattr(procs, "spawn_router", deaf_router)
+    monkeypatch.setattr(procs, "wait_for_port",
+                        lambda port, timeout=10.0, **kw: real_wait(port, 0.5, **kw))
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
+    try:
+        rc = up.main(["--port", str(procs.free_port()), "--quiet", "--log-dir", str(tmp_path)])
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+    out = capsys.readouterr()
+    assert rc == 1, out
+    assert "usv up: the router failed to start" in out.err and "nothing listening" in out.err
+    assert "vessel stopped" not in out.out + out.err
+
+
 @pytest.mark.parametrize("port", ["70000", "-1", "0", "x"])
 def test_usv_up_refuses_a_port_that_is_not_one(tmp_path, port: str, capsys) -> None:
     # 70000 and -1 ended in an OverflowError traceback from the port check; 0 (any port) in a

@@ -165,12 +165,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     router = procs.spawn_router(args.port, log=log_dir / "router.log", env=env)
     children.append(("router", router))
     rc = 0
+    started = False  # the router is up and the services were started: a vessel to stop
     try:
-        if procs.wait_for_port(args.port, stop=stop, proc=router):
+        try:
+            up = procs.wait_for_port(args.port, stop=stop, proc=router)
+            why = "" if up or router.poll() is None else (  # e.g. the port taken meanwhile
+                f"the router exited: {_last_line(log_dir / 'router.log', router_log)}")
+        except TimeoutError as exc:  # alive but not listening: a router stuck at its start
+            up, why = False, str(exc)
+        if up:
+            started = True
             rc = _run(args, only, endpoint, extra, env, log_dir, children, stop,
                       {"router": router_log})
-        elif router.poll() is not None:  # e.g. the port taken meanwhile
-            print(f"usv up: the router exited: {_last_line(log_dir / 'router.log', router_log)}",
+        elif why:
+            print(f"usv up: the router failed to start, no service was started\nusv up: {why}",
                   file=sys.stderr, flush=True)
             rc = 1
     finally:
@@ -178,7 +186,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the monitor
         procs.stop_all([pr for name, pr in children if name != "router"])
         procs.stop(router)
-        print("\nvessel stopped", flush=True)
+        if started:  # not for a router that never came up
+            print("\nvessel stopped", flush=True)
+        elif not rc:
+            print("usv up: stopped before the router was up", flush=True)
     return exit_process(rc)
 
 
