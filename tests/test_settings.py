@@ -77,6 +77,40 @@ def test_tables_are_settings_file_only(tmp_path) -> None:
     assert settings.load(WithTables, "t", file=f, env={}) == WithTables({"a": 1}, [{"x": 2.0}])
 
 
+@dataclass
+class WithProfile:
+    profile: str = "fast"
+    rate_hz: float | None = None  # None: from the profile
+    limit: float | None = None  # None: no limit
+
+    def __post_init__(self) -> None:
+        if self.rate_hz is None:
+            self.rate_hz = {"fast": 10.0, "slow": 1.0}[self.profile]
+
+
+@dataclass
+class Required:
+    rate_hz: float
+
+
+def _help_of(cls: type) -> dict[str, str]:
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    settings.add_flags(parser, cls)
+    return {a.dest: a.help for a in parser._actions}
+
+
+def test_help_shows_what_a_default_left_to_other_settings_becomes() -> None:
+    # it showed "default: None" for every setting a profile fills in (fusion's cr_k...)
+    helps = _help_of(WithProfile)
+    assert helps["s_rate_hz"].startswith("default: 10.0 (from other settings")
+    assert helps["s_limit"] == "default: None" and helps["s_profile"] == "default: fast"
+    assert _help_of(Required)["s_rate_hz"] == "default: None"  # no instance to ask
+    fusion = _help_of(FusionSettings)
+    assert fusion["s_cr_k"].startswith(f"default: {FusionSettings().cr_k} ")
+
+
 def test_unknown_vessel_keys_are_found(tmp_path) -> None:
     f = tmp_path / "s.toml"
     f.write_text('[vessel]\nrate_hz = 2.0\nnames = ["a"]\nchrat = "x.png"\n')

@@ -167,17 +167,31 @@ def unknown_vessel_keys(path: str | os.PathLike, classes: Sequence[type]) -> lis
     return sorted(k for k in read_file(path, SHARED) if k.replace("-", "_") not in known)
 
 
+def _default_help(f: dataclasses.Field, resolved: object) -> str:
+    """The flag's help: its default, and for a field left None in code that ``__post_init__``
+    fills in from other settings (a profile), what it becomes with those at their defaults,
+    rather than a bare "None" that is never the value used."""
+    default = f.default if f.default is not dataclasses.MISSING else (
+        f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+    value = getattr(resolved, f.name, None)
+    if default is None and value is not None:
+        return f"default: {value} (from other settings' defaults, e.g. a profile)"
+    return f"default: {default}"
+
+
 def add_flags(parser: argparse.ArgumentParser, cls: type) -> None:
     """One ``--field-name`` flag per field of ``cls``; all default to None (= not given)."""
     group = parser.add_argument_group(f"{cls.__name__} (file, then USV_* environment, then flags)")
     hints = _hints(cls)
+    try:
+        resolved: object = cls()  # the defaults as __post_init__ completes them
+    except (TypeError, ValueError):  # a field without a default: the declared defaults alone
+        resolved = None
     for f in dataclasses.fields(cls):
         if file_only(hints[f.name]):
             continue
-        default = f.default if f.default is not dataclasses.MISSING else (
-            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
         group.add_argument(f"--{f.name.replace('_', '-')}", dest=f"s_{f.name}", default=None,
-                           metavar="V", help=f"default: {default}")
+                           metavar="V", help=_default_help(f, resolved))
 
 
 def flags_of(args: argparse.Namespace, cls: type) -> dict[str, Any]:
