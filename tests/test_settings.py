@@ -23,6 +23,16 @@ class Demo:
     limit: float | None = None
 
 
+@dataclass
+class Typed:
+    count: int = 1
+    rate_hz: float = 1.0
+    name: str = "a"
+    enabled: bool = False
+    cells: list[int] = field(default_factory=list)
+    names: list[str] = field(default_factory=list)
+
+
 def test_layers_file_then_env_then_flags(tmp_path) -> None:
     f = tmp_path / "s.toml"
     f.write_text('[demo]\nrate_hz = 5.0\nname = "file"\ncells = [3, 4]\n')
@@ -39,6 +49,27 @@ def test_unknown_or_bad_settings_are_errors(tmp_path) -> None:
         settings.load(Demo, "demo", file=f, env={})
     with pytest.raises(ValueError, match="USV_DEMO_RATE_HZ"):
         settings.load(Demo, "demo", env={"USV_DEMO_RATE_HZ": "fast"})
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("count", "2.7"), ("count", "true"), ("count", "inf"), ("rate_hz", "true"),
+    ("rate_hz", "[1.0]"), ("name", "{a = 1}"), ("name", "5"), ("enabled", "1"),
+    ("cells", "2.5"), ("cells", "{a = 1}"), ("names", "1979-05-27")])
+def test_a_settings_file_value_of_the_wrong_type_is_an_error(tmp_path, key: str,
+                                                            value: str) -> None:
+    # it was cast: 2.7 became 2, true 1.0, a table the string "{'a': 1}", inf an OverflowError
+    f = tmp_path / "s.toml"
+    f.write_text(f"[typed]\n{key} = {value}\n")
+    with pytest.raises(ValueError, match=f"{key}: "):
+        settings.load(Typed, "typed", file=f, env={})
+
+
+def test_a_settings_file_value_of_the_right_type_is_taken(tmp_path) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text('[typed]\ncount = 64.0\nrate_hz = 2\nname = "b"\nenabled = true\n'
+                 'cells = 7\nnames = "x,y"\n')
+    assert settings.load(Typed, "typed", file=f, env={}) == Typed(64, 2.0, "b", True, [7],
+                                                                  ["x", "y"])
 
 
 def test_zenoh_settings_from_env() -> None:

@@ -47,22 +47,40 @@ def _convert(tp: Any, raw: Any, what: str) -> Any:
     origin = typing.get_origin(tp)
     if origin in (list, tuple):
         (inner, *_) = typing.get_args(tp) or (str,)
-        items = raw if isinstance(raw, (list, tuple)) else [s for s in str(raw).split(",") if s]
+        if isinstance(raw, dict):
+            raise ValueError(f"{what}: expected a list, got a table: {raw!r}")
+        items = (raw if isinstance(raw, (list, tuple)) else
+                 [s for s in raw.split(",") if s] if isinstance(raw, str) else [raw])
         vals = [_convert(inner, v.strip() if isinstance(v, str) else v, what) for v in items]
         return tuple(vals) if origin is tuple else vals
     if tp is bool:
         if isinstance(raw, bool):
             return raw
-        s = str(raw).strip().lower()
+        if not isinstance(raw, str):  # TOML has true and false: a 1 or a table is a mistake
+            raise ValueError(f"{what}: not a boolean: {raw!r}")
+        s = raw.strip().lower()
         if s in ("1", "true", "yes", "on"):
             return True
         if s in ("0", "false", "no", "off"):
             return False
         raise ValueError(f"{what}: not a boolean: {raw!r}")
+    if tp in (int, float, str) and not isinstance(raw, str) and not _typed_ok(tp, raw):
+        # a settings file's value is typed: a cast would make 2.7 an int 2, true a 1.0, a
+        # table a str
+        raise ValueError(f"{what}: expected {'a string' if tp is str else 'a number'}"
+                         f"{' (whole)' if tp is int else ''}, got {raw!r}")
     try:
         return tp(raw)
     except (TypeError, ValueError):
         raise ValueError(f"{what}: cannot read {raw!r} as {getattr(tp, '__name__', tp)}") from None
+
+
+def _typed_ok(tp: type, raw: object) -> bool:
+    """Whether a TOML value (not a string) is one of ``tp`` (int, float, str): a number for a
+    float, a whole number for an int (64.0 is 64), never a bool, nothing but a string for str."""
+    if tp is str or isinstance(raw, bool) or not isinstance(raw, (int, float)):
+        return False
+    return tp is float or isinstance(raw, int) or raw.is_integer()
 
 
 def file_only(tp: Any) -> bool:
