@@ -130,6 +130,21 @@ def test_router_exits_within_2s(tmp_path) -> None:
     assert procs.stop(p, grace=5.0) < 2.0 and p.returncode == 0
 
 
+@pytest.mark.parametrize("args", [["--zenoh-config", "missing.json5"],
+                                  ["--zenoh-config", "bad.json5"], ["--listen", "garbage"]])
+def test_a_router_with_a_bad_config_says_so_in_one_line(tmp_path, args: list[str]) -> None:
+    # a missing or malformed --zenoh-config, or an endpoint that is not one, ended in a
+    # zenoh.ZError traceback from router_config, before the one-line error around zenoh.open
+    import subprocess
+    import sys
+
+    (tmp_path / "bad.json5").write_text("{ listen: ")
+    out = subprocess.run([sys.executable, "-m", "usv", "router", *args], capture_output=True,
+                         text=True, timeout=30, cwd=tmp_path, env=procs.child_env(None))
+    assert out.returncode == 2, out
+    assert "router not started" in out.stderr and "Traceback" not in out.stderr
+
+
 def test_group_subscription_keeps_order_across_keys(router) -> None:
     from schemas.registry import COMPASS, GPS, IMU, example
     from usv.codec import encode

@@ -50,8 +50,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = threading.Event()
     stop_on_signals(stop)
     procs.exit_with_parent(stop)
-    conf = router_config(listen, args.zenoh_config)
-    try:
+    try:  # a bad --zenoh-config or --listen fails in router_config: one line too
+        conf = router_config(listen, args.zenoh_config)
         session = zenoh.open(conf)
     except zenoh.ZError as exc:  # most often the port is taken: one line, not a traceback
         log.error("router not started on %s: %s", ", ".join(listen) or "(from config)", exc)
