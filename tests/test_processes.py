@@ -324,6 +324,19 @@ def test_usv_up_gives_up_on_a_router_that_never_listens(tmp_path, monkeypatch, c
     assert "vessel stopped" not in out.out + out.err
 
 
+@pytest.mark.parametrize("only", ["bogus", "fusion,,sensor"])
+def test_usv_up_refuses_an_unknown_service(tmp_path, only: str, capsys) -> None:
+    # a KeyError traceback, with the router and the services named before it already started
+    from usv import up
+
+    with pytest.raises(SystemExit) as exc:
+        up.main(["--only", only, "--port", str(procs.free_port()), "--quiet",
+                 "--log-dir", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "--only: no service" in capsys.readouterr().err
+    assert not (tmp_path / "router.log").exists()
+
+
 @pytest.mark.parametrize("port", ["70000", "-1", "0", "x"])
 def test_usv_up_refuses_a_port_that_is_not_one(tmp_path, port: str, capsys) -> None:
     # 70000 and -1 ended in an OverflowError traceback from the port check; 0 (any port) in a

@@ -127,6 +127,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="do not run the simulated vessel in lockstep with the other services "
                         "(a plan is then applied when it arrives: runs are not reproducible)")
     args = p.parse_args(argv)
+    # checked before anything starts: an unknown name was a KeyError traceback with the router
+    # and the services before it already running (each named once: one process a service)
+    only = list(dict.fromkeys(s.strip() for s in args.only.split(",") if s.strip()))
+    if bad := [n for n in only if n not in SERVICES]:
+        p.error(f"--only: no service {', '.join(map(repr, bad))} (services: "
+                f"{', '.join(SERVICES)})")
     setup_logging("WARNING")
 
     log_dir = Path(args.log_dir).resolve()
@@ -148,7 +154,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         extra += ["--namespace", args.namespace]
     env = {"USV_MONITOR_LOG_DIR": str(log_dir)}  # where the monitor records; the children
     # stop if this process is killed (procs.spawn)
-    only = [s.strip() for s in args.only.split(",") if s.strip()]
     if not args.free_running and "USV_SENSORS_LOCKSTEP_WITH" not in os.environ:
         # the simulated vessel starts when the others are alive and keeps pace with the planner
         env["USV_SENSORS_LOCKSTEP_WITH"] = ",".join(n for n in only if n != "sensors")
