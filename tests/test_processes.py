@@ -337,6 +337,19 @@ def test_usv_up_refuses_an_unknown_service(tmp_path, only: str, capsys) -> None:
     assert not (tmp_path / "router.log").exists()
 
 
+@pytest.mark.parametrize("duration", ["nan", "-5", "0", "x"])
+def test_usv_up_refuses_a_duration_that_is_not_one(tmp_path, duration: str, capsys) -> None:
+    # NaN or a negative duration started the vessel and stopped it at once, exit 0
+    from usv import up
+
+    with pytest.raises(SystemExit) as exc:
+        up.main(["--duration", duration, "--port", str(procs.free_port()), "--quiet",
+                 "--log-dir", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "--duration" in capsys.readouterr().err
+    assert not (tmp_path / "router.log").exists()
+
+
 @pytest.mark.parametrize("port", ["70000", "-1", "0", "x"])
 def test_usv_up_refuses_a_port_that_is_not_one(tmp_path, port: str, capsys) -> None:
     # 70000 and -1 ended in an OverflowError traceback from the port check; 0 (any port) in a

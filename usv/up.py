@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
 import signal
 import sys
@@ -109,6 +110,18 @@ def _port(text: str) -> int:
     return port
 
 
+def _seconds(text: str) -> float:
+    """A positive duration (inf: until stopped, as the shore tools take it): NaN, 0 or a
+    negative one stopped the vessel at once."""
+    try:
+        s = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if math.isnan(s) or s <= 0:
+        raise argparse.ArgumentTypeError(f"a positive number of seconds, got {text}")
+    return s
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="usv up", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -117,7 +130,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="TOML file with a table per service, e.g. scenarios/*.toml")
     p.add_argument("--namespace", default="", help="key prefix of this vessel")
     p.add_argument("--log-dir", default="logs", help="service output and recordings")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
+    p.add_argument("--duration", type=_seconds, default=None, metavar="S",
                    help="stop by itself after S wall seconds")
     p.add_argument("--stop-at-goal", action="store_true",
                    help="stop when the simulated vessel has arrived (headless runs)")
