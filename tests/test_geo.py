@@ -1,5 +1,8 @@
 from __future__ import annotations
 
+import json
+import math
+
 import pytest
 
 from usv.geo import GeoReference
@@ -36,3 +39,36 @@ def test_projections_agree_within_a_cell_over_the_map(plymouth) -> None:
         lat, lon = plymouth.cell_to_latlon(x, y)
         ex, ey = enu.latlon_to_cell(lat, lon)
         assert abs(ex - x) < 1 and abs(ey - y) < 1
+
+
+_SIDECAR = {"width": 10, "height": 10, "cell_m": 5.0, "center_lat": 50.0, "center_lon": -4.0}
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("center_lat", math.nan), ("center_lat", 95.0), ("center_lat", 90.0),
+    ("center_lon", math.inf), ("cell_m", math.inf), ("width", 10.7), ("width", True),
+    ("width", None), ("height", math.inf), ("height", ...)])
+def test_a_bad_georeference_is_a_value_error(key: str, value) -> None:
+    # a NaN or infinite datum or cell size was taken (every position then NaN or 0), 10.7
+    # cells became 10; a missing field was a KeyError, null a TypeError, "height": inf an
+    # OverflowError: now all ValueErrors, which a service reports in one line
+    data = {k: v for k, v in {**_SIDECAR, key: value}.items() if v is not ...}
+    with pytest.raises(ValueError, match="georeference|must be"):
+        GeoReference.from_sidecar(data)
+    assert GeoReference.from_sidecar({**_SIDECAR, "width": 10.0}).width == 10
+
+
+def test_a_chart_with_a_bad_sidecar_names_the_file(tmp_path) -> None:
+    import cv2
+    import numpy as np
+
+    from usv import chart
+
+    png = tmp_path / "c.png"
+    cv2.imwrite(str(png), np.zeros((10, 10), np.uint8))
+    png.with_suffix(".json").write_text(json.dumps({**_SIDECAR, "center_lat": None}))
+    with pytest.raises(ValueError, match="c.json: georeference"):
+        chart.load(png)
+    png.with_suffix(".json").write_text("{")
+    with pytest.raises(ValueError, match="c.json: "):
+        chart.load(png)

@@ -112,4 +112,7 @@ def load(path: str | Path) -> Chart:
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise ValueError(f"{path}: not an image OpenCV can read")
-    return from_image(path.stem, image, json.loads(sidecar_path.read_text()))
+    try:
+        return from_image(path.stem, image, json.loads(sidecar_path.read_text()))
+    except ValueError as exc:  # bad JSON, a missing or bad field: say which file
+        raise ValueError(f"{sidecar_path}: {exc}") from None

@@ -33,6 +33,15 @@ def wrap360(deg: float) -> float:
 PROJECTIONS = ("tangent_sphere", "enu_wgs84")
 
 
+def _whole(v: object) -> int:
+    """A count of cells: 10.7 or true is a mistake in the sidecar, not 10 or 1."""
+    if isinstance(v, int) and not isinstance(v, bool):
+        return v
+    if isinstance(v, float) and v.is_integer():  # 500.0 is 500; NaN and inf are not whole
+        return int(v)
+    raise ValueError(f"georeference: width and height are whole numbers, got {v!r}")
+
+
 @dataclass(frozen=True)
 class GeoReference:
     width: int  # cells
@@ -45,17 +54,28 @@ class GeoReference:
     def __post_init__(self) -> None:
         if self.projection not in PROJECTIONS:
             raise ValueError(f"unknown projection {self.projection!r}; one of {PROJECTIONS}")
-        if self.width <= 0 or self.height <= 0 or not self.cell_m > 0:
-            raise ValueError("width, height and cell_m must be positive")
+        if self.width <= 0 or self.height <= 0 or not 0 < self.cell_m < math.inf:
+            raise ValueError("width, height and cell_m must be positive (cell_m finite)")
+        # a NaN or infinite datum made every position NaN; at a pole cos(lat0) is 0
+        if not (-90 < self.center_lat < 90 and math.isfinite(self.center_lon)):
+            raise ValueError(f"center_lat must be in (-90, 90) and center_lon finite, got "
+                             f"{self.center_lat}, {self.center_lon}")
 
     @classmethod
     def from_sidecar(cls, data: dict | str | Path, projection: str | None = None) -> GeoReference:
         if not isinstance(data, dict):
             data = json.loads(Path(data).read_text())
+        if not isinstance(data, dict):
+            raise ValueError(f"a georeference is a JSON object, got {type(data).__name__}")
         proj = projection or ("tangent_sphere" if str(data.get("projection", "")).startswith(
             "local tangent plane") or "projection" not in data else data["projection"])
-        return cls(int(data["width"]), int(data["height"]), float(data["cell_m"]),
-                   float(data["center_lat"]), float(data["center_lon"]), proj)
+        try:
+            return cls(_whole(data["width"]), _whole(data["height"]), float(data["cell_m"]),
+                       float(data["center_lat"]), float(data["center_lon"]), proj)
+        except KeyError as exc:  # a ValueError as every other fault of the sidecar
+            raise ValueError(f"a georeference needs {exc.args[0]!r}") from None
+        except TypeError as exc:  # e.g. "width": null
+            raise ValueError(f"georeference: {exc}") from None
 
     def to_sidecar(self) -> dict:
         return {"width": self.width, "height": self.height, "cell_m": self.cell_m,
