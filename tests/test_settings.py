@@ -232,3 +232,19 @@ def test_require_names_the_setting() -> None:
         settings.require(S(a=True), "non-negative", ("a",))
     settings.require(S(a=np.float32(2.5), n=np.int64(3)), "positive", ("a", "n"))  # a sweep's
     settings.require(S(n=np.int64(3)), "count", ("n",))
+
+
+@pytest.mark.parametrize("level", ["debgu", "5", ""])
+def test_an_unknown_log_level_is_a_usage_error(level: str, capsys) -> None:
+    # it was taken as INFO without a word, for a service and for the router
+    from usv import entry, router
+
+    def never(*_a):
+        raise AssertionError("the service must not start")
+
+    for run in (lambda a: entry.run_service("demo", Demo, never, a), router.main):
+        with pytest.raises(SystemExit) as exc:
+            run(["--log-level", level])
+        assert exc.value.code == 2
+        assert "--log-level" in capsys.readouterr().err
+    assert entry.log_level("debug") == "DEBUG"

@@ -13,6 +13,17 @@ from typing import Any
 from usv import settings as settings_mod
 from usv.session import ZenohSettings, add_zenoh_args, exit_process, zenoh_settings_from_args
 
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+
+
+def log_level(text: str) -> str:
+    """An argparse type for ``--log-level``: a level's name, any case. A typo (``--log-level
+    debgu``) was taken as INFO without a word."""
+    if text.upper() not in LOG_LEVELS:
+        raise argparse.ArgumentTypeError(f"one of {', '.join(LOG_LEVELS)} (any case), "
+                                         f"got {text!r}")
+    return text.upper()
+
 
 def setup_logging(level: str = "INFO") -> None:
     logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO), stream=sys.stderr,
@@ -23,7 +34,7 @@ def run_service(name: str, settings_cls: type, main: Callable[[Any, ZenohSetting
     p = argparse.ArgumentParser(prog=f"usv {name}", description=description)
     p.add_argument("--settings", metavar="FILE",
                    help=f"TOML file; its [{name}] table overrides the defaults (env: USV_SETTINGS)")
-    p.add_argument("--log-level", default="INFO")
+    p.add_argument("--log-level", default="INFO", type=log_level)
     add_zenoh_args(p)
     settings_mod.add_flags(p, settings_cls)
     args = p.parse_args(argv)

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import zenoh
 
 from usv import procs
-from usv.entry import setup_logging
+from usv.entry import log_level, setup_logging
 from usv.session import DEFAULT_ROUTER, close_session, exit_process
 from usv.signals import stop_on_signals
 
@@ -43,7 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--shore-config", metavar="FILE",
                    help="also serve the shore endpoint (TLS, user/password, ACL) from this "
                         "file, written by `usv shore-keys` (env USV_SHORE_ROUTER_CONFIG)")
-    p.add_argument("--log-level", default="INFO")
+    p.add_argument("--log-level", default="INFO", type=log_level)
     args = p.parse_args(argv)
     setup_logging(args.log_level)
     listen = args.listen or ([] if args.zenoh_config else [DEFAULT_ROUTER])
