@@ -6,9 +6,10 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 from conftest import wait_until
 
-from usv import procs
+from usv import healthcheck, procs
 from usv.healthcheck import check, endpoint_ports
 
 
@@ -69,3 +70,10 @@ def test_main_exit_code(tmp_path) -> None:
     out = subprocess.run([sys.executable, "-m", "usv.healthcheck", str(p.pid)],
                          capture_output=True, text=True, cwd=procs.ROOT)
     assert out.returncode == 1 and out.stdout.startswith("unhealthy")
+
+
+@pytest.mark.parametrize("args", [["abc"], ["-5"], ["1", "2"]])
+def test_a_bad_argument_is_a_usage_error(args: list[str], capsys) -> None:
+    # "abc" was a ValueError traceback; "-5" was looked up as a process
+    assert healthcheck.main(args) == 2
+    assert capsys.readouterr().err.startswith("usage:")

@@ -96,6 +96,9 @@ def check(pid: int = 1, env: dict[str, str] | None = None) -> tuple[bool, str]:
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
+    if len(args) > 1 or (args and not args[0].isdigit()):  # was a ValueError traceback
+        print("usage: python -m usv.healthcheck [PID]", file=sys.stderr)
+        return 2
     ok, reason = check(int(args[0]) if args else 1)
     print(("healthy: " if ok else "unhealthy: ") + reason)
     return 0 if ok else 1
