@@ -248,3 +248,37 @@ def test_an_unknown_log_level_is_a_usage_error(level: str, capsys) -> None:
         assert exc.value.code == 2
         assert "--log-level" in capsys.readouterr().err
     assert entry.log_level("debug") == "DEBUG"
+
+
+def test_a_project_settings_file_is_found_from_any_directory(tmp_path, monkeypatch) -> None:
+    # README: relative paths are tried from the working directory, then the repository root,
+    # so `usv up --scenario scenarios/plymouth.toml` works from anywhere (it said "No such
+    # file" outside the repository); a file in the working directory still comes first
+    monkeypatch.chdir(tmp_path)
+    s = settings.load(SensorsSettings, "sensors", file="scenarios/degraded_default.toml", env={})
+    assert [e["kind"] for e in s.degradation][:2] == ["multipath", "outage"]
+    assert settings.unknown_vessel_keys("scenarios/plymouth.toml", [SensorsSettings,
+                                                                    PlannerSettings]) == []
+    (tmp_path / "scenarios").mkdir()
+    (tmp_path / "scenarios" / "degraded_default.toml").write_text("[sensors]\nseed = 3\n")
+    s = settings.load(SensorsSettings, "sensors", file="scenarios/degraded_default.toml", env={})
+    assert s.seed == 3 and s.degradation == []
+    with pytest.raises(FileNotFoundError, match="'scenarios/nothing.toml'"):
+        settings.load(SensorsSettings, "sensors", file="scenarios/nothing.toml", env={})
+
+
+def test_usv_up_takes_a_project_settings_file_from_any_directory(tmp_path, monkeypatch,
+                                                                  capsys) -> None:
+    import socket
+
+    from usv import up
+
+    monkeypatch.chdir(tmp_path)
+    with socket.socket() as other:  # the port check comes after the settings file's: stop there
+        other.bind(("127.0.0.1", 0))
+        other.listen()
+        port = other.getsockname()[1]
+        rc = up.main(["--scenario", "scenarios/degraded_default.toml", "--quiet",
+                      "--port", str(port), "--log-dir", str(tmp_path)])
+    assert rc == 2
+    assert f"127.0.0.1:{port} is in use" in capsys.readouterr().err

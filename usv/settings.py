@@ -22,6 +22,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
+from usv import paths
+
 T = TypeVar("T")
 SHARED = "vessel"  # the table and env prefix that apply to every service
 # the services a vessel settings file has a table for (usv up starts them in this order:
@@ -100,10 +102,18 @@ def _hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
+def settings_path(path: str | os.PathLike) -> Path:
+    """Where a settings file is: from the working directory, else the repository root (as
+    charts and scenarios, ``usv.paths``), so ``--scenario scenarios/plymouth.toml`` works
+    from anywhere; a file found in neither is named as given."""
+    p = paths.resolve(path)
+    return p if p.exists() else Path(path)
+
+
 def read_file(path: str | os.PathLike | None, section: str) -> dict[str, Any]:
     if not path:
         return {}
-    data = tomllib.loads(Path(path).read_text())
+    data = tomllib.loads(settings_path(path).read_text())
     table = data.get(section, {})
     if not isinstance(table, dict):
         raise ValueError(f"{path}: [{section}] must be a table")

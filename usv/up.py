@@ -162,7 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"usv up: {args.settings}: [vessel] has {', '.join(map(repr, unknown))}, which "
                   "no service has (a typo?)", file=sys.stderr)
             return 2
-        extra += ["--settings", str(Path(args.settings).resolve())]
+        # the file the check read, wherever the services run
+        extra += ["--settings", str(settings_mod.settings_path(args.settings).resolve())]
     if args.namespace:
         extra += ["--namespace", args.namespace]
     env = {"USV_MONITOR_LOG_DIR": str(log_dir)}  # where the monitor records; the children
