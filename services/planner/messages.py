@@ -11,7 +11,7 @@ import math
 import cv2
 import numpy as np
 
-from services.planner import constrained_map
+from services.planner import constrained_map, descent
 from services.planner.planning import Plan, PlanError
 from services.planner.risk import Risk
 from usv.chart import Chart
@@ -63,9 +63,29 @@ def round_in_cell(v: float) -> float:
     return r if r < cell + 1 else round(cell + 0.999, 3)
 
 
-def path_msg(plan: Plan, risk: Risk, geo: GeoReference, *, stamp_ns: int, plan_id: int,
-             map_id: str, reason: str) -> dict:
-    cells = [[round_in_cell(float(x)), round_in_cell(float(y))] for x, y in plan.waypoints]
+def published_cells(waypoints: np.ndarray, free: np.ndarray) -> list[list[float]]:
+    """The waypoints as published: each rounded in its cell (``round_in_cell``), unless a
+    rounded segment would cross land (``descent.segment_free``, the planner's own test). A
+    rounding shift of up to 0.0005 cells can tip a segment grazing a land corner onto it; the
+    endpoints of such a segment are then published unrounded, i.e. exactly as checked. Not
+    refused: the plan itself is free, and a user trusts a path that is free over one that is
+    short to print. Only a segment already on land unrounded (never, descent.py) is an error."""
+    exact = [[float(x), float(y)] for x, y in waypoints]
+    cells = [[round_in_cell(x), round_in_cell(y)] for x, y in exact]
+    while True:  # each pass unrounds a point or ends: at most len(cells) passes
+        bad = next((i for i in range(len(cells) - 1)
+                    if not descent.segment_free(free, *cells[i], *cells[i + 1])), None)
+        if bad is None:
+            return cells
+        if cells[bad] == exact[bad] and cells[bad + 1] == exact[bad + 1]:
+            raise PlanError("internal", f"waypoint segment {bad} crosses land")
+        cells[bad], cells[bad + 1] = exact[bad], exact[bad + 1]
+
+
+def path_msg(plan: Plan, risk: Risk, geo: GeoReference, *, free: np.ndarray, stamp_ns: int,
+             plan_id: int, map_id: str, reason: str) -> dict:
+    """plan_path; ``free`` is the grid the plan was made on (its segments re-checked rounded)."""
+    cells = published_cells(plan.waypoints, free)
     en = [list(geo.cell_to_en(x, y)) for x, y in cells]
     ll = [list(geo.en_to_latlon(e, n)) for e, n in en]
     return {

@@ -258,15 +258,15 @@ class PlannerService:
         self._pub_risk.put(messages.risk_msg(r, stamp))
         try:
             plan = self.planner.plan(start, self.goal, r.alpha, self.s.heuristic_lambda)
+            msg = messages.path_msg(plan, r, self.chart.geo, free=self.planner.free,
+                                    stamp_ns=stamp, plan_id=self.state.next_id(),
+                                    map_id=self.chart.map_id, reason=reason)
         except PlanError as exc:
             self.bus.stats.reject(f"replan: {exc.code}", exc.message)
             return
         except Aborted:
             log.info("planner: replan at %.3f s abandoned: shutting down", stamp / 1e9)
             return
-        msg = messages.path_msg(plan, r, self.chart.geo, stamp_ns=stamp,
-                                plan_id=self.state.next_id(), map_id=self.chart.map_id,
-                                reason=reason)
         self._pub_path.put(msg)
         with self.state.lock:
             self.state.latest_path = msg
@@ -359,8 +359,9 @@ class PlannerService:
         alpha = float(req.get("alpha", r.alpha))
         lam = float(req.get("lambda", self.s.heuristic_lambda))
         plan = planner.plan(start, goal, alpha, lam)
-        return messages.path_msg(plan, r, geo, stamp_ns=stamp, plan_id=self.state.next_id(),
-                                 map_id=self.chart.map_id, reason="query")
+        return messages.path_msg(plan, r, geo, free=planner.free, stamp_ns=stamp,
+                                 plan_id=self.state.next_id(), map_id=self.chart.map_id,
+                                 reason="query")
 
     def _reply_error(self, query: zenoh.Query, err: PlanError) -> None:
         with self.state.lock:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.planner import messages, risk
-from services.planner.planning import PlanError, Planner
+from services.planner import descent, messages, risk
+from services.planner.planning import Plan, PlanError, Planner
 from tests.planner.test_planner_service import lagoon_chart
 from usv.codec import validate
 
@@ -35,7 +35,8 @@ def test_bodies_validate(default_chart) -> None:
     pl = Planner(default_chart)
     plan = pl.plan((80.5, 90.5), (420.5, 440.5), 0.14, 1.0)
     r = risk.assess(60.0, default_chart.distance_at(80.5, 90.5), 40.0, risk.RiskParams())
-    msg = validate("plan_path", messages.path_msg(plan, r, default_chart.geo, stamp_ns=5,
+    msg = validate("plan_path", messages.path_msg(plan, r, default_chart.geo,
+                                                  free=default_chart.free, stamp_ns=5,
                                                   plan_id=1, map_id="m", reason="initial"))
     # en_m and lat/lon are the same points as the cells (usv/geo.py)
     for (x, y), (e, n), (la, lo) in zip(msg["cells"], msg["en_m"], msg["latlon_deg"],
@@ -61,7 +62,30 @@ def test_published_waypoints_stay_in_their_cells(tmp_path) -> None:
     start = (89.9996, 100.3)  # a hair west of it, on water
     plan = Planner(chart).plan(start, (180.5, 180.5), 0.0, 1.0)
     msg = messages.path_msg(plan, risk.assess(100.0, chart.distance_at(*start), 40.0,
-                                              risk.RiskParams()), chart.geo, stamp_ns=0,
-                            plan_id=1, map_id="m", reason="query")
+                                              risk.RiskParams()), chart.geo,
+                            free=chart.free, stamp_ns=0, plan_id=1, map_id="m", reason="query")
     assert msg["cells"][0] == [89.999, 100.3]  # was [90.0, 100.3]: on the island
     assert all(chart.is_free(x, y) for x, y in msg["cells"])
+
+
+def test_rounded_segment_never_clips_land(tmp_path) -> None:
+    chart = lagoon_chart(tmp_path / "lagoon.png")  # the island: cells 90..110 in x and y
+    # a segment passing the island's corner (90, 90) a hair on the water side; rounded to 3
+    # decimals (93.702, 85.272)–(86.068, 95.022) it crosses the corner's land cell
+    wp = np.array([(93.7022, 85.2718), (86.068, 95.0216), (80.5, 120.5)])
+    assert descent.polyline_free(wp, chart.free)
+    rounded = [[messages.round_in_cell(float(v)) for v in p] for p in wp]
+    assert not descent.segment_free(chart.free, *rounded[0], *rounded[1])
+    plan = Plan(tuple(wp[0]), tuple(wp[-1]), wp, wp, descent.length(wp), 1.0, 0.0, 1, 1, 0.0, 0.0)
+    msg = validate("plan_path", messages.path_msg(
+        plan, risk.assess(100.0, chart.distance_at(*wp[0]), 40.0, risk.RiskParams()),
+        chart.geo, free=chart.free, stamp_ns=0, plan_id=1, map_id="m", reason="query"))
+    assert descent.polyline_free(np.array(msg["cells"]), chart.free)
+    assert msg["cells"][:2] == wp[:2].tolist()  # that segment's ends published unrounded
+    assert msg["cells"][2] == [80.5, 120.5]  # the rest still rounded (here: already round)
+    for (x, y), (e, n) in zip(msg["cells"], msg["en_m"], strict=True):
+        assert chart.geo.cell_to_en(x, y) == pytest.approx((e, n))
+    free = chart.free.copy()
+    free[92:94, 87:89] = 0  # land under the unrounded segment too: not published, an error
+    with pytest.raises(PlanError, match="internal"):
+        messages.published_cells(wp, free)
