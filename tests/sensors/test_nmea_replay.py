@@ -15,6 +15,7 @@ import pynmea2
 import pytest
 from driver_harness import Collected, Running
 
+from services.sensors.drivers import line_sources
 from services.sensors.drivers.line_sources import replay_times
 from services.sensors.drivers.nmea import NmeaDriver
 from services.sensors.drivers.nmea_decode import KNOT_MPS, NmeaDecoder
@@ -354,7 +355,76 @@ def test_replay_stops_promptly_while_a_large_log_is_opened(tmp_path: Path) -> No
     r = Running(NmeaDriver(col.ctx), col)
     time.sleep(0.5)
     assert r.close(timeout=10.0) < 1.0  # within the 2 s stop budget, with room to spare
-    assert col.of("gps") == []  # stopped before the first line
+    # streamed: fixes from the first lines on (none, when the log was stamped whole first),
+    # and stopped mid-file
+    assert 0 < len(col.of("gps")) < 150_000 and not r.driver.finished
+
+
+def test_a_large_log_is_streamed_not_read_whole_first(tmp_path: Path, monkeypatch) -> None:
+    # FileSource.open read and stamped every line of the log before the first went out: 200k
+    # lines took some 20 s. Counted, not timed: the lines parsed before the first is returned
+    rmc = "$GPRMC,{:02d}{:02d}{:02d},A,5251.0093,N,00518.8170,E,5.6,230.5,200818,1.4,E,A"
+    with (tmp_path / "big.log").open("w") as f:
+        for s in range(200_000):
+            f.write(_nmea(rmc.format(s // 3600 % 24, s // 60 % 60, s % 60)) + "\n")
+    parsed, parse = [], line_sources.time_of_day_s
+
+    def counting(line: str) -> float | None:
+        parsed.append(line)
+        return parse(line)
+
+    monkeypatch.setattr(line_sources, "time_of_day_s", counting)
+    for speed in (0.0, 1.0):
+        parsed.clear()
+        src = line_sources.FileSource(str(tmp_path / "big.log"), speed)
+        src.open()
+        first: list = []
+        for _ in range(10):
+            first = src.read(0.2)
+            if first:
+                break
+        src.close()
+        assert first and first[0][1] == _nmea(rmc.format(0, 0, 0))
+        assert len(parsed) < 2_000  # one 64 KiB read (~900 lines) of the 200,000
+
+
+def _streamed(path: Path, speed: float = 0.0, reopen_every: int = 3) -> list[tuple[float, str]]:
+    """Every (time, line) of a file source, closed and opened again every few reads."""
+    src, out, reads = line_sources.FileSource(str(path), speed), [], 0
+    src.open()
+    while True:
+        try:
+            out += src.read(0.05)
+        except EOFError:
+            break
+        reads += 1
+        if reads % reopen_every == 0:  # as after a crash: it goes on where it was
+            src.close()
+            src.open()
+    src.close()
+    return out
+
+
+def test_streamed_replay_stamps_as_the_whole_log_did(tmp_path: Path) -> None:
+    hdg = _nmea("$SDHDG,1.0,,,,")
+    gga = [_nmea(f"$GPGGA,{t},,,,,0,,,,,,,,") for t in ("235958", "235959", "000000",
+                                                       "235959", "000001")]
+    lines = [hdg, hdg, gga[0], *[hdg] * 7, gga[1], hdg, gga[2], hdg, gga[3], hdg, gga[4],
+             *[hdg] * 3]  # before the first anchor, midnight, spliced back, the tail
+    log = tmp_path / "mixed.log"
+    ends = ["\n", "\r\n", "\r"]
+    log.write_bytes(b"# a comment\n\n" + b"".join(
+        (ln + ends[i % 3]).encode() for i, ln in enumerate(lines)) + b"$GPHDT,\xff*00\n")
+    text = log.read_text(encoding="ascii", errors="replace").splitlines()
+    kept = [ln for ln in text if ln.strip() and not ln.startswith("#")]
+    assert len(kept) == len(lines) + 1
+    want = list(zip(replay_times(kept), kept, strict=True))
+    assert _streamed(log) == want
+    assert _streamed(log, reopen_every=1) == want
+    assert _streamed(log, speed=1000.0) == want
+    untimed = tmp_path / "untimed.log"  # no timed sentence: 10 lines a second, from 0
+    untimed.write_text("\n".join([hdg] * 5) + "\n")
+    assert _streamed(untimed) == [(pytest.approx(0.1 * k), hdg) for k in range(5)]
 
 
 def test_a_far_future_date_is_rejected_not_taken() -> None:

@@ -13,7 +13,8 @@ File replay: a log has no receive times, so they are rebuilt from the sentences'
 of day: the first sentence of each new second is an anchor at that time, and the lines between
 two anchors are spread evenly between them (a log with no timed sentence at all: 10 lines per
 second). ``speed`` 1 replays at the recorded pace, 10 ten times faster, 0 at once; the stamps
-are the same at every speed.
+are the same at every speed. The file is streamed: a line goes out once the next anchor is read
+(a log with no timed sentence at all: once the end is).
 
 Source strings: ``serial:/dev/ttyUSB0``, ``udp:HOST:PORT`` (bind and listen), ``tcp:HOST:PORT``
 (connect), ``file:PATH``.
@@ -26,7 +27,9 @@ import socket
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from pathlib import Path
+from typing import BinaryIO
 
 import serial
 
@@ -297,82 +300,141 @@ class Stopped(Exception):
     """The service stopped while a replay was being prepared."""
 
 
+class _Stamper:
+    """``replay_times`` one line at a time: a line's time is known once the next anchor (or
+    the end of the log) is, so only the lines since the last anchor wait (about a second of
+    log; all of a log without any timed sentence)."""
+
+    def __init__(self) -> None:
+        self.n = 0  # lines fed
+        self.offset = 0.0  # days passed (midnights), s
+        self.last: float | None = None  # the latest anchor's time
+        self.anchor: tuple[int, float] | None = None  # (index, time) of the latest anchor
+        self.held: list[str] = []  # lines from it (or from the start) on, not yet stamped
+
+    def feed(self, line: str) -> list[tuple[float, str]]:
+        """The lines stamped by ``line`` (those before it, once it is a new anchor)."""
+        i, out = self.n, []
+        self.n += 1
+        t = time_of_day_s(line)
+        if t is not None:
+            if self.last is not None and t + self.offset < self.last - 43200:
+                self.offset += 86400.0  # past midnight
+            t += self.offset
+            if self.last is None or t > self.last:  # spliced logs go back in time: no anchor
+                self.last = t
+                if self.anchor is None:
+                    out = [(t, ln) for ln in self.held]
+                else:
+                    i0, t0 = self.anchor
+                    out = [(t0 + (t - t0) * (k - i0) / (i - i0), ln)
+                           for k, ln in enumerate(self.held, i0)]
+                self.anchor, self.held = (i, t), []
+        self.held.append(line)
+        return out
+
+    def end(self) -> list[tuple[float, str]]:
+        """The end of the log: the lines after the last anchor 10 ms apart (no anchor: 0.1 s)."""
+        if self.anchor is None:
+            out = [(0.1 * k, ln) for k, ln in enumerate(self.held)]
+        else:
+            i0, t0 = self.anchor
+            out = [(t0 + 0.01 * (k - i0), ln) for k, ln in enumerate(self.held, i0)]
+        self.held = []
+        return out
+
+
 def replay_times(lines: list[str], stop: threading.Event | None = None) -> list[float]:
     """Receive times (s) for the lines of a log, rebuilt from their UTC times of day. Raises
     Stopped once ``stop`` is set: a day's log takes pynmea2 seconds, SIGTERM must not wait."""
-    anchors: list[tuple[int, float]] = []
-    offset, last = 0.0, None
+    stamper, out = _Stamper(), []
     for i, ln in enumerate(lines):
         if stop is not None and i % 1000 == 0 and stop.is_set():  # about 20 ms of parsing
             raise Stopped
-        t = time_of_day_s(ln)
-        if t is None:
-            continue
-        if last is not None and t + offset < last - 43200:
-            offset += 86400.0  # past midnight
-        t += offset
-        if last is None or t > last:  # spliced logs go back in time: not an anchor
-            anchors.append((i, t))
-            last = t
-    if not anchors:
-        return [0.1 * i for i in range(len(lines))]
-    out = [anchors[0][1]] * anchors[0][0]
-    for (i0, t0), (i1, t1) in zip(anchors, anchors[1:], strict=False):
-        out += [t0 + (t1 - t0) * (k - i0) / (i1 - i0) for k in range(i0, i1)]
-    i_last, t_last = anchors[-1]
-    out += [t_last + 0.01 * (k - i_last) for k in range(i_last, len(lines))]
-    return out
+        out += [t for t, _ in stamper.feed(ln)]
+    return out + [t for t, _ in stamper.end()]
+
+
+FILL_LINES = 1000  # file lines read (and parsed, ~20 ms) per read() at most: stop is checked
 
 
 class FileSource(LineSource):
+    """A log replayed as it is read: each line stamped as soon as the next anchor is read
+    (``_Stamper``), so the first line goes out at once however large the log (it was read and
+    stamped whole first: 20 s for 53 MB)."""
+
     def __init__(self, path: str, speed: float, stop: threading.Event | None = None) -> None:
         self.path, self.speed = Path(path), speed
         self.describe = f"file:{path}"
         self._stop = stop or threading.Event()
-        self._lines: list[str] = []
-        self._times: list[float] = []
+        self._file: BinaryIO | None = None
+        self._pos = 0  # bytes read, kept over close: a reopen goes on from there
+        self._eof = False
+        self._stamper = _Stamper()
+        self._ready: deque[tuple[float, str]] = deque()  # stamped, not yet returned
+        self._t0: float | None = None  # the first line's time: the replay clock's origin
         self._i = 0
-        self._wall0 = 0.0
-        self._loaded = False
+        self._wall0: float | None = None
 
     def open(self) -> None:
-        if not self._loaded:
-            text = self.path.read_text(encoding="ascii", errors="replace")
-            self._lines = [ln for ln in text.splitlines()
-                           if ln.strip() and not ln.startswith("#")]
-            try:
-                self._times = replay_times(self._lines, self._stop)
-            except Stopped:  # the driver sees the stop event next and reads nothing
-                self._lines = []
-                return
-            self._loaded = True
+        if not self._eof:
+            self._file = self.path.open("rb")
+            self._file.seek(self._pos)
         # opened again (the driver restarted after a crash): the replay goes on where it was,
-        # at its pace; from line 1 it would publish every fix again, stamps going back
-        self._wall0 = time.monotonic()
-        if self.speed > 0 and self._i < len(self._times):
-            self._wall0 -= (self._times[self._i] - self._times[0]) / self.speed
+        # at its pace, the next line due at once (read sets _wall0 from it); from line 1 it
+        # would publish every fix again, stamps going back
+        self._wall0 = None
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._pos = self._file.tell()
+            self._file.close()
+            self._file = None
 
     @property
     def done(self) -> int:
         return self._i
 
+    def _fill(self, want: int) -> None:
+        """Read on until ``want`` lines are stamped or the log ends, FILL_LINES at most (about:
+        whole lines of 64 KiB at a time; what is read is held here, so a reopen seeks past it)."""
+        read = 0
+        while len(self._ready) < want and not self._eof and read < FILL_LINES:
+            assert self._file is not None
+            chunk = self._file.readlines(65536)
+            if not chunk:
+                self._eof = True
+                self._ready.extend(self._stamper.end())
+                return
+            read += len(chunk)
+            # as read_text(errors="replace").splitlines() split the whole log: \r, \r\n too
+            for ln in b"".join(chunk).decode("ascii", "replace").splitlines():
+                if ln.strip() and not ln.startswith("#"):
+                    self._ready.extend(self._stamper.feed(ln))
+
     def read(self, timeout: float) -> Lines:
-        if self._i >= len(self._lines):
-            raise EOFError(self.describe)
-        t0 = self._times[0]
+        self._fill(200 if self.speed <= 0 else 1)
+        if not self._ready:
+            if self._eof:
+                raise EOFError(self.describe)
+            return []  # no anchor yet in FILL_LINES lines: read on at the next call
+        if self._t0 is None:
+            self._t0 = self._ready[0][0]
         if self.speed <= 0:  # as fast as possible, in batches so stop is checked often
-            j = min(len(self._lines), self._i + 200)
+            n = min(len(self._ready), 200)
         else:
-            now_rec = t0 + (time.monotonic() - self._wall0) * self.speed
-            j = self._i
-            while j < len(self._lines) and self._times[j] <= now_rec:
-                j += 1
-            if j == self._i:  # nothing due yet: sleep until the next line (or the timeout)
-                wait = (self._times[self._i] - now_rec) / self.speed
+            if self._wall0 is None:  # just opened: the next line is due now
+                self._wall0 = time.monotonic() - (self._ready[0][0] - self._t0) / self.speed
+            now_rec = self._t0 + (time.monotonic() - self._wall0) * self.speed
+            n = 0
+            while n < len(self._ready) and self._ready[n][0] <= now_rec:
+                n += 1
+            if n == 0:  # nothing due yet: sleep until the next line (or the timeout)
+                wait = (self._ready[0][0] - now_rec) / self.speed
                 self._stop.wait(min(timeout, max(0.0, wait)))
                 return []
-        out = list(zip(self._times[self._i:j], self._lines[self._i:j], strict=True))
-        self._i = j
+        out = [self._ready.popleft() for _ in range(n)]
+        self._i += n
         return out
 
 
