@@ -5,11 +5,13 @@ case fails before a session would be opened."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from services.monitor import logtool
-from usv import cli
-from usv.shore import plan, status, views, watch
+from usv import cli, procs
+from usv.shore import gateway, pki, plan, status, views, watch
 
 
 def _exit(fn, argv: list[str]) -> int:
@@ -82,6 +84,48 @@ def test_a_zenoh_config_missing_or_malformed_is_a_usage_error(tmp_path, capsys) 
             err = capsys.readouterr().err
             assert f"Zenoh config {f} not usable: {why}" in err, err
             assert "s3cretPW" not in err and "cannot connect" not in err
+
+
+TOOLS = [(status.main, ["--wait", "0"]), (plan.main, TO), (watch.main, ["--duration", "0"])]
+
+
+def test_a_missing_tls_file_is_a_usage_error(tmp_path, monkeypatch, capsys) -> None:
+    """Zenoh reads them only when it connects: a missing --ca was "cannot connect ... refused
+    or unreachable", exit 5, as if the vessel were down."""
+    ca, cert, key = (tmp_path / n for n in ("ca.pem", "client.pem", "client.key"))
+    ep = f"tls/127.0.0.1:{procs.free_port()}"  # nothing there: never reached
+    tls = tmp_path / "mtls.json5"  # a client config naming a certificate and key for mTLS
+    tls.write_text(json.dumps({"transport": {"link": {"tls": {
+        "connect_certificate": str(cert), "connect_private_key": str(key)}}}}))
+    cases = [(["--ca", str(ca)], {}, f"CA certificate {ca}: No such file"),
+             (["--ca", str(tmp_path)], {}, f"CA certificate {tmp_path}: Is a directory"),
+             ([], {"USV_SHORE_CA": str(ca)}, f"CA certificate {ca}: No such file"),
+             (["--zenoh-config", str(tls)], {}, f"client certificate {cert}: No such file")]
+    for argv, env, why in cases:
+        for name, value in env.items():
+            monkeypatch.setenv(name, value)
+        for main, tool_argv in TOOLS:
+            assert _exit(main, [*tool_argv, "-e", ep, *argv]) == 2
+            err = capsys.readouterr().err
+            assert why in err and len(err.splitlines()) == 1, err
+            assert "cannot connect" not in err
+        for name in env:
+            monkeypatch.delenv(name)
+    cert.write_bytes(pki.make_ca().cert_pem)  # the next file named: the key
+    assert _exit(status.main, ["--wait", "0", "-e", ep, "--zenoh-config", str(tls)]) == 2
+    assert f"client private key {key}: No such file" in capsys.readouterr().err
+
+
+def test_the_gateway_names_a_missing_server_key(tmp_path) -> None:
+    """It was Zenoh's "Invalid TLS private key file: No such file", without the path."""
+    from tests.shore.conftest import make_keys
+
+    make_keys(tmp_path / "k", procs.free_port())
+    (tmp_path / "k" / "server.key").unlink()
+    with pytest.raises(ValueError, match=f"server private key {tmp_path / 'k' / 'server.key'}: "
+                                         "No such file"):
+        gateway.gateway_config(str(tmp_path / "k" / "router-shore.json5"), "0123456789abcdef",
+                               [f"tcp/127.0.0.1:{procs.free_port()}"])
 
 
 def test_status_refuses_bad_arguments(capsys) -> None:

@@ -114,7 +114,7 @@ def from_args(args: argparse.Namespace, env: Mapping[str, str] | None = None) ->
 def open_from_args(prog: str, args: argparse.Namespace, stop: SignalStop
                    ) -> tuple[ShoreSettings, zenoh.Session] | int:
     """A shore tool's settings and session, or its exit status after saying why not: 2 for
-    what cannot be right (not an endpoint, a missing password file), 5 when the vessel cannot
+    what cannot be right (not an endpoint, a missing password or TLS file), 5 when the vessel cannot
     be reached, ``stop.rc`` on SIGINT/SIGTERM meanwhile (the tool returns it through
     ``exit_process``: the opening is left behind)."""
     try:
@@ -157,13 +157,14 @@ def zenoh_config(s: ShoreSettings) -> zenoh.Config:
 
 def open_session(s: ShoreSettings) -> zenoh.Session:
     """A client session, or ``ConnectionError`` with the reason a person can act on;
-    ``ValueError`` for a config file that is missing or that Zenoh cannot parse (a bad argument,
-    not an unreachable vessel)."""
+    ``ValueError`` for a config file that is missing or that Zenoh cannot parse, or a TLS file
+    that cannot be read (a bad argument, not an unreachable vessel)."""
     try:
         conf = zenoh_config(s)
     except zenoh.ZError as exc:
         raise ValueError(f"Zenoh config {s.config_file or '(from flags)'} not usable: "
                          f"{_config_error(exc)}") from None
+    check_tls_files(conf)
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
@@ -172,6 +173,26 @@ def open_session(s: ShoreSettings) -> zenoh.Session:
         raise ConnectionError(
             f"cannot connect to {where}: refused or unreachable (wrong endpoint, credentials, "
             f"CA or protocol?) [{_reason(exc)}]") from None
+
+
+# the TLS files a client config names (--ca, USV_SHORE_CA or the --zenoh-config file's)
+TLS_FILES = (("root_ca_certificate", "CA certificate"),
+             ("connect_certificate", "client certificate"),
+             ("connect_private_key", "client private key"))
+
+
+def check_tls_files(conf: zenoh.Config) -> None:
+    """``ValueError`` naming a TLS file of ``conf`` that cannot be read. Zenoh reads them only
+    when it connects, so a mistyped --ca was "cannot connect ... refused or unreachable", exit
+    5, as if the vessel were down: a wrong argument, exit 2, like the other ones."""
+    for key, what in TLS_FILES:
+        path = json.loads(conf.get_json(f"transport/link/tls/{key}") or "null")
+        if not path:
+            continue
+        try:
+            Path(path).open("rb").close()
+        except OSError as exc:
+            raise ValueError(f"{what} {path}: {exc.strerror or exc}") from None
 
 
 def _reason(exc: zenoh.ZError) -> str:
