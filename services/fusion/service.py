@@ -74,7 +74,11 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
     # Zenoh's thread that delivers a fix needs the GIL while another works through a burst of
     # IMU samples; Python's default 5 ms switch interval would be the latency tail.
     sys.setswitchinterval(settings.switch_interval_s)
-    geo = chart.load(settings.chart).geo
+    try:  # a missing or unreadable chart, a bad sidecar: one line, as the other services say it
+        geo = chart.load(settings.chart).geo
+    except (ValueError, OSError) as exc:
+        log.error("fusion: cannot start: chart %s: %s", settings.chart, exc)
+        return 2
     with ServiceRuntime(NAME, zs) as rt:
         engine = FusionEngine(settings, geo, on_reject=rt.bus.stats.reject)
         handle = _Handler(engine, rt.bus, rt)

@@ -64,3 +64,17 @@ def test_service_fuses_messages_over_zenoh(router, client, tmp_path, dispatch) -
             assert inlined >= fixes
     finally:
         procs.stop(p)
+
+
+def test_a_chart_that_cannot_be_read_is_one_line_and_exit_2(router, tmp_path) -> None:
+    # it was a FileNotFoundError traceback (the sensors and the planner say "cannot start")
+    log = tmp_path / "fusion.log"
+    bad = tmp_path / "nothing.png"
+    p = procs.spawn_service("fusion", router, extra=["--chart", str(bad)], log=log)
+    try:
+        assert p.wait(timeout=20) == 2, log.read_text()
+    finally:
+        procs.stop(p)
+    text = log.read_text()
+    assert "Traceback" not in text
+    assert f"fusion: cannot start: chart {bad}: no chart image at {bad}" in text
