@@ -129,31 +129,32 @@ def recover(src: Path, dst: Path, compression: str = "lz4") -> dict[str, Any]:
     kind = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD,
             "none": CompressionType.NONE}[compression]
     n = 0
-    with open(dst, "xb") as f:
+    # the source first: a missing one must not leave an empty output behind, which a retry
+    # (never overwriting) would then refuse
+    with open(src, "rb") as g, open(dst, "xb") as f:
         w = Writer(f, compression=kind)
         w.start(library="usv-ng log recover")
         sids: dict[int, int] = {}
         cids: dict[int, int] = {}
         meta_done: set[str] = set()
-        with open(src, "rb") as g:
-            stream = StreamReader(g, validate_crcs=True)
-            try:
-                for rec in stream.records:
-                    if isinstance(rec, Schema) and rec.id not in sids:
-                        sids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
-                    elif isinstance(rec, Channel) and rec.id not in cids:
-                        cids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
-                                                          sids.get(rec.schema_id, 0),
-                                                          dict(rec.metadata))
-                    elif isinstance(rec, Metadata) and rec.name not in meta_done:
-                        meta_done.add(rec.name)
-                        w.add_metadata(rec.name, dict(rec.metadata))
-                    elif isinstance(rec, Message):
-                        w.add_message(cids[rec.channel_id], rec.log_time, rec.data,
-                                      rec.publish_time, rec.sequence)
-                        n += 1
-            except (McapError, EOFError, struct.error, zlib.error, RuntimeError, ValueError,
-                    KeyError) as exc:
-                stopped_by = f"{type(exc).__name__}: {exc}"
+        stream = StreamReader(g, validate_crcs=True)
+        try:
+            for rec in stream.records:
+                if isinstance(rec, Schema) and rec.id not in sids:
+                    sids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel) and rec.id not in cids:
+                    cids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
+                                                      sids.get(rec.schema_id, 0),
+                                                      dict(rec.metadata))
+                elif isinstance(rec, Metadata) and rec.name not in meta_done:
+                    meta_done.add(rec.name)
+                    w.add_metadata(rec.name, dict(rec.metadata))
+                elif isinstance(rec, Message):
+                    w.add_message(cids[rec.channel_id], rec.log_time, rec.data,
+                                  rec.publish_time, rec.sequence)
+                    n += 1
+        except (McapError, EOFError, struct.error, zlib.error, RuntimeError, ValueError,
+                KeyError) as exc:
+            stopped_by = f"{type(exc).__name__}: {exc}"
         w.finish()
     return {"messages": n, "stopped_by": stopped_by}
