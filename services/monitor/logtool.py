@@ -64,7 +64,15 @@ def cmd_summary(args: argparse.Namespace) -> int:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    r = recover(Path(args.file), Path(args.out))
+    out = Path(args.out)
+    r = recover(Path(args.file), out)
+    if not r["messages"] and r["stopped_by"]:
+        # as summary judges it: nothing read, stopped by an error, is not a recording; no
+        # empty "recovered" file (exit 0) for a text file or an empty one
+        out.unlink()
+        sys.stderr.write(f"usv log recover: {args.file}: not a readable MCAP recording "
+                         f"({r['stopped_by']})\n")
+        return 1
     sys.stdout.write(f"{args.out}: {r['messages']} messages"
                      + (f" (stopped at: {r['stopped_by']})" if r["stopped_by"] else "") + "\n")
     return 0
