@@ -127,3 +127,29 @@ def test_a_cut_off_recording_is_reported_up_to_the_cut(tmp_path, capsys) -> None
         with pytest.raises(SystemExit):
             cli.main([str(bad)])
         assert why in capsys.readouterr().err
+
+
+def test_messages_the_schemas_refuse_are_left_out_and_counted(tmp_path, capsys) -> None:
+    # an audit: a message that is not JSON, or lacks its stamp, was a traceback
+    # (JSONDecodeError, KeyError: 'stamp_ns'); the recorder validates, another writer may not
+    import json
+
+    from mcap.writer import Writer
+
+    from usv.report import cli
+
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("usv.nav_fused", "jsonschema", b"{}")
+        ch = w.register_channel("usv/nav/fused", "json", sid)
+        for i, data in enumerate([json.dumps(_msg("nav_fused", 1)).encode(), b"\xffnot json",
+                                  b'{"east_m": 1.0}', b'{"stamp_ns": 5, "east_m": NaN}']):
+            w.add_message(ch, i, data, i)
+        w.finish()
+    out = tmp_path / "r.html"
+    assert cli.main([str(path), "-o", str(out)]) == 0
+    assert "left out 3 message(s) on usv/nav/fused that its schema refuses" in \
+        capsys.readouterr().err
+    assert "1 fused states" in out.read_text()

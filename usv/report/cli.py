@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from collections.abc import Iterator, Sequence
+from collections import Counter
+from collections.abc import Collection, Iterator, Sequence
 from pathlib import Path
 
 from mcap.writer import MCAP0_MAGIC
@@ -13,11 +14,14 @@ from mcap.writer import MCAP0_MAGIC
 from schemas.registry import PUBLISHED
 from services.monitor.logfiles import LogReader
 from usv import chart as chart_mod
+from usv.codec import validate
 from usv.report.page import build
 from usv.report.series import Run
 
 log = logging.getLogger(__name__)
 _BY_KEY = {t.key: t.name for t in PUBLISHED}
+_SCHEMA = {t.name: t.schema for t in PUBLISHED}
+REPORTED = frozenset({"fused", "truth", "cr", "risk", "path", "map", "alerts"})  # Run's series
 
 
 def _name_of(topic: str) -> str | None:
@@ -28,16 +32,25 @@ def _name_of(topic: str) -> str | None:
     return None
 
 
-def read_messages(paths: Sequence[Path], cut: list[str] | None = None
+def read_messages(paths: Sequence[Path], cut: list[str] | None = None,
+                  refused: Counter[str] | None = None, names: Collection[str] | None = None
                   ) -> Iterator[tuple[str, dict]]:
-    """The recorded bus messages, in file order; a file cut off by a crash is read up to the
-    cut (its path and why go to ``cut``)."""
+    """The recorded bus messages (of ``names`` if given), in file order, each valid for its
+    schema; a file cut off by a crash is read up to the cut (its path and why go to ``cut``),
+    a message the schema refuses is left out (counted by topic in ``refused``)."""
     for path in paths:
         reader = LogReader(path)
         for rec in reader.records():
             name = _name_of(rec.topic)
-            if name:
-                yield name, rec.json()
+            if not name or (names is not None and name not in names):
+                continue
+            try:  # another tool's file, or a hand-edited one: not JSON, or not the message
+                msg = validate(_SCHEMA[name], rec.json())
+            except ValueError:  # MessageError, JSONDecodeError, UnicodeDecodeError
+                if refused is not None:
+                    refused[rec.topic] += 1
+                continue
+            yield name, msg
         if reader.error and cut is not None:
             cut.append(f"{path} ({reader.error})")
 
@@ -72,7 +85,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             if f.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
                 p.error(f"{path}: not an MCAP recording")
     cut: list[str] = []
-    run = Run.from_messages(read_messages(args.logs, cut))
+    refused: Counter[str] = Counter()
+    run = Run.from_messages(read_messages(args.logs, cut, refused, REPORTED))
+    for topic, n in sorted(refused.items()):
+        sys.stderr.write(f"usv report: left out {n} message(s) on {topic} that its schema "
+                         "refuses\n")
     for what in cut:  # a crash's recording: the report covers what was written
         sys.stderr.write(f"usv report: {what} is cut off: the report covers it up to the cut "
                          "(`usv log recover` rewrites it as a complete file)\n")
