@@ -22,6 +22,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from schemas.registry import ALERTS, SENSORS
+from usv.codec import validate
 
 FOXGLOVE_PREFIX = "/foxglove/"  # derived channels; every other topic is a bus key
 
@@ -88,6 +89,7 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
     counts: Counter[str] = Counter()
     schema_of: dict[str, str] = {}
     alerts: list[dict[str, Any]] = []
+    alerts_refused = 0
     files = []
     t_log = [None, None]
     t_pub = [None, None]  # of the sensors' messages: the others' stamps follow them, and a
@@ -107,7 +109,10 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
                 t[0] = v if t[0] is None else min(t[0], v)
                 t[1] = v if t[1] is None else max(t[1], v)
             if rec.topic == ALERTS.key:
-                alerts.append(rec.json())
+                try:  # another writer's file: not JSON, or not an alert (no stamp_ns, ...)
+                    alerts.append(validate(ALERTS.schema, rec.json()))
+                except ValueError:
+                    alerts_refused += 1
         files.append({"path": str(path), "messages": n, "complete": r.complete,
                       "stopped_by": r.error})
 
@@ -120,7 +125,7 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
             "log_start_ns": t_log[0], "log_end_ns": t_log[1],
             "duration_wall_s": span(t_log),
             "duration_sensor_s": span(t_pub if t_pub[0] is not None else t_any),
-            "alerts": alerts}
+            "alerts": alerts, "alerts_refused": alerts_refused}
 
 
 def recover(src: Path, dst: Path, compression: str = "lz4") -> dict[str, Any]:

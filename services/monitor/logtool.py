@@ -42,7 +42,9 @@ def _fmt_summary(s: dict) -> str:
     width = max([len(k) for k in s["channels"]] or [0])
     for k, c in s["channels"].items():
         lines.append(f"  {k:<{width}}  {c['count']:>9}  {c['schema']}")
-    lines.append(f"alerts: {len(s['alerts'])}")
+    lines.append(f"alerts: {len(s['alerts'])}" + (
+        f" ({s['alerts_refused']} more that the schema refuses, left out)"
+        if s["alerts_refused"] else ""))
     for a in s["alerts"]:
         lines.append(f"  t={a['stamp_ns'] / 1e9:10.3f} s  {a['level']:<7} {a['kind']:<17} "
                      f"{a['reason']}")

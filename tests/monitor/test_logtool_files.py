@@ -3,6 +3,7 @@ and nothing left behind that a retry would trip over (found by the audit of the 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from usv import cli
@@ -23,3 +24,23 @@ def test_recover_of_what_is_not_a_recording_is_status_1_without_output(tmp_path:
         assert cli.main(["log", "recover", str(src), str(out)]) == 1  # was 0, "0 messages"
         assert "not a readable MCAP recording" in capsys.readouterr().err
         assert not out.exists()
+
+
+def test_summary_leaves_out_alerts_the_schema_refuses(tmp_path: Path, capsys) -> None:
+    # a traceback before (JSONDecodeError; KeyError: 'stamp_ns' when printing)
+    from mcap.writer import Writer
+
+    from schemas.registry import example
+
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        ch = w.register_channel("usv/monitor/alerts", "json",
+                                w.register_schema("usv.monitor_alert", "jsonschema", b"{}"))
+        for i, data in enumerate([json.dumps(example("monitor_alert")).encode(), b"\xff",
+                                  b'{"level": "info"}']):
+            w.add_message(ch, i, data, i)
+        w.finish()
+    assert cli.main(["log", "summary", str(path)]) == 0
+    assert "alerts: 1 (2 more that the schema refuses, left out)" in capsys.readouterr().out
