@@ -153,3 +153,16 @@ def test_messages_the_schemas_refuse_are_left_out_and_counted(tmp_path, capsys) 
     assert "left out 3 message(s) on usv/nav/fused that its schema refuses" in \
         capsys.readouterr().err
     assert "1 fused states" in out.read_text()
+
+
+def test_a_map_whose_png_cannot_be_decoded_is_left_out(run) -> None:
+    # an audit: schema-valid (the monitor records it raw), and the report was a TypeError
+    import base64
+
+    from usv.report import figures
+
+    run.maps.append(_msg("constrained_map", 7, alpha=0.3,
+                         png_b64=base64.b64encode(b"not a png").decode()))
+    run.maps.append(_msg("constrained_map", 8, alpha=0.4, png_b64=""))
+    assert [a for a, _ in figures.constrained_maps(run)] == ["alpha 0.100", "alpha 0.200"]
+    assert "Constrained maps" in build(run, chart_mod.load("default"), "t")

@@ -69,8 +69,13 @@ def constrained_maps(run: Run, limit: int = 6,
         picks = run.maps if len(run.maps) <= limit else [
             run.maps[int(i)] for i in np.linspace(0, len(run.maps) - 1, limit)]
     for m in picks:
-        img = cv2.imdecode(np.frombuffer(base64.b64decode(m["png_b64"]), np.uint8),
-                           cv2.IMREAD_GRAYSCALE)
+        try:
+            img = cv2.imdecode(np.frombuffer(base64.b64decode(m["png_b64"]), np.uint8),
+                               cv2.IMREAD_GRAYSCALE)
+        except (ValueError, cv2.error):  # binascii.Error; an empty buffer
+            img = None
+        if img is None:  # schema-valid, not a PNG: the monitor records such a map raw, as sent
+            continue
         fig, ax = plt.subplots(figsize=(3.2, 3.2))
         ax.imshow(img, cmap="gray", vmin=0, vmax=255)
         t_s = (m["stamp_ns"] - run.t0_ns) / 1e9
