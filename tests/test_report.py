@@ -166,3 +166,9 @@ def test_a_map_whose_png_cannot_be_decoded_is_left_out(run) -> None:
     run.maps.append(_msg("constrained_map", 8, alpha=0.4, png_b64=""))
     assert [a for a, _ in figures.constrained_maps(run)] == ["alpha 0.100", "alpha 0.200"]
     assert "Constrained maps" in build(run, chart_mod.load("default"), "t")
+
+
+def test_a_path_without_cells_is_drawn_without_a_line(run) -> None:
+    # an audit: cells [] is schema-valid, and the figure was an IndexError
+    run.paths.append(_msg("plan_path", 9, cells=[]))
+    assert "3 plans" in build(run, chart_mod.load("default"), "t")

@@ -35,7 +35,7 @@ def paths_on_chart(run: Run, chart: Chart) -> bytes:
     fig, ax = plt.subplots(figsize=(7, 7))
     ax.imshow(chart.free, cmap="gray", vmin=0, vmax=1, origin="upper")
     for i, p in enumerate(run.paths):
-        c = np.array(p["cells"])
+        c = np.array(p["cells"], dtype=float).reshape(-1, 2)  # the schema allows no cells
         first = i == 0
         ax.plot(c[:, 0], c[:, 1], color="tab:blue" if first else "tab:red",
                 lw=2 if first else 0.8, alpha=1 if first else 0.6, zorder=4 if first else 2,
