@@ -126,6 +126,10 @@ def replay(files: list[Path], session: zenoh.Session, *, namespace: str = "",
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    if not args.speed >= 0:  # NaN and negatives were taken silently as 0 (as fast as possible)
+        sys.stderr.write(f"usv log replay: --speed must be a number >= 0 (0: as fast as "
+                         f"possible), not {args.speed}\n")
+        return 2
     for k in args.keys or ():
         try:
             zenoh.KeyExpr(k)

@@ -44,3 +44,11 @@ def test_summary_leaves_out_alerts_the_schema_refuses(tmp_path: Path, capsys) ->
         w.finish()
     assert cli.main(["log", "summary", str(path)]) == 0
     assert "alerts: 1 (2 more that the schema refuses, left out)" in capsys.readouterr().out
+
+
+def test_replay_refuses_a_speed_below_0_or_nan(capsys) -> None:
+    from services.monitor import logtool
+
+    for speed in ("-1", "nan"):  # both replayed as fast as possible before, without a word
+        assert logtool.main(["replay", "x.mcap", "--speed", speed, "-e", "tcp/127.0.0.1:1"]) == 2
+        assert "--speed must be a number >= 0" in capsys.readouterr().err
