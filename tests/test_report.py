@@ -172,3 +172,14 @@ def test_a_path_without_cells_is_drawn_without_a_line(run) -> None:
     # an audit: cells [] is schema-valid, and the figure was an IndexError
     run.paths.append(_msg("plan_path", 9, cells=[]))
     assert "3 plans" in build(run, chart_mod.load("default"), "t")
+
+
+def test_table_and_alert_times_count_from_the_runs_start_as_the_timelines() -> None:
+    # an audit: the table and the alerts printed raw stamps (1.7e9 s on a receiver's clock)
+    # while the timelines and maps count from the run's first stamp
+    t0 = 1_700_000_000.0
+    run = Run.from_messages([("truth", _msg("sim_truth", t0)), ("path", _msg("plan_path", t0 + 5)),
+                             ("alerts", _msg("monitor_alert", t0 + 7))])
+    assert table_iv(run.paths, t0_ns=run.t0_ns)[0]["t_s"] == 5.0
+    page = build(run, chart_mod.load("default"), "t")
+    assert "<tr><td>1</td><td>5.0</td>" in page and "<tr><td>7.0</td>" in page

@@ -24,7 +24,7 @@ def _fmt(v: object, nd: int = 3) -> str:
 
 
 def build(run: Run, chart: Chart, title: str, map_times_s: list[float] | None = None) -> str:
-    rows = table_iv(run.paths)
+    rows = table_iv(run.paths, t0_ns=run.t0_ns)  # the timelines' time axis, not raw stamps
     cr, err = cr_vs_error(run)
     # the true track when the run was simulated, else the fused one
     track, which = ((true_cells(run.truth, chart.geo), "true") if run.truth
@@ -66,7 +66,8 @@ def build(run: Run, chart: Chart, title: str, map_times_s: list[float] | None = 
         parts.append("<h2>Alerts</h2><table><tr><th>t (s)</th><th>level</th><th>kind</th>"
                      "<th>reason</th></tr>")
         for a in run.alerts:
-            parts.append(f"<tr><td>{a['stamp_ns'] / 1e9:.1f}</td><td>{_fmt(a['level'])}</td>"
+            parts.append(f"<tr><td>{(a['stamp_ns'] - run.t0_ns) / 1e9:.1f}</td>"
+                         f"<td>{_fmt(a['level'])}</td>"
                          f"<td>{_fmt(a['kind'])}</td><td style='text-align:left'>"
                          f"{_fmt(a['reason'])}</td></tr>")
         parts.append("</table>")

@@ -89,14 +89,15 @@ def cr_vs_error(run: Run) -> tuple[np.ndarray, np.ndarray]:
     return cr_v[keep], err[idx]
 
 
-def table_iv(paths: list[dict], every: int = 1) -> list[dict]:
-    """One row per replan (every ``every``-th), as the paper's Table IV."""
+def table_iv(paths: list[dict], every: int = 1, t0_ns: int = 0) -> list[dict]:
+    """One row per replan (every ``every``-th), as the paper's Table IV; ``t_s`` from
+    ``t0_ns`` (the run's start, as the timelines and maps count it)."""
     rows = []
     for i, p in enumerate(paths):
         if i % every:
             continue
         r = p["risk"]
-        rows.append({"step": i + 1, "t_s": p["stamp_ns"] / 1e9, "reason": p["reason"],
+        rows.append({"step": i + 1, "t_s": (p["stamp_ns"] - t0_ns) / 1e9, "reason": p["reason"],
                      "cr_pct": r["cr_pct"], "w_cr": r["w_cr"] if r["ra"] else None,
                      "min_dobs": r["min_dobs_cells"], "d_safe": r["d_safe_cells"],
                      "w_obs": r["w_obs"] if r["ra"] else None, "ra": r["ra"],
