@@ -250,6 +250,18 @@ def test_an_unknown_log_level_is_a_usage_error(level: str, capsys) -> None:
     assert entry.log_level("debug") == "DEBUG"
 
 
+@pytest.mark.parametrize(("level", "want"), [("warn", "WARNING"), ("FATAL", "CRITICAL"),
+                                             ("notset", "NOTSET"), ("Warning", "WARNING")])
+def test_the_log_level_names_logging_knows_are_taken(level: str, want: str) -> None:
+    # --log-level warn (or fatal, notset) set that level before --log-level was checked: the
+    # check must not refuse a name the logging module has
+    import logging
+
+    from usv import entry
+
+    assert logging.getLevelName(logging.getLevelNamesMapping()[entry.log_level(level)]) == want
+
+
 def test_a_project_settings_file_is_found_from_any_directory(tmp_path, monkeypatch) -> None:
     # README: relative paths are tried from the working directory, then the repository root,
     # so `usv up --scenario scenarios/plymouth.toml` works from anywhere (it said "No such

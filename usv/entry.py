@@ -18,8 +18,9 @@ LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 
 def log_level(text: str) -> str:
     """An argparse type for ``--log-level``: a level's name, any case. A typo (``--log-level
-    debgu``) was taken as INFO without a word."""
-    if text.upper() not in LOG_LEVELS:
+    debgu``) was taken as INFO without a word. The other names logging has (WARN, FATAL,
+    NOTSET) are taken too, as they were before the check."""
+    if text.upper() not in logging.getLevelNamesMapping():
         raise argparse.ArgumentTypeError(f"one of {', '.join(LOG_LEVELS)} (any case), "
                                          f"got {text!r}")
     return text.upper()
