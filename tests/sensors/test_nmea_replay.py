@@ -325,6 +325,21 @@ def test_replay_times_spread_lines_between_timed_sentences() -> None:
                                                  36001, 36001.01])
 
 
+def test_replay_times_across_midnight_with_a_late_sentence_are_fixed_numbers() -> None:
+    # fixed expectations (the streamed replay shares replay_times' stamper, so comparing the
+    # two cannot catch a change in the stamps): lines before the first anchor take its time,
+    # midnight adds a day, a late sentence of before midnight is no anchor (it was one a day
+    # ahead: a replay at the recorded pace waited a day for the next line), the tail 10 ms apart
+    hdg = _nmea("$SDHDG,1.0,,,,")
+
+    def gga(hhmmss: str) -> str:
+        return _nmea(f"$GPGGA,{hhmmss},,,,,0,,,,,,,,")
+
+    lines = [hdg, gga("235959"), hdg, gga("000000"), gga("235958"), hdg, gga("000001"), hdg]
+    assert replay_times(lines) == pytest.approx([86399, 86399, 86399.5, 86400, 86400 + 1 / 3,
+                                                 86400 + 2 / 3, 86401, 86401.01])
+
+
 def test_recorded_speed_replay_paces_and_stamps_like_fast_replay(shared) -> None:
     fast, _ = _replay(shared / "data/nmea/rst39.log")
     t0 = time.monotonic()

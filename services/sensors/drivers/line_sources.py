@@ -318,9 +318,14 @@ class _Stamper:
         self.n += 1
         t = time_of_day_s(line)
         if t is not None:
-            if self.last is not None and t + self.offset < self.last - 43200:
-                self.offset += 86400.0  # past midnight
             t += self.offset
+            if self.last is not None and t < self.last - 43200:
+                self.offset += 86400.0  # past midnight
+                t += 86400.0
+            elif self.last is not None and t > self.last + 43200:
+                # a late sentence of before midnight, after it: the day before, no anchor (it
+                # was one a day ahead, and the replay waited a day for the lines after it)
+                t -= 86400.0
             if self.last is None or t > self.last:  # spliced logs go back in time: no anchor
                 self.last = t
                 if self.anchor is None:
