@@ -186,3 +186,24 @@ def test_a_second_listener_on_the_udp_port_is_refused() -> None:
     finally:
         first.close()
         assert r.close() < 2.0
+
+
+def test_a_serial_port_another_process_reads_is_refused_not_shared() -> None:
+    # a second sensors process on the same device (a copy-pasted instance) used to open it
+    # too: the two split the bytes between them, both "running", each with half-sentences
+    master, slave = pty.openpty()
+    path = os.ttyname(slave)
+    settings = SensorsSettings(driver="nmea", nmea_source=f"serial:{path}", retry_max_s=0.5)
+    first, second = Collected(settings), Collected(settings)
+    r1 = Running(NmeaDriver(first.ctx), first)
+    assert wait_until(lambda: "running" in first.states, 5.0)
+    r2 = Running(NmeaDriver(second.ctx), second)
+    assert wait_until(lambda: second.ctx.status.get("attempts", 0) >= 2, 5.0)
+    assert "running" not in second.states and "lock" in second.ctx.status["error"]
+    assert r1.close() < 2.0  # the first lets go: the second takes the port by itself
+    assert wait_until(lambda: "running" in second.states, 5.0)
+    os.write(master, f"{RMC}\r\n{RMC2}\r\n{RMC3}\r\n".encode())
+    assert wait_until(lambda: len(second.of("gps")) >= 2, 5.0)
+    assert r2.close() < 2.0
+    os.close(slave)
+    os.close(master)

@@ -117,7 +117,9 @@ class SerialSource(LineSource):
         self._idle = _IdleWatch(self.describe, idle_timeout_s)
 
     def open(self) -> None:
-        self._port = serial.Serial(self.device, self.baud, timeout=0.2)
+        # exclusive (flock): a second reader of the same port (another sensors instance) is
+        # refused and retried, not given half the bytes while both report "running"
+        self._port = serial.Serial(self.device, self.baud, timeout=0.2, exclusive=True)
         self._split.clear()
         self._idle = _IdleWatch(self.describe, self.idle_timeout_s)
 
