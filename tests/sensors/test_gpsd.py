@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import logging
 import socket
 import threading
 import time
@@ -342,3 +343,19 @@ def test_a_track_a_hair_below_zero_is_a_course_of_zero() -> None:
            "lon": -4.0, "track": -1e-17, "speed": 1.0}
     [(_, fix)] = d.feed(json.dumps(tpv), 0.0)
     assert fix["course_deg"] == 0.0
+
+
+def test_each_connection_to_gpsd_is_logged(caplog: pytest.LogCaptureFixture) -> None:
+    # a journey: after gpsd came back, the service log still ended on "cannot open ...;
+    # retry in 4.0 s" while fixes flowed (the NMEA driver logs each open, gpsd's did not)
+    gpsd = FakeGpsd()
+    caplog.set_level(logging.INFO, logger="services.sensors.drivers.gpsd")
+    col = Collected(SensorsSettings(driver="gpsd", gpsd_port=gpsd.port, retry_max_s=0.5))
+    r = Running(GpsdDriver(col.ctx), col)
+    try:
+        assert wait_until(lambda: gpsd.connections >= 2 and col.states[-1] == "running", 10.0)
+    finally:
+        assert r.close() < 2.0
+        gpsd.close()
+    opened = [m for m in caplog.messages if m == f"connected to gpsd tcp:127.0.0.1:{gpsd.port}"]
+    assert len(opened) == 2

@@ -66,6 +66,8 @@ class GpsdDriver(Driver):
     def _open(self) -> None:
         self.source.open()
         self.source.send(watch_command(self.ctx.settings.gpsd_device))
+        # as the NMEA driver's "reading NMEA from": else the log ends on the last "cannot open"
+        log.info("connected to gpsd %s", self.source.describe)
 
     def _serve(self) -> bool:
         silent = probed = False  # no report for idle_timeout_s; a probe unanswered
