@@ -125,6 +125,7 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
             "log_start_ns": t_log[0], "log_end_ns": t_log[1],
             "duration_wall_s": span(t_log),
             "duration_sensor_s": span(t_pub if t_pub[0] is not None else t_any),
+            "sensor_start_ns": t_pub[0] if t_pub[0] is not None else t_any[0],
             "alerts": alerts, "alerts_refused": alerts_refused}
 
 

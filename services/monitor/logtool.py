@@ -45,9 +45,13 @@ def _fmt_summary(s: dict) -> str:
     lines.append(f"alerts: {len(s['alerts'])}" + (
         f" ({s['alerts_refused']} more that the schema refuses, left out)"
         if s["alerts_refused"] else ""))
+    t0 = s["sensor_start_ns"] or 0
     for a in s["alerts"]:
-        lines.append(f"  t={a['stamp_ns'] / 1e9:10.3f} s  {a['level']:<7} {a['kind']:<17} "
-                     f"{a['reason']}")
+        # from the first sensor stamp, as the report counts (raw, a receiver's clock read
+        # 1534758457.697 s); an alert raised before any sensor time is stamped 0: "none"
+        t = (f"{(a['stamp_ns'] - t0) / 1e9:10.3f} s" if a["stamp_ns"] >= t0
+             else f"{'none':>10}  ")
+        lines.append(f"  t={t}  {a['level']:<7} {a['kind']:<17} {a['reason']}")
     return "\n".join(lines)
 
 

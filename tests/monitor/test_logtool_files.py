@@ -52,3 +52,30 @@ def test_replay_refuses_a_speed_below_0_or_nan(capsys) -> None:
     for speed in ("-1", "nan"):  # both replayed as fast as possible before, without a word
         assert logtool.main(["replay", "x.mcap", "--speed", speed, "-e", "tcp/127.0.0.1:1"]) == 2
         assert "--speed must be a number >= 0" in capsys.readouterr().err
+
+
+def test_summary_alert_times_count_from_the_first_sensor_stamp(tmp_path: Path, capsys) -> None:
+    # a journey on a real receiver: alerts printed as t=1534758457.697 s, and one raised before
+    # any sensor time (stamped 0) as t=0.000 s, as if at the run's start
+    from mcap.writer import Writer
+
+    from schemas.registry import example
+
+    t0 = 1_534_758_450_000_000_000
+    path = tmp_path / "boat.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        gps = w.register_channel("usv/sensors/gps", "json",
+                                 w.register_schema("usv.gps_fix", "jsonschema", b"{}"))
+        al = w.register_channel("usv/monitor/alerts", "json",
+                                w.register_schema("usv.monitor_alert", "jsonschema", b"{}"))
+        early = dict(example("monitor_alert"), stamp_ns=0, reason="early")
+        late = dict(example("monitor_alert"), stamp_ns=t0 + 7_500_000_000, reason="late")
+        w.add_message(al, 1, json.dumps(early).encode(), 0)
+        w.add_message(gps, 2, json.dumps(dict(example("gps_fix"), stamp_ns=t0)).encode(), t0)
+        w.add_message(al, 3, json.dumps(late).encode(), t0 + 7_500_000_000)
+        w.finish()
+    assert cli.main(["log", "summary", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "t=     7.500 s" in out and "t=      none" in out and "early" in out
