@@ -294,3 +294,12 @@ def test_usv_up_takes_a_project_settings_file_from_any_directory(tmp_path, monke
                       "--port", str(port), "--log-dir", str(tmp_path)])
     assert rc == 2
     assert f"127.0.0.1:{port} is in use" in capsys.readouterr().err
+
+
+def test_an_unknown_variable_of_the_services_prefix_is_an_error_as_in_the_file() -> None:
+    # a journey: USV_SENSORS_NMEA_SORCE (compose) was ignored, and the driver listened on the
+    # default port in silence; the file's [sensors] nmea_sorce was an error already
+    with pytest.raises(ValueError, match="USV_DEMO_NAEM: demo has no such setting"):
+        settings.load(Demo, "demo", env={"USV_DEMO_NAEM": "x"})
+    # the shared [vessel] prefix is read by every service for its own keys: not refused here
+    assert settings.load(Demo, "demo", env={"USV_VESSEL_CHART": "x"}).name == Demo().name
