@@ -183,3 +183,15 @@ def test_table_and_alert_times_count_from_the_runs_start_as_the_timelines() -> N
     assert table_iv(run.paths, t0_ns=run.t0_ns)[0]["t_s"] == 5.0
     page = build(run, chart_mod.load("default"), "t")
     assert "<tr><td>1</td><td>5.0</td>" in page and "<tr><td>7.0</td>" in page
+
+
+def test_an_alert_raised_before_any_sensor_time_reads_none_not_minus_the_epoch() -> None:
+    # the monitor stamps such an alert 0; counted from a receiver clock's first stamp it read
+    # -1700000000.0 s (usv log summary says 'none'); in a simulated run from 0 it is t=0.0
+    t0 = 1_700_000_000.0
+    run = Run.from_messages([("truth", _msg("sim_truth", t0)), ("alerts", _msg("monitor_alert", 0)),
+                             ("alerts", _msg("monitor_alert", t0 + 7))])
+    page = build(run, chart_mod.load("default"), "t")
+    assert "<tr><td>none</td>" in page and "<tr><td>7.0</td>" in page and "-1700000000" not in page
+    sim = Run.from_messages([("truth", _msg("sim_truth", 0)), ("alerts", _msg("monitor_alert", 0))])
+    assert "<tr><td>0.0</td>" in build(sim, chart_mod.load("default"), "t")

@@ -66,7 +66,11 @@ def build(run: Run, chart: Chart, title: str, map_times_s: list[float] | None = 
         parts.append("<h2>Alerts</h2><table><tr><th>t (s)</th><th>level</th><th>kind</th>"
                      "<th>reason</th></tr>")
         for a in run.alerts:
-            parts.append(f"<tr><td>{(a['stamp_ns'] - run.t0_ns) / 1e9:.1f}</td>"
+            # the monitor stamps an alert raised before any sensor time 0: 'none', as `usv log
+            # summary` says it (from a receiver's clock it read -1.7e9 s)
+            t = ("none" if a["stamp_ns"] == 0 < run.t0_ns
+                 else f"{(a['stamp_ns'] - run.t0_ns) / 1e9:.1f}")
+            parts.append(f"<tr><td>{t}</td>"
                          f"<td>{_fmt(a['level'])}</td>"
                          f"<td>{_fmt(a['kind'])}</td><td style='text-align:left'>"
                          f"{_fmt(a['reason'])}</td></tr>")
