@@ -340,6 +340,19 @@ def test_replay_times_across_midnight_with_a_late_sentence_are_fixed_numbers() -
                                                  86400 + 2 / 3, 86401, 86401.01])
 
 
+def test_a_log_spliced_on_more_than_12_h_later_is_still_anchored() -> None:
+    # a late sentence is one at most LATE_S older than the last anchor; two logs joined (01:00,
+    # then 14:00) must keep their own pace, not be held whole and stamped 10 ms apart
+    hdg = _nmea("$SDHDG,1.0,,,,")
+
+    def gga(hhmmss: str) -> str:
+        return _nmea(f"$GPGGA,{hhmmss},,,,,0,,,,,,,,")
+
+    lines = [gga("010000"), hdg, gga("010001"), gga("140000"), hdg, gga("140001"), hdg]
+    assert replay_times(lines) == pytest.approx([3600, 3600.5, 3601, 50400, 50400.5, 50401,
+                                                 50401.01])
+
+
 def test_recorded_speed_replay_paces_and_stamps_like_fast_replay(shared) -> None:
     fast, _ = _replay(shared / "data/nmea/rst39.log")
     t0 = time.monotonic()

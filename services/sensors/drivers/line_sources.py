@@ -302,6 +302,10 @@ class Stopped(Exception):
     """The service stopped while a replay was being prepared."""
 
 
+# A sentence up to this much older than the latest anchor is late, not from the next day.
+LATE_S = 600.0
+
+
 class _Stamper:
     """``replay_times`` one line at a time: a line's time is known once the next anchor (or
     the end of the log) is, so only the lines since the last anchor wait (about a second of
@@ -324,9 +328,10 @@ class _Stamper:
             if self.last is not None and t < self.last - 43200:
                 self.offset += 86400.0  # past midnight
                 t += 86400.0
-            elif self.last is not None and t > self.last + 43200:
+            elif self.last is not None and self.last - LATE_S <= t - 86400.0 < self.last:
                 # a late sentence of before midnight, after it: the day before, no anchor (it
-                # was one a day ahead, and the replay waited a day for the lines after it)
+                # was one a day ahead, and the replay waited a day for the lines after it); a
+                # log spliced on more than 12 h later is still anchored there
                 t -= 86400.0
             if self.last is None or t > self.last:  # spliced logs go back in time: no anchor
                 self.last = t
