@@ -301,5 +301,8 @@ def test_an_unknown_variable_of_the_services_prefix_is_an_error_as_in_the_file()
     # default port in silence; the file's [sensors] nmea_sorce was an error already
     with pytest.raises(ValueError, match="USV_DEMO_NAEM: demo has no such setting"):
         settings.load(Demo, "demo", env={"USV_DEMO_NAEM": "x"})
+    # the names are upper case: a lower-case one was neither read nor refused
+    with pytest.raises(ValueError, match="USV_DEMO_name: demo has no such setting"):
+        settings.load(Demo, "demo", env={"USV_DEMO_name": "x"})
     # the shared [vessel] prefix is read by every service for its own keys: not refused here
     assert settings.load(Demo, "demo", env={"USV_VESSEL_CHART": "x"}).name == Demo().name

@@ -147,8 +147,8 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
     # a misspelt variable (USV_SENSORS_NMEA_SORCE in compose) was ignored, the default used in
     # silence; refused as an unknown key of the file is. Not [vessel]'s: every service reads it
     prefix = f"USV_{section.upper()}_"
-    if bad := sorted(k for k in env if k.startswith(prefix) and k[len(prefix):].lower()
-                     not in names):
+    read = {prefix + n.upper() for n in names}  # exactly what is read above: USV_X_driver is not
+    if bad := sorted(k for k in env if k.startswith(prefix) and k not in read):
         raise ValueError(f"{', '.join(bad)}: {section} has no such setting")
     for name, v in (flags or {}).items():
         if name in names and v is not None:
