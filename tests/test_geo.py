@@ -72,3 +72,17 @@ def test_a_chart_with_a_bad_sidecar_names_the_file(tmp_path) -> None:
     png.with_suffix(".json").write_text("{")
     with pytest.raises(ValueError, match="c.json: "):
         chart.load(png)
+
+
+@pytest.mark.parametrize("projection", ["tangent_sphere", "enu_wgs84"])
+@pytest.mark.parametrize(("lat0", "lon0"), [(50.1, -4.5), (80.0, 10.0), (-80.0, 179.99)])
+def test_en_to_latlon_inverts_latlon_to_en_tens_of_km_out(projection: str, lat0: float,
+                                                          lon0: float) -> None:
+    # enu_wgs84's inverse took the point on the tangent plane (up = 0), not on the ellipsoid
+    # (up = -d²/2R, -70 m at 30 km): 0.33 m off there, so fusion's published lat/lon was not
+    # the position its fixes gave
+    geo = GeoReference(500, 500, 4.0, lat0, lon0, projection)
+    for east, north in [(30000.0, 0.0), (0.0, -30000.0), (-20000.0, 20000.0), (1000.0, 500.0)]:
+        lat, lon = geo.en_to_latlon(east, north)
+        assert -180.0 <= lon < 180.0
+        assert geo.latlon_to_en(lat, lon) == pytest.approx((east, north), abs=1e-6)

@@ -93,8 +93,16 @@ class GeoReference:
 
     def en_to_latlon(self, east: float, north: float) -> tuple[float, float]:
         if self.projection == "enu_wgs84":
-            lat, lon, _ = pymap3d.enu2geodetic(east, north, 0.0, self.center_lat,
-                                               self.center_lon, 0.0)
+            # the inverse of latlon_to_en: the point on the ellipsoid (h = 0) with this east
+            # and north, whose up is -d²/2R, not 0 (-70 m at 30 km: up = 0 put the point 0.33 m
+            # off, 12 m at 100 km); Newton on up, dh/du = cos(d/R) ≈ 1
+            up = 0.0
+            for _ in range(4):
+                lat, lon, h = pymap3d.enu2geodetic(east, north, up, self.center_lat,
+                                                   self.center_lon, 0.0)
+                if not abs(h) > 1e-6:  # also NaN: nothing to refine
+                    break
+                up -= float(h)
             return float(lat), float(lon)
         lat = self.center_lat + math.degrees(north / R_EARTH_M)
         lon = self.center_lon + math.degrees(east / (R_EARTH_M * math.cos(
