@@ -158,7 +158,9 @@ class FusionSettings:
     cr_worst_pct: float = 20.0
     # GPS outage: after this long (sensor time) without a fix, CR is re-published in "outage"
     # mode, decaying with the predicted covariance (docs/fusion.md), seconds. Above a 1 Hz
-    # receiver's period plus its latency (fixes arrive up to 0.9 s late on the Zeus² log).
+    # receiver's period plus its latency (fixes arrive up to 0.9 s late on the Zeus² log). A
+    # slower receiver needs it above its own period (0.2 Hz: 6.5), else every fix comes "after
+    # an outage": the CR saw-tooths between fixes and the step and scatter rules never run.
     outage_after_s: float = 2.5
     # Whose spread scales the outage boundaries RE(1, j): "measurement" (σ of the last fix's R)
     # or "fused" (σ of the fused covariance after the last fix: falls sooner; the default, see
