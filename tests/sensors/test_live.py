@@ -8,6 +8,7 @@ import copy
 import math
 import os
 import pty
+import threading
 import time
 
 from schemas.registry import COMPASS, GPS, HEALTH, IMU, PATH, TRUTH, load_schema
@@ -93,6 +94,63 @@ def test_serial_loss_reported_on_health(router, tmp_path) -> None:
     finally:
         procs.stop(p)
         session.close()
+
+
+def _rmc(s: int) -> bytes:
+    body = f"GPRMC,0948{s % 60:02d},A,5251.0093,N,00518.8170,E,5.6,230.5,200818,1.4,E,A"
+    x = 0
+    for ch in body:
+        x ^= ord(ch)
+    return f"${body}*{x:02X}\r\n".encode()
+
+
+def test_a_line_of_garbage_is_degraded_not_running(router, tmp_path) -> None:
+    # a wrong baud rate: lines keep coming, every one refused; the service said "running"
+    master, slave = pty.openpty()
+    dev = os.ttyname(slave)
+    session = open_session(ZenohSettings(connect=[router]))
+    bus = Bus(session)
+    health: list[dict] = []
+    bus.subscribe(HEALTH, lambda t, m: health.append(m) if m["service"] == "sensors" else None)
+    log = tmp_path / "sensors.log"
+    env = {"USV_SENSORS_DRIVER": "nmea", "USV_SENSORS_NMEA_SOURCE": f"serial:{dev}",
+           "USV_SENSORS_IDLE_TIMEOUT_S": "1"}
+    p = procs.spawn_service("sensors", router, env=env, log=log)
+    garbage = b"\xf0\x0f\xa5Z\x81~\x13\xc0\r\n"
+    line = [_rmc]  # what the device sends, 20 lines a second until stopped
+    stop = threading.Event()
+
+    def device() -> None:
+        k = 0
+        while not stop.wait(0.05):
+            os.write(master, line[0](k))
+            k += 1
+
+    feeder = threading.Thread(target=device, daemon=True)
+    try:
+        assert wait_until(lambda: bool(health), 20), log.read_text()
+        feeder.start()
+        assert wait_until(lambda: health[-1]["state"] == "running", 10)
+        line[0] = lambda k: garbage
+        assert wait_until(lambda: health[-1]["state"] == "degraded", 10), log.read_text()
+        assert "no valid NMEA sentence" in health[-1]["details"]["error"]
+        assert health[-1]["details"]["garbled"] == 1
+        line[0] = _rmc  # the right baud rate again
+        assert wait_until(lambda: health[-1]["state"] == "running", 10), log.read_text()
+        assert "Traceback" not in log.read_text()
+        elapsed = procs.stop(p, grace=5.0)
+        assert elapsed < 2.0 and p.returncode == 0, log.read_text()
+    finally:
+        stop.set()
+        if feeder.is_alive():
+            feeder.join(2)
+        procs.stop(p)
+        session.close()
+        for fd in (master, slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
 
 
 def test_unencodable_driver_messages_are_counted_not_a_crash_loop(router, tmp_path) -> None:

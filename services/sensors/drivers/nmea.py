@@ -44,6 +44,10 @@ class NmeaDriver(Driver):
         self.idle_timeouts = 0  # reopenings because the source sent nothing for too long
         self.silences = 0  # a UDP source's: reported degraded, nothing to reopen
         self._silence_s = s.idle_timeout_s if isinstance(self.source, UdpSource) else 0.0
+        # lines that arrive but none a sentence (a wrong baud rate, another protocol): degraded
+        # after this long, not "running" while every line is refused; live sources only
+        self._garble_s = 0.0 if s.nmea_source.startswith("file:") else s.idle_timeout_s
+        self.garbled = 0  # such spells
         # lines read, not yet decoded: kept over a restart after a crash (the service calls
         # run() again), so a file replay loses none but the line it crashed on
         self._pending: deque[tuple[float, str]] = deque()
@@ -57,7 +61,7 @@ class NmeaDriver(Driver):
                 "reanchors": d.reanchors, "time_jumps": d.time_jumps,
                 "resynced_lines": d.resynced, "overlong_lines": self.source.overlong,
                 "reconnects": self.link.reconnects, "idle_timeouts": self.idle_timeouts,
-                "silences": self.silences, "finished": self.finished}
+                "silences": self.silences, "garbled": self.garbled, "finished": self.finished}
 
     def _emit_all(self, out: list) -> None:
         for topic, msg in out:
@@ -89,18 +93,39 @@ class NmeaDriver(Driver):
         return True
 
     def _read_until_stop(self) -> None:
-        last, silent = time.monotonic(), False  # wall time: this is about a live link
+        # wall time: this is about a live link
+        last = valid_t = time.monotonic()
+        silent = garbled = False
+        sentences, lines_then = self._valid(), self.lines
         while not self.ctx.stop.is_set():
             if self._pending:
                 self._decode_pending()
                 continue
+            if self._valid() != sentences:
+                sentences, lines_then = self._valid(), self.lines
+                valid_t = time.monotonic()
+                if garbled:
+                    garbled = False
+                    if not silent:
+                        self.ctx.set_status("running")
+                    log.info("%s: valid sentences again", self.source.describe)
+            elif (self._garble_s > 0 and not garbled and self.lines > lines_then
+                    and time.monotonic() - valid_t > self._garble_s
+                    and time.monotonic() - last < self._garble_s):  # lines do come: not silence
+                garbled = True
+                self.garbled += 1
+                msg = (f"{self.source.describe}: lines arrive but no valid NMEA sentence for "
+                       f"{self._garble_s:g} s (a wrong baud rate, or not NMEA?)")
+                self.ctx.set_status("degraded", error=msg)
+                log.warning("%s", msg)
             lines = self.source.read(READ_TIMEOUT_S)
             self._pending.extend(lines)
             if lines:
                 last = time.monotonic()
                 if silent:
                     silent = False
-                    self.ctx.set_status("running")
+                    if not garbled:
+                        self.ctx.set_status("running")
                     log.info("%s: data again", self.source.describe)
             elif self._silence_s > 0 and not silent and (
                     time.monotonic() - last > self._silence_s):
@@ -109,6 +134,10 @@ class NmeaDriver(Driver):
                 msg = f"{self.source.describe}: no data for {self._silence_s:g} s"
                 self.ctx.set_status("degraded", error=msg)
                 log.warning("%s", msg)
+
+    def _valid(self) -> int:
+        """Sentences read whole (checksum right), used or of a type we do not use (AIS too)."""
+        return self.decoder.sentences + self.decoder.ignored.total()
 
     def _decode_pending(self) -> None:
         while self._pending and not self.ctx.stop.is_set():
