@@ -2,12 +2,13 @@
 goal, then simplification to waypoints. Pure, compiled with numba like the marcher.
 
 Coordinates are continuous grid cells: x column, y row, cell (i, j)'s centre at (i + 0.5,
-j + 0.5). Only frozen cells' times are used (the rest is unknown to FM*). Each descent step is
-half a cell along −∇T (bilinear blend of the four nearest cells' upwind gradients); a step that
-would enter an obstacle cell, cross a corner of one, or climb T is replaced by a move to the
-centre of the 8-neighbour with the least T. Every segment of the result, before and after
-simplification, is checked against the grid by exact cell traversal, so the path never enters
-an obstacle cell.
+j + 0.5). Frozen and trial cells' times are used (trial times are upper bounds, close at the
+front; at λ > 0 FM* freezes a narrow band along the route and leaves the cells beside it trial);
+a cell never reached is unknown (inf). Each descent step is half a cell along −∇T (bilinear
+blend of the four nearest cells' upwind gradients); a step that would enter an obstacle cell,
+cross a corner of one, or climb T is replaced by a move to the centre of the 8-neighbour with
+the least T. Every segment of the result, before and after simplification, is checked against
+the grid by exact cell traversal, so the path never enters an obstacle cell.
 """
 
 from __future__ import annotations
