@@ -34,6 +34,14 @@ def test_table_iv(step, cr, dobs, dsafe, wcr, wobs, ra, alpha) -> None:
     assert r.alpha == pytest.approx(max(r.w_cr, r.w_obs) / 2)
 
 
+@pytest.mark.parametrize("step,cr,dobs", [(1, 61.47, 87.280), (6, 20.00, 97.910)])
+def test_table_iv_rows_without_collision_risk(step, cr, dobs) -> None:
+    # Table IV's first two rows (METHOD §3's test vector leaves them out): min_dObs beyond
+    # d_safe = 40 px gives RA 0 and alpha 0.000 whatever the CR (the paper prints w as N/A)
+    r = risk.assess(cr, dobs, 40, P)
+    assert (r.ra, r.alpha) == (0, 0.0)
+
+
 def test_exact_alphas_of_table_iv() -> None:
     exact = [0.0765, 0.1428, 0.0171, 0.1233]  # METHOD §3's "α exact" column
     for (_, cr, dobs, dsafe, *_), a in zip(TABLE_IV, exact, strict=True):
