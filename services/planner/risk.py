@@ -24,7 +24,7 @@ class RiskParams:
     def __post_init__(self) -> None:
         if not self.a_pct > 0:
             raise ValueError("A must be positive")
-        # alpha is a fraction of d_ref (eq. 14): 1 already slows all water, as plan_request's
+        # alpha is a fraction of d_ref (eq. 14): 1 already slows all water (plan_request's bound)
         if not (0 <= self.alpha_small <= 1 and 0 <= self.alpha_large <= 1):
             raise ValueError("alpha_small and alpha_large must be in [0, 1]")
 
