@@ -13,6 +13,7 @@ from services.sensors.drivers.base import (
     PUBLISHING_RUN_S,
     Driver,
     DriverContext,
+    Spells,
     supervise,
 )
 from services.sensors.drivers.nmea import NmeaDriver
@@ -98,3 +99,19 @@ def test_a_replay_restarted_after_a_crash_goes_on_where_it_was(tmp_path: Path) -
     assert driver.finished and len(fed) == 12  # each line once, the crashing one too
     stamps = [m["stamp_ns"] for m in col.of("gps")]
     assert stamps == sorted(set(stamps)) and len(stamps) == 11  # all but 35, which crashed
+
+
+def test_spells_keep_the_driver_degraded_until_the_last_one_ends() -> None:
+    # a line of garbage that also goes silent a while: silence's end is not "running"
+    states: list[tuple[str, str | None]] = []
+    ctx = DriverContext(SensorsSettings(), threading.Event(), lambda _t, _m: True,
+                        lambda _w, _y: None, lambda _t, _h: None,
+                        on_state=lambda st: states.append((st, ctx.status.get("error"))))
+    sp = Spells(ctx)
+    assert sp.begin("garbled", "no valid sentence") and not sp.begin("garbled", "again")
+    assert sp.begin("silent", "no data")
+    sp.end("silent", "data again")
+    sp.end("silent", "data again")  # not lasting: nothing
+    sp.end("garbled", "sentences again")
+    assert states == [("degraded", "no valid sentence"), ("degraded", "no data"),
+                      ("degraded", "no valid sentence"), ("running", None)]

@@ -117,6 +117,34 @@ class DriverContext:
         return False
 
 
+class Spells:
+    """Conditions of a live link that keep a driver degraded while any lasts (a silence, lines
+    that are not sentences): each begins once, logged with the status's error, and ends with
+    the data back; the driver is running again only when none lasts."""
+
+    def __init__(self, ctx: DriverContext) -> None:
+        self.ctx = ctx
+        self.active: dict[str, str] = {}  # name: the error it reports
+
+    def begin(self, name: str, error: str) -> bool:
+        """Start ``name`` (False if it lasts already: count a spell once)."""
+        if name in self.active:
+            return False
+        self.active[name] = error
+        self.ctx.set_status("degraded", error=error)
+        log.warning("%s", error)
+        return True
+
+    def end(self, name: str, note: str) -> None:
+        if self.active.pop(name, None) is None:
+            return
+        log.info("%s", note)
+        if self.active:  # another one still lasts: its error stands
+            self.ctx.set_status("degraded", error=next(iter(self.active.values())))
+        else:
+            self.ctx.set_status("running")
+
+
 class Driver(ABC):
     """Base class of every driver. Subclasses implement ``run``; ``details`` is optional."""
 

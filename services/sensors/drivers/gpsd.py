@@ -14,7 +14,7 @@ import json
 import logging
 from typing import Any
 
-from services.sensors.drivers.base import Driver, DriverContext, Reconnector
+from services.sensors.drivers.base import Driver, DriverContext, Reconnector, Spells
 from services.sensors.drivers.gpsd_decode import GpsdDecoder
 from services.sensors.drivers.line_sources import Silence, TcpSource
 
@@ -70,7 +70,8 @@ class GpsdDriver(Driver):
         log.info("connected to gpsd %s", self.source.describe)
 
     def _serve(self) -> bool:
-        silent = probed = False  # no report for idle_timeout_s; a probe unanswered
+        probed = False  # a probe unanswered
+        spells = Spells(self.ctx)  # "silent": no report for idle_timeout_s
         while not self.ctx.stop.is_set():
             try:
                 lines = self.source.read(0.2)
@@ -83,20 +84,14 @@ class GpsdDriver(Driver):
                 probed = True
                 self.source.send(PROBE)
                 self.source.restart_idle()
-                if not silent:
-                    silent = True
+                if spells.begin("silent", f"gpsd {self.source.describe}: no reports for "
+                                f"{self.ctx.settings.idle_timeout_s:g} s"):
                     self.silences += 1
-                    msg = (f"gpsd {self.source.describe}: no reports for "
-                           f"{self.ctx.settings.idle_timeout_s:g} s")
-                    self.ctx.set_status("degraded", error=msg)
-                    log.warning("%s", msg)
                 continue
             probed = probed and not lines
             for recv_s, line in lines:
-                if silent and not line.startswith(ANSWER):
-                    silent = False
-                    self.ctx.set_status("running")
-                    log.info("gpsd %s: reports again", self.source.describe)
+                if spells.active and not line.startswith(ANSWER):
+                    spells.end("silent", f"gpsd {self.source.describe}: reports again")
                 for topic, msg in self.decoder.feed(line, recv_s):
                     self.ctx.emit(topic, msg)
                 self._log_news()

@@ -16,7 +16,7 @@ import time
 from collections import deque
 from typing import Any
 
-from services.sensors.drivers.base import Driver, DriverContext, Reconnector
+from services.sensors.drivers.base import Driver, DriverContext, Reconnector, Spells
 from services.sensors.drivers.line_sources import Silence, UdpSource, make_source
 from services.sensors.drivers.nmea_decode import NmeaDecoder
 
@@ -95,45 +95,31 @@ class NmeaDriver(Driver):
     def _read_until_stop(self) -> None:
         # wall time: this is about a live link
         last = valid_t = time.monotonic()
-        silent = garbled = False
+        spells = Spells(self.ctx)
         sentences, lines_then = self._valid(), self.lines
+        where = self.source.describe
         while not self.ctx.stop.is_set():
             if self._pending:
                 self._decode_pending()
                 continue
+            now = time.monotonic()
             if self._valid() != sentences:
-                sentences, lines_then = self._valid(), self.lines
-                valid_t = time.monotonic()
-                if garbled:
-                    garbled = False
-                    if not silent:
-                        self.ctx.set_status("running")
-                    log.info("%s: valid sentences again", self.source.describe)
-            elif (self._garble_s > 0 and not garbled and self.lines > lines_then
-                    and time.monotonic() - valid_t > self._garble_s
-                    and time.monotonic() - last < self._garble_s):  # lines do come: not silence
-                garbled = True
-                self.garbled += 1
-                msg = (f"{self.source.describe}: lines arrive but no valid NMEA sentence for "
-                       f"{self._garble_s:g} s (a wrong baud rate, or not NMEA?)")
-                self.ctx.set_status("degraded", error=msg)
-                log.warning("%s", msg)
+                sentences, lines_then, valid_t = self._valid(), self.lines, now
+                spells.end("garbled", f"{where}: valid sentences again")
+            elif (self._garble_s > 0 and self.lines > lines_then
+                    and now - valid_t > self._garble_s and now - last < self._garble_s
+                    and spells.begin("garbled", f"{where}: lines arrive but no valid NMEA "
+                                     f"sentence for {self._garble_s:g} s (a wrong baud rate, "
+                                     "or not NMEA?)")):
+                self.garbled += 1  # lines do come (not a silence), none of them a sentence
             lines = self.source.read(READ_TIMEOUT_S)
             self._pending.extend(lines)
             if lines:
                 last = time.monotonic()
-                if silent:
-                    silent = False
-                    if not garbled:
-                        self.ctx.set_status("running")
-                    log.info("%s: data again", self.source.describe)
-            elif self._silence_s > 0 and not silent and (
-                    time.monotonic() - last > self._silence_s):
-                silent = True
+                spells.end("silent", f"{where}: data again")
+            elif (self._silence_s > 0 and time.monotonic() - last > self._silence_s
+                    and spells.begin("silent", f"{where}: no data for {self._silence_s:g} s")):
                 self.silences += 1
-                msg = f"{self.source.describe}: no data for {self._silence_s:g} s"
-                self.ctx.set_status("degraded", error=msg)
-                log.warning("%s", msg)
 
     def _valid(self) -> int:
         """Sentences read whole (checksum right), used or of a type we do not use (AIS too)."""
