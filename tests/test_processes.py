@@ -324,16 +324,19 @@ def test_usv_up_gives_up_on_a_router_that_never_listens(tmp_path, monkeypatch, c
     assert "vessel stopped" not in out.out + out.err
 
 
-@pytest.mark.parametrize("only", ["bogus", "fusion,,sensor"])
-def test_usv_up_refuses_an_unknown_service(tmp_path, only: str, capsys) -> None:
-    # a KeyError traceback, with the router and the services named before it already started
+@pytest.mark.parametrize(("only", "says"), [("bogus", "--only: no service"),
+                                            ("fusion,,sensor", "--only: no service"),
+                                            (" , ", "--only: name at least one service")])
+def test_usv_up_refuses_an_unknown_service(tmp_path, only: str, says: str, capsys) -> None:
+    # a KeyError traceback, with the router and the services named before it already started;
+    # none at all started a router alone
     from usv import up
 
     with pytest.raises(SystemExit) as exc:
         up.main(["--only", only, "--port", str(procs.free_port()), "--quiet",
                  "--log-dir", str(tmp_path)])
     assert exc.value.code == 2
-    assert "--only: no service" in capsys.readouterr().err
+    assert says in capsys.readouterr().err
     assert not (tmp_path / "router.log").exists()
 
 

@@ -123,10 +123,15 @@ def test_a_cut_off_recording_is_reported_up_to_the_cut(tmp_path, capsys) -> None
     assert cli.main([str(cut), "-o", str(out)]) == 0
     assert "is cut off: the report covers it up to the cut" in capsys.readouterr().err
     assert out.stat().st_size > 10_000
-    for bad, why in ((tmp_path / "none.mcap", "no such file"), (out, "not an MCAP recording")):
+    for bad, why in ((tmp_path / "none.mcap", "no such file"), (out, "not an MCAP recording"),
+                     (tmp_path, "a folder: give its .mcap files")):
         with pytest.raises(SystemExit):
             cli.main([str(bad)])
         assert why in capsys.readouterr().err
+    for times in ("nan", "10,inf"):  # no map was shown, without a word
+        with pytest.raises(SystemExit):
+            cli.main([str(cut), "--map-times", times, "-o", str(out)])
+        assert "--map-times: not a list of seconds" in capsys.readouterr().err
 
 
 def test_messages_the_schemas_refuse_are_left_out_and_counted(tmp_path, capsys) -> None:
@@ -195,3 +200,16 @@ def test_an_alert_raised_before_any_sensor_time_reads_none_not_minus_the_epoch()
     assert "<tr><td>none</td>" in page and "<tr><td>7.0</td>" in page and "-1700000000" not in page
     sim = Run.from_messages([("truth", _msg("sim_truth", 0)), ("alerts", _msg("monitor_alert", 0))])
     assert "<tr><td>0.0</td>" in build(sim, chart_mod.load("default"), "t")
+
+
+def test_a_run_without_plans_or_track_draws_its_chart_without_a_legend_warning() -> None:
+    # matplotlib warned "No artists with labels found to put in legend" on stderr
+    import warnings
+
+    from usv import chart as chart_mod
+    from usv.report.figures import paths_on_chart
+    from usv.report.series import Run
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert paths_on_chart(Run(), chart_mod.load("default")).startswith(b"\x89PNG")

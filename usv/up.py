@@ -143,6 +143,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     # checked before anything starts: an unknown name was a KeyError traceback with the router
     # and the services before it already running (each named once: one process a service)
     only = list(dict.fromkeys(s.strip() for s in args.only.split(",") if s.strip()))
+    if not only:  # a router alone, "running" with no vessel
+        p.error(f"--only: name at least one service ({', '.join(SERVICES)})")
     if bad := [n for n in only if n not in SERVICES]:
         p.error(f"--only: no service {', '.join(map(repr, bad))} (services: "
                 f"{', '.join(SERVICES)})")

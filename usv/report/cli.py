@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from collections import Counter
 from collections.abc import Collection, Iterator, Sequence
@@ -79,6 +80,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.error(f"these files hold {len(runs)} runs ({', '.join(runs)}): give one run's files, "
                 f"e.g. {last.parent / runs[-1]}_*.mcap")
     for path in args.logs:
+        if path.is_dir():  # "no such file" for a folder was misleading
+            p.error(f"{path}: a folder: give its .mcap files of one run, e.g. {path}/*.mcap")
         if not path.is_file():
             p.error(f"{path}: no such file")
         with open(path, "rb") as f:
@@ -105,6 +108,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "--chart")
     try:
         times = [float(s) for s in args.map_times.split(",") if s.strip()]
+        if not all(math.isfinite(t) for t in times):  # nan or inf: no map was shown, no word
+            raise ValueError
     except ValueError:
         p.error(f"--map-times: not a list of seconds: {args.map_times!r}")
     out = args.output or args.logs[0].with_suffix(".html")

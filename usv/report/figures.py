@@ -54,7 +54,8 @@ def paths_on_chart(run: Run, chart: Chart) -> bytes:
     ax.set_xlabel("x (cells)")
     ax.set_ylabel("y (cells)")
     ax.set_title(f"{chart.map_id}: {len(run.paths)} plans")
-    ax.legend(loc="lower left", fontsize=7)
+    if ax.get_legend_handles_labels()[0]:  # nothing drawn (no plan, no track): no legend warning
+        ax.legend(loc="lower left", fontsize=7)
     return png(fig)
 
 

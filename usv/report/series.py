@@ -78,7 +78,8 @@ def position_error_m(fused: list[dict], truth: list[dict]) -> tuple[np.ndarray, 
 
 
 def cr_vs_error(run: Run) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs (CR %, true error m): each CR message with the fused error nearest in time."""
+    """Pairs (CR %, true error m): each CR message with the fused error at or next after its
+    stamp (fusion publishes a fix's fused state with the same stamp as its CR)."""
     ts, err = position_error_m(run.fused, run.truth)
     if not len(ts) or not run.cr:
         return np.array([]), np.array([])
