@@ -1,4 +1,5 @@
-"""``usv up``: a whole simulated vessel on this machine.
+"""``usv up``: a whole vessel on this machine, simulated by default (a settings file's
+``[sensors]`` table can name a real receiver's driver instead: docs/sensors.md).
 
 Starts a Zenoh router on loopback and the four services as processes connected to it, shows a
 live status line (vessel position, CR, risk grade, age of the last plan, messages/s), and stops
