@@ -298,10 +298,6 @@ class TcpSource(_SocketSource):
         self._idle.last = time.monotonic()
 
 
-class Stopped(Exception):
-    """The service stopped while a replay was being prepared."""
-
-
 # A sentence up to this much older than the latest anchor is late, not from the next day.
 LATE_S = 600.0
 
@@ -312,16 +308,13 @@ class _Stamper:
     log; all of a log without any timed sentence)."""
 
     def __init__(self) -> None:
-        self.n = 0  # lines fed
         self.offset = 0.0  # days passed (midnights), s
         self.last: float | None = None  # the latest anchor's time
-        self.anchor: tuple[int, float] | None = None  # (index, time) of the latest anchor
         self.held: list[str] = []  # lines from it (or from the start) on, not yet stamped
 
     def feed(self, line: str) -> list[tuple[float, str]]:
         """The lines stamped by ``line`` (those before it, once it is a new anchor)."""
-        i, out = self.n, []
-        self.n += 1
+        out: list[tuple[float, str]] = []
         t = time_of_day_s(line)
         if t is not None:
             t += self.offset
@@ -334,36 +327,25 @@ class _Stamper:
                 # log spliced on more than 12 h later is still anchored there
                 t -= 86400.0
             if self.last is None or t > self.last:  # spliced logs go back in time: no anchor
-                self.last = t
-                if self.anchor is None:
-                    out = [(t, ln) for ln in self.held]
-                else:
-                    i0, t0 = self.anchor
-                    out = [(t0 + (t - t0) * (k - i0) / (i - i0), ln)
-                           for k, ln in enumerate(self.held, i0)]
-                self.anchor, self.held = (i, t), []
+                t0, n = self.last, len(self.held)  # held: the anchor's line and those after it
+                out = [(t if t0 is None else t0 + (t - t0) * j / n, ln)
+                       for j, ln in enumerate(self.held)]
+                self.last, self.held = t, []
         self.held.append(line)
         return out
 
     def end(self) -> list[tuple[float, str]]:
         """The end of the log: the lines after the last anchor 10 ms apart (no anchor: 0.1 s)."""
-        if self.anchor is None:
-            out = [(0.1 * k, ln) for k, ln in enumerate(self.held)]
-        else:
-            i0, t0 = self.anchor
-            out = [(t0 + 0.01 * (k - i0), ln) for k, ln in enumerate(self.held, i0)]
+        t0 = self.last
+        out = [(0.1 * j if t0 is None else t0 + 0.01 * j, ln) for j, ln in enumerate(self.held)]
         self.held = []
         return out
 
 
-def replay_times(lines: list[str], stop: threading.Event | None = None) -> list[float]:
-    """Receive times (s) for the lines of a log, rebuilt from their UTC times of day. Raises
-    Stopped once ``stop`` is set: a day's log takes pynmea2 seconds, SIGTERM must not wait."""
-    stamper, out = _Stamper(), []
-    for i, ln in enumerate(lines):
-        if stop is not None and i % 1000 == 0 and stop.is_set():  # about 20 ms of parsing
-            raise Stopped
-        out += [t for t, _ in stamper.feed(ln)]
+def replay_times(lines: list[str]) -> list[float]:
+    """Receive times (s) for the lines of a log, rebuilt from their UTC times of day."""
+    stamper = _Stamper()
+    out = [t for ln in lines for t, _ in stamper.feed(ln)]
     return out + [t for t, _ in stamper.end()]
 
 
