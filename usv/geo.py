@@ -95,12 +95,15 @@ class GeoReference:
         if self.projection == "enu_wgs84":
             # the inverse of latlon_to_en: the point on the ellipsoid (h = 0) with this east
             # and north, whose up is -d²/2R, not 0 (-70 m at 30 km: up = 0 put the point 0.33 m
-            # off, 12 m at 100 km); Newton on up, dh/du = cos(d/R) ≈ 1
-            up = 0.0
+            # off, 12 m at 100 km); Newton on up, dh/du = cos(d/R) ≈ 1, from the sphere's drop
+            # (one pymap3d call is then enough within a few km: fused output is a hot path)
+            up = -(east * east + north * north) / (2.0 * R_EARTH_M)
+            d = math.hypot(east, north)
             for _ in range(4):
                 lat, lon, h = pymap3d.enu2geodetic(east, north, up, self.center_lat,
                                                    self.center_lon, 0.0)
-                if not abs(h) > 1e-6:  # also NaN: nothing to refine
+                # done once h moves the point sideways by under 1 µm (h · d / R); NaN: as is
+                if not abs(h) * d > 1e-6 * R_EARTH_M:
                     break
                 up -= float(h)
             return float(lat), float(lon)
