@@ -119,8 +119,9 @@ def geojson_vessel(m: dict[str, Any], length_m: float = 12.0) -> dict[str, Any]:
                                                              "fillOpacity": 0.6}}}])
 
 
-def grid_from_map(m: dict[str, Any]) -> dict[str, Any]:
-    """The constrained speed map as a Grid: row 0 at the south edge (Grid rows grow along +y)."""
+def decode_map_png(m: dict[str, Any]) -> np.ndarray:
+    """A constrained_map's image (rows from the north edge), ValueError if its PNG is not one of
+    the message's width × height (checked from the header before decoding)."""
     png = base64.b64decode(m["png_b64"])
     if not png:  # cv2.imdecode raises cv2.error on an empty buffer, a reason few would read
         raise ValueError("png_b64 is empty")
@@ -133,6 +134,13 @@ def grid_from_map(m: dict[str, Any]) -> dict[str, Any]:
     img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
     if img is None or img.shape != (h, w):
         raise ValueError("png_b64 is not a PNG image")
+    return img
+
+
+def grid_from_map(m: dict[str, Any]) -> dict[str, Any]:
+    """The constrained speed map as a Grid: row 0 at the south edge (Grid rows grow along +y)."""
+    img = decode_map_png(m)
+    h, w = img.shape
     cell = float(m["cell_m"])
     data = np.ascontiguousarray(img[::-1]).tobytes()  # PNG row 0 is the north edge
     return {"timestamp": timestamp(m["stamp_ns"]), "frame_id": GRID_FRAME,

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import base64
 import io
 
-import cv2
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from services.monitor.foxglove_convert import decode_map_png  # noqa: E402
 from usv.chart import Chart  # noqa: E402
 from usv.report.series import (  # noqa: E402
     Run,
@@ -70,12 +69,9 @@ def constrained_maps(run: Run, limit: int = 6,
         picks = run.maps if len(run.maps) <= limit else [
             run.maps[int(i)] for i in np.linspace(0, len(run.maps) - 1, limit)]
     for m in picks:
-        try:
-            img = cv2.imdecode(np.frombuffer(base64.b64decode(m["png_b64"]), np.uint8),
-                               cv2.IMREAD_GRAYSCALE)
-        except (ValueError, cv2.error):  # binascii.Error; an empty buffer
-            img = None
-        if img is None:  # schema-valid, not a PNG: the monitor records such a map raw, as sent
+        try:  # the monitor's guarded decode: a small PNG claiming 16000² is not inflated
+            img = decode_map_png(m)
+        except ValueError:  # schema-valid, not its PNG: the monitor records such a map as sent
             continue
         fig, ax = plt.subplots(figsize=(3.2, 3.2))
         ax.imshow(img, cmap="gray", vmin=0, vmax=255)
