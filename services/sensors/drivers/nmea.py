@@ -17,7 +17,7 @@ from collections import deque
 from typing import Any
 
 from services.sensors.drivers.base import Driver, DriverContext, Reconnector, Spells
-from services.sensors.drivers.line_sources import Silence, UdpSource, make_source
+from services.sensors.drivers.line_sources import FileSource, Silence, UdpSource, make_source
 from services.sensors.drivers.nmea_decode import NmeaDecoder
 
 log = logging.getLogger(__name__)
@@ -46,7 +46,7 @@ class NmeaDriver(Driver):
         self._silence_s = s.idle_timeout_s if isinstance(self.source, UdpSource) else 0.0
         # lines that arrive but none a sentence (a wrong baud rate, another protocol): degraded
         # after this long, not "running" while every line is refused; live sources only
-        self._garble_s = 0.0 if s.nmea_source.startswith("file:") else s.idle_timeout_s
+        self._garble_s = 0.0 if isinstance(self.source, FileSource) else s.idle_timeout_s
         self.garbled = 0  # such spells
         # lines read, not yet decoded: kept over a restart after a crash (the service calls
         # run() again), so a file replay loses none but the line it crashed on
@@ -105,7 +105,8 @@ class NmeaDriver(Driver):
             now = time.monotonic()
             if self._valid() != sentences:
                 sentences, lines_then, valid_t = self._valid(), self.lines, now
-                spells.end("garbled", f"{where}: valid sentences again")
+                if spells.active:  # the note is built only when a spell may end
+                    spells.end("garbled", f"{where}: valid sentences again")
             elif (self._garble_s > 0 and self.lines > lines_then
                     and now - valid_t > self._garble_s and now - last < self._garble_s
                     and spells.begin("garbled", f"{where}: lines arrive but no valid NMEA "
@@ -116,7 +117,8 @@ class NmeaDriver(Driver):
             self._pending.extend(lines)
             if lines:
                 last = time.monotonic()
-                spells.end("silent", f"{where}: data again")
+                if spells.active:
+                    spells.end("silent", f"{where}: data again")
             elif (self._silence_s > 0 and time.monotonic() - last > self._silence_s
                     and spells.begin("silent", f"{where}: no data for {self._silence_s:g} s")):
                 self.silences += 1
