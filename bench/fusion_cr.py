@@ -35,7 +35,7 @@ from services.fusion.engine import FusionEngine  # noqa: E402
 from services.fusion.settings import FusionSettings  # noqa: E402
 from services.sensors.settings import SensorsSettings  # noqa: E402
 from services.sensors.sim.engine import Simulation  # noqa: E402
-from services.sensors.sim.offline import run  # noqa: E402
+from services.sensors.sim.offline import run_sim  # noqa: E402
 from usv import chart as chart_mod  # noqa: E402
 from usv import settings as settings_mod  # noqa: E402
 
@@ -68,7 +68,7 @@ def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> di
     truth_en: list[tuple[float, float]] = []
     samples = []  # (stamp, cr, mode, fused e, n, sigma(P_pos), receiver bias e, n)
     fixes: list[tuple[int, float, float]] = []  # raw GPS fixes, east/north
-    for topic, msg in run(ss, duration, path_en=path, chart=ch, sim=sim):
+    for topic, msg in run_sim(sim, duration, path_en=path):
         if topic is TRUTH:
             truth_t.append(msg["stamp_ns"])
             truth_en.append((msg["east_m"], msg["north_m"]))

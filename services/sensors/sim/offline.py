@@ -25,8 +25,7 @@ from usv.chart import Chart
 def run(settings: SensorsSettings, duration_s: float,
         path_en: list[tuple[float, float]] | None = None,
         goal_en: tuple[float, float] | None = None, *,
-        chart: Chart | None = None,
-        sim: Simulation | None = None) -> Iterator[tuple[Topic, dict]]:
+        chart: Chart | None = None) -> Iterator[tuple[Topic, dict]]:
     """(topic, message) for GPS, IMU, COMPASS and TRUTH in sim-time order, for ``duration_s``.
 
     ``path_en``: waypoints (east, north metres about the chart datum) followed from t = 0 with
@@ -34,11 +33,16 @@ def run(settings: SensorsSettings, duration_s: float,
     path from the start to it; with ``path_en``: appended as the final goal. Neither: the vessel
     holds (or loiters) at the start: under way at t = 0 (``start_speed_mps``, by default
     ``speed_mps``), "hold" slows it to a stop within ``max_accel_mps2``. ``chart``: an already
-    loaded chart (saves reloading it per run). ``sim``: a Simulation of ``settings`` made by the
-    caller, who may read its models' hidden state between messages (a benchmark's ground truth
-    of the receiver's bias); by default, one of its own.
+    loaded chart (saves reloading it per run).
     """
-    sim = Simulation(settings, chart) if sim is None else sim
+    return run_sim(Simulation(settings, chart), duration_s, path_en, goal_en)
+
+
+def run_sim(sim: Simulation, duration_s: float,
+            path_en: list[tuple[float, float]] | None = None,
+            goal_en: tuple[float, float] | None = None) -> Iterator[tuple[Topic, dict]]:
+    """``run`` on a Simulation the caller made, who may read its models' hidden state between
+    messages (a benchmark's ground truth of the receiver's bias)."""
     pos = (sim.vessel.east_m, sim.vessel.north_m)
     path = list(path_en) if path_en else []
     if goal_en is not None and (not path or math.dist(path[-1], goal_en) > 1e-6):
