@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -15,6 +16,34 @@ from usv.session import ZenohSettings, add_zenoh_args, exit_process, zenoh_setti
 
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 
+
+
+def seconds(minimum: float = 0.0, *, above: bool = False, maximum: float = math.inf
+            ) -> Callable[[str], float]:
+    """An argparse type: seconds at least (``above``: more than) ``minimum`` and at most
+    ``maximum``; nan is refused, like any value outside."""
+    def parse(text: str) -> float:
+        try:
+            val = float(text)
+        except ValueError:
+            val = math.nan
+        if (val > minimum if above else val >= minimum) and val <= maximum:
+            return val
+        raise argparse.ArgumentTypeError(
+            f"must be {'above' if above else 'at least'} {minimum:g} and at most {maximum:g} "
+            f"seconds, got {text!r}")
+    return parse
+
+
+def count(text: str) -> int:
+    """An argparse type: a whole number, 0 or more."""
+    try:
+        val = int(text)
+    except ValueError:
+        val = -1
+    if val < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number, 0 or more, got {text!r}")
+    return val
 
 def log_level(text: str) -> str:
     """An argparse type for ``--log-level``: a level's name, any case. A typo (``--log-level

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import math
 import os
 import signal
 import sys
@@ -26,7 +25,7 @@ from schemas.registry import ALL_KEYS, CR, FUSED, PATH, RISK, TRUTH
 from usv import procs
 from usv import settings as settings_mod
 from usv.bus import Bus
-from usv.entry import setup_logging
+from usv.entry import seconds, setup_logging
 from usv.session import ZenohSettings, close_session, exit_process, open_session
 from usv.signals import stop_on_signals
 
@@ -111,18 +110,6 @@ def _port(text: str) -> int:
     return port
 
 
-def _seconds(text: str) -> float:
-    """A positive duration (inf: until stopped, as the shore tools take it): NaN, 0 or a
-    negative one stopped the vessel at once."""
-    try:
-        s = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
-    if math.isnan(s) or s <= 0:
-        raise argparse.ArgumentTypeError(f"a positive number of seconds, got {text}")
-    return s
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="usv up", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -131,7 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="TOML file with a table per service, e.g. scenarios/*.toml")
     p.add_argument("--namespace", default="", help="key prefix of this vessel")
     p.add_argument("--log-dir", default="logs", help="service output and recordings")
-    p.add_argument("--duration", type=_seconds, default=None, metavar="S",
+    p.add_argument("--duration", type=seconds(0, above=True), default=None, metavar="S",
                    help="stop by itself after S wall seconds")
     p.add_argument("--stop-at-goal", action="store_true",
                    help="stop when the simulated vessel has arrived (headless runs)")

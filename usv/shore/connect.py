@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import re
 import sys
@@ -26,6 +25,7 @@ from pathlib import Path
 
 import zenoh
 
+from usv import entry
 from usv.session import DEFAULT_ROUTER, Stopped, call_until_stopped
 from usv.signals import SignalStop
 
@@ -38,30 +38,11 @@ MAX_WAIT_S = 3600.0
 
 def seconds(minimum: float = 0.0, *, above: bool = False, maximum: float = MAX_WAIT_S
             ) -> Callable[[str], float]:
-    """An argparse type: seconds at least (``above``: more than) ``minimum`` and at most
-    ``maximum``; nan is refused, like any value outside."""
-    def parse(text: str) -> float:
-        try:
-            val = float(text)
-        except ValueError:
-            val = math.nan
-        if (val > minimum if above else val >= minimum) and val <= maximum:
-            return val
-        raise argparse.ArgumentTypeError(
-            f"must be {'above' if above else 'at least'} {minimum:g} and at most {maximum:g} "
-            f"seconds, got {text!r}")
-    return parse
+    """``entry.seconds``, at most an hour unless told otherwise (MAX_WAIT_S)."""
+    return entry.seconds(minimum, above=above, maximum=maximum)
 
 
-def count(text: str) -> int:
-    """An argparse type: a whole number, 0 or more."""
-    try:
-        val = int(text)
-    except ValueError:
-        val = -1
-    if val < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number, 0 or more, got {text!r}")
-    return val
+count = entry.count
 
 
 @dataclass
