@@ -17,12 +17,11 @@ from services.monitor.logfiles import LogReader
 from usv import chart as chart_mod
 from usv.codec import validate
 from usv.report.page import build
-from usv.report.series import Run
+from usv.report.series import BUCKETS, Run
 
 log = logging.getLogger(__name__)
 _BY_KEY = {t.key: t.name for t in PUBLISHED}
 _SCHEMA = {t.name: t.schema for t in PUBLISHED}
-REPORTED = frozenset({"fused", "truth", "cr", "risk", "path", "map", "alerts"})  # Run's series
 
 
 def _name_of(topic: str) -> str | None:
@@ -89,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 p.error(f"{path}: not an MCAP recording")
     cut: list[str] = []
     refused: Counter[str] = Counter()
-    run = Run.from_messages(read_messages(args.logs, cut, refused, REPORTED))
+    run = Run.from_messages(read_messages(args.logs, cut, refused, BUCKETS.keys()))
     for topic, n in sorted(refused.items()):
         sys.stderr.write(f"usv report: left out {n} message(s) on {topic} that its schema "
                          "refuses\n")

@@ -12,6 +12,10 @@ import numpy as np
 
 from usv.geo import GeoReference
 
+# the recorded topics a report reads (registry names) and the Run series each fills
+BUCKETS = {"fused": "fused", "truth": "truth", "cr": "cr", "risk": "risk", "path": "paths",
+           "map": "maps", "alerts": "alerts"}
+
 
 @dataclass
 class Run:
@@ -27,9 +31,8 @@ class Run:
     def from_messages(cls, messages: Iterable[tuple[str, dict]]) -> Run:
         run = cls()
         for name, msg in messages:
-            bucket = getattr(run, {"path": "paths", "map": "maps"}.get(name, name), None)
-            if isinstance(bucket, list):
-                bucket.append(msg)
+            if name in BUCKETS:
+                getattr(run, BUCKETS[name]).append(msg)
         for bucket in (run.fused, run.truth, run.cr, run.risk, run.paths, run.maps):
             bucket.sort(key=lambda m: m["stamp_ns"])
         return run
