@@ -19,7 +19,7 @@ import json
 import os
 import re
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -162,11 +162,13 @@ TLS_FILES = (("root_ca_certificate", "CA certificate"),
              ("connect_private_key", "client private key"))
 
 
-def check_tls_files(conf: zenoh.Config) -> None:
-    """``ValueError`` naming a TLS file of ``conf`` that cannot be read. Zenoh reads them only
-    when it connects, so a mistyped --ca was "cannot connect ... refused or unreachable", exit
-    5, as if the vessel were down: a wrong argument, exit 2, like the other ones."""
-    for key, what in TLS_FILES:
+def check_tls_files(conf: zenoh.Config,
+                    files: Sequence[tuple[str, str]] = TLS_FILES) -> None:
+    """``ValueError`` naming a TLS file of ``conf`` (``files``: key under transport/link/tls,
+    what it is) that cannot be read. Zenoh reads them only when it connects, so a mistyped --ca
+    was "cannot connect ... refused or unreachable", exit 5, as if the vessel were down: a
+    wrong argument, exit 2, like the other ones."""
+    for key, what in files:
         path = json.loads(conf.get_json(f"transport/link/tls/{key}") or "null")
         if not path:
             continue

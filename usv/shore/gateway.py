@@ -14,6 +14,7 @@ from pathlib import Path
 import zenoh
 
 from usv.shore import pki
+from usv.shore.connect import check_tls_files
 from usv.shore.zconfig import VESSEL_SUBJECT
 
 log = logging.getLogger(__name__)
@@ -50,7 +51,8 @@ def gateway_config(config_file: str, vessel_zid: str, vessel_endpoints: Sequence
         raise ValueError(f"{config_file}: transport/auth/usrpwd/dictionary_file is required")
     _check_certificate(json.loads(conf.get_json("transport/link/tls/listen_certificate")
                                   or "null"))
-    _check_key(json.loads(conf.get_json("transport/link/tls/listen_private_key") or "null"))
+    # named (Zenoh's refusal at open said "Invalid TLS private key file" without the path)
+    check_tls_files(conf, (("listen_private_key", "server private key"),))
     subjects = acl.get("subjects") or []
     vessel = [s for s in subjects if s.get("id") == VESSEL_SUBJECT]
     if len(vessel) != 1:
@@ -79,17 +81,6 @@ def _check_certificate(path: str | None) -> None:
     if problem:
         log.warning("server certificate %s %s: issue a new one with usv shore-keys", path,
                     problem)
-
-
-def _check_key(path: str | None) -> None:
-    """Refuse a server private key that cannot be read, naming it (Zenoh's refusal, at open,
-    said "Invalid TLS private key file" without the path)."""
-    if not path:  # no file: Zenoh says what is missing
-        return
-    try:
-        Path(path).open("rb").close()
-    except OSError as exc:
-        raise ValueError(f"server private key {path}: {exc.strerror or exc}") from None
 
 
 def open_gateway(config_file: str, vessel: zenoh.Session, vessel_listen: Sequence[str]
