@@ -99,14 +99,15 @@ def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> di
     return {"t": np.array([s[0] for s in samples]) * 1e-9, "cr": np.array([s[1] for s in samples]),
             "mode": np.array([s[2] for s in samples]), "err": np.array(err),
             "sigma": np.array([s[5] for s in samples]), "raw": np.array(raw),
-            "unbiased": np.array(unbiased),
+            "unbiased": np.array(unbiased), "good_floor": fs.cr_good_min_pct,
             # nominal GPS error: horizontal RMS of a healthy fix, sqrt(2) x the per-axis 1-sigma
             "nominal": math.sqrt(2.0) * math.hypot(ss.gps_noise_m, ss.gps_bias_m)}
 
 
 def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
     """Print the run's numbers; returns (rho, AUC, naive rho, naive AUC, the perfect detector's
-    rho, the all-but-bias oracle's rho, the state-known score's rho: NaN without d["expected"])."""
+    rho, the all-but-bias oracle's rho, the state-known score's rho: NaN without d["expected"],
+    the rho of the CR tied in the good band)."""
     err_a, cr_a, naive_a, modes = d["err"], d["cr"], -d["sigma"], d["mode"]
     raw, nominal = d["raw"], d["nominal"]
     fused_upd = err_a[modes == "update"]
@@ -123,7 +124,11 @@ def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
     rho_u = spearmanr(score_u, err_a).statistic
     expected = d.get("expected")
     rho_s = math.nan if expected is None else spearmanr(-expected, err_a).statistic
-    out = (rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s)
+    # how much the CR's jitter within the good band costs: its values at or above the band's
+    # floor (Table III's min(re_g)) all tied, as a CR that read 100 for every good fix would be
+    tied = np.minimum(cr_a, d["good_floor"])
+    rho_t = spearmanr(tied, err_a).statistic
+    out = (rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s, rho_t)
     if not verbose:
         return out
     print(f"filter sanity: raw fix error RMS / median {math.sqrt(float(np.mean(raw ** 2))):.2f}"
@@ -155,6 +160,8 @@ def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
     rho_h = spearmanr(cr_a[ok], err_a[ok]).statistic
     print(f"{'healthy updates only':24}{rho_h:>14.3f}{'':>10}  (n {int(ok.sum())}: CR vs error "
           "where error <= threshold)")
+    print(f"{'CR tied in the good band':24}{rho_t:>14.3f}"
+          f"{roc_auc(bad, -tied):>10.3f}  (every CR >= {d['good_floor']:g} % counted as one)")
     # where rho is decided: the CR's own values dealt out again in the error's order within one
     # class (the other's left as they are)
     for name, cls in (("healthy", ~bad), ("degraded", bad)):
@@ -221,13 +228,14 @@ def main(argv: list[str] | None = None) -> int:
     if len(rows) > 1:
         print(f"summary {a.scenario} {' '.join(a.set)}")
         print(f"{'seed':>6}{'CR rho':>9}{'CR AUC':>9}{'naive rho':>11}{'naive AUC':>11}"
-              f"{'rho bounds: yes/no':>20}{'all but bias':>14}{'state known':>13}")
-        for seed, rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s in rows:
+              f"{'rho bounds: yes/no':>20}{'all but bias':>14}{'state known':>13}"
+              f"{'CR tied':>9}")
+        for seed, rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s, rho_t in rows:
             print(f"{seed:>6}{rho:>9.3f}{auc:>9.3f}{rho_n:>11.3f}{auc_n:>11.3f}{rho_o:>20.3f}"
-                  f"{rho_u:>14.3f}{rho_s:>13.3f}")
+                  f"{rho_u:>14.3f}{rho_s:>13.3f}{rho_t:>9.3f}")
         m = np.array([r[1:] for r in rows]).mean(axis=0)
         print(f"{'mean':>6}{m[0]:>9.3f}{m[1]:>9.3f}{m[2]:>11.3f}{m[3]:>11.3f}{m[4]:>20.3f}"
-              f"{m[5]:>14.3f}{m[6]:>13.3f}")
+              f"{m[5]:>14.3f}{m[6]:>13.3f}{m[7]:>9.3f}")
     return 0
 
 
