@@ -18,7 +18,7 @@ import os
 import tomllib
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -66,7 +66,7 @@ def _convert(tp: Any, raw: Any, what: str) -> Any:
         if s in ("0", "false", "no", "off"):
             return False
         raise ValueError(f"{what}: not a boolean: {raw!r}")
-    if tp in (int, float, str) and not isinstance(raw, str) and not _typed_ok(tp, raw):
+    if tp in (int, float, str) and not isinstance(raw, str) and not typed(tp, raw):
         # a settings file's value is typed: a cast would make 2.7 an int 2, true a 1.0, a
         # table a str
         raise ValueError(f"{what}: expected {'a string' if tp is str else 'a number'}"
@@ -77,12 +77,24 @@ def _convert(tp: Any, raw: Any, what: str) -> Any:
         raise ValueError(f"{what}: cannot read {raw!r} as {getattr(tp, '__name__', tp)}") from None
 
 
-def _typed_ok(tp: type, raw: object) -> bool:
-    """Whether a TOML value (not a string) is one of ``tp`` (int, float, str): a number for a
-    float, a whole number for an int (64.0 is 64), never a bool, nothing but a string for str."""
-    if tp is str or isinstance(raw, bool) or not isinstance(raw, (int, float)):
+def typed(tp: type, raw: object) -> bool:
+    """Whether a TOML (or JSON) value is one of ``tp`` (bool, int, float, str) as written, with
+    no cast: a number for a float, a whole number for an int (64.0 is 64), never a bool for
+    either, only true/false for a bool, only a string for str ("no" is not false, "5" not 5)."""
+    if tp in (bool, str):
+        return isinstance(raw, tp)
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)):
         return False
     return tp is float or isinstance(raw, int) or raw.is_integer()
+
+
+def unknown_keys(table: Mapping[str, Any], known: Iterable[str], *,
+                 hyphens: bool = True) -> list[str]:
+    """The keys of ``table`` not in ``known``, sorted. A settings key may be written with
+    hyphens, as its flag is (gps-noise-m is gps_noise_m); ``hyphens=False`` for tables whose
+    keys have no flag (a degradation episode's), where gps-noise-m is just unknown."""
+    known = set(known)
+    return sorted(k for k in table if (k.replace("-", "_") if hyphens else k) not in known)
 
 
 def file_only(tp: Any) -> bool:
@@ -131,10 +143,11 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
         key = k.replace("-", "_")
         if key in names:
             values[key] = _convert(hints[key], v, f"{file} [{SHARED}] {k}")
-    for k, v in read_file(file, section).items():
+    own = read_file(file, section)
+    if bad := unknown_keys(own, names):
+        raise ValueError(f"{file}: [{section}] has no setting {', '.join(map(repr, bad))}")
+    for k, v in own.items():
         key = k.replace("-", "_")
-        if key not in names:
-            raise ValueError(f"{file}: [{section}] has no setting {k!r}")
         values[key] = _convert(hints[key], v, f"{file} [{section}] {k}")
     for prefix in (f"USV_{SHARED.upper()}_", f"USV_{section.upper()}_"):
         for name in names:
@@ -156,49 +169,57 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
     return cls(**values)
 
 
-_RULES = {
-    "positive": (lambda v: math.isfinite(v) and v > 0, "a positive number"),
-    "non-negative": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
-    "finite": (math.isfinite, "a finite number"),
-    "count": (lambda v: v >= 1, "an integer >= 1"),
-    "whole": (lambda v: v >= 0, "an integer >= 0"),
+# rule: (holds?, what a value must be, its type: numpy's too); NaN fails every rule
+_RULES: dict[str, tuple[Callable[[Any], bool], str, type]] = {
+    "positive": (lambda v: math.isfinite(v) and v > 0, "a positive number", numbers.Real),
+    "non-negative": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0", numbers.Real),
+    "finite": (math.isfinite, "a finite number", numbers.Real),
+    "count": (lambda v: v >= 1, "an integer >= 1", numbers.Integral),
+    "whole": (lambda v: v >= 0, "an integer >= 0", numbers.Integral),
 }
 
 
+def check(name: str, v: object, rule: str, note: str = "") -> None:
+    """``ValueError`` "``name`` must be <what ``rule`` says>[ (``note``)], got ``v``" unless
+    ``v`` keeps ``rule`` ("positive", "non-negative", "finite": numbers; "count", "whole":
+    integers >= 1, >= 0); a bool or a string is never a number (true is not 1, "10" not 10)."""
+    ok, what, kind = _RULES[rule]
+    if isinstance(v, bool) or not isinstance(v, kind) or not ok(v):
+        raise ValueError(f"{name} must be {what}{f' ({note})' if note else ''}, got {v!r}")
+
+
+def check_in(name: str, v: object, lo: float, hi: float, *, low_open: bool = False,
+             note: str = "") -> None:
+    """``ValueError`` unless ``v`` is a number in [lo, hi] ((lo, hi] with ``low_open``), as
+    ``check``."""
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (
+            (lo < v if low_open else lo <= v) and v <= hi):
+        raise ValueError(f"{name} must be in {'(' if low_open else '['}{lo:g}, {hi:g}]"
+                         f"{f' ({note})' if note else ''}, got {v!r}")
+
+
 def require(obj: object, rule: str, names: Sequence[str]) -> None:
-    """``ValueError`` naming the first of ``names`` (fields of ``obj``) that breaks ``rule``
-    ("positive", "non-negative", "finite": numbers; "count", "whole": integers >= 1, >= 0);
-    None passes (an optional setting left unset). For a settings class's ``__post_init__``: a
-    value out of range is refused at start, not met as a NaN or a crash in the loop."""
-    ok, what = _RULES[rule]
+    """``check`` each of ``names`` (fields of ``obj``) against ``rule``; None passes (an
+    optional setting left unset). For a settings class's ``__post_init__``: a value out of
+    range is refused at start, not met as a NaN or a crash in the loop."""
     for name in names:
-        v = getattr(obj, name)
-        if v is None:
-            continue
-        kind = numbers.Integral if rule in ("count", "whole") else numbers.Real  # numpy's too
-        if isinstance(v, bool) or not isinstance(v, kind) or not ok(v):
-            raise ValueError(f"{name} must be {what}, got {v!r}")
+        if (v := getattr(obj, name)) is not None:
+            check(name, v, rule)
 
 
 def require_in(obj: object, names: Sequence[str], lo: float, hi: float, *,
                low_open: bool = False) -> None:
-    """``ValueError`` naming the first of ``names`` not a number in [lo, hi] ((lo, hi] with
-    ``low_open``); None passes, as in ``require``."""
+    """``check_in`` each of ``names``; None passes, as in ``require``."""
     for name in names:
-        v = getattr(obj, name)
-        if v is None:
-            continue
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (
-                (lo < v if low_open else lo <= v) and v <= hi):
-            raise ValueError(f"{name} must be in {'(' if low_open else '['}{lo:g}, {hi:g}], "
-                             f"got {v!r}")
+        if (v := getattr(obj, name)) is not None:
+            check_in(name, v, lo, hi, low_open=low_open)
 
 
 def unknown_vessel_keys(path: str | os.PathLike, classes: Sequence[type]) -> list[str]:
     """Keys of the file's [vessel] table that no settings class of ``classes`` has: a service
     only takes the [vessel] keys it knows, so a typo there would otherwise pass unnoticed."""
-    known = {f.name for cls in classes for f in dataclasses.fields(cls)}
-    return sorted(k for k in read_file(path, SHARED) if k.replace("-", "_") not in known)
+    return unknown_keys(read_file(path, SHARED),
+                        (f.name for cls in classes for f in dataclasses.fields(cls)))
 
 
 def _default_help(f: dataclasses.Field, resolved: object) -> str:
