@@ -36,6 +36,8 @@ NAN, INF = math.nan, math.inf
     ({"kind": "outage", "report": "no"}, "report"),  # was read as True
     ({"kind": "outage", "name": 5}, "name"),
     ({"kind": "outage", "offset_deg": 3.0}, "known: .*start_s"),  # unknown key: the known ones
+    # not read as start_s, as a [sensors] key would be: an episode's field has no flag
+    ({"kind": "outage", "start-s": 10.0}, "unknown fields \\['start-s'\\]"),
     ("outage", "a table"),  # was AttributeError
 ])
 def test_a_bad_field_is_refused_by_name(table: object, field: str) -> None:
@@ -64,6 +66,16 @@ def test_overlapping_outages_are_taken_they_combine() -> None:
     near = {"kind": "outage", "start_s": 0.0, "within_m": 10.0}
     assert len(episodes(SensorsSettings(degradation=[
         near, {"kind": "outage", "start_s": 5.0, "end_s": 9.0}]))) == 2
+
+
+def test_the_edges_of_each_fields_rule_are_taken() -> None:
+    # the rules' edges (usv/settings.py's check): 0 and inf where they mean something
+    ep, = episodes(SensorsSettings(degradation=[
+        {"kind": "compass", "start_s": 0, "end_s": INF, "offset_deg": -20, "noise_deg": 0.0,
+         "within_m": 1e-3, "region_xy": [5, 6, -1, 0], "report": False, "name": ""}]))
+    assert (ep.start_s, ep.end_s, ep.offset_deg, ep.region_xy) == (0.0, INF, -20.0,
+                                                                  (-1.0, 0.0, 5.0, 6.0))
+    assert isinstance(ep.start_s, float) and isinstance(ep.region_xy[0], float)
 
 
 def test_hyphenated_sensors_keys_in_a_scenario_file_are_taken(tmp_path: Path) -> None:

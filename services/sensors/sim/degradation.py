@@ -25,10 +25,12 @@ error (default false: like most receivers, the simulated one does not notice).
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
+
+from usv.settings import check, check_in, typed, unknown_keys
 
 KINDS = ("multipath", "outage", "jump", "compass", "freeze")
 _FIELDS = {
@@ -39,25 +41,16 @@ _FIELDS = {
     "compass": {"offset_deg", "noise_deg"},
     "freeze": set(),
 }
-# (valid?, what it must be) per numeric field; NaN fails every rule
-_NUMBERS: dict[str, tuple[Callable[[float], bool], str]] = {
-    "start_s": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0 (sim time starts at 0)"),
-    "end_s": (lambda v: v > 0, "a number > 0 (inf: never)"),
-    "within_m": (lambda v: math.isfinite(v) and v > 0, "a positive number"),
-    "range_m": (lambda v: math.isfinite(v) and v > 0, "a positive number"),
-    "tau_s": (lambda v: math.isfinite(v) and v > 0, "a positive number"),
-    "extra_m": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
-    "noise_deg": (lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
-    "offset_deg": (math.isfinite, "a finite number"),
+# the rule (usv/settings.py's: never a bool or a string, NaN fails every one) of each numeric
+# field, called with (its name, its value)
+_NUMBERS: dict[str, Callable[[str, object], None]] = {
+    "start_s": partial(check, rule="non-negative", note="sim time starts at 0"),
+    "end_s": partial(check_in, lo=0.0, hi=math.inf, low_open=True, note="inf: never"),
+    **dict.fromkeys(("within_m", "range_m", "tau_s"), partial(check, rule="positive")),
+    **dict.fromkeys(("extra_m", "noise_deg"), partial(check, rule="non-negative")),
+    "offset_deg": partial(check, rule="finite"),
 }
 _VECTORS = {"region_xy": (4, "[x0, y0, x1, y1]"), "offset_en_m": (2, "[east, north]")}
-
-
-def _number(kind: str, key: str, v: Any, ok: Callable[[float], bool], what: str) -> float:
-    # bool is an int in Python: `start_s = true` must not read as 1 s
-    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not ok(float(v)):
-        raise ValueError(f"{kind}: {key} must be {what}, got {v!r}")
-    return float(v)
 
 
 @dataclass(frozen=True)
@@ -87,24 +80,26 @@ class Episode:
         if not isinstance(kind, str) or kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
         known = _FIELDS["common"] | _FIELDS[kind]
-        unknown = set(t) - known
-        if unknown:
-            raise ValueError(f"{kind}: unknown fields {sorted(unknown)}; known: {sorted(known)}")
+        # not hyphens: an episode's fields have no flags, and start-s would then be ignored
+        if unknown := unknown_keys(t, known, hyphens=False):
+            raise ValueError(f"{kind}: unknown fields {unknown}; known: {sorted(known)}")
         kw: dict[str, Any] = {"kind": kind}
         for k, v in t.items():
             if k in ("report", "name"):
                 tp = bool if k == "report" else str
-                if not isinstance(v, tp):  # TOML has both: never coerce ("no" is not false)
+                if not typed(tp, v):
                     raise ValueError(f"{kind}: {k} must be a {tp.__name__}, got {v!r}")
                 kw[k] = v
             elif k in _VECTORS:
                 n, what = _VECTORS[k]
                 if not isinstance(v, (list, tuple)) or len(v) != n:
                     raise ValueError(f"{kind}: {k} must be {what}, got {v!r}")
-                kw[k] = tuple(_number(kind, k, x, math.isfinite, f"{what} of finite numbers")
-                              for x in v)
+                for i, x in enumerate(v):
+                    check(f"{kind}: {k}[{i}]", x, "finite")
+                kw[k] = tuple(float(x) for x in v)
             elif k in _NUMBERS:
-                kw[k] = _number(kind, k, v, *_NUMBERS[k])
+                _NUMBERS[k](f"{kind}: {k}", v)
+                kw[k] = float(v)
         if "region_xy" in kw:
             x0, y0, x1, y1 = kw["region_xy"]
             kw["region_xy"] = (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
