@@ -18,7 +18,7 @@ from services.sensors.settings import SensorsSettings
 from services.sensors.sim.degradation import Episode
 from usv import chart as chart_mod
 from usv.paths import resolve
-from usv.settings import SERVICES, SHARED
+from usv.settings import SERVICES, SHARED, unknown_keys
 
 _TOP = sorted({"degradation", SHARED, *SERVICES})  # the tables a scenario file may have
 _SENSORS = sorted(f.name for f in dataclasses.fields(SensorsSettings))
@@ -27,9 +27,7 @@ _SENSORS = sorted(f.name for f in dataclasses.fields(SensorsSettings))
 def _closed(where: str, table: Any, known: Sequence[str]) -> dict[str, Any]:
     if not isinstance(table, dict):
         raise ValueError(f"{where} must be a table, got {table!r}")
-    # a settings key may be written with hyphens (usv/settings.py reads gps-noise-m as gps_noise_m)
-    unknown = sorted(k for k in table if k.replace("-", "_") not in known)
-    if unknown:
+    if unknown := unknown_keys(table, known):  # as usv/settings.py reads [sensors]: hyphens too
         raise ValueError(f"{where}: unknown {', '.join(map(repr, unknown))}; known: "
                          f"{', '.join(known)}")
     return table
