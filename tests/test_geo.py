@@ -74,6 +74,25 @@ def test_a_chart_with_a_bad_sidecar_names_the_file(tmp_path) -> None:
         chart.load(png)
 
 
+@pytest.mark.parametrize(("key", "value"), [
+    ("cell_m", "5"), ("center_lat", "50.0"), ("center_lon", "-4"), ("width", "10"),
+    ("cell_m", True)])
+def test_a_sidecar_number_written_as_a_string_is_refused_naming_file_and_field(
+        tmp_path, key: str, value: object) -> None:
+    # "width": "10" was refused but "cell_m": "5" read as 5.0 (and true as 1.0): a number of
+    # the sidecar is a JSON number, each of them
+    import cv2
+    import numpy as np
+
+    from usv import chart
+
+    png = tmp_path / "c.png"
+    cv2.imwrite(str(png), np.zeros((10, 10), np.uint8))
+    png.with_suffix(".json").write_text(json.dumps({**_SIDECAR, key: value}))
+    with pytest.raises(ValueError, match=rf"c\.json: georeference: {key} must be .*number"):
+        chart.load(png)
+
+
 @pytest.mark.parametrize("projection", ["tangent_sphere", "enu_wgs84"])
 @pytest.mark.parametrize(("lat0", "lon0"), [(50.1, -4.5), (80.0, 10.0), (-80.0, 179.99)])
 def test_en_to_latlon_inverts_latlon_to_en_tens_of_km_out(projection: str, lat0: float,

@@ -20,8 +20,11 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pymap3d
+
+from usv.settings import typed
 
 R_EARTH_M = 6378137.0
 
@@ -33,13 +36,14 @@ def wrap360(deg: float) -> float:
 PROJECTIONS = ("tangent_sphere", "enu_wgs84")
 
 
-def _whole(v: object) -> int:
-    """A count of cells: 10.7 or true is a mistake in the sidecar, not 10 or 1."""
-    if isinstance(v, int) and not isinstance(v, bool):
-        return v
-    if isinstance(v, float) and v.is_integer():  # 500.0 is 500; NaN and inf are not whole
-        return int(v)
-    raise ValueError(f"georeference: width and height are whole numbers, got {v!r}")
+def _number(data: dict, key: str, tp: type[int] | type[float]) -> Any:
+    """A number of the sidecar as JSON types it (usv.settings.typed): "5", true or, for a count
+    of cells, 10.7 is a mistake in the sidecar, not 5, 1 or 10; 500.0 cells is 500."""
+    v = data[key]
+    if not typed(tp, v):
+        raise ValueError(f"georeference: {key} must be a {'whole ' if tp is int else ''}number,"
+                         f" got {v!r}")
+    return tp(v)
 
 
 @dataclass(frozen=True)
@@ -70,12 +74,11 @@ class GeoReference:
         proj = projection or ("tangent_sphere" if str(data.get("projection", "")).startswith(
             "local tangent plane") or "projection" not in data else data["projection"])
         try:
-            return cls(_whole(data["width"]), _whole(data["height"]), float(data["cell_m"]),
-                       float(data["center_lat"]), float(data["center_lon"]), proj)
+            return cls(_number(data, "width", int), _number(data, "height", int),
+                       _number(data, "cell_m", float), _number(data, "center_lat", float),
+                       _number(data, "center_lon", float), proj)
         except KeyError as exc:  # a ValueError as every other fault of the sidecar
             raise ValueError(f"a georeference needs {exc.args[0]!r}") from None
-        except TypeError as exc:  # e.g. "width": null
-            raise ValueError(f"georeference: {exc}") from None
 
     def to_sidecar(self) -> dict:
         return {"width": self.width, "height": self.height, "cell_m": self.cell_m,
