@@ -3,6 +3,7 @@ caller's thread, after what is queued ahead of it, only when nothing is running.
 
 from __future__ import annotations
 
+import logging
 import threading
 
 import pytest
@@ -149,3 +150,23 @@ def test_a_waiting_main_thread_does_not_run_beside_an_inline_run() -> None:
     fix.join(5)
     worker.join(10)
     assert [(n, th) for _, n, th in rec.seen] == [(0, "zenoh-1"), (1, "main-loop")]
+
+
+def test_a_full_queue_logs_each_overflow_once(caplog) -> None:
+    # fusion's queue dropped silently: only health's inbox_dropped said so (the planner's Inbox
+    # logged); now the start of each overflow is one warning, until it has drained to half
+    d = InlineWhenIdle(_Recorder(), (), maxsize=4, name="fusion: inbox")
+    with caplog.at_level(logging.WARNING, logger="usv.bus"):
+        for n in range(10):  # 4 queued, 6 dropped: one overflow
+            d.put(IMU, {"n": n})
+        assert d.dropped == 6
+        assert caplog.text.count("fusion: inbox full (4 messages)") == 1
+        d.run_once(0.01)  # 3 left, above half: a drop now is the same overflow
+        d.put(IMU, {"n": 10})
+        d.put(IMU, {"n": 11})
+        assert d.dropped == 7 and caplog.text.count("inbox full") == 1
+        while d.run_once(0.01):
+            pass
+        for n in range(6):  # drained: the next overflow is a new one, logged
+            d.put(IMU, {"n": 20 + n})
+    assert d.dropped == 9 and caplog.text.count("inbox full") == 2

@@ -68,30 +68,55 @@ class Publisher:
         self._bus.stats.count(self._bus.stats.published, self.topic.schema)
 
 
+class Overflow:
+    """Drops from a bounded queue: counted in ``dropped``, and the start of each overflow logged,
+    once until the queue has drained to half (a saturated queue would otherwise log at every
+    message). Shared by the services' input queues, so none of them drops silently."""
+
+    def __init__(self, name: str, maxsize: int) -> None:
+        self.name, self.maxsize = name, maxsize
+        self.dropped = 0
+        self.active = False  # dropped since the queue was last at most half full
+        self._lock = threading.Lock()  # Zenoh delivers on several threads
+
+    def drop(self) -> None:
+        """One message lost to the full queue."""
+        with self._lock:
+            self.dropped += 1
+            if self.active:
+                return
+            self.active = True
+            n = self.dropped
+        log.warning("%s full (%d messages): dropping input, %d dropped so far",
+                    self.name, self.maxsize, n)
+
+    def queued(self, size: int) -> None:
+        """A message was queued; ``size``: the queue's length now."""
+        if self.active and size <= self.maxsize // 2:
+            self.active = False
+
+
 class Inbox:
     """One queue for every subscription of a service, so its loop handles them in one thread."""
 
     def __init__(self, maxsize: int = 100_000, name: str = "inbox") -> None:
         self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize)
         self.name = name
-        self.dropped = 0
-        self._dropping = False  # dropped since the queue was last at most half full
+        self.overflow = Overflow(name, maxsize)
+
+    @property
+    def dropped(self) -> int:
+        return self.overflow.dropped
 
     def put(self, topic: Topic, msg: dict, *extra: Any) -> None:
         """Queue ``(topic, msg, *extra)``; ``get`` returns the same tuple. A full queue drops
-        it (counted in ``dropped``); the start of each overflow is logged, once until the queue
-        has drained to half (a saturated queue would otherwise log at every message)."""
+        it (``Overflow``: counted in ``dropped``, the start of each overflow logged)."""
         try:
             self._q.put_nowait((topic, msg, *extra))
         except queue.Full:
-            self.dropped += 1
-            if not self._dropping:
-                self._dropping = True
-                log.warning("%s full (%d messages): dropping input, %d dropped so far",
-                            self.name, self._q.maxsize, self.dropped)
+            self.overflow.drop()
             return
-        if self._dropping and self._q.qsize() <= self._q.maxsize // 2:
-            self._dropping = False
+        self.overflow.queued(self._q.qsize())
 
     def get(self, timeout: float) -> tuple[Any, ...] | None:
         try:
@@ -107,7 +132,8 @@ class InlineWhenIdle:
     """Hands ``(topic, msg, *extra)`` to ``handle`` in arrival order, one at a time. A message of
     an ``inline`` topic runs on the caller's (Zenoh's) thread when nothing is running and at most
     ``max_ahead`` messages are queued, right after those (they arrived first); otherwise, and for
-    every other topic, it is queued for ``run_once`` on the service's own thread.
+    every other topic, it is queued for ``run_once`` on the service's own thread. A full queue
+    drops the message (``Overflow``: counted in ``dropped``, the start of each overflow logged).
 
     Why: the latency-critical message (a GPS fix) then skips the thread hand-off, which is most of
     its time in the service, while the high-rate stream (IMU) holds up Zenoh's reading of the link
@@ -117,13 +143,13 @@ class InlineWhenIdle:
     """
 
     def __init__(self, handle: Callable[..., None], inline: tuple[Topic, ...],
-                 maxsize: int = 100_000, max_ahead: int = 32) -> None:
+                 maxsize: int = 100_000, max_ahead: int = 32, name: str = "inbox") -> None:
         self._handle, self._maxsize, self._max_ahead = handle, maxsize, max_ahead
         self._inline = frozenset(t.key for t in inline)
         self._cv = threading.Condition()
         self._q: deque[tuple[Any, ...]] = deque()
         self._busy = False
-        self.dropped = 0  # lost to a full queue
+        self.overflow = Overflow(name, maxsize)
         self.inlined = 0  # messages of the inline topics handled on a caller's thread
         self.errors = 0
 
@@ -133,9 +159,10 @@ class InlineWhenIdle:
             if (self._busy or len(self._q) > self._max_ahead
                     or topic.key not in self._inline):
                 if len(self._q) >= self._maxsize:
-                    self.dropped += 1
+                    self.overflow.drop()
                 else:
                     self._q.append(item)
+                    self.overflow.queued(len(self._q))
                     self._cv.notify()
                 return
             self._busy = True
@@ -143,6 +170,11 @@ class InlineWhenIdle:
             self._q.clear()
             self.inlined += sum(1 for it in items if it[0].key in self._inline)
         self._run(items)
+
+    @property
+    def dropped(self) -> int:
+        """Messages lost to a full queue."""
+        return self.overflow.dropped
 
     def run_once(self, timeout: float) -> bool:
         """Handle the oldest queued message, waiting up to ``timeout`` s; False if none."""

@@ -84,7 +84,7 @@ def main(settings: FusionSettings, zs: ZenohSettings) -> int:
         handle = _Handler(engine, rt.bus, rt)
         # "inbox" and "callback" are the two ends of the same dispatcher: nothing / all inline
         inline = {"gps_inline": (GPS,), "inbox": (), "callback": (GPS, IMU, COMPASS)}
-        dispatch = InlineWhenIdle(handle, inline[settings.dispatch])
+        dispatch = InlineWhenIdle(handle, inline[settings.dispatch], name="fusion: inbox")
         rt.details = lambda: {**engine.details(), "inbox_dropped": dispatch.dropped,
                               "inline_handled": dispatch.inlined,
                               "handler_errors": dispatch.errors,

@@ -42,6 +42,7 @@ from services.monitor.fastpath import decode_to_json, to_json
 from services.monitor.foxglove_schemas import SCHEMAS as FOXGLOVE_SCHEMAS
 from services.monitor.recorder import Recorder, RecorderConfig
 from services.monitor.settings import MonitorSettings
+from usv.bus import Overflow
 from usv.codec import MessageError, encode
 from usv.runtime import ServiceRuntime
 from usv.session import ZenohSettings
@@ -159,9 +160,9 @@ class Monitor:
         # (key, payload, receive time: wall ns for the file, monotonic s for the flush deadline)
         self._q: collections.deque[tuple[str, bytes, int, float]] = collections.deque()
         self._queue_max = s.queue_max
+        self.overflow = Overflow("monitor: sample queue", s.queue_max)
         self._live: collections.deque[tuple[str, bool]] = collections.deque()
         self._live_due: collections.deque[tuple[float, str, bool]] = collections.deque()
-        self.queue_dropped = 0
         self.received = 0  # samples taken in by the Zenoh callback (queued), since start
         self._last_rx = 0.0  # monotonic time of the latest sample
         self.raw_at_shutdown = 0  # written without Foxglove channels or alert rules (shutdown)
@@ -180,12 +181,19 @@ class Monitor:
     # --- Zenoh side (its threads): only queue --------------------------------------------
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        if len(self._q) >= self._queue_max:
-            self.queue_dropped += 1
+        q = self._q
+        if len(q) >= self._queue_max:
+            self.overflow.drop()
             return
         self.received += 1
         self._last_rx = now = time.monotonic()
-        self._q.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(), now))
+        q.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(), now))
+        self.overflow.queued(len(q))
+
+    @property
+    def queue_dropped(self) -> int:
+        """Samples lost to the full queue, and those left unwritten at shutdown."""
+        return self.overflow.dropped
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).removeprefix(self.bus.key(ALIVE, service=""))
@@ -429,7 +437,7 @@ class Monitor:
         if q:
             log.error("shutdown: %d queued messages not written (no time left), %d written",
                       len(q), n)
-            self.queue_dropped += len(q)
+            self.overflow.dropped += len(q)  # logged just above, not as an overflow
             q.clear()
         elif n:
             log.info("shutdown: %d queued messages written (%d queued at the stop; %d without "
