@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -128,3 +129,35 @@ def test_a_sigterm_during_imports_stops_pid1() -> None:
         ["unshare", "--pid", "--fork", "--kill-child", *_service_cmd()])
     assert rc == 0 and "SIGTERM while starting" in err, (rc, err)
     assert took < 2.0
+
+
+# --- SignalStop (the shore tools' stop): released at its end --------------------------------
+
+def _relays() -> int:
+    return sum(t.name == "signal-relay" for t in threading.enumerate())
+
+
+def test_signal_stop_releases_its_pipe_and_thread() -> None:
+    # each one left a pipe (two fds) and a relay thread behind: a tool's main called in a test's
+    # process, again and again
+    from usv.signals import SignalStop
+
+    fds, relays = len(os.listdir("/proc/self/fd")), _relays()
+    before = signal.getsignal(signal.SIGTERM)
+    for _ in range(20):
+        with SignalStop() as stop:
+            assert _relays() == relays + 1
+        assert stop.rc == 0
+    assert procs.wait_until(lambda: _relays() == relays, 2)
+    assert len(os.listdir("/proc/self/fd")) == fds
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_a_signal_stop_still_stops_on_a_signal_and_tells_which() -> None:
+    from usv.signals import SignalStop
+
+    relays = _relays()
+    with SignalStop() as stop:
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop.event.wait(2) and stop.rc == 143
+    assert procs.wait_until(lambda: _relays() == relays, 2)

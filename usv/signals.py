@@ -11,6 +11,7 @@ rest: the caller's ``on_signal`` (logging, say), then ``stop.set()``.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -19,10 +20,30 @@ from collections.abc import Callable, Iterable
 DEFAULT_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
 
+class Relay:
+    """The pipe and thread of one ``stop_on_signals``; ``close`` releases them."""
+
+    def __init__(self, w: int, thread: threading.Thread) -> None:
+        self._w, self._thread = w, thread
+
+    def close(self, timeout: float = 0.5) -> None:
+        """Close the pipe's write end: the thread relays what is in the pipe, then ends and
+        closes the read end. Only once the handlers writing to it are gone (replaced): the fd's
+        number could otherwise be reused by another file, which a signal would then write to."""
+        if self._w < 0:
+            return
+        os.close(self._w)
+        self._w = -1
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout)  # a few ms: it only calls on_signal and stop.set()
+
+
 def stop_on_signals(stop: threading.Event, signals: Iterable[int] = DEFAULT_SIGNALS,
-                    on_signal: Callable[[int], None] | None = None) -> None:
+                    on_signal: Callable[[int], None] | None = None) -> Relay:
     """Set ``stop`` (after calling ``on_signal(signum)``) when one of ``signals`` arrives; call
-    from the main thread (Python installs handlers only there)."""
+    from the main thread (Python installs handlers only there). A process's own stop lasts as
+    long as it does; whatever ends sooner (``SignalStop``) closes the returned ``Relay`` once it
+    has put the previous handlers back."""
     r, w = os.pipe()
     os.set_blocking(w, False)
 
@@ -33,21 +54,27 @@ def stop_on_signals(stop: threading.Event, signals: Iterable[int] = DEFAULT_SIGN
             pass
 
     def relay() -> None:
-        while True:
-            try:
-                data = os.read(r, 64)
-            except OSError:
-                return
-            if not data:
-                return
-            for signum in data:
-                if on_signal is not None:
-                    on_signal(signum)
-                stop.set()
+        try:
+            while True:
+                try:
+                    data = os.read(r, 64)
+                except OSError:
+                    return
+                if not data:  # Relay.close
+                    return
+                for signum in data:
+                    if on_signal is not None:
+                        on_signal(signum)
+                    stop.set()
+        finally:
+            with contextlib.suppress(OSError):
+                os.close(r)
 
-    threading.Thread(target=relay, name="signal-relay", daemon=True).start()
+    thread = threading.Thread(target=relay, name="signal-relay", daemon=True)
+    thread.start()
     for sig in signals:
         signal.signal(sig, handler)
+    return Relay(w, thread)
 
 
 def exit_on_signals_while_starting(name: str, signals: Iterable[int] = DEFAULT_SIGNALS) -> None:
@@ -73,8 +100,10 @@ def exit_on_signals_while_starting(name: str, signals: Iterable[int] = DEFAULT_S
 class SignalStop:
     """A stop event set by SIGTERM or SIGINT (through ``stop_on_signals``), remembering the first
     one: a command-line tool then exits ``rc``, 128 + its number as a shell reports a death by
-    that signal (Ctrl-C 130, SIGTERM 143). Create from the main thread; as a context manager,
-    the previous handlers come back at its end (a tool's ``main`` called in a test's process).
+    that signal (Ctrl-C 130, SIGTERM 143). Create from the main thread, as a context manager:
+    at its end (``close``) the previous handlers come back and the relay's pipe and thread are
+    released (a tool's ``main`` called again and again in a test's process left one of each
+    per call).
     """
 
     def __init__(self, signals: Iterable[int] = DEFAULT_SIGNALS) -> None:
@@ -82,14 +111,22 @@ class SignalStop:
         self.signum: int | None = None
         sigs = tuple(signals)
         self._previous = {sig: signal.getsignal(sig) for sig in sigs}
-        stop_on_signals(self.event, sigs, on_signal=self._got)
+        self._relay = stop_on_signals(self.event, sigs, on_signal=self._got)
 
     def __enter__(self) -> SignalStop:
         return self
 
     def __exit__(self, *_exc: object) -> None:
-        for sig, handler in self._previous.items():
+        self.close()
+
+    def close(self) -> None:
+        """The previous handlers back, then the relay released (in this order: see
+        ``Relay.close``). A signal already in the pipe is still relayed to ``event``."""
+        # once: a second close must not undo handlers installed since the first
+        previous, self._previous = self._previous, {}
+        for sig, handler in previous.items():
             signal.signal(sig, handler)
+        self._relay.close()
 
     def _got(self, signum: int) -> None:
         if self.signum is None:
