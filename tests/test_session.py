@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
+import subprocess
+import sys
 
+import pytest
+
+from usv import procs
 from usv.session import ZenohSettings, add_zenoh_args, zenoh_config, zenoh_settings_from_args
 
 
@@ -45,3 +51,54 @@ def test_zenoh_config_env_names_the_file(tmp_path) -> None:
     f.write_text('{ connect: { endpoints: ["tcp/127.0.0.1:9003"] } }')
     s = zenoh_settings_from_args(_args(), env={"ZENOH_CONFIG": str(f), "USV_NAMESPACE": "b1"})
     assert _cfg(s)["connect/endpoints"] == ["tcp/127.0.0.1:9003"] and s.namespace == "b1"
+
+
+@pytest.mark.parametrize("ep", ["tcp/127.0.0.1:7447", "tcp/router:7447", "tcp/[::1]:7447",
+                                "tls/usv1.example.org:7448", "udp/127.0.0.1:7447?rel=0",
+                                "tcp/127.0.0.1:7447#iface=lo", "unixsock-stream//tmp/z.sock"])
+def test_what_zenoh_takes_passes_the_check(ep: str) -> None:
+    ZenohSettings(mode="peer", connect=[ep], listen=[ep]).check()
+    ZenohSettings(listen=["tcp/127.0.0.1:0"]).check()  # listening: any free port
+
+
+@pytest.mark.parametrize(("settings", "says"), [
+    (ZenohSettings(mode="clinet"), "Zenoh mode 'clinet' (USV_ZENOH_MODE or --mode) is not one"),
+    (ZenohSettings(connect=["127.0.0.1:7447"]), "no PROTOCOL/ before the address"),
+    (ZenohSettings(connect=["tcp/"]), "no address after the protocol"),
+    (ZenohSettings(connect=["TCP/127.0.0.1:7447"]), "protocol 'TCP' is not one of tcp, udp"),
+    (ZenohSettings(connect=["serial//dev/ttyUSB0"]), "protocol 'serial'"),  # not in the wheel
+    (ZenohSettings(connect=["tcp/127.0.0.1"]), "tcp takes HOST:PORT, got '127.0.0.1'"),
+    (ZenohSettings(connect=["tcp/127.0.0.1:0"]), "port 0 is out of range"),
+    (ZenohSettings(listen=["tcp/127.0.0.1:70000"]), "listen endpoint 'tcp/127.0.0.1:70000'"),
+])
+def test_a_mode_or_endpoint_zenoh_refuses_is_a_value_error(settings: ZenohSettings,
+                                                           says: str) -> None:
+    with pytest.raises(ValueError, match=re.escape(says)):
+        settings.check()
+
+
+def _service(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "usv", "sensors", *args], capture_output=True,
+                          text=True, timeout=60, env=procs.child_env(env))
+
+
+@pytest.mark.parametrize(("args", "env", "says"), [
+    ([], {"USV_ZENOH_MODE": "clinet"}, "Zenoh mode 'clinet'"),
+    (["--connect", "127.0.0.1:{port}"], {}, "connect endpoint '127.0.0.1:{port}' is not a Zenoh"),
+    (["--connect", "tpc/127.0.0.1:{port}"], {}, "protocol 'tpc' is not one of"),
+    (["-l", "tcp/127.0.0.1"], {}, "listen endpoint 'tcp/127.0.0.1' is not a Zenoh endpoint"),
+])
+def test_a_service_with_a_bad_mode_or_endpoint_exits_2_saying_so(args: list[str],
+                                                                  env: dict[str, str],
+                                                                  says: str) -> None:
+    # Zenoh refused them at zenoh.open, as it does an absent router: exit 1, its error in Rust's
+    # words ("unknown variant", "Unable to connect to any of")
+    port = str(procs.free_port())  # nobody there: a valid endpoint would only retry
+    args = [a.format(port=port) for a in args]
+    if "--connect" not in args:
+        args += ["--connect", procs.loopback_endpoint(int(port))]
+    out = _service(*args, env=env)
+    assert out.returncode == 2, out
+    [line] = [ln for ln in out.stderr.splitlines() if "error:" in ln]
+    assert line.startswith("usv sensors: error: ") and says.format(port=port) in line, line
+    assert "Traceback" not in out.stderr

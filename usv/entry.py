@@ -74,6 +74,8 @@ def run_service(name: str, settings_cls: type, main: Callable[[Any, ZenohSetting
     try:
         s = settings_mod.load(settings_cls, name, file=file,
                               flags=settings_mod.flags_of(args, settings_cls))
+        zs = zenoh_settings_from_args(args)
+        zs.check()  # here, not as zenoh.open's error: that one reads as no router there
     except (ValueError, OSError) as exc:
         p.error(str(exc))
-    return exit_process(int(main(s, zenoh_settings_from_args(args)) or 0))
+    return exit_process(int(main(s, zs) or 0))

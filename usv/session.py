@@ -13,6 +13,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import sys
 import threading
 from collections.abc import Callable, Mapping
@@ -26,6 +27,15 @@ DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 # peer that does not read its link (a router suspended or overloaded: its socket buffers full),
 # then raises (eclipse-zenoh/zenoh#2675); a stop must take at most 2 s.
 CLOSE_TIMEOUT_S = 0.8
+
+MODES = ("client", "peer", "router")  # Zenoh's (its config refuses any other)
+# Zenoh's link protocols that zenoh-python's wheel is built with (Zenoh's serial, unixpipe and
+# vsock are not in it: "Unicast not supported"); the IP ones take HOST:PORT. Lower case only.
+IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+PROTOCOLS = (*IP_PROTOCOLS, "unixsock-stream")
+# Zenoh's endpoint: PROTOCOL/ADDRESS[?METADATA][#CONFIG]
+_ENDPOINT = re.compile(r"(?P<proto>[^/?#]+)/(?P<addr>[^?#]*)(?:\?[^#]*)?(?:#.*)?")
+_HOST_PORT = re.compile(r"(?:\[[^\[\]/]+\]|[^:\[\]/\s]+):(?P<port>\d+)")  # [IPv6]:port too
 
 log = logging.getLogger(__name__)
 _left_open = threading.Event()  # a close or call given up on: the process must not wait at its exit
@@ -54,6 +64,40 @@ class ZenohSettings:
         s.mode = env.get("USV_ZENOH_MODE") or s.mode
         s.namespace = env.get("USV_NAMESPACE", s.namespace).strip("/")
         return s
+
+    def check(self) -> None:
+        """ValueError, saying which, for a mode or an endpoint Zenoh would refuse: refused at
+        ``zenoh.open`` it reads as an unreachable router (a service's exit 1), while bad
+        configuration is exit 2 (``usv.entry``)."""
+        if self.mode is not None and self.mode not in MODES:
+            raise ValueError(f"Zenoh mode {self.mode!r} (USV_ZENOH_MODE or --mode) is not one "
+                             f"of {', '.join(MODES)}")
+        for what, endpoints in (("connect", self.connect), ("listen", self.listen)):
+            for ep in endpoints:
+                why = endpoint_error(ep, listen=what == "listen")
+                if why:
+                    raise ValueError(f"{what} endpoint {ep!r} is not a Zenoh endpoint: {why} "
+                                     f"(PROTOCOL/ADDRESS, e.g. {DEFAULT_ROUTER})")
+
+
+def endpoint_error(ep: str, listen: bool = False) -> str | None:
+    """Why ``ep`` is not an endpoint Zenoh can use here, or None. The address's own syntax
+    beyond HOST:PORT (a name that does not resolve...) stays Zenoh's to judge."""
+    m = _ENDPOINT.fullmatch(ep)
+    if m is None:
+        return "no PROTOCOL/ before the address"
+    proto, addr = m["proto"], m["addr"]
+    if proto not in PROTOCOLS:
+        return f"protocol {proto!r} is not one of {', '.join(PROTOCOLS)}"
+    if not addr:
+        return "no address after the protocol"
+    if proto in IP_PROTOCOLS:
+        hp = _HOST_PORT.fullmatch(addr)
+        if hp is None:
+            return f"{proto} takes HOST:PORT, got {addr!r}"
+        if not (0 if listen else 1) <= int(hp["port"]) <= 65535:  # listening on 0: any port
+            return f"port {hp['port']} is out of range"
+    return None
 
 
 def _split(s: str) -> list[str]:
