@@ -142,6 +142,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
                              "'usv/sensors/**', 'usv/nav/fused')\n")
             return 2
     zs = zenoh_settings_from_args(args)
+    try:  # a bad mode or endpoint is a usage error, not a vessel out of reach (5)
+        zs.check()
+    except ValueError as exc:
+        sys.stderr.write(f"usv log replay: {exc}\n")
+        return 2
     try:
         session = open_session(zs)
     except zenoh.ZError as exc:

@@ -79,3 +79,14 @@ def test_summary_alert_times_count_from_the_first_sensor_stamp(tmp_path: Path, c
     assert cli.main(["log", "summary", str(path)]) == 0
     out = capsys.readouterr().out
     assert "t=     7.500 s" in out and "t=      none" in out and "early" in out
+
+
+def test_replay_refuses_a_bad_mode_or_endpoint(capsys, monkeypatch) -> None:
+    # zenoh.open refused them: exit 5, "cannot connect", as for a vessel out of reach
+    from services.monitor import logtool
+
+    assert logtool.main(["replay", "x.mcap", "-e", "127.0.0.1:1"]) == 2
+    assert "connect endpoint '127.0.0.1:1' is not a Zenoh endpoint" in capsys.readouterr().err
+    monkeypatch.setenv("USV_ZENOH_MODE", "clinet")
+    assert logtool.main(["replay", "x.mcap", "-e", "tcp/127.0.0.1:1"]) == 2
+    assert "Zenoh mode 'clinet'" in capsys.readouterr().err
