@@ -187,7 +187,7 @@ def test_table_and_alert_times_count_from_the_runs_start_as_the_timelines() -> N
                              ("alerts", _msg("monitor_alert", t0 + 7))])
     assert table_iv(run.paths, t0_ns=run.t0_ns)[0]["t_s"] == 5.0
     page = build(run, chart_mod.load("default"), "t")
-    assert "<tr><td>1</td><td>5.0</td>" in page and "<tr><td>7.0</td>" in page
+    assert "<tr><td>1</td><td>5.0</td>" in page and "<tr><td>7.000</td>" in page
 
 
 def test_an_alert_raised_before_any_sensor_time_reads_none_not_minus_the_epoch() -> None:
@@ -197,9 +197,10 @@ def test_an_alert_raised_before_any_sensor_time_reads_none_not_minus_the_epoch()
     run = Run.from_messages([("truth", _msg("sim_truth", t0)), ("alerts", _msg("monitor_alert", 0)),
                              ("alerts", _msg("monitor_alert", t0 + 7))])
     page = build(run, chart_mod.load("default"), "t")
-    assert "<tr><td>none</td>" in page and "<tr><td>7.0</td>" in page and "-1700000000" not in page
+    assert "<tr><td>none</td>" in page and "<tr><td>7.000</td>" in page
+    assert "-1700000000" not in page
     sim = Run.from_messages([("truth", _msg("sim_truth", 0)), ("alerts", _msg("monitor_alert", 0))])
-    assert "<tr><td>0.0</td>" in build(sim, chart_mod.load("default"), "t")
+    assert "<tr><td>0.000</td>" in build(sim, chart_mod.load("default"), "t")
 
 
 def test_a_run_without_plans_or_track_draws_its_chart_without_a_legend_warning() -> None:
@@ -213,3 +214,39 @@ def test_a_run_without_plans_or_track_draws_its_chart_without_a_legend_warning()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert paths_on_chart(Run(), chart_mod.load("default")).startswith(b"\x89PNG")
+
+
+def test_report_and_log_summary_give_an_alert_the_same_time(tmp_path, capsys) -> None:
+    # a review: the report counted from the first truth/fused/path stamp (here the first fused,
+    # 0.5 s late: 4.5), the summary from the first sensor stamp (5.000); one rule now
+    # (logfiles.RunStart: the first stamp of any message, a service's stamp 0 aside)
+    import json
+    import re
+
+    from services.monitor.recorder import Recorder, RecorderConfig
+    from services.monitor.service import schema_body
+    from usv import cli as usv_cli
+    from usv.report import cli
+
+    t0 = 1_700_000_000.0  # a receiver's clock
+    rec = Recorder(RecorderConfig(log_dir=str(tmp_path)), schema_body, {"namespace": ""})
+    assert rec.open()
+    msgs = [("usv/health/fusion", _msg("service_health", 0)),  # before any sensor time
+            ("usv/sensors/gps", _msg("gps_fix", t0)),
+            ("usv/nav/fused", _msg("nav_fused", t0 + 0.5)),
+            ("usv/monitor/alerts", _msg("monitor_alert", 0)),
+            ("usv/monitor/alerts", _msg("monitor_alert", t0 + 5.25))]
+    for i, (key, m) in enumerate(msgs):
+        schema = {"fusion": "service_health", "gps": "gps_fix", "fused": "nav_fused",
+                  "alerts": "monitor_alert"}[key.rsplit("/", 1)[1]]
+        rec.write(key, f"usv.{schema}", json.dumps(m).encode(), 10**18 + i, m["stamp_ns"])
+    rec.close()
+    path = rec.files[0]
+    out = tmp_path / "r.html"
+    assert cli.main([str(path), "-o", str(out)]) == 0
+    page = out.read_text()
+    reported = re.findall(r"<tr><td>([^<]*)</td><td>(?:info|warning|error)</td>", page)
+    capsys.readouterr()
+    assert usv_cli.main(["log", "summary", str(path)]) == 0
+    summary = re.findall(r"^  t=\s*(\S+)", capsys.readouterr().out, re.M)
+    assert reported == summary == ["none", "5.250"]

@@ -85,6 +85,33 @@ def expand(paths: list[str | Path]) -> list[Path]:
 SENSOR_KEYS = tuple(t.key for t in SENSORS)  # namespaced keys end so
 
 
+@dataclass
+class RunStart:
+    """The run's start, from which ``usv log summary`` and ``usv report`` count every time
+    (docs/monitor.md, Tools): the earliest stamp (MCAP publish_time, which the monitor sets to
+    the message's stamp_ns) of any recorded bus message, except a stamp of 0 on a message
+    that is not a sensor's: a service stamps its health and alerts 0 before it has any sensor
+    time, which on a receiver's clock is 1970, not the start (a simulation's sensors do start
+    at 0)."""
+
+    ns: int | None = None
+
+    def see(self, topic: str, stamp_ns: int) -> None:
+        if topic.startswith(FOXGLOVE_PREFIX):  # derived copies of bus messages
+            return
+        if stamp_ns == 0 and not topic.endswith(SENSOR_KEYS):
+            return
+        if self.ns is None or stamp_ns < self.ns:
+            self.ns = stamp_ns
+
+
+def alert_time(stamp_ns: int, start_ns: int | None) -> str:
+    """An alert's time as both tools show it: seconds from the run's start, or ``none`` for
+    one stamped 0 (raised before any sensor time) in a run whose clock does not start at 0."""
+    start = start_ns or 0
+    return "none" if stamp_ns == 0 < start else f"{(stamp_ns - start) / 1e9:.3f}"
+
+
 def summarize(paths: list[Path]) -> dict[str, Any]:
     counts: Counter[str] = Counter()
     schema_of: dict[str, str] = {}
@@ -95,6 +122,7 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
     t_pub = [None, None]  # of the sensors' messages: the others' stamps follow them, and a
     # service's health before any sensor time is stamped 0 (on a real receiver's clock, 1970)
     t_any = [None, None]  # of every message: a log without sensors
+    start = RunStart()
     for path in paths:
         r = LogReader(path)
         n = 0
@@ -102,6 +130,7 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
             n += 1
             counts[rec.topic] += 1
             schema_of[rec.topic] = rec.schema
+            start.see(rec.topic, rec.publish_time)
             spans = [(t_log, rec.log_time), (t_any, rec.publish_time)]
             if rec.topic.endswith(SENSOR_KEYS):
                 spans.append((t_pub, rec.publish_time))
@@ -126,6 +155,7 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
             "duration_wall_s": span(t_log),
             "duration_sensor_s": span(t_pub if t_pub[0] is not None else t_any),
             "sensor_start_ns": t_pub[0] if t_pub[0] is not None else t_any[0],
+            "start_ns": start.ns,  # what alert times count from (RunStart)
             "alerts": alerts, "alerts_refused": alerts_refused}
 
 

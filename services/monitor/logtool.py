@@ -24,7 +24,14 @@ from pathlib import Path
 import zenoh
 
 from schemas.registry import PUBLISHED, Topic
-from services.monitor.logfiles import FOXGLOVE_PREFIX, LogReader, expand, recover, summarize
+from services.monitor.logfiles import (
+    FOXGLOVE_PREFIX,
+    LogReader,
+    alert_time,
+    expand,
+    recover,
+    summarize,
+)
 from usv.codec import MessageError, encode
 from usv.session import add_zenoh_args, open_session, zenoh_settings_from_args
 
@@ -45,12 +52,11 @@ def _fmt_summary(s: dict) -> str:
     lines.append(f"alerts: {len(s['alerts'])}" + (
         f" ({s['alerts_refused']} more that the schema refuses, left out)"
         if s["alerts_refused"] else ""))
-    t0 = s["sensor_start_ns"] or 0
     for a in s["alerts"]:
-        # from the first sensor stamp, as the report counts (raw, a receiver's clock read
-        # 1534758457.697 s); an alert raised before any sensor time is stamped 0: "none"
-        t = (f"{(a['stamp_ns'] - t0) / 1e9:10.3f} s" if a["stamp_ns"] >= t0
-             else f"{'none':>10}  ")
+        # from the run's start, as the report counts (raw, a receiver's clock read
+        # 1534758457.697 s)
+        t = alert_time(a["stamp_ns"], s["start_ns"])
+        t = f"{t:>10}  " if t == "none" else f"{t:>10} s"
         lines.append(f"  t={t}  {a['level']:<7} {a['kind']:<17} {a['reason']}")
     return "\n".join(lines)
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from mcap.writer import MCAP0_MAGIC
 
 from schemas.registry import PUBLISHED
-from services.monitor.logfiles import LogReader
+from services.monitor.logfiles import LogReader, RunStart
 from usv import chart as chart_mod
 from usv.codec import validate
 from usv.report.page import build
@@ -33,14 +33,17 @@ def _name_of(topic: str) -> str | None:
 
 
 def read_messages(paths: Sequence[Path], cut: list[str] | None = None,
-                  refused: Counter[str] | None = None, names: Collection[str] | None = None
-                  ) -> Iterator[tuple[str, dict]]:
+                  refused: Counter[str] | None = None, names: Collection[str] | None = None,
+                  start: RunStart | None = None) -> Iterator[tuple[str, dict]]:
     """The recorded bus messages (of ``names`` if given), in file order, each valid for its
     schema; a file cut off by a crash is read up to the cut (its path and why go to ``cut``),
-    a message the schema refuses is left out (counted by topic in ``refused``)."""
+    a message the schema refuses is left out (counted by topic in ``refused``); ``start`` sees
+    every message's stamp (the run's start, as ``usv log summary`` finds it)."""
     for path in paths:
         reader = LogReader(path)
         for rec in reader.records():
+            if start is not None:
+                start.see(rec.topic, rec.publish_time)
             name = _name_of(rec.topic)
             if not name or (names is not None and name not in names):
                 continue
@@ -88,7 +91,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 p.error(f"{path}: not an MCAP recording")
     cut: list[str] = []
     refused: Counter[str] = Counter()
-    run = Run.from_messages(read_messages(args.logs, cut, refused, BUCKETS.keys()))
+    start = RunStart()
+    run = Run.from_messages(read_messages(args.logs, cut, refused, BUCKETS.keys(), start))
+    run.start_ns = start.ns  # known once every message was read
     for topic, n in sorted(refused.items()):
         sys.stderr.write(f"usv report: left out {n} message(s) on {topic} that its schema "
                          "refuses\n")

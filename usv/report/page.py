@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 
+from services.monitor.logfiles import alert_time
 from usv.chart import Chart
 from usv.report import figures
 from usv.report.series import Run, cr_vs_error, points_on_land, table_iv, track_cells, true_cells
@@ -66,11 +67,9 @@ def build(run: Run, chart: Chart, title: str, map_times_s: list[float] | None = 
         parts.append("<h2>Alerts</h2><table><tr><th>t (s)</th><th>level</th><th>kind</th>"
                      "<th>reason</th></tr>")
         for a in run.alerts:
-            # the monitor stamps an alert raised before any sensor time 0: 'none', as `usv log
-            # summary` says it (from a receiver's clock it read -1.7e9 s)
-            t = ("none" if a["stamp_ns"] == 0 < run.t0_ns
-                 else f"{(a['stamp_ns'] - run.t0_ns) / 1e9:.1f}")
-            parts.append(f"<tr><td>{t}</td>"
+            # as `usv log summary` shows it ('none' for one raised before any sensor time;
+            # from a receiver's clock it read -1.7e9 s)
+            parts.append(f"<tr><td>{alert_time(a['stamp_ns'], run.t0_ns)}</td>"
                          f"<td>{_fmt(a['level'])}</td>"
                          f"<td>{_fmt(a['kind'])}</td><td style='text-align:left'>"
                          f"{_fmt(a['reason'])}</td></tr>")

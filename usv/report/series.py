@@ -10,11 +10,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from schemas.registry import PUBLISHED
+from services.monitor.logfiles import RunStart
 from usv.geo import GeoReference
 
 # the recorded topics a report reads (registry names) and the Run series each fills
 BUCKETS = {"fused": "fused", "truth": "truth", "cr": "cr", "risk": "risk", "path": "paths",
            "map": "maps", "alerts": "alerts"}
+_KEY = {t.name: t.key for t in PUBLISHED}
 
 
 @dataclass
@@ -26,6 +29,9 @@ class Run:
     paths: list[dict] = field(default_factory=list)
     maps: list[dict] = field(default_factory=list)
     alerts: list[dict] = field(default_factory=list)
+    # the run's start by RunStart over all the recording's messages (the reader's); None:
+    # over the series' own
+    start_ns: int | None = None
 
     @classmethod
     def from_messages(cls, messages: Iterable[tuple[str, dict]]) -> Run:
@@ -39,8 +45,14 @@ class Run:
 
     @property
     def t0_ns(self) -> int:
-        stamps = [b[0]["stamp_ns"] for b in (self.truth, self.fused, self.paths) if b]
-        return min(stamps) if stamps else 0
+        """The run's start (RunStart, as ``usv log summary`` counts); 0 without messages."""
+        if self.start_ns is not None:
+            return self.start_ns
+        start = RunStart()
+        for name, attr in BUCKETS.items():
+            for m in getattr(self, attr):
+                start.see(_KEY[name], m["stamp_ns"])
+        return start.ns or 0
 
 
 def seconds(msgs: list[dict], t0_ns: int) -> np.ndarray:
