@@ -250,3 +250,32 @@ def test_report_and_log_summary_give_an_alert_the_same_time(tmp_path, capsys) ->
     assert usv_cli.main(["log", "summary", str(path)]) == 0
     summary = re.findall(r"^  t=\s*(\S+)", capsys.readouterr().out, re.M)
     assert reported == summary == ["none", "5.250"]
+
+
+def test_a_file_holding_two_runs_is_reported_for_its_first_run_with_a_warning(tmp_path,
+                                                                              capsys) -> None:
+    # a review: two runs in one file (simulation time restarting, e.g. a monitor that stayed
+    # up across two runs) were read as one: their series interleaved, without a word
+    import json
+
+    from services.monitor.recorder import Recorder, RecorderConfig
+    from services.monitor.service import schema_body
+    from usv.report import cli
+
+    rec = Recorder(RecorderConfig(log_dir=str(tmp_path)), schema_body, {"namespace": ""})
+    assert rec.open()
+    n = 0
+    for steps in (11, 6):  # 0..10 s, then from 0 again
+        for i in range(steps):
+            for key, name in (("usv/sim/truth", "sim_truth"), ("usv/nav/fused", "nav_fused")):
+                m = _msg(name, i + (0.5 if name == "nav_fused" else 0))
+                rec.write(key, f"usv.{name}", json.dumps(m).encode(), 10**18 + n, m["stamp_ns"])
+                n += 1
+    rec.close()
+    out = tmp_path / "r.html"
+    assert cli.main([str(rec.files[0]), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"{rec.files[0]}: usv/sim/truth stamp_ns 0 after {10 * S}: time goes back" in err
+    assert "the report covers the first run only" in err
+    page = out.read_text()
+    assert "11 fused states" in page and "its first run only" in page

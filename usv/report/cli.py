@@ -22,6 +22,10 @@ from usv.report.series import BUCKETS, Run
 log = logging.getLogger(__name__)
 _BY_KEY = {t.key: t.name for t in PUBLISHED}
 _SCHEMA = {t.name: t.schema for t in PUBLISHED}
+# the simulator's truth and the fused state are never stamped back in a run (docs/fusion.md:
+# fused only at a `time: reset`); going back by more than this, a second run begins
+MONOTONIC = frozenset({"truth", "fused"})
+RESTART_TOLERANCE_NS = 1_000_000_000
 
 
 def _name_of(topic: str) -> str | None:
@@ -34,17 +38,30 @@ def _name_of(topic: str) -> str | None:
 
 def read_messages(paths: Sequence[Path], cut: list[str] | None = None,
                   refused: Counter[str] | None = None, names: Collection[str] | None = None,
-                  start: RunStart | None = None) -> Iterator[tuple[str, dict]]:
+                  start: RunStart | None = None, restart: list[str] | None = None
+                  ) -> Iterator[tuple[str, dict]]:
     """The recorded bus messages (of ``names`` if given), in file order, each valid for its
     schema; a file cut off by a crash is read up to the cut (its path and why go to ``cut``),
     a message the schema refuses is left out (counted by topic in ``refused``); ``start`` sees
-    every message's stamp (the run's start, as ``usv log summary`` finds it)."""
+    every message's stamp (the run's start, as ``usv log summary`` finds it). Reading ends
+    where the time of a topic that never goes back (MONOTONIC) does: a second run follows
+    (simulation time restarted); where and how goes to ``restart``."""
+    last: dict[str, tuple[int, Path]] = {}
     for path in paths:
         reader = LogReader(path)
         for rec in reader.records():
+            name = _name_of(rec.topic)
+            if name in MONOTONIC:
+                prev = last.get(rec.topic)
+                if prev and rec.publish_time < prev[0] - RESTART_TOLERANCE_NS:
+                    if restart is not None:
+                        after = "" if prev[1] == path else f" (after {prev[1]})"
+                        restart.append(f"{path}: {rec.topic} stamp_ns {rec.publish_time} "
+                                       f"after {prev[0]}{after}")
+                    return
+                last[rec.topic] = (rec.publish_time, path)
             if start is not None:
                 start.see(rec.topic, rec.publish_time)
-            name = _name_of(rec.topic)
             if not name or (names is not None and name not in names):
                 continue
             try:  # another tool's file, or a hand-edited one: not JSON, or not the message
@@ -92,8 +109,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     cut: list[str] = []
     refused: Counter[str] = Counter()
     start = RunStart()
-    run = Run.from_messages(read_messages(args.logs, cut, refused, BUCKETS.keys(), start))
+    restart: list[str] = []
+    run = Run.from_messages(read_messages(args.logs, cut, refused, BUCKETS.keys(), start,
+                                          restart))
     run.start_ns = start.ns  # known once every message was read
+    title = f"USV run {args.logs[0].name}"
+    for where in restart:  # interleaved, the runs' series made no sense: the first one alone
+        sys.stderr.write(f"usv report: {where}: time goes back, a second run begins there "
+                         "(simulation time restarted); the report covers the first run only, "
+                         "up to there\n")
+        title += " (its first run only: a second one follows)"
     for topic, n in sorted(refused.items()):
         sys.stderr.write(f"usv report: left out {n} message(s) on {topic} that its schema "
                          "refuses\n")
@@ -117,6 +142,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError:
         p.error(f"--map-times: not a list of seconds: {args.map_times!r}")
     out = args.output or args.logs[0].with_suffix(".html")
-    out.write_text(build(run, chart, f"USV run {args.logs[0].name}", map_times_s=times))
+    out.write_text(build(run, chart, title, map_times_s=times))
     print(f"wrote {out}")
     return 0
