@@ -9,14 +9,17 @@ Replay publishes on the recorded keys (under ``--namespace`` if given), in file 
 the recorded receive times (``--clock log``, default) or the message stamps (``--clock stamp``),
 ``--speed`` times faster (0: as fast as possible). Payloads are re-encoded with the codec, so a
 replayed message is the recorded one, validated; Zenoh publishes with congestion control BLOCK,
-so nothing is dropped on the way out.
+so nothing is dropped on the way out. Ctrl-C or SIGTERM stops it, its session closed (exit
+status 130, 143).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -33,7 +36,16 @@ from services.monitor.logfiles import (
     summarize,
 )
 from usv.codec import MessageError, encode
-from usv.session import add_zenoh_args, open_session, zenoh_settings_from_args
+from usv.session import (
+    Stopped,
+    add_zenoh_args,
+    call_until_stopped,
+    close_session,
+    exit_process,
+    open_session,
+    zenoh_settings_from_args,
+)
+from usv.signals import SignalStop
 
 MATCH_WAIT_S = 1.0  # wall seconds a new key's publisher waits for a subscriber to be known
 _BY_SCHEMA: dict[str, Topic] = {f"usv.{t.schema}": t for t in PUBLISHED}
@@ -91,8 +103,11 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def replay(files: list[Path], session: zenoh.Session, *, namespace: str = "",
-           keys: Sequence[str] = (), speed: float = 1.0, clock: str = "log") -> int:
-    """Republish the recorded bus messages; returns how many were published."""
+           keys: Sequence[str] = (), speed: float = 1.0, clock: str = "log",
+           stop: threading.Event | None = None) -> int:
+    """Republish the recorded bus messages, until ``stop`` is set; returns how many were
+    published."""
+    stop = stop or threading.Event()
     wanted = [zenoh.KeyExpr(k) for k in keys]
     pubs: dict[str, zenoh.Publisher] = {}
     prefix = f"{namespace.strip('/')}/" if namespace.strip("/") else ""
@@ -101,6 +116,8 @@ def replay(files: list[Path], session: zenoh.Session, *, namespace: str = "",
     n = 0
     for path in files:
         for rec in LogReader(path).records():
+            if stop.is_set():
+                break
             if rec.topic.startswith(FOXGLOVE_PREFIX) or rec.schema not in _BY_SCHEMA:
                 continue
             if wanted and not any(w.includes(zenoh.KeyExpr(rec.topic)) for w in wanted):
@@ -116,8 +133,8 @@ def replay(files: list[Path], session: zenoh.Session, *, namespace: str = "",
             if speed > 0:
                 due = t0_wall + (t - t0_rec) / 1e9 / speed
                 delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                if delay > 0 and stop.wait(delay):
+                    break
             pub = pubs.get(rec.topic)
             if pub is None:
                 pub = session.declare_publisher(
@@ -126,8 +143,9 @@ def replay(files: list[Path], session: zenoh.Session, *, namespace: str = "",
                 # a fresh session learns the network's subscriptions shortly after it opens:
                 # publishing before would lose the first messages (nothing routes them yet)
                 wait_until = time.monotonic() + MATCH_WAIT_S
-                while not pub.matching_status.matching and time.monotonic() < wait_until:
-                    time.sleep(0.01)
+                while (not pub.matching_status.matching and time.monotonic() < wait_until
+                       and not stop.wait(0.01)):
+                    pass
             pub.put(payload)
             n += 1
     for pub in pubs.values():
@@ -147,6 +165,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
             sys.stderr.write(f"usv log replay: --keys {k!r} is not a key expression (e.g. "
                              "'usv/sensors/**', 'usv/nav/fused')\n")
             return 2
+    # SIGTERM ended the replay by Python's default action, its session open: stop as the
+    # shore tools do (session closed, 143; Ctrl-C 130), a connect included
+    with SignalStop() as stop:
+        return exit_process(_replay_until_stopped(args, stop))
+
+
+def _replay_until_stopped(args: argparse.Namespace, stop: SignalStop) -> int:
     zs = zenoh_settings_from_args(args)
     try:  # a bad mode or endpoint is a usage error, not a vessel out of reach (5)
         zs.check()
@@ -154,18 +179,25 @@ def cmd_replay(args: argparse.Namespace) -> int:
         sys.stderr.write(f"usv log replay: {exc}\n")
         return 2
     try:
-        session = open_session(zs)
+        session = call_until_stopped(lambda: open_session(zs), stop.event, "zenoh-open")
+    except Stopped:
+        return stop.rc
     except zenoh.ZError as exc:
         sys.stderr.write(f"usv log replay: cannot connect to {', '.join(zs.connect)}: "
                          f"{str(exc).split(' at ')[0]}\n")
         return 5
+    t0 = time.monotonic()
     try:
-        t0 = time.monotonic()
         n = replay(expand(args.files), session, namespace=zs.namespace, keys=args.keys or (),
-                   speed=args.speed, clock=args.clock)
-        sys.stdout.write(f"replayed {n} messages in {time.monotonic() - t0:.1f} s\n")
+                   speed=args.speed, clock=args.clock, stop=stop.event)
     finally:
-        session.close()
+        close_session(session)  # bounded: a router that does not read must not hold the exit
+    took = time.monotonic() - t0
+    if stop.signum is not None:
+        sys.stderr.write(f"usv log replay: {signal.Signals(stop.signum).name}: stopped after "
+                         f"{n} messages in {took:.1f} s\n")
+        return stop.rc
+    sys.stdout.write(f"replayed {n} messages in {took:.1f} s\n")
     return 0
 
 

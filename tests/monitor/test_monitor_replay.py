@@ -4,10 +4,12 @@ identical and in order; key selection; the summary counts what is in the file.""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
 
+import pytest
 import zenoh
 from conftest import wait_until
 from monitor_helpers import Watcher, example, publishers, put, read_all, spawn_monitor
@@ -105,5 +107,47 @@ def test_summary_and_replay_reproduce_every_message_in_order(router, tmp_path) -
         imu_log_span = (imu[-1] - imu[0]) / 1e9
         assert imu_log_span > 0.3
         assert took >= 0.8 * imu_log_span / 2
+    finally:
+        session.close()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+def test_replay_stops_on_a_signal_with_its_session_closed(router, tmp_path, sig: int) -> None:
+    # a review: SIGTERM ended the replay by Python's default action (status -15), its Zenoh
+    # session open; now as the shore tools: closed, 143 (Ctrl-C 130), within 2 s
+    from mcap.writer import Writer
+
+    path = tmp_path / "slow.mcap"
+    with open(path, "wb") as f:  # 60 s of IMU at 5 Hz of receive time
+        w = Writer(f)
+        w.start()
+        ch = w.register_channel(IMU.key, "json",
+                                w.register_schema(f"usv.{IMU.schema}", "jsonschema", b"{}"))
+        for i in range(300):
+            m = example(IMU, i)
+            w.add_message(ch, 10**18 + i * 200_000_000, json.dumps(m).encode(), m["stamp_ns"])
+        w.finish()
+    session = open_session(ZenohSettings(connect=[router]))
+    try:
+        col = Collector(session, [IMU], "replay")
+        time.sleep(0.5)  # let the subscription reach the router
+        proc = subprocess.Popen([sys.executable, "-m", "usv", "log", "replay", str(path),
+                                 "--connect", router, "--namespace", "replay"],
+                                cwd=procs.ROOT, env=procs.child_env(None), text=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            assert wait_until(lambda: len(col.got) >= 2, 20), proc.poll()
+            t0 = time.monotonic()
+            proc.send_signal(sig)
+            _out, err = proc.communicate(timeout=2.0)
+            assert time.monotonic() - t0 < 2.0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+        assert proc.returncode == 128 + sig, err
+        assert "Traceback" not in err
+        assert f"{signal.Signals(sig).name}: stopped after" in err
+        assert len(col.got) < 300
     finally:
         session.close()
