@@ -36,7 +36,8 @@ BAD_NUMBERS = [
     (watch.main, ["--alerts", "two", "--duration", "0.3"]),
     (status.main, ["--wait", "inf"]), (status.main, ["--wait", "1e12"]),
     (plan.main, [*TO, "--timeout", "-1"]), (plan.main, [*TO, "--timeout", "nan"]),
-    (plan.main, [*TO, "--timeout", "inf"]), (plan.main, [*TO, "--timeout", "0"])]
+    (plan.main, [*TO, "--timeout", "inf"]), (plan.main, [*TO, "--timeout", "0"]),
+    (plan.main, [*TO, "--lambda", "1.5"]), (plan.main, [*TO, "--lambda", "nan"])]
 
 
 @pytest.mark.parametrize("main, argv", BAD_NUMBERS,

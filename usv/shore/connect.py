@@ -26,7 +26,7 @@ from pathlib import Path
 import zenoh
 
 from usv import entry
-from usv.session import DEFAULT_ROUTER, Stopped, call_until_stopped
+from usv.session import DEFAULT_ROUTER, Stopped, call_until_stopped, exit_process
 from usv.signals import SignalStop
 
 EXIT_USAGE, EXIT_NO_CONNECTION = 2, 5  # the shore tools' exit statuses for these two
@@ -110,6 +110,34 @@ def open_from_args(prog: str, args: argparse.Namespace, stop: SignalStop
     except (ValueError, OSError) as exc:
         sys.stderr.write(f"{prog}: {exc}\n")
         return EXIT_USAGE
+
+
+# a shore tool's own part: its parsed flags, settings, an open session and the stop; the exit
+# status (it closes the session: when, before or after printing, is the tool's to say)
+ToolBody = Callable[[argparse.Namespace, ShoreSettings, zenoh.Session, SignalStop], int]
+
+
+def run_tool(name: str, doc: str, add_flags: Callable[[argparse.ArgumentParser], None],
+             body: ToolBody, argv: Sequence[str] | None) -> int:
+    """A shore tool's ``main``: the signal handlers first (a connect can hang for seconds,
+    deaf to Ctrl-C without them), its flags (``add_flags``) and the connection's, the session
+    (or ``open_from_args``'s exit status), then ``body``; through ``exit_process``, as a close
+    or a call (a hung connect, a query) may have been given up on. A usage error exits 2."""
+    with SignalStop() as stop:
+        return exit_process(_run_tool(name, doc, add_flags, body, argv, stop))
+
+
+def _run_tool(name: str, doc: str, add_flags: Callable[[argparse.ArgumentParser], None],
+              body: ToolBody, argv: Sequence[str] | None, stop: SignalStop) -> int:
+    p = argparse.ArgumentParser(prog=f"usv {name}", description=doc,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_flags(p)
+    add_args(p)
+    args = p.parse_args(argv)
+    opened = open_from_args(f"usv {name}", args, stop)
+    if isinstance(opened, int):
+        return opened
+    return body(args, *opened, stop)
 
 
 def config_dict(s: ShoreSettings) -> dict:

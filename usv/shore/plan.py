@@ -11,15 +11,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import zenoh
+
 from schemas.registry import PATH
 from usv.bus import Bus
 from usv.codec import MessageError, decode, encode
-from usv.session import Stopped, call_until_stopped, close_session, exit_process
+from usv.session import Stopped, call_until_stopped, close_session
 from usv.shore import connect, planfmt
 from usv.signals import SignalStop
 
@@ -31,6 +34,16 @@ def _latlon(text: str) -> tuple[float, float]:
         return planfmt.parse_latlon(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _lambda(text: str) -> float:
+    try:
+        val = float(text)
+    except ValueError:
+        val = math.nan
+    if not 0.0 <= val <= 1.0:  # nan too
+        raise argparse.ArgumentTypeError(f"must be within [0, 1], got {text!r}")
+    return val
 
 
 def query_plan(bus: Bus, request: dict | None, timeout_s: float
@@ -57,19 +70,14 @@ def query_plan(bus: Bus, request: dict | None, timeout_s: float
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    # the handlers first: a connect can hang for seconds, deaf to Ctrl-C without them
-    with SignalStop() as stop:
-        # exit_process: a close or a call (a hung connect, a query) may have been given up on
-        return exit_process(_main(argv, stop))
+    return connect.run_tool("plan", __doc__, _flags, _plan, argv)
 
 
-def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
-    p = argparse.ArgumentParser(prog="usv plan", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def _flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--to", required=True, type=_latlon, metavar="LAT,LON", help="goal, degrees")
     p.add_argument("--from", dest="start", type=_latlon, metavar="LAT,LON",
                    help="start, degrees (default: the vessel's fused position)")
-    p.add_argument("--lambda", dest="lam", type=float, metavar="L",
+    p.add_argument("--lambda", dest="lam", type=_lambda, metavar="L",
                    help="FM* heuristic weight in [0, 1] (default: the planner's)")
     p.add_argument("--geojson", type=Path, metavar="FILE", help="also write the path as GeoJSON")
     p.add_argument("--gpx", type=Path, metavar="FILE", help="also write the path as a GPX route")
@@ -77,15 +85,11 @@ def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
     p.add_argument("--no-waypoints", action="store_true", help="print the summary only")
     p.add_argument("--timeout", type=connect.seconds(0, above=True), default=10.0, metavar="S",
                    help="seconds to wait for the planner (default 10)")
-    connect.add_args(p)
-    a = p.parse_args(argv)
-    if a.lam is not None and not 0.0 <= a.lam <= 1.0:
-        p.error("--lambda must be within [0, 1]")
+
+
+def _plan(a: argparse.Namespace, settings: connect.ShoreSettings, session: zenoh.Session,
+          stop: SignalStop) -> int:
     request = planfmt.plan_request(a.to, a.start, a.lam)
-    opened = connect.open_from_args("usv plan", a, stop)
-    if isinstance(opened, int):
-        return opened
-    settings, session = opened
     t0 = time.monotonic()
     bus = Bus(session, settings.namespace)
     try:  # on a thread: the get blocks in Zenoh up to --timeout, deaf to signals

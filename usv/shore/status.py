@@ -14,33 +14,28 @@ import threading
 from collections import defaultdict
 from collections.abc import Sequence
 
+import zenoh
+
 from schemas.registry import HEALTH, Topic
 from usv.bus import Bus
-from usv.session import Stopped, call_until_stopped, close_session, exit_process
+from usv.session import Stopped, call_until_stopped, close_session
 from usv.shore import connect
 from usv.shore.views import details_of, format_status, status_exit_code, status_rows
 from usv.signals import SignalStop
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    # the handlers first: a connect can hang for seconds, deaf to Ctrl-C without them
-    with SignalStop() as stop:
-        # exit_process: a close or a call (a hung connect, a query) may have been given up on
-        return exit_process(_main(argv, stop))
+    return connect.run_tool("status", __doc__, _flags, _status, argv)
 
 
-def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
-    p = argparse.ArgumentParser(prog="usv status", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def _flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wait", type=connect.seconds(0), default=2.5, metavar="S",
                    help="seconds to listen for heartbeats (default 2.5: two of them at 1 Hz)")
     p.add_argument("--json", action="store_true", help="print rows and details as JSON")
-    connect.add_args(p)
-    a = p.parse_args(argv)
-    opened = connect.open_from_args("usv status", a, stop)
-    if isinstance(opened, int):
-        return opened
-    settings, session = opened
+
+
+def _status(a: argparse.Namespace, settings: connect.ShoreSettings, session: zenoh.Session,
+            stop: SignalStop) -> int:
     health: dict[str, list[dict]] = defaultdict(list)
     lock = threading.Lock()
 

@@ -13,9 +13,11 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 
+import zenoh
+
 from schemas.registry import ALERTS, CR, FUSED, PATH, RISK, Topic
 from usv.bus import Bus
-from usv.session import close_session, exit_process
+from usv.session import close_session
 from usv.shore import connect
 from usv.shore.plan import query_plan
 from usv.shore.views import WatchState, render_watch
@@ -35,15 +37,10 @@ def _fetch_latest_path(bus: Bus, on: Callable[[dict], None]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    # the handlers first: a connect can hang for seconds, deaf to Ctrl-C without them
-    with SignalStop() as stop:
-        # exit_process: a close or a call (a hung connect, a query) may have been given up on
-        return exit_process(_main(argv, stop))
+    return connect.run_tool("watch", __doc__, _flags, _watch, argv)
 
 
-def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
-    p = argparse.ArgumentParser(prog="usv watch", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def _flags(p: argparse.ArgumentParser) -> None:
     # --period 0 made it print as fast as it could, and --duration never came
     p.add_argument("--period", type=connect.seconds(0, above=True), default=0.5, metavar="S",
                    help="refresh period")
@@ -51,12 +48,10 @@ def _main(argv: Sequence[str] | None, stop: SignalStop) -> int:
                    metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--alerts", type=connect.count, default=5, metavar="N",
                    help="alerts shown (0: none)")
-    connect.add_args(p)
-    a = p.parse_args(argv)
-    opened = connect.open_from_args("usv watch", a, stop)
-    if isinstance(opened, int):
-        return opened
-    settings, session = opened
+
+
+def _watch(a: argparse.Namespace, settings: connect.ShoreSettings, session: zenoh.Session,
+           stop: SignalStop) -> int:
     # arrivals in monotonic time: the screen says how old the link's news is (STALE)
     state = WatchState(max_alerts=a.alerts, started=time.monotonic())
     lock = threading.Lock()
