@@ -44,8 +44,11 @@ def test_backlog_past_the_full_handling_time_is_written_raw(router, tmp_path,
         mon.close()
     finally:
         rt.__exit__(None, None, None)
-    assert mon.raw_at_shutdown == 3000 and mon.queue_dropped == 0
     records, readers = read_all(tmp_path / "logs")
+    # the monitor's own heartbeat can come through its subscription meanwhile, written raw too
+    # (it failed 5 runs in 6 on a loaded machine as 3001 == 3000)
+    heard = [r for r in records if r.topic.startswith("usv/health/")]
+    assert mon.raw_at_shutdown == 3000 + len(heard) and mon.queue_dropped == 0
     assert readers[0].complete
     assert [(r.topic, as_json(r)) for r in records if r.topic in (IMU.key, FUSED.key)] == sent
     assert not [r for r in records if r.topic.startswith("/foxglove/")]  # raw: nothing derived
