@@ -42,6 +42,7 @@ class Watcher:
 
     def __init__(self, session: zenoh.Session) -> None:
         self.health: dict[str, Any] | None = None
+        self.heard = 0  # health messages so far
         self.alerts: list[dict[str, Any]] = []
         self._subs = [
             session.declare_subscriber(HEALTH.key_for(service="monitor"), self._on_health),
@@ -49,9 +50,16 @@ class Watcher:
 
     def _on_health(self, s: zenoh.Sample) -> None:
         self.health = decode(HEALTH.schema, s.payload.to_bytes())
+        self.heard += 1
 
     def _on_alert(self, s: zenoh.Sample) -> None:
         self.alerts.append(decode(ALERTS.schema, s.payload.to_bytes()))
+
+    def drained_since(self, heard: int) -> bool:
+        """A health message after the ``heard``-th says the monitor's queue is empty: what came
+        before it has been handled in full (a stop now writes nothing raw)."""
+        return self.heard > heard and self.health is not None \
+            and self.health["details"]["queue"] == 0
 
     def ready(self) -> bool:
         return bool(self.health and self.health["details"].get("file"))

@@ -56,6 +56,11 @@ def test_file_holds_what_was_published_in_order(router, session, tmp_path) -> No
         pubs[IMU.name].put(b"\xc1 not msgpack")  # rejected and counted, not recorded
         assert wait_until(lambda: watcher.health["details"]["written"] >= 200 * len(TOPICS),
                           20)
+        # "written" counts the derived /foxglove records too: it reaches 1600 with messages
+        # still queued, which a stop then writes raw, without theirs (160-190 of 200 /foxglove/
+        # fused on a loaded machine); the foxglove counts below need the queue handled first
+        heard = watcher.heard
+        assert wait_until(lambda: watcher.drained_since(heard), 20), watcher.health
         elapsed = procs.stop(mon)
         assert mon.returncode == 0 and elapsed < 2.0
     finally:
