@@ -133,6 +133,11 @@ def test_status_refuses_bad_arguments(capsys) -> None:
     assert _exit(status.main, ["--wait", "-1"]) == 2
     assert _exit(status.main, ["-e", "bogus:x"]) == 2
     assert "is not a Zenoh endpoint" in capsys.readouterr().err
+    # a protocol Zenoh lacks, or an IP one without a port: was exit 5, "cannot connect"
+    assert _exit(status.main, ["-e", "foo/127.0.0.1:1", "--wait", "1"]) == 2
+    assert "protocol 'foo' is not one of" in capsys.readouterr().err
+    assert _exit(status.main, ["-e", "tcp/127.0.0.1", "--wait", "1"]) == 2
+    assert "tcp takes HOST:PORT" in capsys.readouterr().err
 
 
 def test_log_summary_says_what_is_not_a_recording(tmp_path, capsys) -> None:

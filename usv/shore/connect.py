@@ -26,11 +26,10 @@ from pathlib import Path
 import zenoh
 
 from usv import entry
-from usv.session import DEFAULT_ROUTER, Stopped, call_until_stopped, exit_process
+from usv.session import DEFAULT_ROUTER, Stopped, call_until_stopped, endpoint_error, exit_process
 from usv.signals import SignalStop
 
 EXIT_USAGE, EXIT_NO_CONNECTION = 2, 5  # the shore tools' exit statuses for these two
-ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")  # Zenoh's PROTOCOL/ADDRESS[#config]
 # The longest wait a shore tool takes (--period, --wait, --timeout): an hour. Beyond what a
 # person waits for, and inf or 1e12 overflow Event.wait and Zenoh's timeouts (tracebacks).
 MAX_WAIT_S = 3600.0
@@ -86,9 +85,10 @@ def from_args(args: argparse.Namespace, env: Mapping[str, str] | None = None) ->
         except zenoh.ZError as exc:
             raise ValueError(f"namespace {s.namespace!r} is not a key prefix: "
                              f"{_reason(exc).split(': ', 1)[-1]}") from None
-    if s.connect and not ENDPOINT.fullmatch(s.connect):
-        raise ValueError(f"endpoint {s.connect!r} is not a Zenoh endpoint (PROTOCOL/ADDRESS, "
-                         f"e.g. {DEFAULT_ROUTER} or tls/HOST:7448)")
+    # the services' rule (usv.session): a protocol Zenoh lacks was "cannot connect", exit 5
+    if s.connect and (why := endpoint_error(s.connect)):
+        raise ValueError(f"endpoint {s.connect!r} is not a Zenoh endpoint: {why} "
+                         f"(PROTOCOL/ADDRESS, e.g. {DEFAULT_ROUTER} or tls/HOST:7448)")
     return s
 
 
