@@ -105,3 +105,20 @@ def test_en_to_latlon_inverts_latlon_to_en_tens_of_km_out(projection: str, lat0:
         lat, lon = geo.en_to_latlon(east, north)
         assert -180.0 <= lon < 180.0
         assert geo.latlon_to_en(lat, lon) == pytest.approx((east, north), abs=1e-6)
+
+
+@pytest.mark.parametrize("value", ["false", 0, None])
+def test_water_is_dark_is_a_json_bool(tmp_path, value: object) -> None:
+    # bool("false") is True: a sidecar meaning land-is-dark got its land and water swapped
+    import cv2
+    import numpy as np
+
+    from usv import chart
+
+    png = tmp_path / "c.png"
+    cv2.imwrite(str(png), np.zeros((10, 10), np.uint8))
+    png.with_suffix(".json").write_text(json.dumps({**_SIDECAR, "water_is_dark": value}))
+    with pytest.raises(ValueError, match=r"c\.json: water_is_dark must be true or false"):
+        chart.load(png)
+    png.with_suffix(".json").write_text(json.dumps({**_SIDECAR, "water_is_dark": False}))
+    assert not chart.load(png).free.any()  # a black image with dark land: all land
