@@ -109,3 +109,75 @@ def test_the_driver_watches_the_configured_device_and_names_the_ignored(caplog) 
 def test_a_device_path_with_spaces_or_control_characters_is_refused(device: str) -> None:
     with pytest.raises(ValueError, match="gpsd_device"):
         SensorsSettings(driver="gpsd", gpsd_device=device)
+
+
+def _serve_once(lines: list[dict]) -> tuple[socket.socket, int]:
+    """A gpsd stand-in: to each client, ``lines`` as JSON, then silence until it leaves."""
+    srv = socket.create_server(("127.0.0.1", 0))
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:  # the test is over
+                return
+            with conn:
+                conn.recv(4096)  # the WATCH
+                conn.sendall("".join(json.dumps(r) + "\n" for r in lines).encode())
+                conn.recv(1)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv, srv.getsockname()[1]
+
+
+@pytest.mark.parametrize(("device", "want"), [
+    ("", [
+        "WARNING gpsd says: No such device as /dev/ttyX",  # once: the same again is not news
+        "INFO gpsd: fixes from /dev/ttyUSB0",
+        # B's TPV: its fix ignored, its heading the first: followed (logged, as ever, first)
+        "INFO gpsd: headings from /dev/ttyUSB1",
+        "WARNING gpsd: reports of /dev/ttyUSB1 ignored (following /dev/ttyUSB0, /dev/ttyUSB1; "
+        "gpsd_device chooses)",
+        "WARNING gpsd: reports of /dev/ttyUSB0 ignored (following /dev/ttyUSB0, /dev/ttyUSB1; "
+        "gpsd_device chooses)",  # A's ATT: the headings follow B
+        "WARNING gpsd says: unknown command",
+        "WARNING gpsd says: No such device as /dev/ttyX",  # news again after another
+    ]),
+    (A, [
+        "INFO gpsd: fixes from /dev/ttyUSB0",  # configured: at the first line
+        "INFO gpsd: headings from /dev/ttyUSB0",
+        "WARNING gpsd says: No such device as /dev/ttyX",
+        "WARNING gpsd: reports of /dev/ttyUSB1 ignored (following /dev/ttyUSB0; gpsd_device "
+        "chooses)",
+        "WARNING gpsd says: unknown command",
+        "WARNING gpsd says: No such device as /dev/ttyX",
+    ]),
+])
+def test_the_driver_logs_devices_and_gpsd_errors_once_each(caplog, device: str,
+                                                           want: list[str]) -> None:
+    no_dev = {"class": "ERROR", "message": "No such device as /dev/ttyX"}
+    lines = [
+        {"class": "VERSION", "release": "3.22"}, no_dev, no_dev,
+        {"class": "TPV", "device": A, "mode": 3, "time": _iso(0), "lat": 50.0, "lon": -4.0},
+        {"class": "TPV", "device": B, "mode": 3, "time": _iso(0.2), "lat": 50.0, "lon": -4.0,
+         "heading": 10.0},
+        {"class": "SKY", "device": B, "hdop": 2.5, "uSat": 4},
+        {"class": "ATT", "device": A, "heading": 20.0},
+        {"class": "TPV", "device": A, "mode": 3, "time": _iso(1), "lat": 50.0, "lon": -4.0},
+        {"class": "ERROR", "message": "unknown command"}, no_dev,
+    ]
+    srv, port = _serve_once(lines)
+    try:
+        col = Collected(SensorsSettings(driver="gpsd", gpsd_port=port, gpsd_device=device))
+        drv = GpsdDriver(col.ctx)
+        with caplog.at_level(logging.INFO, logger="services.sensors.drivers.gpsd"):
+            r = Running(drv, col)
+            try:
+                assert wait_until(lambda: drv.decoder.classes.total() == len(lines), 5.0)
+            finally:
+                assert r.close() < 2.0
+    finally:
+        srv.close()
+    assert [f"{r.levelname} {r.getMessage()}" for r in caplog.records
+            if r.name == "services.sensors.drivers.gpsd"
+            and not r.getMessage().startswith("connected to")] == want
