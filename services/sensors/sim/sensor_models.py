@@ -57,9 +57,7 @@ class GpsModel:
         if self._owner is None:
             self._owner = next((i for i in taus if i not in self._more), None)
         if dt > 0:
-            phi = math.exp(-dt / self.p.bias_tau_s)
-            self.bias = phi * self.bias + math.sqrt(1 - phi * phi) * self.p.bias_m * \
-                self.rng.standard_normal(2)
+            self.bias = _gauss_markov(self.bias, dt, self.p.bias_tau_s, self.rng, self.p.bias_m)
             tau = NO_MULTIPATH_TAU_S if self._owner is None else taus[self._owner]
             self.multipath = _gauss_markov(self.multipath, dt, tau, self.rng)
         self._advance_more(t_s, taus)
@@ -156,8 +154,10 @@ class CompassModel:
         return wrap360(h), max(self.p.noise_deg, 0.01)
 
 
-def _gauss_markov(x: np.ndarray, dt: float, tau_s: float, rng: np.random.Generator
-                  ) -> np.ndarray:
-    """A unit-variance first-order Gauss-Markov process (2 axes) advanced by dt."""
+def _gauss_markov(x: np.ndarray, dt: float, tau_s: float, rng: np.random.Generator,
+                  sigma: float = 1.0) -> np.ndarray:
+    """A first-order Gauss-Markov process (2 axes) of stationary 1-sigma ``sigma`` advanced by
+    dt. sigma scales the draw, not a unit-variance state afterwards (that rounds differently):
+    a seed's receiver bias stays bit for bit what it was, and ``* 1.0`` is exact."""
     phi = math.exp(-dt / tau_s)
-    return phi * x + math.sqrt(1 - phi * phi) * rng.standard_normal(2)
+    return phi * x + math.sqrt(1 - phi * phi) * sigma * rng.standard_normal(2)
