@@ -45,8 +45,6 @@ class GpsdDriver(Driver):
         self.silences = 0  # spells of idle_timeout_s without a report, gpsd still answering
         self.idle_timeouts = 0  # reopenings: the probe not answered either
         self.decoder = GpsdDecoder("gpsd", ctx.reject, device=s.gpsd_device)
-        self._devices_logged: set[str] = set()  # devices named in the log (followed, ignored)
-        self._error_logged = ""
         self.link = Reconnector(ctx, f"gpsd {self.source.describe}")
 
     def details(self) -> dict[str, Any]:
@@ -94,22 +92,24 @@ class GpsdDriver(Driver):
                     spells.end("silent", f"gpsd {self.source.describe}: reports again")
                 for topic, msg in self.decoder.feed(line, recv_s):
                     self.ctx.emit(topic, msg)
-                self._log_news()
+                if self.decoder.news:
+                    self._log_news()
         return True
 
     def _log_news(self) -> None:
-        """Once per device: which one a stream follows, and each one whose reports are ignored
-        (a second receiver on this gpsd: its fixes would interleave with the first's); gpsd's
-        ERROR reports (the decoder does no I/O)."""
+        """The decoder's news of the line just read (it does no I/O): the device each stream
+        follows, each one whose reports are ignored (a second receiver on this gpsd: its fixes
+        would interleave with the first's), gpsd's ERROR reports."""
         d = self.decoder
-        if d.error != self._error_logged:
-            self._error_logged = d.error
-            log.warning("gpsd says: %s", d.error)
-        for stream, dev in d.devices.items():
-            if f"{stream} {dev}" not in self._devices_logged:
-                self._devices_logged.add(f"{stream} {dev}")
-                log.info("gpsd: %s from %s", "fixes" if stream == "fix" else "headings", dev)
-        for dev in d.ignored_devices.keys() - self._devices_logged:
-            self._devices_logged.add(dev)
-            log.warning("gpsd: reports of %s ignored (following %s; gpsd_device chooses)", dev,
-                        ", ".join(sorted(set(d.devices.values()))) or "none")
+        # the ignored last (sorted is stable), naming the devices followed after the line: a TPV
+        # may claim the headings for the device whose fix it had ignored
+        news = sorted(d.news, key=lambda n: n[0] == "ignored")
+        d.news.clear()
+        for kind, what in news:
+            if kind == "error":
+                log.warning("gpsd says: %s", what)
+            elif kind == "ignored":
+                log.warning("gpsd: reports of %s ignored (following %s; gpsd_device chooses)",
+                            what, ", ".join(sorted(set(d.devices.values()))) or "none")
+            else:
+                log.info("gpsd: %s from %s", "fixes" if kind == "fix" else "headings", what)

@@ -30,6 +30,7 @@ import json
 import math
 from collections import Counter
 from collections.abc import Callable
+from typing import Literal
 
 import pynmea2
 
@@ -50,6 +51,11 @@ from services.sensors.drivers.nmea_decode import (
 from services.sensors.drivers.reanchor import JumpCheck, Reanchor, iso
 
 Reject = Callable[[str, str], None]
+# once-a-run events, as the decoder meets them (it does no I/O; the driver logs them):
+# ("fix" | "heading", device) the device a stream follows; ("ignored", device) the first report
+# of a device not followed; ("error", message) a gpsd ERROR unlike the one before it
+Stream = Literal["fix", "heading"]
+News = tuple[Stream | Literal["ignored", "error"], str]
 # gpsd TPV "status" (gps.h STATUS_*) → GGA fix quality of the gps_fix schema: FIX 1 → GPS,
 # DGPS_FIX 2 → DGPS, RTK_FIX 3 → RTK fixed, RTK_FLT 4 → RTK float, DR 5 (dead reckoning alone)
 # → dead reckoning, GNSSDR 6 (a GNSS fix aided by dead reckoning, e.g. u-blox "GPS + DR") → GPS,
@@ -82,6 +88,8 @@ class GpsdDecoder:
         self.devices: dict[str, str] = {"fix": device, "heading": device} if device else {}
         self.ignored_devices: Counter[str] = Counter()  # reports of the devices not followed
         self.error = ""  # gpsd's latest ERROR report
+        # what the driver has yet to log, and clears (a configured device: at its first line)
+        self.news: list[News] = [("fix", device), ("heading", device)] if device else []
         self._reject = reject or (lambda what, why: None)
         self._time_ref: tuple[int, float] | None = None
         self.magvar: float | None = None  # latest TPV magvar, deg E: for mheading without one
@@ -129,12 +137,15 @@ class GpsdDecoder:
             if cls == "SKY" and self._follows("fix", rep, claim=False):
                 self._read_sky(rep)
             if cls == "ERROR":  # e.g. "No such device as /dev/ttyX": the driver logs it
-                self.error = str(rep.get("message"))[:200]
+                error = str(rep.get("message"))[:200]
+                if error != self.error:
+                    self.news.append(("error", error))
+                self.error = error
         except Exception as exc:  # any field a report gets wrong: counted, never a crash
             self._reject(f"gpsd: bad {cls}", repr(exc))
         return []
 
-    def _follows(self, stream: str, r: dict, claim: bool, count: bool = True) -> bool:
+    def _follows(self, stream: Stream, r: dict, claim: bool, count: bool = True) -> bool:
         """Is report ``r`` one of the device ``stream`` follows? A report that ``claim``s the
         stream (a fix, a heading) makes its device the stream's when none is yet. Reports
         without a device are taken (nothing to tell them apart by), and before a stream has a
@@ -146,10 +157,13 @@ class GpsdDecoder:
             if not claim:
                 return True
             self.devices[stream] = dev
+            self.news.append((stream, dev))
         if dev == self.devices[stream]:
             return True
         if count:
             self.ignored_devices[dev] += 1
+            if self.ignored_devices[dev] == 1:
+                self.news.append(("ignored", dev))
         return False
 
     def _drop_bad_magvar(self, r: dict) -> None:
