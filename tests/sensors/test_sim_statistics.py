@@ -103,6 +103,23 @@ def test_a_multipath_process_runs_on_while_an_earlier_episode_starts_and_stops()
         assert np.corrcoef(at[t - 1], at[t])[0, 1] > 0.95  # exp(-1/60) = 0.983
 
 
+
+def test_a_fix_at_the_same_instant_again_advances_no_error_process() -> None:
+    # without white noise the error is bias + multipath: at a repeated instant the bias, the
+    # first multipath process and an overlapping episode's own are all as they were
+    model = GpsModel(GpsParams(noise_m=0.0), np.random.default_rng(4))
+    fx = Effects(multipath=((0, 3.0, 8.0), (1, 2.0, 1.0)))
+
+    def en(t: float) -> tuple[float, float]:
+        m = model.measure(t, 0.0, 0.0, (0.0, 0.0), fx)
+        assert m is not None
+        return m["east_m"], m["north_m"]
+
+    first = en(0.0)
+    assert en(0.0) == first
+    later = en(1.0)
+    assert later != first and en(1.0) == later
+
 def test_imu_at_rest_noise_and_gravity(held) -> None:
     acc = np.array([m["accel_mps2"] for m in held["imu"]])
     gyr = np.array([m["gyro_radps"] for m in held["imu"]])
