@@ -44,7 +44,7 @@ class GpsModel:
         # active episode; while episodes overlap, each other one has its own
         self.multipath = np.zeros(2)
         self._owner: int | None = None  # index of the episode owning self.multipath
-        self._more: dict[int, tuple[float, np.ndarray]] = {}  # episode index: (t_s, state)
+        self._more: dict[int, np.ndarray] = {}  # episode index: its process's state
         self._t: float | None = None
         self._last_en: tuple[float, float] | None = None  # the last fix's position (a freeze)
 
@@ -60,22 +60,23 @@ class GpsModel:
             self.bias = _gauss_markov(self.bias, dt, self.p.bias_tau_s, self.rng, self.p.bias_m)
             tau = NO_MULTIPATH_TAU_S if self._owner is None else taus[self._owner]
             self.multipath = _gauss_markov(self.multipath, dt, tau, self.rng)
-        self._advance_more(t_s, taus)
+        self._advance_more(dt, taus)
 
-    def _advance_more(self, t_s: float, taus: dict[int, float]) -> None:
+    def _advance_more(self, dt: float, taus: dict[int, float]) -> None:
         """The processes of the active multipath episodes but the owner of the first: each from
         a stationary draw when it starts beside another, then with its own τ, kept as long as
         its episode is active (one process for all, with the last episode's τ, made an 8 s
-        multipath white beside a 1 s one). Drawn only while episodes overlap."""
+        multipath white beside a 1 s one). Drawn only while episodes overlap. Each is advanced
+        at every fix, as the first is: by ``dt``, the time since the model's previous fix."""
         more = {}
         for i, tau in taus.items():
             if i == self._owner:
                 continue
             prev = self._more.get(i)
             if prev is None:
-                more[i] = (t_s, self.rng.standard_normal(2))
-            elif t_s > prev[0]:
-                more[i] = (t_s, _gauss_markov(prev[1], t_s - prev[0], tau, self.rng))
+                more[i] = self.rng.standard_normal(2)
+            elif dt > 0:
+                more[i] = _gauss_markov(prev, dt, tau, self.rng)
             else:  # the same instant again
                 more[i] = prev
         self._more = more
@@ -83,7 +84,7 @@ class GpsModel:
     def _multipath_error(self, fx: Effects) -> np.ndarray:
         err = np.zeros(2)
         for i, sigma, _ in fx.multipath:
-            err = err + sigma * (self.multipath if i == self._owner else self._more[i][1])
+            err = err + sigma * (self.multipath if i == self._owner else self._more[i])
         return err
 
     def measure(self, t_s: float, east_m: float, north_m: float, vel_en: tuple[float, float],
