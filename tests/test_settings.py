@@ -54,7 +54,9 @@ def test_unknown_or_bad_settings_are_errors(tmp_path) -> None:
 @pytest.mark.parametrize(("key", "value"), [
     ("count", "2.7"), ("count", "true"), ("count", "inf"), ("rate_hz", "true"),
     ("rate_hz", "[1.0]"), ("name", "{a = 1}"), ("name", "5"), ("enabled", "1"),
-    ("cells", "2.5"), ("cells", "{a = 1}"), ("names", "1979-05-27")])
+    ("cells", "2.5"), ("cells", "{a = 1}"), ("names", "1979-05-27"),
+    # a number or a bool in quotes was read as the environment's text is: "5" as 5, "no" false
+    ("count", '"5"'), ("rate_hz", '"2.5"'), ("enabled", '"no"'), ("cells", '"3,4"')])
 def test_a_settings_file_value_of_the_wrong_type_is_an_error(tmp_path, key: str,
                                                             value: str) -> None:
     # it was cast: 2.7 became 2, true 1.0, a table the string "{'a': 1}", inf an OverflowError
@@ -70,6 +72,14 @@ def test_a_settings_file_value_of_the_right_type_is_taken(tmp_path) -> None:
                  'cells = 7\nnames = "x,y"\n')
     assert settings.load(Typed, "typed", file=f, env={}) == Typed(64, 2.0, "b", True, [7],
                                                                   ["x", "y"])
+
+
+def test_an_optional_setting_is_unset_by_none_in_a_file(tmp_path) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text('[demo]\nlimit = "none"\n')  # TOML has no null
+    assert settings.load(Demo, "demo", file=f, env={}).limit is None
+    f.write_text('[demo]\nlimit = 2\n')
+    assert settings.load(Demo, "demo", file=f, env={}).limit == 2.0
 
 
 def test_zenoh_settings_from_env() -> None:

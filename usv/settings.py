@@ -40,7 +40,10 @@ def _base_type(tp: Any) -> tuple[Any, bool]:
     return tp, False
 
 
-def _convert(tp: Any, raw: Any, what: str) -> Any:
+def _convert(tp: Any, raw: Any, what: str, from_file: bool = False) -> Any:
+    """``raw`` as ``tp``: a flag's or an environment variable's text is read ("5", "yes"); a
+    settings file's value (``from_file``) is typed TOML, so only a string setting takes a
+    string there (and an optional one "none": TOML has no null)."""
     tp, optional = _base_type(tp)
     if raw is None or (optional and isinstance(raw, str) and raw.lower() in ("", "none", "null")):
         if optional:
@@ -53,22 +56,25 @@ def _convert(tp: Any, raw: Any, what: str) -> Any:
             raise ValueError(f"{what}: expected a list, got a table: {raw!r}")
         items = (raw if isinstance(raw, (list, tuple)) else
                  [s for s in raw.split(",") if s] if isinstance(raw, str) else [raw])
-        vals = [_convert(inner, v.strip() if isinstance(v, str) else v, what) for v in items]
+        vals = [_convert(inner, v.strip() if isinstance(v, str) else v, what, from_file)
+                for v in items]
         return tuple(vals) if origin is tuple else vals
     if tp is bool:
         if isinstance(raw, bool):
             return raw
-        if not isinstance(raw, str):  # TOML has true and false: a 1 or a table is a mistake
-            raise ValueError(f"{what}: not a boolean: {raw!r}")
+        # TOML has true and false: a 1, a table or (in a file) "no" is a mistake
+        if not isinstance(raw, str) or from_file:
+            raise ValueError(f"{what}: not a boolean (true or false): {raw!r}")
         s = raw.strip().lower()
         if s in ("1", "true", "yes", "on"):
             return True
         if s in ("0", "false", "no", "off"):
             return False
         raise ValueError(f"{what}: not a boolean: {raw!r}")
-    if tp in (int, float, str) and not isinstance(raw, str) and not typed(tp, raw):
+    if tp in (int, float, str) and (from_file or not isinstance(raw, str)) \
+            and not typed(tp, raw):
         # a settings file's value is typed: a cast would make 2.7 an int 2, true a 1.0, a
-        # table a str
+        # table a str, "5" a 5
         raise ValueError(f"{what}: expected {'a string' if tp is str else 'a number'}"
                          f"{' (whole)' if tp is int else ''}, got {raw!r}")
     try:
@@ -142,13 +148,13 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
     for k, v in read_file(file, SHARED).items():
         key = k.replace("-", "_")
         if key in names:
-            values[key] = _convert(hints[key], v, f"{file} [{SHARED}] {k}")
+            values[key] = _convert(hints[key], v, f"{file} [{SHARED}] {k}", from_file=True)
     own = read_file(file, section)
     if bad := unknown_keys(own, names):
         raise ValueError(f"{file}: [{section}] has no setting {', '.join(map(repr, bad))}")
     for k, v in own.items():
         key = k.replace("-", "_")
-        values[key] = _convert(hints[key], v, f"{file} [{section}] {k}")
+        values[key] = _convert(hints[key], v, f"{file} [{section}] {k}", from_file=True)
     for prefix in (f"USV_{SHARED.upper()}_", f"USV_{section.upper()}_"):
         for name in names:
             raw = env.get(prefix + name.upper())
