@@ -87,6 +87,11 @@ def _service(*args: str, env: dict[str, str] | None = None) -> subprocess.Comple
     (["--connect", "127.0.0.1:{port}"], {}, "connect endpoint '127.0.0.1:{port}' is not a Zenoh"),
     (["--connect", "tpc/127.0.0.1:{port}"], {}, "protocol 'tpc' is not one of"),
     (["-l", "tcp/127.0.0.1"], {}, "listen endpoint 'tcp/127.0.0.1' is not a Zenoh endpoint"),
+    # a traceback at the first key, exit 1; a wildcard was taken: published into every vessel's
+    ([], {"USV_NAMESPACE": "boat**x"}, "namespace 'boat**x' (USV_NAMESPACE or --namespace) is "
+                                       "not a key prefix"),
+    (["--namespace", "boat/*"], {}, "namespace 'boat/*' (USV_NAMESPACE or --namespace) is not a "
+                                    "key prefix: a wildcard names no one vessel"),
 ])
 def test_a_service_with_a_bad_mode_or_endpoint_exits_2_saying_so(args: list[str],
                                                                   env: dict[str, str],

@@ -66,9 +66,10 @@ class ZenohSettings:
         return s
 
     def check(self) -> None:
-        """ValueError, saying which, for a mode or an endpoint Zenoh would refuse: refused at
-        ``zenoh.open`` it reads as an unreachable router (a service's exit 1), while bad
-        configuration is exit 2 (``usv.entry``)."""
+        """ValueError, saying which, for a mode or an endpoint Zenoh would refuse, or a bad
+        namespace (``namespace_error``): refused at ``zenoh.open`` a mode or endpoint reads as
+        an unreachable router (a service's exit 1), a namespace is a traceback at the first
+        key, while bad configuration is exit 2 (``usv.entry``)."""
         if self.mode is not None and self.mode not in MODES:
             raise ValueError(f"Zenoh mode {self.mode!r} (USV_ZENOH_MODE or --mode) is not one "
                              f"of {', '.join(MODES)}")
@@ -78,6 +79,24 @@ class ZenohSettings:
                 if why:
                     raise ValueError(f"{what} endpoint {ep!r} is not a Zenoh endpoint: {why} "
                                      f"(PROTOCOL/ADDRESS, e.g. {DEFAULT_ROUTER})")
+        if why := namespace_error(self.namespace):
+            raise ValueError(f"namespace {self.namespace!r} (USV_NAMESPACE or --namespace) is "
+                             f"not a key prefix: {why}")
+
+
+def namespace_error(ns: str) -> str | None:
+    """Why ``ns`` cannot prefix one vessel's keys, or None: Zenoh's key-expression rules
+    (``a#b``, ``boat//1``: a traceback at the first key otherwise) and no wildcard (``boat/*``
+    would publish into every vessel's keys, a plan request reach every planner)."""
+    if not ns:
+        return None
+    try:
+        zenoh.KeyExpr(f"{ns}/usv")
+    except zenoh.ZError as exc:
+        return str(exc).split(" at ")[0].split(": ", 1)[-1]
+    if "*" in ns:
+        return "a wildcard names no one vessel"
+    return None
 
 
 def endpoint_error(ep: str, listen: bool = False) -> str | None:

@@ -51,13 +51,14 @@ def test_numbers_out_of_range_are_usage_errors(router: str, main, argv, capsys) 
     assert "must be" in err and "Traceback" not in err
 
 
-@pytest.mark.parametrize("ns", ["a#b", "a?b", "boat//1"])
+@pytest.mark.parametrize("ns", ["a#b", "a?b", "boat//1", "boat/*", "**"])
 @pytest.mark.parametrize("main, argv", [(status.main, ["--wait", "0"]),
                                         (plan.main, [*TO, "--timeout", "1"]),
                                         (watch.main, ["--duration", "0.3"])],
                          ids=["status", "plan", "watch"])
 def test_a_namespace_that_is_no_key_prefix(router: str, main, argv, ns: str, capsys) -> None:
-    """It was a zenoh.ZError traceback at the first key."""
+    """It was a zenoh.ZError traceback at the first key; a wildcard was taken (a plan request to
+    every vessel's planner)."""
     assert _exit(main, [*argv, "-e", router, "--namespace", ns]) == 2
     err = capsys.readouterr().err
     assert f"namespace {ns!r} is not a key prefix" in err, err

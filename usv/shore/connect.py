@@ -26,7 +26,14 @@ from pathlib import Path
 import zenoh
 
 from usv import entry
-from usv.session import DEFAULT_ROUTER, Stopped, call_until_stopped, endpoint_error, exit_process
+from usv.session import (
+    DEFAULT_ROUTER,
+    Stopped,
+    call_until_stopped,
+    endpoint_error,
+    exit_process,
+    namespace_error,
+)
 from usv.signals import SignalStop
 
 EXIT_USAGE, EXIT_NO_CONNECTION = 2, 5  # the shore tools' exit statuses for these two
@@ -79,12 +86,8 @@ def from_args(args: argparse.Namespace, env: Mapping[str, str] | None = None) ->
     if getattr(args, "password_file", None):
         s.password = Path(args.password_file).read_text().strip()
     s.namespace = s.namespace.strip("/")
-    if s.namespace:  # Zenoh's own check, here rather than a ZError traceback at the first key
-        try:
-            zenoh.KeyExpr(f"{s.namespace}/usv")
-        except zenoh.ZError as exc:
-            raise ValueError(f"namespace {s.namespace!r} is not a key prefix: "
-                             f"{_reason(exc).split(': ', 1)[-1]}") from None
+    if why := namespace_error(s.namespace):  # the services' rule, not a traceback at a key
+        raise ValueError(f"namespace {s.namespace!r} is not a key prefix: {why}")
     # the services' rule (usv.session): a protocol Zenoh lacks was "cannot connect", exit 5
     if s.connect and (why := endpoint_error(s.connect)):
         raise ValueError(f"endpoint {s.connect!r} is not a Zenoh endpoint: {why} "
