@@ -11,7 +11,13 @@ import sys
 import pytest
 
 from usv import procs
-from usv.session import ZenohSettings, add_zenoh_args, zenoh_config, zenoh_settings_from_args
+from usv.session import (
+    ZenohSettings,
+    add_zenoh_args,
+    open_session,
+    zenoh_config,
+    zenoh_settings_from_args,
+)
 
 
 def _cfg(s: ZenohSettings) -> dict:
@@ -55,7 +61,10 @@ def test_zenoh_config_env_names_the_file(tmp_path) -> None:
 
 @pytest.mark.parametrize("ep", ["tcp/127.0.0.1:7447", "tcp/router:7447", "tcp/[::1]:7447",
                                 "tls/usv1.example.org:7448", "udp/127.0.0.1:7447?rel=0",
-                                "tcp/127.0.0.1:7447#iface=lo", "unixsock-stream//tmp/z.sock"])
+                                "tcp/127.0.0.1:7447#iface=lo", "unixsock-stream//tmp/z.sock",
+                                # IPv6 without brackets: Zenoh splits at the last colon (as
+                                # Rust's ToSocketAddrs does) and connects
+                                "tcp/::1:7447", "tls/fe80::1%eth0:7448", "udp/[ff02::1]:7447"])
 def test_what_zenoh_takes_passes_the_check(ep: str) -> None:
     ZenohSettings(mode="peer", connect=[ep], listen=[ep]).check()
     ZenohSettings(listen=["tcp/127.0.0.1:0"]).check()  # listening: any free port
@@ -68,6 +77,8 @@ def test_what_zenoh_takes_passes_the_check(ep: str) -> None:
     (ZenohSettings(connect=["TCP/127.0.0.1:7447"]), "protocol 'TCP' is not one of tcp, udp"),
     (ZenohSettings(connect=["serial//dev/ttyUSB0"]), "protocol 'serial'"),  # not in the wheel
     (ZenohSettings(connect=["tcp/127.0.0.1"]), "tcp takes HOST:PORT, got '127.0.0.1'"),
+    (ZenohSettings(connect=["tcp/[::1]"]), "tcp takes HOST:PORT, got '[::1]'"),
+    (ZenohSettings(connect=["tcp/127.0.0.1:7447/"]), "tcp takes HOST:PORT"),
     (ZenohSettings(connect=["tcp/127.0.0.1:0"]), "port 0 is out of range"),
     (ZenohSettings(listen=["tcp/127.0.0.1:70000"]), "listen endpoint 'tcp/127.0.0.1:70000'"),
 ])
@@ -107,3 +118,23 @@ def test_a_service_with_a_bad_mode_or_endpoint_exits_2_saying_so(args: list[str]
     [line] = [ln for ln in out.stderr.splitlines() if "error:" in ln]
     assert line.startswith("usv sensors: error: ") and says.format(port=port) in line, line
     assert "Traceback" not in out.stderr
+
+
+def test_an_ipv6_endpoint_without_brackets_connects_as_zenoh_reads_it() -> None:
+    # tcp/::1:PORT is [::1]:PORT to Zenoh; the check refused it (exit 2) while Zenoh connects
+    zenoh = pytest.importorskip("zenoh")
+    port = procs.free_port()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/[::1]:{port}"]))
+    try:
+        listener = zenoh.open(conf)
+    except zenoh.ZError:
+        pytest.skip("no IPv6 loopback here")
+    try:
+        s = ZenohSettings(connect=[f"tcp/::1:{port}"])
+        s.check()
+        open_session(s).close()
+    finally:
+        listener.close()

@@ -35,7 +35,9 @@ IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
 PROTOCOLS = (*IP_PROTOCOLS, "unixsock-stream")
 # Zenoh's endpoint: PROTOCOL/ADDRESS[?METADATA][#CONFIG]
 _ENDPOINT = re.compile(r"(?P<proto>[^/?#]+)/(?P<addr>[^?#]*)(?:\?[^#]*)?(?:#.*)?")
-_HOST_PORT = re.compile(r"(?:\[[^\[\]/]+\]|[^:\[\]/\s]+):(?P<port>\d+)")  # [IPv6]:port too
+# HOST:PORT split at the last colon, as Zenoh (Rust's ToSocketAddrs) does: [::1]:7447, and
+# ::1:7447 too, which Zenoh reads as [::1]:7447
+_HOST_PORT = re.compile(r"(?:\[[^\[\]/]+\]|[^\[\]/\s]+):(?P<port>\d+)")
 
 log = logging.getLogger(__name__)
 _left_open = threading.Event()  # a close or call given up on: the process must not wait at its exit

@@ -291,3 +291,13 @@ def test_connection_settings_precedence(tmp_path) -> None:
     # on top of a file, overriding the password alone is fine and the file's endpoint is kept
     d = connect.config_dict(connect.ShoreSettings(config_file="f.json5", password="p"))
     assert "connect/endpoints" not in d and d["transport/auth/usrpwd/password"] == "p"
+
+
+@pytest.mark.parametrize("ep", ["tls/[::1]:7448", "tls/::1:7448", "tcp/fe80::1%eth0:7447"])
+def test_shore_takes_the_ipv6_endpoints_zenoh_takes(ep: str) -> None:
+    # the services' check (usv.session.endpoint_error) refused ::1:7448, which Zenoh connects to
+    import argparse
+
+    p = argparse.ArgumentParser()
+    connect.add_args(p)
+    assert connect.from_args(p.parse_args(["-e", ep]), {}).connect == ep
