@@ -14,6 +14,7 @@ from usv import procs
 from usv.session import (
     ZenohSettings,
     add_zenoh_args,
+    endpoint_error,
     open_session,
     zenoh_config,
     zenoh_settings_from_args,
@@ -64,7 +65,8 @@ def test_zenoh_config_env_names_the_file(tmp_path) -> None:
                                 "tcp/127.0.0.1:7447#iface=lo", "unixsock-stream//tmp/z.sock",
                                 # IPv6 without brackets: Zenoh splits at the last colon (as
                                 # Rust's ToSocketAddrs does) and connects
-                                "tcp/::1:7447", "tls/fe80::1%eth0:7448", "udp/[ff02::1]:7447"])
+                                "tcp/::1:7447", "tls/fe80::1%eth0:7448", "udp/[ff02::1]:7447",
+                                "tcp/127.0.0.1:7447?a=1?b=2", "tcp/127.0.0.1:7447#a=1;"])
 def test_what_zenoh_takes_passes_the_check(ep: str) -> None:
     ZenohSettings(mode="peer", connect=[ep], listen=[ep]).check()
     ZenohSettings(listen=["tcp/127.0.0.1:0"]).check()  # listening: any free port
@@ -79,6 +81,11 @@ def test_what_zenoh_takes_passes_the_check(ep: str) -> None:
     (ZenohSettings(connect=["tcp/127.0.0.1"]), "tcp takes HOST:PORT, got '127.0.0.1'"),
     (ZenohSettings(connect=["tcp/[::1]"]), "tcp takes HOST:PORT, got '[::1]'"),
     (ZenohSettings(connect=["tcp/127.0.0.1:7447/"]), "tcp takes HOST:PORT"),
+    # Zenoh's config refuses an empty ?METADATA or #CONFIG: a service's exit 1, "cannot open"
+    (ZenohSettings(connect=["tcp/127.0.0.1:7447#"]), "nothing after its '#'"),
+    (ZenohSettings(connect=["tcp/127.0.0.1:7447?"]), "nothing after its '?'"),
+    (ZenohSettings(listen=["tcp/127.0.0.1:0?#iface=lo"]), "nothing after its '?'"),
+    (ZenohSettings(connect=["unixsock-stream//tmp/z.sock#"]), "nothing after its '#'"),
     (ZenohSettings(connect=["tcp/127.0.0.1:0"]), "port 0 is out of range"),
     (ZenohSettings(listen=["tcp/127.0.0.1:70000"]), "listen endpoint 'tcp/127.0.0.1:70000'"),
 ])
@@ -138,3 +145,17 @@ def test_an_ipv6_endpoint_without_brackets_connects_as_zenoh_reads_it() -> None:
         open_session(s).close()
     finally:
         listener.close()
+
+
+@pytest.mark.parametrize("ep", ["tcp/127.0.0.1:7447", "tcp/127.0.0.1:7447#iface=lo",
+                                "tcp/127.0.0.1:7447?a=1", "tcp/127.0.0.1:7447#",
+                                "tcp/127.0.0.1:7447?", "tcp/127.0.0.1:7447?#iface=lo"])
+def test_the_check_and_zenohs_config_agree_on_metadata_and_config(ep: str) -> None:
+    import zenoh
+
+    try:
+        zenoh_config(ZenohSettings(connect=[ep]))
+        zenoh_takes = True
+    except zenoh.ZError:
+        zenoh_takes = False
+    assert (endpoint_error(ep) is None) == zenoh_takes, endpoint_error(ep)

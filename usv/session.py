@@ -34,7 +34,8 @@ MODES = ("client", "peer", "router")  # Zenoh's (its config refuses any other)
 IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
 PROTOCOLS = (*IP_PROTOCOLS, "unixsock-stream")
 # Zenoh's endpoint: PROTOCOL/ADDRESS[?METADATA][#CONFIG]
-_ENDPOINT = re.compile(r"(?P<proto>[^/?#]+)/(?P<addr>[^?#]*)(?:\?[^#]*)?(?:#.*)?")
+_ENDPOINT = re.compile(
+    r"(?P<proto>[^/?#]+)/(?P<addr>[^?#]*)(?:(?P<q>\?)(?P<meta>[^#]*))?(?:(?P<h>#)(?P<conf>.*))?")
 # HOST:PORT split at the last colon, as Zenoh (Rust's ToSocketAddrs) does: [::1]:7447, and
 # ::1:7447 too, which Zenoh reads as [::1]:7447
 _HOST_PORT = re.compile(r"(?:\[[^\[\]/]+\]|[^\[\]/\s]+):(?P<port>\d+)")
@@ -112,6 +113,9 @@ def endpoint_error(ep: str, listen: bool = False) -> str | None:
         return f"protocol {proto!r} is not one of {', '.join(PROTOCOLS)}"
     if not addr:
         return "no address after the protocol"
+    for mark, part in (("q", "meta"), ("h", "conf")):  # Zenoh's config refuses them empty
+        if m[mark] and not m[part]:
+            return f"nothing after its {m[mark]!r}"
     if proto in IP_PROTOCOLS:
         hp = _HOST_PORT.fullmatch(addr)
         if hp is None:
