@@ -279,3 +279,27 @@ def test_a_file_holding_two_runs_is_reported_for_its_first_run_with_a_warning(tm
     assert "the report covers the first run only" in err
     page = out.read_text()
     assert "11 fused states" in page and "its first run only" in page
+
+
+def test_a_fusion_clock_reset_in_a_receiver_run_is_read_whole(tmp_path, capsys) -> None:
+    # a review: fused stamps going back (fusion's `time: reset`, a receiver's clock reset) cut
+    # the report at the reset as if a second simulation had begun: 11 of 31 states
+    import json
+
+    from services.monitor.recorder import Recorder, RecorderConfig
+    from services.monitor.service import schema_body
+    from usv.report import cli
+
+    rec = Recorder(RecorderConfig(log_dir=str(tmp_path)), schema_body, {"namespace": ""})
+    assert rec.open()
+    stamps = [1000.0 + i for i in range(11)] + [500.0 + i for i in range(20)]
+    for n, t in enumerate(stamps):
+        m = _msg("nav_fused", t)
+        rec.write("usv/nav/fused", "usv.nav_fused", json.dumps(m).encode(), 10**18 + n,
+                  m["stamp_ns"])
+    rec.close()
+    out = tmp_path / "r.html"
+    assert cli.main([str(rec.files[0]), "-o", str(out)]) == 0
+    assert "time goes back" not in capsys.readouterr().err
+    page = out.read_text()
+    assert "31 fused states" in page and "first run only" not in page

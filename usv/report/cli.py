@@ -22,9 +22,10 @@ from usv.report.series import BUCKETS, Run
 log = logging.getLogger(__name__)
 _BY_KEY = {t.key: t.name for t in PUBLISHED}
 _SCHEMA = {t.name: t.schema for t in PUBLISHED}
-# the simulator's truth and the fused state are never stamped back in a run (docs/fusion.md:
-# fused only at a `time: reset`); going back by more than this, a second run begins
-MONOTONIC = frozenset({"truth", "fused"})
+# the simulator's truth is never stamped back in a run; going back by more than this, a
+# second run begins. Not fused: it goes back at a fusion `time: reset` (a receiver's clock
+# reset, docs/fusion.md), which is the same run
+MONOTONIC = frozenset({"truth"})
 RESTART_TOLERANCE_NS = 1_000_000_000
 
 
