@@ -10,6 +10,7 @@ confidence_rate.
 from __future__ import annotations
 
 import math
+import statistics
 from bisect import bisect_right
 from collections import Counter, deque
 from collections.abc import Callable
@@ -27,6 +28,9 @@ from usv.geo import GeoReference, wrap360
 Output = tuple[Topic, dict]
 RejectFn = Callable[[str, str], None]
 NS = 1_000_000_000
+# Intervals between fixes needed before their median counts as the receiver's period: one
+# outlier among three (an outage right after the first fix) leaves the median alone.
+PERIOD_MIN_INTERVALS = 3
 
 
 class _TrackLeft(NamedTuple):
@@ -101,6 +105,11 @@ class _State:
     reset_unconfirmed: bool = False  # a gate reset with no fix accepted by the gate since
     next_fused_ns: int = 0
     next_outage_ns: int = 0
+    # the outage threshold in force, ns: outage_after_s, or more for a slow receiver (a float,
+    # as outage_after_s * NS is, so a 1 Hz run compares exactly as with the fixed setting)
+    outage_after_ns: float = 0.0
+    fix_any_ns: int | None = None  # stamp of the last fix of any verdict (the fix period)
+    fix_periods: tuple[int, ...] = ()  # the last intervals between fixes taken as periods, ns
     fixes_used: int = 0
     fixes_rejected: int = 0
     predicts: int = 0
@@ -140,7 +149,10 @@ class FusionEngine:
         self.s = settings
         self.geo = geo
         self.kf = PositionFilter()
-        self.st = _State()
+        self._outage_base_ns = settings.outage_after_s * NS
+        self._period_keep = settings.outage_period_intervals
+        self._period_min = min(PERIOD_MIN_INTERVALS, self._period_keep)
+        self.st = _State(outage_after_ns=self._outage_base_ns)
         self.rejected: Counter[str] = Counter()
         # non-rejection happenings: of the filter's processing (resets, restarts...), checkpointed
         # so a replay recounts them as in time order; of arrivals (replays, time resets), not
@@ -165,6 +177,7 @@ class FusionEngine:
         self._bands = confidence.Bands(settings.cr_good_min_pct, settings.cr_normal_min_pct,
                                        settings.cr_worst_pct)
         self._window_ns = int(settings.reorder_window_s * NS)
+        self._reinit_gap_ns = settings.reinit_gap_s * NS
         self._imu_timeout_ns = settings.imu_timeout_s * NS  # per IMU sample: once here
         self._fused_period_ns = int(NS / settings.fused_rate_hz)
         self._q_density = settings.q_density()
@@ -328,7 +341,7 @@ class FusionEngine:
 
     def _restart(self) -> None:
         self.kf = PositionFilter()
-        self.st = _State()
+        self.st = _State(outage_after_ns=self._outage_base_ns)  # the period is learnt afresh
         self._history.clear()
         self._late_run = 0
         self._accepted.clear()  # stamps of the old time base
@@ -478,7 +491,7 @@ class FusionEngine:
         out: list[Output] = []
         fused_due = t >= st.next_fused_ns
         outage_due = (st.fix_ns is not None and st.outage_ref is not None
-                      and t - st.fix_ns >= self.s.outage_after_s * NS
+                      and t - st.fix_ns >= st.outage_after_ns
                       and t >= st.next_outage_ns)
         if (fused_due or outage_due) and not self._state_finite():
             return out
@@ -534,9 +547,33 @@ class FusionEngine:
         self._predict_to_fix(t)
         return self._after_predict(t)
 
+    def _note_fix_period(self, t: int) -> None:
+        """The interval since the last fix (any verdict: the receiver's cadence, not the
+        filter's) into the period estimate, and the outage threshold from it: outage_after_s,
+        or outage_period_factor x the median of the last outage_period_intervals intervals if
+        more. Once a period is known, an interval beyond the threshold is an outage, not a
+        period, and is left out (a real outage must not teach a long period); before, any up to
+        reinit_gap_s counts, so a receiver slower than outage_after_s is learnt from its start."""
+        st = self.st
+        last, st.fix_any_ns = st.fix_any_ns, t
+        if last is None or not self.s.outage_period_factor > 0:
+            return
+        gap = t - last
+        periods = st.fix_periods
+        limit = (st.outage_after_ns if len(periods) >= self._period_min
+                 else self._reinit_gap_ns)
+        if not 0 < gap <= limit:  # 0: a duplicate
+            return
+        periods = (*periods[1 - self._period_keep:], gap) if self._period_keep > 1 else (gap,)
+        st.fix_periods = periods
+        if len(periods) >= self._period_min:
+            st.outage_after_ns = max(self._outage_base_ns,
+                                     self.s.outage_period_factor * statistics.median(periods))
+
     def _gps(self, msg: dict, t: int) -> list[Output]:
         st = self.st
         self._note_compass_silent(t)
+        self._note_fix_period(t)
         if msg["fix_quality"] == 6:
             st.fixes_rejected += 1
             self._reject("gps: dead reckoning", "fix_quality 6 is the receiver's own estimate")
@@ -583,7 +620,7 @@ class FusionEngine:
                 self._step_let_in(t, step)
             st.gated_run = 0
             st.reset_unconfirmed = False
-            if st.fix_ns is not None and t - st.fix_ns > self.s.outage_after_s * NS:
+            if st.fix_ns is not None and t - st.fix_ns > st.outage_after_ns:
                 st.track_since_ns = t  # after a gap the track is confirmed afresh
             st.fixes_used += 1
         else:
@@ -624,7 +661,7 @@ class FusionEngine:
             st.fix_ns = t
             st.fix_std = std
             st.outage_ref = r if self.s.outage_reference == "measurement" else res.cov_f
-            st.next_outage_ns = t + int(self.s.outage_after_s * NS)
+            st.next_outage_ns = t + int(st.outage_after_ns)
         cr_fix, comps = confidence.confidence(res.mu_p, res.mu_m, res.mu_f, res.cov_p,
                                               res.cov_m, self.s.cr_weights, self.s.cr_k,
                                               self._bands)
@@ -680,7 +717,7 @@ class FusionEngine:
         if v is None:
             return
         run = scatter.extend(st.scatter_run, t, float(z[0]), float(z[1]), var,
-                             (float(v[0]), float(v[1])), int(self.s.outage_after_s * NS))
+                             (float(v[0]), float(v[1])), int(st.outage_after_ns))
         st.scatter_run, lag = scatter.lag(run, int(self.s.cr_scatter_lag_s * NS),
                                           self.s.cr_scatter_speed_std_mps)
         if lag is not None:
@@ -702,13 +739,14 @@ class FusionEngine:
     def _step(self, t: int, z: np.ndarray, r: np.ndarray, v_fix: np.ndarray | None
               ) -> _Step | None:
         """This fix's step from the fix before it (any verdict), with the filter predicted to
-        t; None after a gap longer than outage_after_s (drift, not a step, is then expected).
+        t; None after a gap longer than the outage threshold (drift, not a step, is then
+        expected).
         Fix to fix, so an error both share (bias, slow multipath) and the filter's own position
         error cancel: a jump of the GPS shows as one large step, a filter drifting off does not.
         The vessel's motion is the two fixes' own velocity (Doppler: a jump does not move it,
         and it does not share the filter's errors), else the filter's."""
         prev = self.st.prev_fix
-        if prev is None or t - prev[0] > self.s.outage_after_s * NS:
+        if prev is None or t - prev[0] > self.st.outage_after_ns:
             return None
         dt = (t - prev[0]) / NS
         x, p = self.kf.x, self.kf.P
@@ -735,8 +773,8 @@ class FusionEngine:
 
     def _reset_holds(self) -> bool:
         """Does this gate reset start the CR hold? Not when off; with cr_hold_after_outage false,
-        not when the refused fixes began after an outage (the first came more than
-        outage_after_s after the last fused fix): the GPS correcting dead-reckoning drift, which
+        not when the refused fixes began after an outage (the first came more than the outage
+        threshold after the last fused fix): the GPS correcting dead-reckoning drift, which
         the outage CR already reported, rather than a jump inside a continuous stream."""
         if not self.s.cr_reset_hold_s > 0:
             return False
@@ -831,12 +869,12 @@ class FusionEngine:
         return None
 
     def _refused_after_outage(self) -> bool:
-        """Did the run of gated fixes begin after an outage (its first fix more than
-        outage_after_s after the last fused one)?"""
+        """Did the run of gated fixes begin after an outage (its first fix more than the outage
+        threshold after the last fused one)?"""
         st = self.st
         if st.fix_ns is None or st.gated_since_ns is None:
             return False
-        return st.gated_since_ns - st.fix_ns > self.s.outage_after_s * NS
+        return st.gated_since_ns - st.fix_ns > st.outage_after_ns
 
     def _cap(self, t: int) -> float | None:
         hold = self.st.hold_until_ns
@@ -883,7 +921,7 @@ class FusionEngine:
         st.gated_run = 0
         st.fixes_used += 1
         st.next_fused_ns = self._next_slot(t)
-        st.next_outage_ns = t + int(self.s.outage_after_s * NS)
+        st.next_outage_ns = t + int(st.outage_after_ns)
 
     # ---------------------------------------------------------------- outputs
     def _outage_cr(self, t: int) -> Output:
@@ -953,7 +991,12 @@ class FusionEngine:
 
     def details(self) -> dict:
         st = self.st
+        known = len(st.fix_periods) >= self._period_min and self.s.outage_period_factor > 0
         return {"initialized": self.kf.initialized, "mode": "imu" if st.imu_active else "cv",
+                # the outage threshold in force, and the fix period it came from (None: none
+                # known yet)
+                "outage_after_s": st.outage_after_ns / NS,
+                "fix_period_s": statistics.median(st.fix_periods) / NS if known else None,
                 "fixes_used": st.fixes_used, "fixes_rejected": self.fixes_rejected,
                 "predicts": st.predicts, "cr_last": st.cr_last,
                 "heading_source": self._heading_source(st.t_last or 0)[0],

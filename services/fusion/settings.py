@@ -73,10 +73,10 @@ class FusionSettings:
     # reset to GPS): a real, persistent position jump must not be ignored forever. At least 1.
     gate_reset_after: int = 5
     # Whether a gate reset whose refused fixes began after a GPS outage (the first more than
-    # outage_after_s after the last fused fix) restarts the velocity from the fix's speed and
-    # course too (when it has them, the speed at most max_speed_mps), not only the position:
-    # the dead-reckoned velocity is what drifted the position off, and kept would drift it off
-    # again.
+    # the outage threshold, outage_after_s or more, after the last fused fix) restarts the
+    # velocity from the fix's speed and course too (when it has them, the speed at most
+    # max_speed_mps), not only the position: the dead-reckoned velocity is what drifted the
+    # position off, and kept would drift it off again.
     reset_velocity_after_outage: bool = True
 
     # --- confidence rate (METHOD §2; reconstruction, all configurable) ---
@@ -93,7 +93,7 @@ class FusionSettings:
     # None: from cr_profile (paper 0; calibrated 60).
     cr_reset_hold_s: float | None = None
     # Whether a gate reset whose refused fixes began after a GPS outage (the first more than
-    # outage_after_s after the last fused fix: the returning GPS correcting dead-reckoning drift,
+    # the outage threshold after the last fused fix: the returning GPS correcting dead reckoning,
     # already reported by the outage CR) starts the hold too. None: from cr_profile (paper: no
     # hold at all; calibrated false).
     cr_hold_after_outage: bool | None = None
@@ -157,11 +157,20 @@ class FusionSettings:
     cr_normal_min_pct: float = 70.0
     cr_worst_pct: float = 20.0
     # GPS outage: after this long (sensor time) without a fix, CR is re-published in "outage"
-    # mode, decaying with the predicted covariance (docs/fusion.md), seconds. Above a 1 Hz
-    # receiver's period plus its latency (fixes arrive up to 0.9 s late on the Zeus² log). A
-    # slower receiver needs it above its own period (0.2 Hz: 6.5), else every fix comes "after
-    # an outage": the CR saw-tooths between fixes and the step and scatter rules never run.
+    # mode, decaying with the predicted covariance (docs/fusion.md), seconds; also what
+    # "after an outage" means to the step, scatter and reset rules. Above a 1 Hz receiver's
+    # period plus its latency (fixes arrive up to 0.9 s late on the Zeus² log). The least
+    # threshold: a slower receiver raises it (outage_period_factor).
     outage_after_s: float = 2.5
+    # The outage threshold in force is max(outage_after_s, this x the median of the last
+    # outage_period_intervals intervals between fixes' stamps, once there are 3), so a receiver
+    # slower than 1 Hz (0.2 Hz: 7.5 s) does not have every fix come "after an outage" (the CR
+    # saw-toothing between fixes, the step and scatter rules never running). Once a period is
+    # known, a longer interval than the threshold is an outage and left out. At 1 Hz and
+    # faster it stays outage_after_s (up to a median of outage_after_s / this). 0: off.
+    outage_period_factor: float = 1.5
+    # How many of the latest intervals between fixes the median is taken over; at least 1.
+    outage_period_intervals: int = 9
     # Whose spread scales the outage boundaries RE(1, j): "measurement" (σ of the last fix's R)
     # or "fused" (σ of the fused covariance after the last fix: falls sooner; the default, see
     # bench/RESULTS.md).
@@ -258,11 +267,12 @@ class FusionSettings:
             "cr_scatter_lag_s", "cr_scatter_window_s", "max_accel_mps2"))
         require(self, "non-negative", (
             "accel_noise_mps2", "cv_accel_noise_mps2", "reorder_window_s", "max_lead_s",
-            "imu_timeout_s", "compass_timeout_s", "outage_after_s",
+            "imu_timeout_s", "compass_timeout_s", "outage_after_s", "outage_period_factor",
             "min_course_speed_mps", "frozen_after_m", "frozen_min_speed_mps", "cr_scatter_pct",
             "cr_scatter_free", "cr_tolerance_m", "cr_scatter_speed_std_mps", "cr_spread_floor",
             "cr_reset_hold_s", "cr_window_s", "cr_return_window_s"))
         require(self, "count", ("resync_after", "gate_reset_after"))  # 0: act on every message
+        require(self, "count", ("outage_period_intervals",))
         require_in(self, ("magnetic_variation_deg",), -180.0, 180.0)
         require_in(self, ("fused_rate_hz",), 0.0, 1000.0, low_open=True)  # a period of >= 1 ms
         require_in(self, ("reinit_gap_s",), 0.0, math.inf, low_open=True)  # inf: never
