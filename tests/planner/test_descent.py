@@ -41,11 +41,15 @@ def test_path_never_on_land(request, which, alpha, lam) -> None:
     for _ in range(4):  # and a few random water pairs
         (y0, x0), (y1, x1) = water[rng.integers(len(water), size=2)]
         pairs.append(((x0, y0), (x1, y1)))
-    for s, g in pairs:
+    # the four-neighbour water components: "unreachable" only between two of them
+    _, comp = cv2.connectedComponents((chart.free > 0).astype(np.uint8), connectivity=4)
+    for i, (s, g) in enumerate(pairs):
         try:
             plan = pl.plan((s[0] + 0.5, s[1] + 0.5), (g[0] + 0.5, g[1] + 0.5), alpha, lam)
         except PlanError as exc:
             assert exc.code == "unreachable"  # e.g. a pond cut off from the sea
+            assert i > 0, "the chart's own start and goal must be planned"
+            assert comp[s[1], s[0]] != comp[g[1], g[0]], (s, g)
             continue
         for pts in (plan.smooth, plan.waypoints):
             assert descent.polyline_free(pts, chart.free)
