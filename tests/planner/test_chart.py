@@ -79,7 +79,12 @@ def test_a_project_relative_chart_loads_from_any_directory(shared, tmp_path, mon
     from usv import paths
 
     rel = "../shared/data/plymouth/plymouth_500.png"
-    if not (paths.ROOT / rel).is_file():
-        pytest.skip("the shared data is not beside the repository")
-    monkeypatch.chdir(tmp_path)
+    assert (paths.ROOT / "scenarios/plymouth.toml").is_file()  # ROOT is the repository
+    # a repository with the shared data beside it, wherever the fixture found the data (it was
+    # skipped when USV_SHARED_DIR pointed elsewhere, e.g. from a git worktree)
+    (tmp_path / "repo").mkdir()
+    (tmp_path / "shared").symlink_to(shared, target_is_directory=True)
+    monkeypatch.setattr(paths, "ROOT", tmp_path / "repo")
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path / "a" / "b")  # no ../shared from here
     assert chart_mod.load(rel).name == "plymouth_500"
