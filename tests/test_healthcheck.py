@@ -47,14 +47,23 @@ def test_service_is_healthy_only_while_linked_to_the_router(router, tmp_path) ->
         procs.stop(p)
 
 
-def test_process_without_sockets_is_unhealthy() -> None:
+def test_process_without_sockets_is_unhealthy(router, client) -> None:
+    # the sockets of the network namespace are not the process's own: this test's client is
+    # connected to the router, and the router listens, while the sleeper holds no socket
+    port = int(router.rsplit(":", 1)[1])
     p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    as_router = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", "router"])
     try:
-        ok, reason = check(p.pid, env={"USV_ZENOH_CONNECT": "tcp/router:7447"})
-        assert not ok and "no established TCP connection" in reason
+        ok, reason = check(p.pid, env={"USV_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}"})
+        assert not ok and "no established TCP connection" in reason, reason
+        ok, reason = check(p.pid, env={})
+        assert not ok and "no established TCP connection" in reason, reason
+        ok, reason = check(as_router.pid, env={})
+        assert not ok and reason == "router holds no listening TCP socket", reason
     finally:
-        p.kill()
-        p.wait()
+        for q in (p, as_router):
+            q.kill()
+            q.wait()
 
 
 def test_main_exit_code(tmp_path) -> None:
