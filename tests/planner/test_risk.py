@@ -63,8 +63,9 @@ def test_grades() -> None:
     # III: both above → alpha_large
     r3 = risk.assess(20.0, 5.0, 40.0, P)
     assert (r3.ra, r3.alpha) == (3, 0.8)
-    # thresholds are "below" for grade I: exactly 0.5 is not below
-    assert risk.assess(37.5, 39.0, 40.0, P).ra == 2
+    # thresholds are "below" for grade I: exactly 0.5 is not below, for either weight
+    assert risk.assess(37.5, 39.0, 40.0, P).ra == 2  # w(CR) 0.5, w(Obs) 0.025
+    assert risk.assess(74.0, 20.0, 40.0, P).ra == 2  # w(CR) 0.013, w(Obs) 0.5
 
 
 def test_d_safe_switch_near_goal() -> None:
