@@ -124,6 +124,7 @@ def test_peek_keeps_nothing_and_zero_is_the_papers_instantaneous_grade() -> None
     hold = risk.GradeHold(5.0)
     hold.in_force(_r(3, 0.8), 0)
     assert hold.peek(_r(0, 0.0), 1 * S).ra == 3 and hold.peek(_r(0, 0.0), 6 * S).ra == 0
+    assert hold.peek(_r(0, 0.0), 5 * S).ra == 3  # clear_s after it: in force, as in_force says
     assert len(hold._seen) == 1
     paper = risk.GradeHold(0.0)
     assert paper.in_force(_r(3, 0.8), 0).ra == 3 and paper.in_force(_r(0, 0.0), 1).ra == 0
