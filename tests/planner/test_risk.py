@@ -80,9 +80,13 @@ def test_bad_inputs() -> None:
         risk.assess(50.0, 1.0, 0.0, P)
     with pytest.raises(ValueError):
         risk.RiskParams(a_pct=0)
-    for bad in ({"alpha_small": -0.1}, {"alpha_large": 1.5}, {"alpha_large": float("nan")}):
+    for bad in ({"alpha_small": -0.1}, {"alpha_large": 1.5}, {"alpha_large": float("nan")},
+                {"alpha_small": 1.5}, {"alpha_large": -0.1}, {"alpha_small": float("nan")}):
         with pytest.raises(ValueError, match=r"\[0, 1\]"):
             risk.RiskParams(**bad)
+    edges = risk.RiskParams(alpha_small=0.0, alpha_large=1.0)  # [0, 1]: both ends allowed
+    assert (edges.alpha_small, edges.alpha_large) == (0.0, 1.0)
+    assert risk.RiskParams(alpha_small=1.0, alpha_large=0.0).alpha_small == 1.0
 
 
 def _r(ra: int, alpha: float, cr: float = 90.0) -> risk.Risk:
