@@ -45,7 +45,9 @@ def test_custom_bands() -> None:
 
 
 def test_confidence_eq7_by_hand() -> None:
-    mu_p, mu_m, mu_f = np.array([0.0, 0.0]), np.array([3.0, 4.0]), np.array([1.0, 1.0])
+    # off the origin (μp at 0 hid a sign slip in ΔS(1) and ΔS(2)): only differences count
+    off = np.array([120.0, -45.0])
+    mu_p, mu_m, mu_f = off + [0.0, 0.0], off + [3.0, 4.0], off + [1.0, 1.0]
     cov_p, cov_m = np.eye(2) * 4.0, np.eye(2) * 9.0  # sigma 2 and 3
     w = [0.5, 0.25, 0.25]
     cr, comps = c.confidence(mu_p, mu_m, mu_f, cov_p, cov_m, w)
