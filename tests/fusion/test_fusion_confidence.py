@@ -68,8 +68,10 @@ def test_outage_falls_with_predicted_spread_and_never_rises() -> None:
 
 
 def test_zero_scale() -> None:
-    assert c.component(0.0, 0.0).grade == "good"
+    assert (c.component(0.0, 0.0).grade, c.component(0.0, 0.0).cr_pct) == ("good", 100.0)
     assert c.component(0.1, 0.0).cr_pct == 20.0
+    # a scale under a metre is a scale, not zero: graded by its bands
+    assert (c.component(0.1, 0.5).grade, c.component(0.1, 0.5).cr_pct) == ("good", 99.0)
 
 
 def test_within_is_the_rayleigh_probability_of_the_tolerance() -> None:
