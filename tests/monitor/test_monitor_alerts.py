@@ -141,20 +141,21 @@ def test_clean_shutdown_is_info_not_error() -> None:
 
 
 def test_rejections_rising_rate_limited() -> None:
-    r = rules(rejection_alert_interval_s=10.0, silence_s=1e9)
-    assert r.on_health("fusion", {"gps_fix: malformed": 3}, wall_s=0.0) == []  # baseline
-    assert r.on_health("fusion", {"gps_fix: malformed": 3}, wall_s=1.0) == []
-    [a] = r.on_health("fusion", {"gps_fix: malformed": 5}, wall_s=2.0)
+    r = rules(rejection_alert_interval_s=10.0, silence_s=1e9, startup_silence_s=1e9)
+    w = 1000.0  # wall time well after the start (near 0, w - last and w + last look alike)
+    assert r.on_health("fusion", {"gps_fix: malformed": 3}, wall_s=w) == []  # baseline
+    assert r.on_health("fusion", {"gps_fix: malformed": 3}, wall_s=w + 1.0) == []
+    [a] = r.on_health("fusion", {"gps_fix: malformed": 5}, wall_s=w + 2.0)
     assert a.values == {"service": "fusion", "new": 2, "total": 5,
                         "by_reason": {"gps_fix: malformed": 2}}
     # more within the interval: held back, then reported by tick with the accumulated count
-    assert r.on_health("fusion", {"gps_fix: malformed": 6, "imu: late": 1}, wall_s=3.0) == []
-    assert r.tick(5.0) == []
-    [b] = r.tick(12.5)
+    assert r.on_health("fusion", {"gps_fix: malformed": 6, "imu: late": 1}, wall_s=w + 3.0) == []
+    assert r.tick(w + 5.0) == [] and r.tick(w + 11.9) == []
+    [b] = r.tick(w + 12.0)  # the interval after the last alert
     assert b.values["new"] == 2 and b.values["by_reason"] == {"gps_fix: malformed": 1,
                                                               "imu: late": 1}
     # a restart (counters fall) is a new baseline, not an alert
-    assert r.on_health("fusion", {}, wall_s=30.0) == []
+    assert r.on_health("fusion", {}, wall_s=w + 30.0) == []
 
 
 def test_every_alert_is_a_valid_message() -> None:
