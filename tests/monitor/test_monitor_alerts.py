@@ -143,13 +143,15 @@ def test_clean_shutdown_is_info_not_error() -> None:
 def test_rejections_rising_rate_limited() -> None:
     r = rules(rejection_alert_interval_s=10.0, silence_s=1e9, startup_silence_s=1e9)
     w = 1000.0  # wall time well after the start (near 0, w - last and w + last look alike)
-    assert r.on_health("fusion", {"gps_fix: malformed": 3}, wall_s=w) == []  # baseline
-    assert r.on_health("fusion", {"gps_fix: malformed": 3}, wall_s=w + 1.0) == []
-    [a] = r.on_health("fusion", {"gps_fix: malformed": 5}, wall_s=w + 2.0)
-    assert a.values == {"service": "fusion", "new": 2, "total": 5,
+    old = {"compass: nan": 4}  # rejected before the baseline, never again: in no by_reason
+    assert r.on_health("fusion", {"gps_fix: malformed": 3, **old}, wall_s=w) == []  # baseline
+    assert r.on_health("fusion", {"gps_fix: malformed": 3, **old}, wall_s=w + 1.0) == []
+    [a] = r.on_health("fusion", {"gps_fix: malformed": 5, **old}, wall_s=w + 2.0)
+    assert a.values == {"service": "fusion", "new": 2, "total": 9,
                         "by_reason": {"gps_fix: malformed": 2}}
     # more within the interval: held back, then reported by tick with the accumulated count
-    assert r.on_health("fusion", {"gps_fix: malformed": 6, "imu: late": 1}, wall_s=w + 3.0) == []
+    assert r.on_health("fusion", {"gps_fix: malformed": 6, "imu: late": 1, **old},
+                       wall_s=w + 3.0) == []
     assert r.tick(w + 5.0) == [] and r.tick(w + 11.9) == []
     [b] = r.tick(w + 12.0)  # the interval after the last alert
     assert b.values["new"] == 2 and b.values["by_reason"] == {"gps_fix: malformed": 1,
