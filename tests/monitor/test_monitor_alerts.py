@@ -202,3 +202,12 @@ def test_one_lagging_sensor_does_not_rebase_sensor_time() -> None:
         if i % 10 == 0:
             out += r.on_sensor(t, wall_s=0.0)
     assert out == [] and r.now_ns == 990 * S // 10
+
+
+def test_messages_a_little_behind_do_not_rebase_sensor_time() -> None:
+    # "more than stale_fused_s behind" (a clock reset), not any message behind: a sensor 1 s
+    # behind the others, for more than resync_after messages in a row, is only late
+    r = rules(stale_fused_s=5.0, stale_plan_s=1e6, resync_after=50)
+    r.on_sensor(100 * S, wall_s=0.0)
+    out = [a for i in range(200) for a in r.on_sensor(99 * S + i, wall_s=0.0)]
+    assert out == [] and r.now_ns == 100 * S
