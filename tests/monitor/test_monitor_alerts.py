@@ -211,3 +211,10 @@ def test_messages_a_little_behind_do_not_rebase_sensor_time() -> None:
     r.on_sensor(100 * S, wall_s=0.0)
     out = [a for i in range(200) for a in r.on_sensor(99 * S + i, wall_s=0.0)]
     assert out == [] and r.now_ns == 100 * S
+
+
+def test_resync_after_0_never_rebases() -> None:
+    r = rules(stale_fused_s=5.0, stale_plan_s=1e6, resync_after=0)  # settings.py: "0: never"
+    r.on_sensor(3600 * S, wall_s=0.0)
+    out = [a for i in range(200) for a in r.on_sensor(i * S // 10, wall_s=0.0)]
+    assert out == [] and r.now_ns == 3600 * S
