@@ -62,6 +62,15 @@ def test_a_is_configurable() -> None:
     assert a.values["a_pct"] == 50.0 and a.kind == "low_cr"
 
 
+def test_a_cr_of_exactly_a_is_not_below_it() -> None:
+    r = rules(cr_tolerant_pct=50.0, cr_clear_s=0.0)
+    assert r.on_cr(0, 50.0) == []  # no episode starts at A
+    r.on_cr(S, 49.0)
+    assert r.on_cr(2 * S, 50.0) == []  # nor is A a reading below it within one
+    [back] = r.on_cr(3 * S, 60.0)
+    assert back.level == "info" and back.values["below_a_count"] == 1
+
+
 def test_stale_fused_in_sensor_time_not_wall_time() -> None:
     r = rules(stale_fused_s=2.0, stale_plan_s=1000.0)
     out = []
