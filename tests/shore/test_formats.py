@@ -123,10 +123,12 @@ def _beat(uptime: float, received: int, published: int, rejected: dict | None = 
 
 
 def test_status_rates_from_two_heartbeats() -> None:
-    beats = [_beat(10.0, 10, 100), _beat(11.0, 11, 110, {"gps_fix: stale": 2, "imu: nan": 5})]
+    # 2 s apart, rates unlike the averages since the start (a 1 s gap and rates equal to them
+    # hid a * for the / by the gap, and using the averages with two heartbeats)
+    beats = [_beat(10.0, 10, 100), _beat(12.0, 11, 130, {"gps_fix: stale": 2, "imu: nan": 5})]
     (row,) = views.status_rows(["fusion"], {"fusion": beats})
     assert (row.alive, row.state, row.in_rate, row.out_rate, row.rejected) == (
-        True, "running", 1.0, 10.0, 7)
+        True, "running", 0.5, 15.0, 7)
     assert row.reasons == [("imu: nan", 5), ("gps_fix: stale", 2)]
     (one,) = views.status_rows([], {"fusion": beats[:1]})
     assert one.in_rate == 1.0 and one.out_rate == 10.0 and not one.alive  # average since start
