@@ -77,20 +77,26 @@ def test_gpx_route_round_trips() -> None:
 
 def test_watch_screen() -> None:
     s = views.WatchState(max_alerts=2, started=100.0)
-    assert views.render_watch(s, 101.0)[1].startswith("position     waiting")
-    s.on("fused", example("nav_fused"), 101.0)
+    empty = views.render_watch(s, 101.5)
+    assert empty[0] == "link         nothing received yet (1.5 s, wall clock)"
+    assert empty[1].startswith("position     waiting")
+    # stamps neither 0 nor 1 s: a sign or a unit slip in the times shown is not hidden
+    s.on("fused", {**example("nav_fused"), "stamp_ns": 7_500_000_000}, 101.0)
     s.on("cr", example("confidence_rate"), 101.0)
     s.on("risk", example("risk_assessment"), 101.0)
-    s.on("path", {**example("plan_path"), "stamp_ns": 0}, 101.0)
+    s.on("path", {**example("plan_path"), "stamp_ns": 4_500_000_000}, 101.0)
     for i in range(3):
-        s.on("alerts", {**example("monitor_alert"), "reason": f"alert {i}"}, 101.0)
+        s.on("alerts", {**example("monitor_alert"), "reason": f"alert {i}",
+                        "stamp_ns": (20 + i) * 1_000_000_000}, 101.0)
     lines = views.render_watch(s, 101.2)
     assert lines[0] == "link         last message 0.2 s ago (wall clock)"
-    assert "position 50.357400,-4.152100" in lines[1] and "heading 60 deg" in lines[1]
+    assert lines[1].startswith("t       7.5 s   position 50.357400,-4.152100")
+    assert "heading 60 deg" in lines[1]
     assert lines[2] == "CR            97.5 %  (update)"
     assert lines[3].startswith("risk grade   RA 1 (grade I)  alpha 0.076")
-    assert lines[4] == "plan         #1 (initial) 1389 m 1 s old"
+    assert lines[4] == "plan         #1 (initial) 1389 m 3 s old"  # older than the fused state
     assert [ln.split(": ")[-1] for ln in lines[6:]] == ["alert 2", "alert 1"]
+    assert [ln.split()[:3] for ln in lines[6:]] == [["t", "22.0", "s"], ["t", "21.0", "s"]]
     assert "STALE" not in "\n".join(lines)
 
 
