@@ -20,9 +20,12 @@ def example(schema: str) -> dict:
 def test_parse_latlon() -> None:
     assert planfmt.parse_latlon("50.3488,-4.1498") == (50.3488, -4.1498)
     assert planfmt.parse_latlon(" 50.3 , -4.1 ") == (50.3, -4.1)
-    for bad in ("50.3", "50.3,-4.1,2", "north,west", "91,0", "0,181", "nan,0"):
+    for bad in ("50.3", "50.3,-4.1,2", "north,west", "91,0", "0,181", "nan,0", "-91,0",
+                "0,-181", "0,inf"):
         with pytest.raises(ValueError):
             planfmt.parse_latlon(bad)
+    assert planfmt.parse_latlon("90,180") == (90.0, 180.0)  # the ranges' ends are positions
+    assert planfmt.parse_latlon("-90,-180") == (-90.0, -180.0)
 
 
 def test_plan_request_is_schema_valid() -> None:
