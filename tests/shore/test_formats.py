@@ -66,6 +66,7 @@ def test_geojson_is_lon_lat() -> None:
     assert line["properties"]["length_m"] == 1389.0 and line["properties"]["risk"]["ra"] == 0
     assert start["geometry"]["coordinates"] == [-4.1538, 50.361]
     assert goal["properties"]["name"] == "goal"
+    assert goal["geometry"] == {"type": "Point", "coordinates": [-4.1498, 50.3488]}
     json.dumps(gj)  # serialisable
 
 
