@@ -39,8 +39,11 @@ def test_plan_request_is_schema_valid() -> None:
 
 
 def test_format_path_shows_metadata_and_waypoints() -> None:
-    text = planfmt.format_path(example("plan_path"))
-    assert "plan #1 (initial) on map plymouth_500-1a2b3c4d" in text
+    text = planfmt.format_path({**example("plan_path"), "stamp_ns": 7_500_000_000})
+    assert text.splitlines()[0] == ("plan #1 (initial) on map plymouth_500-1a2b3c4d, from "
+                                    "planner at t=7.5 s")
+    assert "  start       50.361000,-4.153800  cell (141.5, 113.5)" in text.splitlines()
+    assert "  goal        50.348800,-4.149800  cell (212.5, 453.5)" in text.splitlines()
     assert "1389 m, 2 waypoints" in text
     assert "RA 0 (no collision risk), alpha 0.000, CR 90.0% (A 75%)" in text
     assert text.splitlines()[-2].split() == ["0", "50.361000", "-4.153800", "-434.0", "546.0"]
