@@ -16,7 +16,10 @@ def test_summary_in_ms_over_the_window() -> None:
     s = w.summary()
     assert s["n"] == 200 and s["window"] == 100
     assert s["p50_ms"] == 150.5 and s["max_ms"] == 200.0
-    assert 198 < s["p99_ms"] < 200
+    assert s["p90_ms"] == 190.1 and s["p99_ms"] == 199.01  # numpy's linear percentiles
+    one = LatencyWindow(size=2)
+    one.add(0.0123456789)
+    assert one.summary()["p90_ms"] == one.summary()["max_ms"] == 12.3457  # to 0.1 µs
 
 
 def test_concurrent_add_and_summary() -> None:
