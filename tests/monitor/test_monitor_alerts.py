@@ -135,6 +135,7 @@ def test_service_lost_and_back() -> None:
     [lost] = r.on_liveliness("fusion", False)
     assert (lost.kind, lost.level, lost.values) == ("service_lost", "error",
                                                     {"service": "fusion", "clean": False})
+    assert lost.stamp_ns == 0  # before any sensor time: 0, which the report shows as "none"
     assert r.on_liveliness("fusion", False) == []
     [back] = r.on_liveliness("fusion", True)
     assert back.kind == "service_back"
