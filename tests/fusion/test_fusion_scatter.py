@@ -43,6 +43,16 @@ def test_motion_the_doppler_explains_is_not_scatter() -> None:
     assert all(g.claim == 16.0 for g in lags)  # 2 (σk² + σj²), both axes
 
 
+def test_doppler_motion_north_east_at_2_hz_is_not_scatter() -> None:
+    # the others move east at 1 Hz: a north term, or dt (1 s there: * and / alike), unchecked
+    v = (3.0, -4.0)
+    fixes = [(k / 2, 100.0 + v[0] * k / 2, -50.0 + v[1] * k / 2, 1.0, v) for k in range(30)]
+    lags = _run(fixes)
+    assert len(lags) == 21 and all(g.d2 == pytest.approx(0.0, abs=1e-18) for g in lags)
+    fixes[20] = (10.0, 130.0, -90.0 + 1.5, 1.0, v)  # 1.5 m north of the track
+    assert {g.t_ns: g.d2 for g in _run(fixes)}[10 * NS] == pytest.approx(1.5 ** 2)
+
+
 def test_a_position_the_doppler_does_not_explain_counts_clipped() -> None:
     fixes = [(float(t), 2.0 * t, 0.0, 1.0, (2.0, 0.0)) for t in range(10)]
     fixes[7] = (7.0, 14.0 + 1.5, -1.0, 1.0, (2.0, 0.0))  # 1.5 m east, 1 m south
