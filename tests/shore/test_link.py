@@ -175,7 +175,11 @@ def test_shore_cannot_answer_queries_or_fake_liveliness(shore_router: ShoreRoute
     try:
         shore.declare_queryable(PATH.key, lambda q: q.reply(PATH.key, b"forged path"))
         shore.liveliness().declare_token(ALIVE.format(service="fusion"))
-        time.sleep(0.5)
+        # the control: declared last on the same link, so once it hears the vessel the router
+        # has taken the declarations above too (a slow link cannot pass the test by luck)
+        heard: list[bytes] = []
+        shore.declare_subscriber(CR.key, lambda s: heard.append(s.payload.to_bytes()))
+        assert wait_until(lambda: vessel.put(CR.key, b"cr") or bool(heard), 5, 0.1)
         assert [r.ok.payload.to_bytes() for r in vessel.get(PATH.key, timeout=1.5) if r.ok] == []
         assert Bus(vessel).alive_services() == []
     finally:
@@ -188,15 +192,20 @@ def test_shore_cannot_read_sensors_or_admin_space(shore_router: ShoreRouter, ves
         got: list[bytes] = []
         shore.declare_subscriber(GPS.key, lambda s: got.append(s.payload.to_bytes()))
         shore.declare_subscriber(ALL_KEYS, lambda s: got.append(s.payload.to_bytes()))
-        time.sleep(0.5)
+        heard: list[bytes] = []  # the control: a key shore may read, put after the others
+        shore.declare_subscriber(CR.key, lambda s: heard.append(s.payload.to_bytes()))
+        assert wait_until(lambda: vessel.put(CR.key, b"cr") or bool(heard), 5, 0.1)
+        got.clear()  # the control's copies through the ** subscriber
         vessel.put(GPS.key, b"fix")
         vessel.put(TRUTH.key, b"truth")
+        n = len(heard)
+        vessel.put(CR.key, b"cr")  # once heard, the two before it would have been too
+        assert wait_until(lambda: len(heard) > n, 5)
         # the router's admin space (its config, links, peers) is not readable from shore
         admin = [str(r.ok.key_expr) for r in shore.get(ADMIN_SPACE, timeout=1.5) if r.ok]
         own = str(shore.info.zid())
         assert [k for k in admin if not k.startswith(f"@/{own}/")] == []
-        time.sleep(0.3)
-        assert got == []
+        assert set(got) <= {b"cr"}, got  # the control alone: no fix, no truth
     finally:
         shore.close()
 
