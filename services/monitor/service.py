@@ -219,7 +219,10 @@ class Monitor:
         q = self._q
         n = 0
         until = time.monotonic() + STEP_S
-        while q and n < BATCH and (n % 64 or time.monotonic() < until):
+        # the budget is looked at before every message (a monotonic read is ~50 ns): looked at
+        # every 64th only, a run of slow ones (large maps) held the stop request and the flush
+        # deadline for 63 of them, seconds
+        while q and n < BATCH and time.monotonic() < until:
             self._guarded(self._handle, q.popleft())
             n += 1
         now = time.monotonic()
