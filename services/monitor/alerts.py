@@ -116,6 +116,10 @@ class AlertRules:
             out.append(Alert("info", "stale", "sensor data back", {"stream": "sensors"},
                              self.now_ns))
         for name, st in self._streams.items():
+            if st.last_ns is not None and (st.last_ns - self.sensor_ns) / NS > st.limit_s:
+                # stamped further ahead of sensor time than the stream's limit (a bad clock,
+                # years ahead): seen now, not then; its age stayed negative, the rule blind
+                st.last_ns = self.sensor_ns
             ref = st.last_ns if st.last_ns is not None else self.first_sensor_ns
             age_s = (self.sensor_ns - ref) / NS
             if not st.stale and age_s > st.limit_s:

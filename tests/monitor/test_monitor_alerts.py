@@ -228,3 +228,21 @@ def test_resync_after_0_never_rebases() -> None:
     r.on_sensor(3600 * S, wall_s=0.0)
     out = [a for i in range(200) for a in r.on_sensor(i * S // 10, wall_s=0.0)]
     assert out == [] and r.now_ns == 3600 * S
+
+
+def test_a_fused_or_plan_stamp_far_ahead_does_not_blind_the_stale_rule() -> None:
+    # one fused and one path stamped 10 years ahead of sensor time (a bad clock), then both
+    # streams stop: each is stale once its limit of sensor time has passed without it (the
+    # future stamp made its age negative for 10 years: never stale); the far stamp counts as
+    # seen at the next sensor time, 1.1 s
+    r = rules(stale_fused_s=2.0, stale_plan_s=3.0)
+    ahead = 10 * 365 * 86400 * S
+    out = []
+    for i in range(60):
+        t = i * S // 10
+        out += r.on_sensor(t, wall_s=0.0)
+        if i <= 10:
+            out += r.on_fused(t + ahead if i == 10 else t)
+            out += r.on_plan(t + ahead if i == 10 else t)
+    stale = [(a.values["stream"], a.stamp_ns) for a in out if a.level == "warning"]
+    assert stale == [("fused", 32 * S // 10), ("plan", 42 * S // 10)]
