@@ -211,7 +211,9 @@ class AlertRules:
         if cr_pct < a + self.cfg.cr_hysteresis_pct:
             self._cr_ok_since_ns = None
             return []
-        if self._cr_ok_since_ns is None:
+        # a stamp before the run's start: the clock went back (reset): the run starts again
+        # there, else it cleared only once the new clock passed the old one
+        if self._cr_ok_since_ns is None or stamp_ns < self._cr_ok_since_ns:
             self._cr_ok_since_ns = stamp_ns
         if stamp_ns - self._cr_ok_since_ns < self.cfg.cr_clear_s * NS:
             return []

@@ -246,3 +246,14 @@ def test_a_fused_or_plan_stamp_far_ahead_does_not_blind_the_stale_rule() -> None
             out += r.on_plan(t + ahead if i == 10 else t)
     stale = [(a.values["stream"], a.stamp_ns) for a in out if a.level == "warning"]
     assert stale == [("fused", 32 * S // 10), ("plan", 42 * S // 10)]
+
+
+def test_low_cr_clears_after_a_clock_reset() -> None:
+    # low at 1000 s of sensor time, good again from 1001 s; then the clock restarts at 0 (a
+    # simulation restarted, a receiver's clock reset) with CR good: cleared after cr_clear_s of
+    # the new clock, not once it passes 1031 s (17 minutes later)
+    r = rules(cr_clear_s=30.0)
+    out = r.on_cr(1000 * S, 50.0) + r.on_cr(1001 * S, 90.0)
+    for t in range(100):
+        out += r.on_cr(t * S, 90.0)
+    assert [(a.level, a.stamp_ns) for a in out] == [("warning", 1000 * S), ("info", 30 * S)]
