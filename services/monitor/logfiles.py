@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -45,6 +45,9 @@ class LogReader:
 
     path: Path
     complete: bool = False  # the footer was reached: the file was finished
+    # the MCAP header was read: an MCAP recording, though perhaps cut before its first chunk
+    # (a SIGKILL in a part's first flush period); not one: a text file, an empty file
+    started: bool = False
     error: str | None = None  # why reading stopped early
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
@@ -55,7 +58,9 @@ class LogReader:
             reader = StreamReader(f, validate_crcs=True)
             try:
                 for rec in reader.records:
-                    if isinstance(rec, Schema):
+                    if isinstance(rec, Header):
+                        self.started = True
+                    elif isinstance(rec, Schema):
                         self.schemas[rec.id] = rec
                     elif isinstance(rec, Channel):
                         self.channels[rec.id] = rec
@@ -143,7 +148,7 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
                 except ValueError:
                     alerts_refused += 1
         files.append({"path": str(path), "messages": n, "complete": r.complete,
-                      "stopped_by": r.error})
+                      "stopped_by": r.error, "mcap": r.started})
 
     def span(t: list) -> float:
         return 0.0 if t[0] is None else (t[1] - t[0]) / 1e9
@@ -165,6 +170,7 @@ def recover(src: Path, dst: Path, compression: str = "lz4") -> dict[str, Any]:
     kind = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD,
             "none": CompressionType.NONE}[compression]
     n = 0
+    started = False  # its MCAP header was read (LogReader.started)
     # the source first: a missing one must not leave an empty output behind, which a retry
     # (never overwriting) would then refuse
     with open(src, "rb") as g, open(dst, "xb") as f:
@@ -176,7 +182,9 @@ def recover(src: Path, dst: Path, compression: str = "lz4") -> dict[str, Any]:
         stream = StreamReader(g, validate_crcs=True)
         try:
             for rec in stream.records:
-                if isinstance(rec, Schema) and rec.id not in sids:
+                if isinstance(rec, Header):
+                    started = True
+                elif isinstance(rec, Schema) and rec.id not in sids:
                     sids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
                 elif isinstance(rec, Channel) and rec.id not in cids:
                     cids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
@@ -193,4 +201,4 @@ def recover(src: Path, dst: Path, compression: str = "lz4") -> dict[str, Any]:
                 KeyError) as exc:
             stopped_by = f"{type(exc).__name__}: {exc}"
         w.finish()
-    return {"messages": n, "stopped_by": stopped_by}
+    return {"messages": n, "stopped_by": stopped_by, "mcap": started}

@@ -80,8 +80,9 @@ def cmd_summary(args: argparse.Namespace) -> int:
         return 2
     s = summarize(files)
     sys.stdout.write((json.dumps(s, indent=2) if args.json else _fmt_summary(s)) + "\n")
-    # a cut-off recording is read up to the cut (exit 0); what is not a recording at all is not
-    bad = [f["path"] for f in s["files"] if not f["messages"] and f["stopped_by"]]
+    # a cut-off recording is read up to the cut (exit 0), one cut before its first chunk too
+    # (its MCAP header read, no message yet); what is not a recording at all is not
+    bad = [f["path"] for f in s["files"] if not f["mcap"]]
     for path in bad:
         sys.stderr.write(f"usv log summary: {path}: not a readable MCAP recording\n")
     return 1 if bad else 0
@@ -90,9 +91,9 @@ def cmd_summary(args: argparse.Namespace) -> int:
 def cmd_recover(args: argparse.Namespace) -> int:
     out = Path(args.out)
     r = recover(Path(args.file), out)
-    if not r["messages"] and r["stopped_by"]:
-        # as summary judges it: nothing read, stopped by an error, is not a recording; no
-        # empty "recovered" file (exit 0) for a text file or an empty one
+    if not r["mcap"]:
+        # as summary judges it: no MCAP header read is not a recording; no empty "recovered"
+        # file (exit 0) for a text file or an empty one
         out.unlink()
         sys.stderr.write(f"usv log recover: {args.file}: not a readable MCAP recording "
                          f"({r['stopped_by']})\n")

@@ -90,3 +90,31 @@ def test_replay_refuses_a_bad_mode_or_endpoint(capsys, monkeypatch) -> None:
     monkeypatch.setenv("USV_ZENOH_MODE", "clinet")
     assert logtool.main(["replay", "x.mcap", "-e", "tcp/127.0.0.1:1"]) == 2
     assert "Zenoh mode 'clinet'" in capsys.readouterr().err
+
+
+def test_a_part_cut_before_its_first_flush_is_a_recording_with_no_messages(tmp_path: Path,
+                                                                            capsys) -> None:
+    # SIGKILL within a part's first flush period (any kill in the first second of a run, or
+    # of a part after a rotation): the file holds the MCAP header and the "usv" metadata, its
+    # first chunk was not written yet. It is a recording cut off, not "not a readable MCAP
+    # recording": `usv log summary DIR` exited 1 after nearly every crash under rotation.
+    from services.monitor.recorder import Recorder, RecorderConfig
+
+    logs = tmp_path / "logs"
+    rec = Recorder(RecorderConfig(log_dir=str(logs), fsync=False), lambda _n: {},
+                   metadata={"namespace": ""})
+    assert rec.open()
+    rec.write("usv/sensors/imu", "usv.imu_sample", b'{"stamp_ns":1}', 1, 1)  # in the open chunk
+    [path] = logs.glob("*.mcap")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes())  # the file as a SIGKILL leaves it
+    rec.close()
+    assert cli.main(["log", "summary", str(cut)]) == 0
+    assert "0 messages, cut off" in capsys.readouterr().out
+    out = tmp_path / "fixed.mcap"
+    assert cli.main(["log", "recover", str(cut), str(out)]) == 0
+    assert "0 messages" in capsys.readouterr().out
+    from mcap.reader import make_reader
+
+    with open(out, "rb") as f:  # a complete, indexed file
+        assert list(make_reader(f).iter_messages()) == []
