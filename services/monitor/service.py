@@ -283,8 +283,9 @@ class Monitor:
         alerts: list[Alert] = []
         if topic.name in SENSOR_TOPICS:
             alerts += self.rules.on_sensor(stamp, time.monotonic())
-            if stamp > self.rt.sim_time_ns:
-                self.rt.sim_time_ns = stamp
+            # the rules' sensor time: the newest stamp, re-based after a clock reset (a newest
+            # stamp of its own stayed 10 years ahead after one sample stamped so)
+            self.rt.sim_time_ns = self.rules.now_ns
         handler = self._handlers.get(topic.name)
         if handler is not None:
             alerts += handler(msg, recv_ns)

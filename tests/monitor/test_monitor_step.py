@@ -1,7 +1,8 @@
-"""Monitor.step() on its own (in this process, on a real router): it keeps to its time budget
-(STEP_S) whatever one message costs, so the stop request and the flush deadline are looked at
-between any two slow messages. The clock is a fake one that each handled message advances: no
-wall-clock timing decides the verdict."""
+"""Monitor.step() and _handle() on their own (in this process, on a real router): step keeps to
+its time budget (STEP_S) whatever one message costs, so the stop request and the flush deadline
+are looked at between any two slow messages (the clock is a fake one that each handled message
+advances: no wall-clock timing decides the verdict); the health stamp is the alert rules' sensor
+time, re-based with it."""
 
 from __future__ import annotations
 
@@ -44,6 +45,32 @@ def test_a_step_of_slow_messages_keeps_to_its_time_budget(router, tmp_path,
         # and the flush waited that long)
         assert len(handled) == 1, len(handled)
         assert len(mon._q) == 99
+    finally:
+        mon.recorder.close()
+        rt.__exit__(None, None, None)
+
+
+def test_health_stamp_follows_sensor_time_when_it_is_re_based(router, tmp_path) -> None:
+    # one IMU sample stamped 10 years ahead, then the sensors on time: the alert rules re-base
+    # sensor time on them after resync_after samples; the health stamp (rt.sim_time_ns) stayed
+    # 10 years ahead for good, through a later clock reset too
+    rt = ServiceRuntime("monitor", ZenohSettings(connect=[router]), handle_signals=False)
+    rt.__enter__()
+    try:
+        mon = service.Monitor(MonitorSettings(log_dir=str(tmp_path / "logs"), resync_after=50),
+                              rt)
+        mon.start()
+
+        def imu(stamp_ns: int) -> None:
+            m = {**example(IMU), "stamp_ns": stamp_ns}
+            mon._handle(IMU.key, encode(IMU.schema, m), time.time_ns(), time.monotonic())
+
+        s = 1_000_000_000
+        imu(1000 * s)
+        imu(1000 * s + 10 * 365 * 86400 * s)
+        for i in range(60):
+            imu(1000 * s + i * s // 10)
+        assert rt.sim_time_ns == mon.rules.now_ns == 1000 * s + 59 * s // 10
     finally:
         mon.recorder.close()
         rt.__exit__(None, None, None)
