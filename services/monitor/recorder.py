@@ -105,6 +105,7 @@ class Recorder:
         # messages written since the last successful flush: only in memory (the open chunk) or
         # in unsynced buffers, so a failure loses them and moves them from written to dropped
         self._unflushed = 0
+        self._in_file = 0  # messages written to the current file (all lost if it is deleted)
         self.flushes = 0
 
     # --- life cycle ------------------------------------------------------------------------
@@ -127,6 +128,7 @@ class Recorder:
             w.start(profile=PROFILE, library=LIBRARY)
             self._file, self._writer, self.path = f, w, path
             self._dirty_since = None
+            self._in_file = 0
             self._schema_ids.clear()
             self._channel_ids.clear()
             if self.metadata:
@@ -165,6 +167,8 @@ class Recorder:
             w.finish()
             self._sync()
             self._unflushed = 0
+            if self._deleted():
+                self._lost_file()
         except OSError as exc:
             self._writer = None
             self._fail(f"cannot finish {self.path}: {exc}")
@@ -215,6 +219,7 @@ class Recorder:
             return False
         self.written += 1
         self._unflushed += 1
+        self._in_file += 1
         if self._dirty_since is None:
             self._dirty_since = time.monotonic() if received is None else received
         self._since_size_check += 1
@@ -263,6 +268,26 @@ class Recorder:
             self._dirty_since = None
         except OSError as exc:
             self._fail(f"cannot flush {self.path}: {exc}")
+            return
+        if self._deleted():
+            self._lost_file()
+
+    def _deleted(self) -> bool:
+        """Is the open file gone from its folder (removed, the folder with it)? Written on, its
+        unlinked inode took every message, health said "running", and all of it was lost."""
+        try:
+            return os.fstat(self._file.fileno()).st_nlink == 0  # type: ignore[union-attr]
+        except (OSError, ValueError, AttributeError):  # not a real file: cannot tell
+            return False
+
+    def _lost_file(self) -> None:
+        """The open file was deleted: what it holds is lost (moved from written to dropped); a
+        new file is tried at the next tick, not after ``retry_s``."""
+        n, self._in_file = self._in_file, 0
+        self.written -= n
+        self.dropped += n
+        self._fail(f"{self.path} was deleted while recording ({n} messages lost)")
+        self._retry_at = time.monotonic()
 
     def _maybe_rotate(self, now: float) -> None:
         if self._file is None:

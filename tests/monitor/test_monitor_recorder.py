@@ -259,3 +259,31 @@ def test_summary_sensor_time_is_the_sensors_span(tmp_path) -> None:
                   10**18 + i + 1, msg["stamp_ns"])
     rec.close()
     assert summarize(rec.files)["duration_sensor_s"] == 2.0
+
+
+def test_a_file_deleted_under_the_recorder_is_a_write_error(tmp_path) -> None:
+    # the log folder removed mid-run (a cleaner, rm -rf) and a file put where it was: the open
+    # file wrote on to its unlinked inode, health said "running" with every message "written",
+    # no alert, and the whole recording was gone (reproduced on a real monitor)
+    recovered: list[str] = []
+    rec, errors = make(tmp_path, retry_s=60.0)
+    rec._on_recover = recovered.append
+    assert rec.open()
+    for i in range(10):
+        assert put(rec, i)
+    rec.flush()
+    log_dir = Path(rec.cfg.log_dir)
+    shutil.rmtree(log_dir)
+    log_dir.write_text("a file where the folder was")
+    for i in range(10, 15):
+        put(rec, i)
+    rec.flush()  # finds the file gone: its messages are lost, not written
+    assert errors and "deleted" in errors[0] and not rec.ok
+    assert (rec.written, rec.dropped) == (0, 15)
+    log_dir.unlink()  # the folder can be made again: the next tick opens a new file at once
+    rec.tick()
+    assert rec.ok and recovered
+    assert put(rec, 15)
+    rec.close()
+    [path] = log_dir.glob("*.mcap")
+    assert [r.json()["stamp_ns"] for r in LogReader(path).records()] == [15 * 20_000_000]
