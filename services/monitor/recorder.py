@@ -148,6 +148,10 @@ class Recorder:
                 path.unlink(missing_ok=True)
             return False
         self.files.append(path)
+        # the latched repeats are in the file too: written is what the files hold
+        self.written += len(self._latched)
+        self._unflushed += len(self._latched)
+        self._in_file += len(self._latched)
         self._opened_at = self._last_flush = time.monotonic()
         if self.error is not None:
             msg = f"recording again to {path} after: {self.error}"

@@ -116,6 +116,9 @@ def test_rotation_by_size_keeps_every_message_and_repeats_latched(tmp_path) -> N
     assert imu == [float(i) for i in range(1, 5000)]
     # each file starts with the latched map, so it can be viewed alone
     assert all(f[0].topic == "usv/plan/map" for f in per_file)
+    # written is what the files hold, the repeats included (they were left out: health said
+    # 5000 written for 5005 messages in 6 files)
+    assert rec.written == sum(len(f) for f in per_file)
 
 
 def test_rotation_by_duration(tmp_path) -> None:
