@@ -167,6 +167,7 @@ class Monitor:
         self._last_rx = 0.0  # monotonic time of the latest sample
         self.raw_at_shutdown = 0  # written without Foxglove channels or alert rules (shutdown)
         self._subs: list[Any] = []
+        self._unsubscribed = False  # stopping: our own alerts no longer come back to be recorded
         self._prefix = f"{self.bus.namespace}/" if self.bus.namespace else ""
         self._alert_pub = self.bus.publisher(ALERTS)
         self._last_vessel_ns: int | None = None
@@ -237,20 +238,16 @@ class Monitor:
         self.rt.state = "degraded" if self.recorder.error else "running"
         return n > 0
 
-    def _judge_liveliness(self, now: float, force: bool = False, record: bool = False) -> None:
+    def _judge_liveliness(self, now: float, force: bool = False) -> None:
         """Alerts of the tokens that came and went, a loss LOST_GRACE_S after it arrived (the
-        health sent before it may be queued just after it); ``force``: every one now, and with
-        ``record`` written to the recording directly (the monitor is stopping)."""
+        health sent before it may be queued just after it); ``force``: every one now (the
+        monitor is stopping)."""
         while self._live:  # in order of arrival: a service back waits for its loss before it
             name, alive = self._live.popleft()
             self._live_due.append((now if alive else now + LOST_GRACE_S, name, alive))
         while self._live_due and (force or self._live_due[0][0] <= now):
             _, name, alive = self._live_due.popleft()
-            alerts = self.rules.on_liveliness(name, alive)
-            self._emit(alerts)
-            for a in alerts if record else ():
-                self._record(self.bus.key(ALERTS), encode(ALERTS.schema, a.to_msg(NAME)),
-                             time.time_ns())
+            self._emit(self.rules.on_liveliness(name, alive))
 
     def _record(self, key: str, payload: bytes, recv_ns: int,
                 recv_mono: float | None = None) -> tuple[Topic, dict] | None:
@@ -375,6 +372,10 @@ class Monitor:
                 self._alert_pub.put(msg)
             except Exception:  # a bad value in an alert must not stop the monitor
                 log.exception("alert not published")
+                continue
+            if self._unsubscribed:  # stopping: it will not come back, written here (raw)
+                self._guarded(self._record, (self.bus.key(ALERTS), encode(ALERTS.schema, msg),
+                                             time.time_ns(), None))
 
     def details(self) -> dict[str, Any]:
         r = self.recorder
@@ -386,6 +387,7 @@ class Monitor:
                 "lost": sorted(self.rules.lost)}
 
     def _unsubscribe(self) -> None:
+        self._unsubscribed = self._unsubscribed or bool(self._subs)
         for sub in reversed(self._subs):
             try:
                 sub.undeclare()
@@ -435,8 +437,8 @@ class Monitor:
                 break
         self._unsubscribe()
         # a loss still in its grace: judged now, with every health handled by now, and its alert
-        # written here (it would come back through the subscription, which is gone)
-        self._judge_liveliness(time.monotonic(), force=True, record=True)
+        # written here (_emit: it would come back through the subscription, which is gone)
+        self._judge_liveliness(time.monotonic(), force=True)
         self.raw_at_shutdown += raw
         if q:
             log.error("shutdown: %d queued messages not written (no time left), %d written",

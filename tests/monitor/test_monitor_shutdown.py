@@ -179,3 +179,26 @@ def test_a_loss_still_in_its_grace_at_the_stop_is_alerted_and_recorded(router, t
     clean = state == "stopping"
     assert [(a["level"], a["values"]) for a in lost] == [
         ("info" if clean else "error", {"service": "fusion", "clean": clean})]
+
+
+def test_an_alert_raised_after_unsubscribing_is_recorded(router, tmp_path, monkeypatch) -> None:
+    # the raw path at shutdown still runs the health rules (a "stopping" health tells a clean
+    # loss): a rise of a service's rejections there raises an alert, published, but it was not
+    # in the recording: it comes back through the subscription, gone by then
+    monkeypatch.setattr(service, "SHUTDOWN_FULL_S", 0.0)
+    monkeypatch.setattr(service, "SHUTDOWN_LISTEN_S", 0.0)  # unsubscribed with the backlog queued
+    monkeypatch.setattr(service, "SHUTDOWN_DRAIN_S", 60.0)  # independent of the machine's load
+    rt, mon, _ = _monitor_with_backlog(router, tmp_path, 0)
+    try:
+        for rejected in ({}, {"imu_sample: malformed": 3}):
+            health = example(HEALTH) | {"service": "fusion", "rejected": rejected}
+            mon._q.append((HEALTH.key.format(service="fusion"), encode(HEALTH.schema, health),
+                           time.time_ns(), time.monotonic()))
+        mon.close()
+    finally:
+        rt.__exit__(None, None, None)
+    records, readers = read_all(tmp_path / "logs")
+    assert readers[0].complete
+    alerts = [as_json(r) for r in records if r.topic == ALERTS.key]
+    assert [(a["kind"], a["values"]["service"], a["values"]["new"]) for a in alerts
+            if a["kind"] == "rejections"] == [("rejections", "fusion", 3)]
