@@ -114,9 +114,20 @@ class GradeHold:
         self._seen: deque[tuple[int, int, float]] = deque()  # (stamp, RA, alpha) assessed
 
     def in_force(self, raw: Risk, stamp_ns: int) -> Risk:
-        """The risk in force at this assessment (``raw``, at ``stamp_ns``), which is kept."""
+        """The risk in force at this assessment (``raw``, at ``stamp_ns``), which is kept.
+
+        Only what can still decide a grade is kept: an assessment whose (RA, alpha) is at most
+        a later one's (stamps never go back, so the later one stays in the window at least as
+        long), or at most an earlier one's at the same stamp, never changes ``_held``. So the
+        window holds strictly decreasing (RA, alpha) at increasing stamps: a few entries, not
+        one per fused message (a stream repeating one stamp grew it without end, each message
+        a scan of it all)."""
         seen = self._seen
-        seen.append((stamp_ns, raw.ra, raw.alpha))
+        key = (raw.ra, raw.alpha)
+        while seen and (seen[-1][1], seen[-1][2]) <= key:
+            seen.pop()
+        if not (seen and seen[-1][0] == stamp_ns):
+            seen.append((stamp_ns, raw.ra, raw.alpha))
         while seen[0][0] < stamp_ns - self.clear_ns:
             seen.popleft()
         return self._held(raw, seen)

@@ -135,3 +135,41 @@ def test_peek_keeps_nothing_and_zero_is_the_papers_instantaneous_grade() -> None
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="grade_clear_s"):
             risk.GradeHold(bad)
+
+
+def _naive_held(entries: list[tuple[int, int, float]], raw: risk.Risk, stamp: int,
+                clear_ns: int) -> tuple[int, float]:
+    """The rule as documented: every assessment of the last clear_s, none left out."""
+    window = [e for e in entries if e[0] >= stamp - clear_ns]
+    ra = max(r for _, r, _ in window)
+    if ra == raw.ra:
+        return raw.ra, raw.alpha
+    return ra, max([a for _, r, a in window if r == ra] + [raw.alpha])
+
+
+def test_the_hold_stays_small_when_a_stamp_repeats_and_gives_what_the_rule_says() -> None:
+    # a fused stream repeating one stamp (a frozen upstream clock) was an entry per message:
+    # 40 000 messages made each decision scan them all (ms each) and the memory grew without end
+    hold = risk.GradeHold(5.0)
+    for _ in range(10_000):
+        hold.in_force(_r(2, 0.5), 3 * S)
+        hold.in_force(_r(1, 0.2), 3 * S)
+    assert len(hold._seen) <= 2
+    # the compact window answers as the whole one would, on a random walk of grades and stamps
+    import random
+
+    rnd = random.Random(7)
+    hold, entries, stamp = risk.GradeHold(2.0), [], 0
+    for _ in range(3000):
+        stamp += rnd.choice((0, 0, S // 10, S // 2, 3 * S))
+        ra = rnd.randrange(4)
+        raw = _r(ra, (0.0, round(rnd.random() / 2, 2), 0.5, 0.8)[ra])
+        entries.append((stamp, raw.ra, raw.alpha))
+        if rnd.random() < 0.2:
+            got = hold.peek(raw, stamp)
+            entries.pop()
+        else:
+            got = hold.in_force(raw, stamp)
+        assert (got.ra, got.alpha) == _naive_held([*entries, (stamp, raw.ra, raw.alpha)], raw,
+                                                  stamp, hold.clear_ns)
+    assert len(hold._seen) < 20
