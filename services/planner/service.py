@@ -249,6 +249,14 @@ class PlannerService:
             reason = "interval"
         else:
             return None
+        try:  # a start no plan can leave (on land beyond the snap, off the map) is no plan: the
+            # next fix decides again (a failed replan taken as made held off the grade change,
+            # and the plan of the grade, until the interval, the old path's α in force)
+            self.planner.cell_of(start, "start")
+        except PlanError as exc:
+            self._pub_risk.put(messages.risk_msg(r, stamp))  # as a replan's: the monitor's alert
+            self.bus.stats.reject(f"replan: {exc.code}", exc.message)
+            return None
         self._last_plan_ns = stamp
         self.state.risk = r
         return Replan(stamp, start, r, reason)

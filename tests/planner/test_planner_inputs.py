@@ -153,3 +153,21 @@ def test_inbox_overflow_is_counted_in_health_and_logged_when_it_starts(make_svc,
         put(5_002)
     assert svc.details()["inbox_dropped"] == 2_002
     assert caplog.text.count("inbox full") == 2
+
+
+def test_a_fix_on_land_or_off_the_map_is_no_decision_the_next_fix_in_water_plans(
+        make_svc) -> None:
+    # a fix in the island's middle (beyond start_snap_cells) at II: its replan failed with
+    # start_on_land but was taken as made, so the fix back in water 5 cells off the island, II
+    # too, was no grade change: the RA 0, α 0 path hugging the island stayed until the interval
+    svc = make_svc(replan_interval_s=5.0, grade_clear_s=0.0, cr_max_age_s=0.0)
+    assert feed(svc, 0.0, (20.5, 20.5), 95.0) == (0.0, "initial", 0)
+    assert feed(svc, 1.0, (100.5, 100.5)) is None  # on land: refused, counted
+    assert feed(svc, 1.2, (900.5, 10.5)) is None  # off the map: the same
+    assert rejected(svc) == {"replan: start_on_land": 1, "replan: off_map": 1}
+    assert svc.state.latest_path["risk"]["ra"] == 0 and svc.state.risk.ra == 0
+    assert feed(svc, 1.5, (85.5, 100.5)) == (1.5, "grade_change", 2)
+    assert svc.state.latest_path["risk"]["alpha"] == 0.5
+    # the interval counts from that plan, not from the refused fixes
+    assert feed(svc, 6.0, (85.5, 100.5)) is None
+    assert feed(svc, 6.5, (85.5, 100.5)) == (6.5, "interval", 2)
