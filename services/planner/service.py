@@ -110,6 +110,7 @@ class PlannerService:
         self.inbox = Inbox(10_000, "planner: inbox")
         # (arrival on the monotonic clock, query): a request that waited too long is not marched
         self.queries: queue.Queue[tuple[float, zenoh.Query]] = queue.Queue(max(1, s.query_queue))
+        self._closing = False  # the query worker has stopped: plan requests get "unavailable"
         self.clock: Callable[[], float] = time.monotonic
         self._map_alpha: float | None = None
         self._pooled = constrained_map.pool_min(self.planner.distance, s.map_max_side)
@@ -146,11 +147,17 @@ class PlannerService:
             finally:
                 query.drop()
             return
+        if self._closing:
+            self._reply_unavailable(query)
+            return
         try:
             self.queries.put_nowait((self.clock(), query))
         except queue.Full:
             self._reply_error(query, PlanError("busy", "planner busy: query queue full"))
             query.drop()
+            return
+        if self._closing:  # the worker stopped while this was queued: nobody else will answer
+            self._drain_queries()
 
     # -- the replan loop (main thread) -------------------------------------------------------
     def handle(self, topic: Any, msg: dict) -> bool:
@@ -319,6 +326,24 @@ class PlannerService:
                 self._reply_error(query, PlanError("internal", repr(exc)))
             finally:
                 query.drop()
+        # what is still queued would get no reply at all (the shore tool: "nobody answered"),
+        # and a request arriving from now on would wait in the queue for nobody
+        self._closing = True
+        self._drain_queries()
+
+    def _reply_unavailable(self, query: zenoh.Query) -> None:
+        try:
+            self._reply_error(query, PlanError("unavailable", "planner shutting down: ask again"))
+        finally:
+            query.drop()
+
+    def _drain_queries(self) -> None:
+        while True:
+            try:
+                _arrived, query = self.queries.get_nowait()
+            except queue.Empty:
+                return
+            self._reply_unavailable(query)
 
     def _answer_latest(self, query: zenoh.Query) -> None:
         with self.state.lock:

@@ -229,3 +229,25 @@ def test_swapped_alphas_are_allowed_with_a_warning(make_svc, caplog) -> None:
     with caplog.at_level(logging.WARNING, logger="services.planner.service"):
         make_svc()
     assert "alpha_small" not in caplog.text
+
+
+def test_requests_still_queued_at_shutdown_and_after_it_reply_unavailable(make_svc) -> None:
+    # they got no reply at all: the querier (usv plan) saw "nobody answered", as with no
+    # planner running, not "shutting down: ask again"
+    svc = make_svc()
+    svc.state.vessel.cell = (20.5, 20.5)
+    queued = [FakeQuery(request({"cell": [180, 180]})) for _ in range(3)]
+    for q in queued:
+        svc._on_query(q)
+    stop = threading.Event()
+    stop.set()  # SIGTERM before the worker took any of them
+    svc.serve_queries(stop)
+    late = FakeQuery(request({"cell": [180, 180]}))
+    svc._on_query(late)
+    for q in (*queued, late):
+        kind, err = q.result()
+        assert (kind, err["code"]) == ("err", "unavailable") and q.dropped, err
+    assert svc.queries.empty() and svc.state.query_errors == {"unavailable": 4}
+    latest = FakeQuery(None)  # the latest path is still a lookup
+    svc._on_query(latest)
+    assert latest.result()[1]["code"] == "no_plan"
