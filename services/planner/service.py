@@ -42,7 +42,7 @@ from usv import chart as chart_mod
 from usv.bus import Bus, Inbox
 from usv.codec import MessageError, decode, encode
 from usv.runtime import ServiceRuntime
-from usv.session import ZenohSettings
+from usv.session import Stopped, ZenohSettings, call_until_stopped
 
 NAME = "planner"
 log = logging.getLogger(__name__)
@@ -446,34 +446,29 @@ def run_until_stopped(fn: Callable[[Replan], None], job: Replan, stop: threading
     return True
 
 
-def _prepare(settings: PlannerSettings, bus: Bus, out: list, ready: threading.Event) -> None:
-    """Compile the kernels and load the chart (seconds on a cold numba cache or a 4000² chart)
-    off the main thread, so SIGTERM during start-up still exits at once."""
-    try:
-        t0 = time.monotonic()
-        planning.warm_up()  # JIT (or numba's disk cache) before the first plan
-        svc = PlannerService(settings, bus)
-        log.info("planner: kernels and chart ready in %.1f s", time.monotonic() - t0)
-        out.append(svc)
-    except Exception as exc:
-        out.append(exc)
-    finally:
-        ready.set()
+def _prepare(settings: PlannerSettings, bus: Bus) -> PlannerService:
+    """Compile the kernels and load the chart (seconds on a cold numba cache or a 4000² chart).
+    Run by ``main`` off the main thread (``call_until_stopped``), so SIGTERM during start-up
+    still exits at once: the process then ends without the interpreter's exit, which waited
+    for, or aborted in, this thread still inside OpenCV, SciPy or numba (SIGABRT, "terminate
+    called without an active exception"; or past 2 s)."""
+    t0 = time.monotonic()
+    planning.warm_up()  # JIT (or numba's disk cache) before the first plan
+    svc = PlannerService(settings, bus)
+    log.info("planner: kernels and chart ready in %.1f s", time.monotonic() - t0)
+    return svc
 
 
 def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
     with ServiceRuntime(NAME, zs) as rt:
-        out: list = []
-        ready = threading.Event()
-        threading.Thread(target=_prepare, args=(settings, rt.bus, out, ready),
-                         name="planner-prepare", daemon=True).start()
-        while not ready.wait(0.1):
-            if rt.stop.is_set():
-                return 0
-        if isinstance(out[0], Exception):
-            log.error("planner: cannot start: %s", out[0])
+        try:
+            svc = call_until_stopped(lambda: _prepare(settings, rt.bus), rt.stop,
+                                     "planner-prepare")
+        except Stopped:  # exit_process then ends the process without waiting for the thread
+            return 0
+        except Exception as exc:
+            log.error("planner: cannot start: %s", exc)
             return 1
-        svc: PlannerService = out[0]
         rt.details = svc.details
         worker = threading.Thread(target=svc.serve_queries, args=(rt.stop,),
                                   name="planner-queries", daemon=True)

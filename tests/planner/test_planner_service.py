@@ -174,3 +174,35 @@ def _compass() -> dict:
     from schemas.registry import load_schema
 
     return load_schema("compass_heading")["examples"][0]
+
+
+_SLOW_START = """
+import atexit, sys, time
+from services.planner import planning
+from services.planner.__main__ import main
+
+def slow_warm_up():  # the kernels and a 4000² chart take seconds: SIGTERM comes meanwhile
+    # a native library's teardown that waits for this busy thread at the interpreter's exit
+    # (OpenCV's, numba's): the exit then hung past the stack dump at 1.9 s, or aborted
+    # ("terminate called without an active exception", SIGABRT: 2 of 15 SIGTERMs while
+    # plymouth_4000 loaded)
+    atexit.register(time.sleep, 3.0)
+    time.sleep(60)
+
+planning.warm_up = slow_warm_up
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_sigterm_while_starting_exits_at_once_without_the_interpreters_exit(router,
+                                                                            tmp_path) -> None:
+    lagoon_chart(tmp_path / "lagoon.png")
+    log = tmp_path / "planner.log"
+    p = procs.spawn(["-c", _SLOW_START, "--connect", router, "--chart",
+                     str(tmp_path / "lagoon.png")], log=log)
+    try:
+        assert wait_until(lambda: log.exists() and "up (namespace" in log.read_text(), 60)
+        time.sleep(0.3)
+    finally:
+        elapsed = procs.stop(p)
+    assert p.returncode == 0 and elapsed < 2.0, (elapsed, log.read_text())
