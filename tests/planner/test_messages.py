@@ -89,3 +89,21 @@ def test_rounded_segment_never_clips_land(tmp_path) -> None:
     free[92:94, 87:89] = 0  # land under the unrounded segment too: not published, an error
     with pytest.raises(PlanError, match="internal"):
         messages.published_cells(wp, free)
+
+
+def test_a_lat_lon_on_the_far_side_of_the_earth_is_off_the_map_not_its_centre() -> None:
+    # enu_wgs84 drops "up": the point where the chart's vertical leaves the ellipsoid on the far
+    # side (here -50.734, 175.852) came out as the chart's centre cell, and was planned to
+    from usv.geo import GeoReference
+
+    geo = GeoReference(500, 500, 4.0, 50.3561085, -4.1477475, "enu_wgs84")
+    far = {"lat_deg": -50.73400831800993, "lon_deg": 175.8522525}
+    assert geo.contains_cell(*geo.latlon_to_cell(far["lat_deg"], far["lon_deg"]))
+    with pytest.raises(PlanError, match="far side") as err:
+        messages.position_cell(geo, far, "goal")
+    assert err.value.code == "off_map"
+    for g in (geo, GeoReference(500, 500, 4.0, 50.3561085, -4.1477475)):  # on the map: as before
+        for cell in ((0.001, 0.001), (250.5, 250.5), (499.999, 120.25)):
+            lat, lon = g.cell_to_latlon(*cell)
+            got = messages.position_cell(g, {"lat_deg": lat, "lon_deg": lon}, "goal")
+            assert got == pytest.approx(cell, abs=1e-6)
