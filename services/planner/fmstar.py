@@ -490,14 +490,17 @@ def _march_buckets(dist, height, width, g, goal, start, T, state, pool, head,
     return (UNREACHABLE if start >= 0 else REACHED), n_touched, n_frozen
 
 
-def _bucket_ring(ws: Workspace, dist: np.ndarray, g: float) -> np.ndarray:
+def _bucket_ring(ws: Workspace, dist: np.ndarray, g: float) -> np.ndarray | None:
     """The ring of bucket heads for speed gain g on this distance map (its size from the
-    largest 1/F, i.e. the smallest positive D, found once per map)."""
+    largest 1/F, i.e. the smallest positive D, found once per map); None beyond MAX_RING."""
     if ws._dmin_of is not dist:
         ws._dmin = float(_min_positive(dist.reshape(-1)))
         ws._dmin_of = dist
     f_min = min(1.0, ws._dmin * g) if math.isfinite(ws._dmin) else 1.0
     span = int(math.ceil((1.0 / f_min) / BUCKET_W)) + 3 if f_min > 0 else 3  # 3: no speed
+    if span > MAX_RING:  # the heap marches instead: no ring (it was allocated all the same,
+        # kept, and for a fixed_m d_ref of 1e10 m a MemoryError, "internal", at every λ = 0)
+        return None
     if ws._ring.shape[0] < span:
         ws._ring = np.empty(span, dtype=np.int64)
     return ws._ring[:span]
@@ -522,12 +525,12 @@ def march(ws: Workspace, dist: np.ndarray, g: float, goal_xy: tuple[int, int],
     if lam == 0.0 or start < 0:  # no heuristic (H needs a target): plain FM
         status = RETRY
         ring = _bucket_ring(ws, dist, float(g))
-        if ring.shape[0] <= MAX_RING:
+        if ring is not None:
             status, n_touched, n_frozen = _march_buckets(dist.reshape(-1), h, w, float(g),
                                                          goal, start, ws.T, ws.state,
                                                          ws.heap, ring, ws.touched, ws.abort)
         if status == RETRY:  # the pool is the heap's array; a tiny one (tests): the heap
-            ws.n_touched = n_touched if ring.shape[0] <= MAX_RING else 0
+            ws.n_touched = n_touched if ring is not None else 0
             ws.reset()
             status, n_touched, n_frozen = _march(dist.reshape(-1), h, w, float(g), goal, start,
                                                  0.0, ws.T, ws.state, ws.heap, ws.bits,

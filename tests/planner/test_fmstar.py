@@ -186,3 +186,18 @@ def test_warm_up_compiles_every_kernel() -> None:
             "missing = [k.py_func.__name__ for k in kernels if not k.signatures]\n"
             "assert not missing, missing\n")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
+
+def test_a_speed_map_too_slow_for_buckets_allocates_no_ring() -> None:
+    # F < 2e-5 (e.g. normalisation fixed_m with a huge ref_distance_m, alpha 1) marches with the
+    # heap; its bucket ring was allocated all the same and kept: 4 GB (virtual) at a d_ref of
+    # 1e8 m, a MemoryError ("internal") at every λ = 0 plan beyond
+    from usv.chart import distance_map
+
+    free = np.ones((40, 40), dtype=np.uint8)
+    free[20, 5:35] = 0  # a wall between start and goal
+    D = np.ascontiguousarray(distance_map(free), dtype=np.float64)
+    ws = fmstar.Workspace(*free.shape)
+    slow = fmstar.march(ws, D, 1e-12, (20, 35), (20, 5), 0.0)
+    assert slow.status == fmstar.REACHED and ws._ring.nbytes < 1024
