@@ -150,6 +150,21 @@ def test_a_lost_token_waits_for_the_health_queued_just_after_it(router, tmp_path
         ("service_lost", "info", {"service": "fusion", "clean": True})]
 
 
+def _raw_shutdown(monkeypatch) -> None:
+    """A stop that unsubscribes at once and writes its whole backlog raw, without a deadline
+    that a loaded machine could hit."""
+    monkeypatch.setattr(service, "SHUTDOWN_FULL_S", 0.0)
+    monkeypatch.setattr(service, "SHUTDOWN_LISTEN_S", 0.0)  # unsubscribed with the backlog queued
+    monkeypatch.setattr(service, "SHUTDOWN_DRAIN_S", 60.0)  # independent of the machine's load
+
+
+def _queue_health(mon, **fields) -> None:
+    """fusion's health message (with ``fields``) queued as if just received."""
+    health = example(HEALTH) | {"service": "fusion", **fields}
+    mon._q.append((HEALTH.key.format(service="fusion"), encode(HEALTH.schema, health),
+                   time.time_ns(), time.monotonic()))
+
+
 @pytest.mark.parametrize(("state", "backlog"), [("stopping", 0), (None, 0), ("stopping", 3000)])
 def test_a_loss_still_in_its_grace_at_the_stop_is_alerted_and_recorded(router, tmp_path,
                                                                          monkeypatch, state,
@@ -157,18 +172,14 @@ def test_a_loss_still_in_its_grace_at_the_stop_is_alerted_and_recorded(router, t
     # the whole vessel stopping at once: the monitor's own stop came within LOST_GRACE_S of a
     # service's token going, which it used to leave unjudged (no alert, nothing recorded); with
     # a backlog, the "stopping" health queued behind it must be handled before the judgement
-    monkeypatch.setattr(service, "SHUTDOWN_FULL_S", 0.0)  # the health takes the raw path too
-    monkeypatch.setattr(service, "SHUTDOWN_LISTEN_S", 0.0)  # unsubscribed with the backlog queued
-    monkeypatch.setattr(service, "SHUTDOWN_DRAIN_S", 60.0)  # independent of the machine's load
+    _raw_shutdown(monkeypatch)  # the health takes the raw path too
     rt, mon, _ = _monitor_with_backlog(router, tmp_path, backlog)
     try:
         mon._live.append(("fusion", True))
         mon.step()
         mon._live.append(("fusion", False))
         if state:
-            health = example(HEALTH) | {"service": "fusion", "state": state}
-            mon._q.append((HEALTH.key.format(service="fusion"), encode(HEALTH.schema, health),
-                           time.time_ns(), time.monotonic()))
+            _queue_health(mon, state=state)
         mon.close()
     finally:
         rt.__exit__(None, None, None)
@@ -185,15 +196,11 @@ def test_an_alert_raised_after_unsubscribing_is_recorded(router, tmp_path, monke
     # the raw path at shutdown still runs the health rules (a "stopping" health tells a clean
     # loss): a rise of a service's rejections there raises an alert, published, but it was not
     # in the recording: it comes back through the subscription, gone by then
-    monkeypatch.setattr(service, "SHUTDOWN_FULL_S", 0.0)
-    monkeypatch.setattr(service, "SHUTDOWN_LISTEN_S", 0.0)  # unsubscribed with the backlog queued
-    monkeypatch.setattr(service, "SHUTDOWN_DRAIN_S", 60.0)  # independent of the machine's load
+    _raw_shutdown(monkeypatch)
     rt, mon, _ = _monitor_with_backlog(router, tmp_path, 0)
     try:
         for rejected in ({}, {"imu_sample: malformed": 3}):
-            health = example(HEALTH) | {"service": "fusion", "rejected": rejected}
-            mon._q.append((HEALTH.key.format(service="fusion"), encode(HEALTH.schema, health),
-                           time.time_ns(), time.monotonic()))
+            _queue_health(mon, rejected=rejected)
         mon.close()
     finally:
         rt.__exit__(None, None, None)
