@@ -551,17 +551,21 @@ class FusionEngine:
         """The interval since the last fix (any verdict: the receiver's cadence, not the
         filter's) into the period estimate, and the outage threshold from it: outage_after_s,
         or outage_period_factor x the median of the last outage_period_intervals intervals if
-        more. Once a period is known, an interval beyond the threshold is an outage, not a
-        period, and is left out (a real outage must not teach a long period); before, any up to
-        reinit_gap_s counts, so a receiver slower than outage_after_s is learnt from its start."""
+        more. Once a period is known, an interval beyond factor x that period (a fix lost: two
+        periods or more; an outage) is not a period and is left out, even when outage_after_s
+        keeps the threshold above it: a real outage must not teach a long period, nor a run of
+        lost fixes a longer one step by step (1 Hz losing fixes: intervals of 2, 3, 4... s would
+        each raise the threshold enough to let the next, longer, one in). Before, any interval
+        up to reinit_gap_s counts, so a receiver slower than outage_after_s is learnt from its
+        start."""
         st = self.st
         last, st.fix_any_ns = st.fix_any_ns, t
         if last is None or not self.s.outage_period_factor > 0:
             return
         gap = t - last
         periods = st.fix_periods
-        limit = (st.outage_after_ns if len(periods) >= self._period_min
-                 else self._reinit_gap_ns)
+        limit = (self.s.outage_period_factor * statistics.median(periods)
+                 if len(periods) >= self._period_min else self._reinit_gap_ns)
         if not 0 < gap <= limit:  # 0: a duplicate
             return
         periods = (*periods[1 - self._period_keep:], gap) if self._period_keep > 1 else (gap,)

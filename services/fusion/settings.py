@@ -166,8 +166,8 @@ class FusionSettings:
     # outage_period_intervals intervals between fixes' stamps, once there are 3), so a receiver
     # slower than 1 Hz (0.2 Hz: 7.5 s) does not have every fix come "after an outage" (the CR
     # saw-toothing between fixes, the step and scatter rules never running). Once a period is
-    # known, a longer interval than the threshold is an outage and left out. At 1 Hz and
-    # faster it stays outage_after_s (up to a median of outage_after_s / this). 0: off.
+    # known, an interval longer than this x the period (a lost fix, an outage) is left out. At
+    # 1 Hz and faster it stays outage_after_s (up to a median of outage_after_s / this). 0: off.
     outage_period_factor: float = 1.5
     # How many of the latest intervals between fixes the median is taken over; at least 1.
     outage_period_intervals: int = 9

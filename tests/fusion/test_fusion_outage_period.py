@@ -179,3 +179,44 @@ def test_a_simulated_0_2_hz_receiver() -> None:
     assert outage and not [s for s in outage if 15 < s < 120 or s > 160]
     assert min(s for s in outage if s > 15) == pytest.approx(115 + 7.5)  # the last fix: 115 s
     assert eng.details()["fix_period_s"] == 5.0
+
+
+def _fixes_at(eng: FusionEngine, stamps: list[int], t1: int) -> list:
+    """_straight's vessel with fixes at the given whole seconds only."""
+    at = set(stamps)
+    return _straight(eng, 0, t1, gps_on=lambda t: round(t) in at)
+
+
+def test_lost_fixes_of_a_1_hz_receiver_do_not_teach_a_longer_period_step_by_step() -> None:
+    """A 1 Hz receiver losing more and more fixes (intervals of 2, then 3, 4, 6... s, whole
+    periods): each run of intervals the threshold let in raised it by 1.5 x, enough to let the
+    next, longer, run in; after 7 minutes a fix every 28 s was "no outage" and the threshold
+    42 s, a real outage of 40 s unreported."""
+    stamps, t = list(range(30)), 29
+    for gap in (2, 3, 4, 6, 9, 13, 19, 28):
+        for _ in range(5):
+            t += gap
+            stamps.append(t)
+    eng = FusionEngine(FusionSettings(), GEO)
+    out = _fixes_at(eng, stamps, t + 40)
+    d = eng.details()
+    assert d["outage_after_s"] == 2.5 and d["fix_period_s"] == 1.0
+    outage = [m["stamp_ns"] / NS for m in _crs(out) if m["mode"] == "outage"]
+    assert outage and min(s for s in outage if s > t) == pytest.approx(t + 2.5)
+    # every interval from 3 s on had its outage CR
+    gaps = [(a, b) for a, b in zip(stamps, stamps[1:], strict=False) if b - a >= 3]
+    assert all(any(a + 2.5 <= s < b for s in outage) for a, b in gaps)
+
+
+def test_a_lossy_1_hz_receiver_keeps_outage_after_s() -> None:
+    """70 % of a 1 Hz receiver's fixes lost at random: its intervals (whole seconds) never
+    count as its period; the threshold stayed 2.5 s, where it reached 4.5 s."""
+    rng = np.random.default_rng(1)
+    stamps = [s for s in range(400) if s < 30 or rng.random() > 0.7]
+    eng = FusionEngine(FusionSettings(), GEO)
+    highest = 0.0
+    at = set(stamps)
+    for s in range(0, 400):
+        _straight(eng, s + (0.02 if s else 0.0), s + 1, gps_on=lambda t: round(t) in at)
+        highest = max(highest, eng.details()["outage_after_s"])
+    assert highest == 2.5 and eng.details()["fix_period_s"] == 1.0
