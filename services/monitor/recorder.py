@@ -278,11 +278,21 @@ class Recorder:
 
     def _deleted(self) -> bool:
         """Is the open file gone from its folder (removed, the folder with it)? Written on, its
-        unlinked inode took every message, health said "running", and all of it was lost."""
+        unlinked inode took every message, health said "running", and all of it was lost. No
+        links left, and its path no longer naming it: some FUSE file systems report st_nlink 0
+        for every file (taken for deleted, a good file's messages were all counted lost, at
+        every flush); a rename (the path gone, the links not) is no deletion either."""
         try:
-            return os.fstat(self._file.fileno()).st_nlink == 0  # type: ignore[union-attr]
+            st = os.fstat(self._file.fileno())  # type: ignore[union-attr]
         except (OSError, ValueError, AttributeError):  # not a real file: cannot tell
             return False
+        if st.st_nlink > 0 or self.path is None:
+            return False
+        try:
+            at = os.stat(self.path)
+        except OSError:  # gone, or its folder (a file where it was): no links, as it says
+            return True
+        return (at.st_dev, at.st_ino) != (st.st_dev, st.st_ino)
 
     def _lost_file(self) -> None:
         """The open file was deleted: what it holds is lost (moved from written to dropped); a

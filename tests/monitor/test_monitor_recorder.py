@@ -290,3 +290,41 @@ def test_a_file_deleted_under_the_recorder_is_a_write_error(tmp_path) -> None:
     rec.close()
     [path] = log_dir.glob("*.mcap")
     assert [r.json()["stamp_ns"] for r in LogReader(path).records()] == [15 * 20_000_000]
+
+
+def test_a_file_system_that_says_no_links_is_not_a_deleted_file(tmp_path, monkeypatch) -> None:
+    """Some FUSE file systems report st_nlink 0 for every file (an MTP mount's did until it was
+    fixed): the file still at its path is not gone. Taken for deleted, every flush moved the
+    good file's messages to dropped, alerted, and started a new file."""
+    rec, errors = make(tmp_path)
+    assert rec.open()
+    real = os.fstat
+
+    def no_links(fd: int) -> os.stat_result:
+        st = list(real(fd))
+        st[3] = 0  # st_nlink
+        return os.stat_result(st)
+
+    monkeypatch.setattr(os, "fstat", no_links)
+    for i in range(10):
+        assert put(rec, i)
+    rec.flush()
+    assert not errors and rec.ok and (rec.written, rec.dropped) == (10, 0)
+    rec.close()
+    assert not errors and rec.written == 10
+    [path] = rec.files
+    assert len(list(LogReader(path).records())) == 10
+
+
+def test_a_file_replaced_at_its_path_is_a_deleted_one(tmp_path) -> None:
+    """Another file renamed over the open one: its inode unlinked, the path names another."""
+    rec, errors = make(tmp_path, retry_s=60.0)
+    assert rec.open()
+    for i in range(5):
+        assert put(rec, i)
+    rec.flush()
+    other = tmp_path / "other"
+    other.write_bytes(b"x")
+    os.replace(other, rec.path)
+    rec.flush()
+    assert errors and "deleted" in errors[0] and (rec.written, rec.dropped) == (0, 5)
