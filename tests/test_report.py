@@ -279,6 +279,14 @@ def test_a_file_holding_two_runs_is_reported_for_its_first_run_with_a_warning(tm
     assert "the report covers the first run only" in err
     page = out.read_text()
     assert "11 fused states" in page and "its first run only" in page
+    # usv log summary names it too (the same rule, logfiles.RunBreak): it summed both runs
+    # without a word
+    from usv import cli as usv_cli
+
+    assert usv_cli.main(["log", "summary", str(rec.files[0])]) == 0
+    out = capsys.readouterr().out
+    assert (f"more than one run: a second begins at {rec.files[0]}: usv/sim/truth stamp_ns 0 "
+            f"after {10 * S}") in out
 
 
 def test_a_fusion_clock_reset_in_a_receiver_run_is_read_whole(tmp_path, capsys) -> None:

@@ -21,7 +21,7 @@ from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from schemas.registry import ALERTS, SENSORS
+from schemas.registry import ALERTS, SENSORS, TRUTH
 from usv.codec import validate
 
 FOXGLOVE_PREFIX = "/foxglove/"  # derived channels; every other topic is a bus key
@@ -110,6 +110,30 @@ class RunStart:
             self.ns = stamp_ns
 
 
+class RunBreak:
+    """Where a second run begins in a recording (``usv report`` reads up to it, ``usv log
+    summary`` names it): the simulator's truth stamped back by more than a second (its time
+    never goes back within a run; a sensors service restarted under a monitor that kept
+    recording starts again at 0). Not fused: it goes back at a fusion ``time: reset`` (a
+    receiver's clock reset), which is the same run."""
+
+    TOLERANCE_NS = 1_000_000_000
+
+    def __init__(self) -> None:
+        self._last: tuple[int, Path] | None = None  # the truth's newest stamp, its file
+
+    def see(self, topic: str, stamp_ns: int, path: Path) -> str | None:
+        """Where the second run begins, if this message is its first; else None."""
+        if topic != TRUTH.key and not topic.endswith("/" + TRUTH.key):
+            return None
+        prev = self._last
+        if prev is not None and stamp_ns < prev[0] - self.TOLERANCE_NS:
+            after = "" if prev[1] == path else f" (after {prev[1]})"
+            return f"{path}: {topic} stamp_ns {stamp_ns} after {prev[0]}{after}"
+        self._last = (stamp_ns, path)
+        return None
+
+
 def alert_time(stamp_ns: int, start_ns: int | None) -> str:
     """An alert's time as both tools show it: seconds from the run's start, or ``none`` for
     one stamped 0 (raised before any sensor time) in a run whose clock does not start at 0."""
@@ -128,11 +152,14 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
     # service's health before any sensor time is stamped 0 (on a real receiver's clock, 1970)
     t_any = [None, None]  # of every message: a log without sensors
     start = RunStart()
+    runs, second_run = RunBreak(), None
     for path in paths:
         r = LogReader(path)
         n = 0
         for rec in r.records():
             n += 1
+            if second_run is None:
+                second_run = runs.see(rec.topic, rec.publish_time, path)
             counts[rec.topic] += 1
             schema_of[rec.topic] = rec.schema
             start.see(rec.topic, rec.publish_time)
@@ -161,6 +188,7 @@ def summarize(paths: list[Path]) -> dict[str, Any]:
             "duration_sensor_s": span(t_pub if t_pub[0] is not None else t_any),
             "sensor_start_ns": t_pub[0] if t_pub[0] is not None else t_any[0],
             "start_ns": start.ns,  # what alert times count from (RunStart)
+            "second_run": second_run,  # where one begins (RunBreak), or None
             "alerts": alerts, "alerts_refused": alerts_refused}
 
 

@@ -58,6 +58,9 @@ def _fmt_summary(s: dict) -> str:
         lines.append(f"{f['path']}: {f['messages']} messages, {state}")
     lines.append(f"{s['messages']} messages, {s['duration_wall_s']:.1f} s wall, "
                  f"{s['duration_sensor_s']:.1f} s sensor time")
+    if s["second_run"]:  # the counts and times span both: said, as the report says it
+        lines.append(f"more than one run: a second begins at {s['second_run']} (simulation "
+                     "time restarted); counts and times below span them all")
     width = max([len(k) for k in s["channels"]] or [0])
     for k, c in s["channels"].items():
         lines.append(f"  {k:<{width}}  {c['count']:>9}  {c['schema']}")

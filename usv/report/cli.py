@@ -13,7 +13,7 @@ from pathlib import Path
 from mcap.writer import MCAP0_MAGIC
 
 from schemas.registry import PUBLISHED
-from services.monitor.logfiles import LogReader, RunStart
+from services.monitor.logfiles import LogReader, RunBreak, RunStart
 from usv import chart as chart_mod
 from usv.codec import validate
 from usv.report.page import build
@@ -22,11 +22,6 @@ from usv.report.series import BUCKETS, Run
 log = logging.getLogger(__name__)
 _BY_KEY = {t.key: t.name for t in PUBLISHED}
 _SCHEMA = {t.name: t.schema for t in PUBLISHED}
-# the simulator's truth is never stamped back in a run; going back by more than this, a
-# second run begins. Not fused: it goes back at a fusion `time: reset` (a receiver's clock
-# reset, docs/fusion.md), which is the same run
-MONOTONIC = frozenset({"truth"})
-RESTART_TOLERANCE_NS = 1_000_000_000
 
 
 def _name_of(topic: str) -> str | None:
@@ -45,22 +40,17 @@ def read_messages(paths: Sequence[Path], cut: list[str] | None = None,
     schema; a file cut off by a crash is read up to the cut (its path and why go to ``cut``),
     a message the schema refuses is left out (counted by topic in ``refused``); ``start`` sees
     every message's stamp (the run's start, as ``usv log summary`` finds it). Reading ends
-    where the time of a topic that never goes back (MONOTONIC) does: a second run follows
-    (simulation time restarted); where and how goes to ``restart``."""
-    last: dict[str, tuple[int, Path]] = {}
+    where a second run begins (``RunBreak``: simulation time restarted); where and how goes to
+    ``restart``."""
+    runs = RunBreak()
     for path in paths:
         reader = LogReader(path)
         for rec in reader.records():
+            if where := runs.see(rec.topic, rec.publish_time, path):
+                if restart is not None:
+                    restart.append(where)
+                return
             name = _name_of(rec.topic)
-            if name in MONOTONIC:
-                prev = last.get(rec.topic)
-                if prev and rec.publish_time < prev[0] - RESTART_TOLERANCE_NS:
-                    if restart is not None:
-                        after = "" if prev[1] == path else f" (after {prev[1]})"
-                        restart.append(f"{path}: {rec.topic} stamp_ns {rec.publish_time} "
-                                       f"after {prev[0]}{after}")
-                    return
-                last[rec.topic] = (rec.publish_time, path)
             if start is not None:
                 start.see(rec.topic, rec.publish_time)
             if not name or (names is not None and name not in names):
