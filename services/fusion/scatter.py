@@ -85,6 +85,19 @@ def lag(chain: tuple[ChainFix, ...], lag_ns: int, speed_std: float = 0.0
     return chain[j:], Lag(k.t_ns, float(min(de * de + dn * dn, CLIP * claim)), claim)
 
 
+def window_ns(base_ns: int, period_ns: float | None) -> int:
+    """The window in force: base_ns (cr_scatter_window_s), or MIN_LAGS fix periods if longer.
+    A lag is made at each fix whose run reaches LAG_TOLERANCE x the lag back (its partner the
+    newest fix that far back, the fix before it at a period of that or more), stamped with the
+    fix: the lags are one period apart whatever the lag, MIN_LAGS of them span MIN_LAGS - 1
+    periods, and a window of MIN_LAGS periods holds them with a period's margin for jitter.
+    period_ns None (not known): base_ns. Below base_ns (1 Hz: 3 s against 10 s), base_ns as it
+    is."""
+    if period_ns is None or not MIN_LAGS * period_ns > base_ns:
+        return base_ns
+    return int(MIN_LAGS * period_ns)
+
+
 def ratio(lags: tuple[Lag, ...]) -> float | None:
     """sqrt(Σ d² / Σ claim) over the window's lags: 1 = the fixes scatter as their accuracy
     claims (with a slow bias in that accuracy, less: it cancels over the lag)."""

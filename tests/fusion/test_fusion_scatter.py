@@ -34,6 +34,27 @@ def _run(fixes: list[tuple[float, float, float, float, tuple[float, float] | Non
     return lags
 
 
+def test_the_window_in_force_holds_three_lags_at_the_fix_period() -> None:
+    base = 10 * NS
+    assert scatter.window_ns(base, None) == base  # no period known
+    assert scatter.window_ns(base, 1 * NS) == base  # 1 Hz: 3 s, the setting as it is
+    assert scatter.window_ns(base, 5 * NS) == 15 * NS  # 0.2 Hz
+    assert scatter.window_ns(base, 10 * NS) == 30 * NS  # a period over the lag: still 3
+    assert scatter.window_ns(20 * NS, 5 * NS) == 20 * NS  # a longer setting is kept
+    # the lags at 0.2 Hz (runs broken at its 7.5 s threshold): one per fix, 5 s apart (each
+    # with the fix before: 5 s >= 0.9 x 5 s); three inside (t - 15 s, t]
+    chain: tuple[scatter.ChainFix, ...] = ()
+    stamps = []
+    for k in range(8):
+        chain = scatter.extend(chain, 5 * k * NS, 10.0 * k, 0.0, 1.0, (2.0, 0.0), int(7.5 * NS))
+        chain, g = scatter.lag(chain, 5 * NS)
+        stamps += [] if g is None else [g.t_ns]
+    assert stamps == [5 * k * NS for k in range(1, 8)]
+    t = stamps[-1]
+    assert len([s for s in stamps if s > t - scatter.window_ns(base, 5 * NS)]) == 3
+    assert len([s for s in stamps if s > t - base]) == 2
+
+
 def test_motion_the_doppler_explains_is_not_scatter() -> None:
     # accelerating east: 1 m/s growing by 0.2 m/s each second; the trapezoid of the fixes'
     # velocities is the distance exactly
