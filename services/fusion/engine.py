@@ -89,7 +89,10 @@ class _State:
     cr_recent: tuple[float, ...] = ()  # the per-fix CRs inside cr_window_s
     cr_recent_ns: tuple[int, ...] = ()  # their stamps
     scatter_run: tuple[scatter.ChainFix, ...] = ()  # the fixes' unbroken run (cr_scatter_*)
-    scatter_lags: tuple[scatter.Lag, ...] = ()  # its lags inside cr_scatter_window_s
+    scatter_lags: tuple[scatter.Lag, ...] = ()  # its lags inside the scatter window in force
+    # the scatter window in force, ns: cr_scatter_window_s, or more for a slow receiver
+    # (scatter.window_ns)
+    scatter_window_ns: int = 0
     hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
     tracks_left: tuple[_TrackLeft, ...] = ()  # gate resets in cr_return_window_s, oldest first
     gated_run: int = 0  # consecutive gated fixes
@@ -152,7 +155,8 @@ class FusionEngine:
         self._outage_base_ns = settings.outage_after_s * NS
         self._period_keep = settings.outage_period_intervals
         self._period_min = min(PERIOD_MIN_INTERVALS, self._period_keep)
-        self.st = _State(outage_after_ns=self._outage_base_ns)
+        self._scatter_base_ns = int(settings.cr_scatter_window_s * NS)
+        self.st = self._fresh_state()
         self.rejected: Counter[str] = Counter()
         # non-rejection happenings: of the filter's processing (resets, restarts...), checkpointed
         # so a replay recounts them as in time order; of arrivals (replays, time resets), not
@@ -341,13 +345,18 @@ class FusionEngine:
 
     def _restart(self) -> None:
         self.kf = PositionFilter()
-        self.st = _State(outage_after_ns=self._outage_base_ns)  # the period is learnt afresh
+        self.st = self._fresh_state()  # the period is learnt afresh
         self._history.clear()
         self._late_run = 0
         self._accepted.clear()  # stamps of the old time base
         self._last_accept = ("", 0)
         self._refused.clear()
         self._fixes_refused_on_arrival = 0  # the counts restart with the state
+
+    def _fresh_state(self) -> _State:
+        """A state with no fix period known: the thresholds from the settings alone."""
+        return _State(outage_after_ns=self._outage_base_ns,
+                      scatter_window_ns=self._scatter_base_ns)
 
     def _reject(self, what: str, reason: str, once: bool = False) -> None:
         """Count a rejection (``once``: of a sensor or time base changing state, counted once per
@@ -551,8 +560,9 @@ class FusionEngine:
         """The interval since the last fix (any verdict: the receiver's cadence, not the
         filter's) into the period estimate, and the outage threshold from it: outage_after_s,
         or outage_period_factor x the median of the last outage_period_intervals intervals if
-        more. Once a period is known, an interval beyond factor x that period (a fix lost: two
-        periods or more; an outage) is not a period and is left out, even when outage_after_s
+        more; and the scatter window from that median (scatter.window_ns). Once a period is
+        known, an interval beyond factor x that period (a fix lost: two periods or more; an
+        outage) is not a period and is left out, even when outage_after_s
         keeps the threshold above it: a real outage must not teach a long period, nor a run of
         lost fixes a longer one step by step (1 Hz losing fixes: intervals of 2, 3, 4... s would
         each raise the threshold enough to let the next, longer, one in). Before, any interval
@@ -571,8 +581,9 @@ class FusionEngine:
         periods = (*periods[1 - self._period_keep:], gap) if self._period_keep > 1 else (gap,)
         st.fix_periods = periods
         if len(periods) >= self._period_min:
-            st.outage_after_ns = max(self._outage_base_ns,
-                                     self.s.outage_period_factor * statistics.median(periods))
+            period = statistics.median(periods)
+            st.outage_after_ns = max(self._outage_base_ns, self.s.outage_period_factor * period)
+            st.scatter_window_ns = scatter.window_ns(self._scatter_base_ns, period)
 
     def _gps(self, msg: dict, t: int) -> list[Output]:
         st = self.st
@@ -733,7 +744,7 @@ class FusionEngine:
         if not self.s.cr_scatter_pct > 0:
             return None, None
         st = self.st
-        lo = t - int(self.s.cr_scatter_window_s * NS)
+        lo = t - st.scatter_window_ns
         if st.scatter_lags and st.scatter_lags[0].t_ns <= lo:
             st.scatter_lags = tuple(g for g in st.scatter_lags if g.t_ns > lo)
         r = scatter.ratio(st.scatter_lags)
@@ -1001,6 +1012,8 @@ class FusionEngine:
                 # known yet)
                 "outage_after_s": st.outage_after_ns / NS,
                 "fix_period_s": statistics.median(st.fix_periods) / NS if known else None,
+                # the fixes' scatter window in force (cr_scatter_window_s, or 3 fix periods)
+                "scatter_window_s": st.scatter_window_ns / NS,
                 "fixes_used": st.fixes_used, "fixes_rejected": self.fixes_rejected,
                 "predicts": st.predicts, "cr_last": st.cr_last,
                 "heading_source": self._heading_source(st.t_last or 0)[0],

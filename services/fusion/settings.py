@@ -130,8 +130,8 @@ class FusionSettings:
     # The fixes' scatter (docs/fusion.md): the CR is capped at 100 less this many points for each
     # unit of the scatter ratio above cr_scatter_free (the ratio of what the fixes moved over
     # cr_scatter_lag_s that their own speed and course do not explain, over the last
-    # cr_scatter_window_s, to what their reported accuracy allows); 0: off. None: from
-    # cr_profile (paper 0; calibrated 10).
+    # cr_scatter_window_s, or 3 fix periods if longer, to what their reported accuracy allows);
+    # 0: off. None: from cr_profile (paper 0; calibrated 10).
     cr_scatter_pct: float | None = None
     cr_scatter_free: float = 0.5
     cr_scatter_lag_s: float = 5.0

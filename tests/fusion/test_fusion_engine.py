@@ -17,9 +17,11 @@ from usv.geo import wrap360
 
 
 def _straight(eng: FusionEngine, t0: float, t1: float, *, gps_on=lambda t: True, imu_on=True,
-              compass_on=True, offset=(0.0, 0.0), accel_bias=0.0, course=True) -> list:
+              compass_on=True, offset=(0.0, 0.0), accel_bias=0.0, course=True,
+              north=lambda t: 0.0, acc: float | None = 2.5) -> list:
     """Vessel heading 90° (east) at 2 m/s; IMU 50 Hz (reading ``accel_bias`` forward), compass
-    10 Hz, GPS 1 Hz (with speed and course unless ``course`` is false)."""
+    10 Hz, GPS 1 Hz (with speed and course unless ``course`` is false; ``north``(t) added to
+    the fix's north, ``acc`` its accuracy)."""
     out = []
     for k in range(round(t0 * 50), round(t1 * 50) + 1):
         t = k / 50
@@ -29,7 +31,8 @@ def _straight(eng: FusionEngine, t0: float, t1: float, *, gps_on=lambda t: True,
             out += eng.handle(IMU, imu(t, accel_bias))
         if k % 50 == 0 and gps_on(t):
             vel = {"speed_mps": 2.0, "course_deg": 90.0} if course else {}
-            out += eng.handle(GPS, gps(t, 2.0 * t + offset[0], offset[1], **vel))
+            out += eng.handle(GPS, gps(t, 2.0 * t + offset[0], offset[1] + north(t), acc,
+                                       **vel))
     return out
 
 

@@ -65,11 +65,22 @@ def test_a_jump_at_0_2_hz_is_held_and_its_return_ends_the_hold() -> None:
     assert back and all(m["cap_pct"] is None for m in back) and back[-1]["cr_pct"] > 80.0
 
 
-def test_the_fixes_scatter_is_measured_at_0_2_hz() -> None:
-    # a window of 20 s: the default 10 s holds two 5 s lags, one fewer than a ratio needs
+def test_the_fixes_scatter_is_measured_at_0_2_hz_with_the_default_window() -> None:
+    """Fixes claiming 1 m that alternate 1.5 m either side of the track: each 5 s lag moved 3 m
+    the Doppler does not explain (d² 9 m² against a claim of 2 (1 + 1 + 0.5²) = 4.5 m²), r √2.
+    The default 10 s window held two 5 s lags, one fewer than a ratio needs: no ratio, no cap;
+    the window in force is now three periods (15 s)."""
+    eng = FusionEngine(FusionSettings(), GEO)
+    out = _slow(eng, 0, 120, north=lambda t: 1.5 if round(t) % 10 else -1.5, acc=1.0)
+    fixes = [m for m in _crs(out) if m["mode"] == "update" and m["stamp_ns"] >= 40 * NS]
+    assert fixes and all(m["scatter_ratio"] == pytest.approx(2.0 ** 0.5) for m in fixes)
+    assert all(m["scatter_cap_pct"] == pytest.approx(100 - 10 * (2.0 ** 0.5 - 0.5))
+               and m["cr_pct"] <= m["scatter_cap_pct"] for m in fixes)
+    assert eng.details()["scatter_window_s"] == 15.0
+    # a longer setting is kept
     eng = FusionEngine(FusionSettings(cr_scatter_window_s=20.0), GEO)
-    crs = _crs(_slow(eng, 0, 120))
-    assert all(m["scatter_ratio"] is not None for m in crs if m["stamp_ns"] >= 40 * NS)
+    _slow(eng, 0, 60)
+    assert eng.details()["scatter_window_s"] == 20.0
 
 
 @pytest.mark.parametrize("hz", [1, 5, 10, 25, 50])
@@ -159,7 +170,9 @@ def test_bad_period_settings_are_refused(bad: dict) -> None:
 
 
 def test_a_simulated_0_2_hz_receiver() -> None:
-    """The default scenario (its outage 120-150 s) with the simulated GPS at 0.2 Hz."""
+    """The default scenario (its outage 120-150 s) with the simulated GPS at 0.2 Hz; near land
+    (95-115 s) its multipath scatters the fixes beyond their claim, which the scatter window of
+    three periods measures with the default settings (the 10 s setting: never a ratio)."""
     from bench.fusion_cr import PATH_XY
     from schemas.registry import TRUTH
     from services.sensors.settings import SensorsSettings
@@ -170,15 +183,24 @@ def test_a_simulated_0_2_hz_receiver() -> None:
     ss = SensorsSettings(scenario="scenarios/degraded_default.toml", seed=0, gps_hz=0.2)
     ch = chart_mod.load(ss.chart)
     eng = FusionEngine(FusionSettings(), ch.geo)
-    outage = []
+    crs = []
     path = [ch.geo.cell_to_en(x + 0.5, y + 0.5) for x, y in PATH_XY]
     for topic, msg in run_sim(Simulation(ss, ch), 200.0, path_en=path):
         if topic is not TRUTH:
-            outage += [m["stamp_ns"] / NS for t, m in eng.handle(topic, msg)
-                       if t is CR and m["mode"] == "outage"]
+            crs += [m for t, m in eng.handle(topic, msg) if t is CR]
+    outage = [m["stamp_ns"] / NS for m in crs if m["mode"] == "outage"]
     assert outage and not [s for s in outage if 15 < s < 120 or s > 160]
     assert min(s for s in outage if s > 15) == pytest.approx(115 + 7.5)  # the last fix: 115 s
     assert eng.details()["fix_period_s"] == 5.0
+    # a ratio at every fix from the third lag on (the lags from 15 s: the period known), and
+    # after the outage from the third lag of the new run (fixes from 150 s)
+    fixes = {m["stamp_ns"] / NS: m for m in crs if m["mode"] == "update"}
+    assert all((m["scatter_ratio"] is not None) == (25 <= s <= 115 or s >= 165)
+               for s, m in fixes.items())
+    near_land = [fixes[s] for s in (100.0, 105.0, 110.0)]
+    assert all(m["scatter_ratio"] > 1.0 and m["cr_pct"] <= m["scatter_cap_pct"] < 95.0
+               for m in near_land)
+    assert eng.details()["scatter_window_s"] == 15.0
 
 
 def _fixes_at(eng: FusionEngine, stamps: list[int], t1: int) -> list:
