@@ -113,6 +113,7 @@ class _State:
     outage_after_ns: float = 0.0
     fix_any_ns: int | None = None  # stamp of the last fix of any verdict (the fix period)
     fix_periods: tuple[int, ...] = ()  # the last intervals between fixes taken as periods, ns
+    fix_period_ns: float | None = None  # their median once there are enough: the fix period
     fixes_used: int = 0
     fixes_rejected: int = 0
     predicts: int = 0
@@ -574,14 +575,14 @@ class FusionEngine:
             return
         gap = t - last
         periods = st.fix_periods
-        limit = (self.s.outage_period_factor * statistics.median(periods)
-                 if len(periods) >= self._period_min else self._reinit_gap_ns)
+        limit = (self._reinit_gap_ns if st.fix_period_ns is None
+                 else self.s.outage_period_factor * st.fix_period_ns)
         if not 0 < gap <= limit:  # 0: a duplicate
             return
         periods = (*periods[1 - self._period_keep:], gap) if self._period_keep > 1 else (gap,)
         st.fix_periods = periods
         if len(periods) >= self._period_min:
-            period = statistics.median(periods)
+            st.fix_period_ns = period = statistics.median(periods)
             st.outage_after_ns = max(self._outage_base_ns, self.s.outage_period_factor * period)
             st.scatter_window_ns = scatter.window_ns(self._scatter_base_ns, period)
 
@@ -1006,12 +1007,11 @@ class FusionEngine:
 
     def details(self) -> dict:
         st = self.st
-        known = len(st.fix_periods) >= self._period_min and self.s.outage_period_factor > 0
         return {"initialized": self.kf.initialized, "mode": "imu" if st.imu_active else "cv",
                 # the outage threshold in force, and the fix period it came from (None: none
                 # known yet)
                 "outage_after_s": st.outage_after_ns / NS,
-                "fix_period_s": statistics.median(st.fix_periods) / NS if known else None,
+                "fix_period_s": None if st.fix_period_ns is None else st.fix_period_ns / NS,
                 # the fixes' scatter window in force (cr_scatter_window_s, or 3 fix periods)
                 "scatter_window_s": st.scatter_window_ns / NS,
                 "fixes_used": st.fixes_used, "fixes_rejected": self.fixes_rejected,
