@@ -340,6 +340,19 @@ def test_usv_up_refuses_an_unknown_service(tmp_path, only: str, says: str, capsy
     assert not (tmp_path / "router.log").exists()
 
 
+@pytest.mark.parametrize("ns", ["boat/*", "a#b"])
+def test_usv_up_refuses_a_namespace_that_is_no_key_prefix(tmp_path, ns: str, capsys) -> None:
+    # the router and every service started, and each service then exited 2 on its own
+    from usv import up
+
+    with pytest.raises(SystemExit) as exc:
+        up.main(["--namespace", ns, "--port", str(procs.free_port()), "--quiet",
+                 "--log-dir", str(tmp_path)])
+    assert exc.value.code == 2
+    assert f"--namespace {ns!r} is not a key prefix" in capsys.readouterr().err
+    assert not (tmp_path / "router.log").exists()
+
+
 @pytest.mark.parametrize("duration", ["nan", "-5", "0", "x"])
 def test_usv_up_refuses_a_duration_that_is_not_one(tmp_path, duration: str, capsys) -> None:
     # NaN or a negative duration started the vessel and stopped it at once, exit 0

@@ -93,8 +93,9 @@ class Overflow:
     def queued(self, size: int) -> None:
         """A message was queued; ``size``: the queue's length now."""
         # half, or for a queue of one: a put found room, so it had drained (1 // 2 is 0: never)
-        if self.active and size <= max(self.maxsize // 2, 1):
-            self.active = False
+        with self._lock:  # against a drop() on another of Zenoh's threads
+            if self.active and size <= max(self.maxsize // 2, 1):
+                self.active = False
 
 
 class Inbox:

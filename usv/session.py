@@ -87,6 +87,11 @@ class ZenohSettings:
                              f"not a key prefix: {why}")
 
 
+def zerror_reason(exc: zenoh.ZError) -> str:
+    """A ZError's text without the Rust source location Zenoh appends."""
+    return str(exc).split(" at ")[0]
+
+
 def namespace_error(ns: str) -> str | None:
     """Why ``ns`` cannot prefix one vessel's keys, or None: Zenoh's key-expression rules
     (``a#b``, ``boat//1``: a traceback at the first key otherwise) and no wildcard (``boat/*``
@@ -96,7 +101,7 @@ def namespace_error(ns: str) -> str | None:
     try:
         zenoh.KeyExpr(f"{ns}/usv")
     except zenoh.ZError as exc:
-        return str(exc).split(" at ")[0].split(": ", 1)[-1]
+        return zerror_reason(exc).split(": ", 1)[-1]
     if "*" in ns:
         return "a wildcard names no one vessel"
     return None

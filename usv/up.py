@@ -26,7 +26,13 @@ from usv import procs
 from usv import settings as settings_mod
 from usv.bus import Bus
 from usv.entry import seconds, setup_logging
-from usv.session import ZenohSettings, close_session, exit_process, open_session
+from usv.session import (
+    ZenohSettings,
+    close_session,
+    exit_process,
+    namespace_error,
+    open_session,
+)
 from usv.signals import stop_on_signals
 
 SERVICES = settings_mod.SERVICES
@@ -136,6 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if bad := [n for n in only if n not in SERVICES]:
         p.error(f"--only: no service {', '.join(map(repr, bad))} (services: "
                 f"{', '.join(SERVICES)})")
+    if why := namespace_error(args.namespace.strip("/")):  # each service would exit 2
+        p.error(f"--namespace {args.namespace!r} is not a key prefix: {why}")
     setup_logging("WARNING")
 
     log_dir = Path(args.log_dir).resolve()

@@ -579,7 +579,7 @@ class FusionEngine:
                  else self.s.outage_period_factor * st.fix_period_ns)
         if not 0 < gap <= limit:  # 0: a duplicate
             return
-        periods = (*periods[1 - self._period_keep:], gap) if self._period_keep > 1 else (gap,)
+        periods = (*periods, gap)[-self._period_keep:]
         st.fix_periods = periods
         if len(periods) >= self._period_min:
             st.fix_period_ns = period = statistics.median(periods)

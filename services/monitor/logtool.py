@@ -44,6 +44,7 @@ from usv.session import (
     exit_process,
     open_session,
     zenoh_settings_from_args,
+    zerror_reason,
 )
 from usv.signals import SignalStop
 
@@ -188,7 +189,7 @@ def _replay_until_stopped(args: argparse.Namespace, stop: SignalStop) -> int:
         return stop.rc
     except zenoh.ZError as exc:
         sys.stderr.write(f"usv log replay: cannot connect to {', '.join(zs.connect)}: "
-                         f"{str(exc).split(' at ')[0]}\n")
+                         f"{zerror_reason(exc)}\n")
         return 5
     t0 = time.monotonic()
     try:

@@ -159,7 +159,6 @@ class Monitor:
                                                             self.rules.now_ns)))
         # (key, payload, receive time: wall ns for the file, monotonic s for the flush deadline)
         self._q: collections.deque[tuple[str, bytes, int, float]] = collections.deque()
-        self._queue_max = s.queue_max
         self.overflow = Overflow("monitor: sample queue", s.queue_max)
         self._live: collections.deque[tuple[str, bool]] = collections.deque()
         self._live_due: collections.deque[tuple[float, str, bool]] = collections.deque()
@@ -183,7 +182,7 @@ class Monitor:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         q = self._q
-        if len(q) >= self._queue_max:
+        if len(q) >= self.overflow.maxsize:
             self.overflow.drop()
             return
         self.received += 1

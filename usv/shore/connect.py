@@ -33,6 +33,7 @@ from usv.session import (
     endpoint_error,
     exit_process,
     namespace_error,
+    zerror_reason,
 )
 from usv.signals import SignalStop
 
@@ -184,7 +185,7 @@ def open_session(s: ShoreSettings) -> zenoh.Session:
                               else DEFAULT_ROUTER)
         raise ConnectionError(
             f"cannot connect to {where}: refused or unreachable (wrong endpoint, credentials, "
-            f"CA or protocol?) [{_reason(exc)}]") from None
+            f"CA or protocol?) [{zerror_reason(exc)}]") from None
 
 
 # the TLS files a client config names (--ca, USV_SHORE_CA or the --zenoh-config file's)
@@ -209,15 +210,10 @@ def check_tls_files(conf: zenoh.Config,
             raise ValueError(f"{what} {path}: {exc.strerror or exc}") from None
 
 
-def _reason(exc: zenoh.ZError) -> str:
-    """A ZError's text without the Rust source location Zenoh appends."""
-    return str(exc).split(" at ")[0]
-
-
 def _config_error(exc: zenoh.ZError) -> str:
     """Why Zenoh refused a config file, without the source line its JSON5 parser quotes: that
     line can be the one holding the password."""
-    text = _reason(exc)
+    text = zerror_reason(exc)
     syntax = re.search(r"-->\s*(\d+):(\d+).*?=\s*(.+)", text, re.S)
     if syntax:
         return f"line {syntax[1]}, column {syntax[2]}: {syntax[3].strip()}"
