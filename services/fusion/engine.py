@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
-from services.fusion import confidence, scatter
+from services.fusion import confidence, offset, scatter
 from services.fusion.filter import FixResult, PositionFilter, mahalanobis2
 from services.fusion.settings import FusionSettings
 from usv.geo import GeoReference, wrap360
@@ -93,6 +93,7 @@ class _State:
     # the scatter window in force, ns: cr_scatter_window_s, or more for a slow receiver
     # (scatter.window_ns)
     scatter_window_ns: int = 0
+    level: offset.Level | None = None  # the fixes' level of their current run (cr_offset_*)
     hold_until_ns: int | None = None  # CR capped at the worst band until then (gate reset)
     tracks_left: tuple[_TrackLeft, ...] = ()  # gate resets in cr_return_window_s, oldest first
     gated_run: int = 0  # consecutive gated fixes
@@ -191,6 +192,7 @@ class FusionEngine:
         self._once = {"gap_reinit": self._reject_gap, "compass_silent": self._reject_compass_silent,
                       "imu_stopped": self._reject_imu_stopped}
         # the fixes' steps feed only these rules, and need the gate (no gate: no reset)
+        self._offset_used = settings.cr_offset_pct > 0 and settings.cr_tolerance_m > 0
         self._steps_used = settings.gate_sigma > 0 and bool(
             settings.cr_release_by_step or settings.cr_hold_needs_step
             or settings.cr_step_hold_to_return)
@@ -616,6 +618,11 @@ class FusionEngine:
         r = np.eye(2) * (std * std)
         if self.s.cr_scatter_pct > 0:
             self._scatter_add(v_fix, t, z, std * std)
+        if self._offset_used and v_fix is not None and math.hypot(
+                float(v_fix[0]), float(v_fix[1])) >= self.s.cr_offset_min_speed_mps:
+            st.level = offset.extend(st.level, t, float(z[0]), float(z[1]), std * std,
+                                     (float(v_fix[0]), float(v_fix[1])), st.outage_after_ns,
+                                     self.s.cr_offset_window_s, self.s.gate_sigma)
         if not self.kf.initialized or st.reinit:
             self._start(msg, t, z, r, v_fix)
             return [self._fused()]
@@ -681,7 +688,7 @@ class FusionEngine:
         cr_fix, comps = confidence.confidence(res.mu_p, res.mu_m, res.mu_f, res.cov_p,
                                               res.cov_m, self.s.cr_weights, self.s.cr_k,
                                               self._bands)
-        cr, caps = self._capped(t, self._window(t, cr_fix))
+        cr, caps = self._capped(t, self._window(t, cr_fix), self._offset(t))
         st.cr_last = cr  # a rejected fix lowers the CR the outage rule starts from, too
         st.cr_last_method = cr_fix
         out = [self._fused()]
@@ -707,18 +714,31 @@ class FusionEngine:
         st.cr_recent = (*st.cr_recent[cut:], cr_fix)
         return sum(st.cr_recent) / len(st.cr_recent)
 
-    def _capped(self, t: int, cr: float) -> tuple[float, dict]:
+    def _capped(self, t: int, cr: float, offset_m: float | None = None
+                ) -> tuple[float, dict]:
         """``cr`` under our caps at t (docs/fusion.md: the gate-reset hold, the fixes' scatter,
-        the estimate's spread), and the message fields that show each (None: not in force)."""
+        the estimate's spread, its offset from the fixes' level: None between fixes), and the
+        message fields that show each (None: not in force)."""
         ratio, scatter_cap = self._scatter_cap(t)
         spread = self._spread()
         tol = self.s.cr_tolerance_m
         accuracy_cap = confidence.within(spread, tol, self.s.cr_worst_pct) if tol > 0 else None
+        offset_cap = offset.cap(offset_m, tol, self.s.cr_offset_pct, self.s.cr_worst_pct)
         hold_cap = self._cap(t)
-        for c in (hold_cap, scatter_cap, accuracy_cap):
+        for c in (hold_cap, scatter_cap, accuracy_cap, offset_cap):
             cr = cr if c is None else min(cr, c)
         return cr, {"cap_pct": hold_cap, "scatter_ratio": ratio, "scatter_cap_pct": scatter_cap,
-                    "sigma_est_m": spread, "accuracy_cap_pct": accuracy_cap}
+                    "sigma_est_m": spread, "accuracy_cap_pct": accuracy_cap,
+                    "offset_m": offset_m, "offset_cap_pct": offset_cap}
+
+    def _offset(self, t: int) -> float | None:
+        """The estimate's offset from the fixes' level at this fix (offset.py); None: off, or
+        this fix not in the level (no usable velocity)."""
+        level = self.st.level
+        if not self._offset_used or level is None or level.t_ns != t:
+            return None
+        x = self.kf.x
+        return offset.offset(level, float(x[0, 0]), float(x[1, 0]))
 
     def _spread(self) -> float:
         """σ(P_pos), not below cr_spread_floor of the last fused fix's 1-sigma: the filter takes

@@ -18,14 +18,14 @@ CR_PROFILES: dict[str, dict[str, float | bool | None]] = {
               "cr_release_on_return": False, "cr_window_s": 0.0, "outage_k": None,
               "cr_hold_needs_step": False, "cr_step_hold_to_return": False,
               "cr_release_by_step": False, "cr_scatter_pct": 0.0,
-              "cr_tolerance_m": 0.0},
+              "cr_tolerance_m": 0.0, "cr_offset_pct": 0.0},
     # k: Rayleigh 90 % quantile, sqrt(-2 ln(1 - 0.9)); hold and window: docs/fusion.md
     "calibrated": {"cr_k": math.sqrt(-2.0 * math.log(0.1)), "cr_reset_hold_s": 60.0,
                    "cr_hold_after_outage": False, "cr_release_on_return": True,
                    "cr_window_s": 5.0, "outage_k": 1.0,
                    "cr_hold_needs_step": False, "cr_step_hold_to_return": False,
                    "cr_release_by_step": True, "cr_scatter_pct": 10.0,
-                   "cr_tolerance_m": 5.0},
+                   "cr_tolerance_m": 5.0, "cr_offset_pct": 20.0},
 }
 
 
@@ -131,7 +131,7 @@ class FusionSettings:
     # unit of the scatter ratio above cr_scatter_free (the ratio of what the fixes moved over
     # cr_scatter_lag_s that their own speed and course do not explain, over the last
     # cr_scatter_window_s, or 3 fix periods if longer, to what their reported accuracy allows);
-    # 0: off. None: from cr_profile (paper 0; calibrated 10).
+    # 0: off. None: from cr_profile (paper 0; calibrated 20).
     cr_scatter_pct: float | None = None
     cr_scatter_free: float = 0.5
     cr_scatter_lag_s: float = 5.0
@@ -149,6 +149,17 @@ class FusionSettings:
     # reported 1-sigma: the filter's own σ at 1 Hz is 0.28-0.47 of it, and shrinks at faster
     # rates as if the fixes' errors were independent, which they rarely are (docs/fusion.md).
     cr_spread_floor: float = 1.0 / 3.0
+    # The estimate's offset from its fixes' level (docs/fusion.md): the CR is capped at 100 less
+    # this many points for each cr_tolerance_m of distance between the estimate and where its
+    # fixes, carried along their own speed and course, have been over the last
+    # cr_offset_window_s (a run of them breaks at a gap or a step beyond gate_sigma); 0: off, as
+    # is cr_tolerance_m = 0. None: from cr_profile (paper 0; calibrated 20).
+    cr_offset_pct: float | None = None
+    cr_offset_window_s: float = 120.0
+    # ...from fixes at least this fast only (a slower one is left out of the level, so a vessel
+    # that stops breaks its run): below it a receiver's course, and so its velocity, is mostly
+    # noise that the level would integrate, m/s.
+    cr_offset_min_speed_mps: float = 0.5
     # Weights w_i of CR(1..3); normalised to sum 1.
     cr_weights: list[float] = field(default_factory=lambda: [1 / 3, 1 / 3, 1 / 3])
     # Fig. 5 bands: CR at RE(i,1) (= min(re_g) of Table III), at RE(i,2), and the flat worst
@@ -264,13 +275,14 @@ class FusionSettings:
         require(self, "positive", (
             "gps_std_m", "min_accuracy_m", "max_accuracy_m", "init_vel_std_mps", "max_speed_mps",
             "cr_k", "outage_k", "outage_cr_period_s", "switch_interval_s",
-            "cr_scatter_lag_s", "cr_scatter_window_s", "max_accel_mps2"))
+            "cr_scatter_lag_s", "cr_scatter_window_s", "cr_offset_window_s", "max_accel_mps2"))
         require(self, "non-negative", (
             "accel_noise_mps2", "cv_accel_noise_mps2", "reorder_window_s", "max_lead_s",
             "imu_timeout_s", "compass_timeout_s", "outage_after_s", "outage_period_factor",
             "min_course_speed_mps", "frozen_after_m", "frozen_min_speed_mps", "cr_scatter_pct",
+            "cr_offset_min_speed_mps",
             "cr_scatter_free", "cr_tolerance_m", "cr_scatter_speed_std_mps", "cr_spread_floor",
-            "cr_reset_hold_s", "cr_window_s", "cr_return_window_s"))
+            "cr_reset_hold_s", "cr_window_s", "cr_return_window_s", "cr_offset_pct"))
         require(self, "count", ("resync_after", "gate_reset_after"))  # 0: act on every message
         require(self, "count", ("outage_period_intervals",))
         require_in(self, ("magnetic_variation_deg",), -180.0, 180.0)
