@@ -4,12 +4,15 @@ near land, an outage, a position jump, a compass disturbance), through the fusio
 Prints Spearman's rho between CR and the true position error of the fused estimate at each CR
 message, and the ROC AUC of (100 - CR) for detecting "true error > 2x nominal GPS error", against
 a naive baseline: confidence from the covariance trace alone (-sigma(P_pos)). Beside them, two
-bounds no CR can pass in practice: a perfect yes/no detector of those samples, and an oracle that
-knows every part of the fused error but the simulated receiver's wandering bias (read from the
-simulator), which no input observes: it ranks by |fused error - bias|. With --state-bound K, a
-third: a score that knows the degradation state exactly (where, when and how much multipath, the
-outage, the jump) but no noise of this run: the mean true error at each stamp over K runs of
-other seeds (the same path and schedule; the simulated vessel steers by its true state).
+reference scores: a perfect yes/no detector of those samples, and an oracle that knows every part
+of the fused error but the simulated receiver's wandering bias (read from the simulator): it
+ranks by |fused error - bias|. Neither is a bound a CR cannot pass: the first is binary, and the
+bias's wander over minutes, unlike its level, shows in the fixes' Doppler track (the offset rule,
+docs/fusion.md), which the second ignores. With --state-bound K, a third: a score that knows the
+degradation state exactly (where, when and how much multipath, the outage, the jump) but no noise
+of this run: the mean true error at each stamp over K runs of other seeds (the same path and
+schedule; the simulated vessel steers by its true state). Per run, the mean CR of the healthy
+update samples: what the CR costs where nothing is wrong.
 Goal (issue 4): rho <= -0.6 and AUC >= 0.85.
 
     python bench/fusion_cr.py [--duration 600] [--seed 0 [1 2 ...]] [--set fusion_setting=value ...]
@@ -92,7 +95,7 @@ def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> di
 
     err = [math.hypot(e - truth_at(t)[0], n - truth_at(t)[1]) for t, _, _, e, n, *_ in samples]
     # the fused error less the receiver's bias (which the filter passes nearly whole: τ 120 s):
-    # every part of the error but the one no input observes
+    # every part of the error but the one no single fix observes
     unbiased = [math.hypot(e - truth_at(t)[0] - be, n - truth_at(t)[1] - bn)
                 for t, _, _, e, n, _, be, bn in samples]
     raw = [math.hypot(e - truth_at(t)[0], n - truth_at(t)[1]) for t, e, n in fixes]
@@ -107,7 +110,7 @@ def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> di
 def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
     """Print the run's numbers; returns (rho, AUC, naive rho, naive AUC, the perfect detector's
     rho, the all-but-bias oracle's rho, the state-known score's rho: NaN without d["expected"],
-    the rho of the CR tied in the good band)."""
+    the rho of the CR tied in the good band, the mean CR of the healthy update samples)."""
     err_a, cr_a, naive_a, modes = d["err"], d["cr"], -d["sigma"], d["mode"]
     raw, nominal = d["raw"], d["nominal"]
     fused_upd = err_a[modes == "update"]
@@ -128,7 +131,10 @@ def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
     # floor (Table III's min(re_g)) all tied, as a CR that read 100 for every good fix would be
     tied = np.minimum(cr_a, d["good_floor"])
     rho_t = spearmanr(tied, err_a).statistic
-    out = (rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s, rho_t)
+    # what the CR costs where nothing is wrong: its mean over the healthy update samples
+    ok = ~bad & (modes == "update")
+    cr_ok = float(cr_a[ok].mean()) if ok.any() else math.nan
+    out = (rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s, rho_t, cr_ok)
     if not verbose:
         return out
     print(f"filter sanity: raw fix error RMS / median {math.sqrt(float(np.mean(raw ** 2))):.2f}"
@@ -156,10 +162,9 @@ def report(d: dict, verbose: bool = True) -> tuple[float, ...]:
               "(-mean error at the stamp over other seeds' runs)")
     # ...and the CR among the healthy update samples (true error below the threshold), which
     # that argument says it cannot rank
-    ok = ~bad & (modes == "update")
     rho_h = spearmanr(cr_a[ok], err_a[ok]).statistic
     print(f"{'healthy updates only':24}{rho_h:>14.3f}{'':>10}  (n {int(ok.sum())}: CR vs error "
-          "where error <= threshold)")
+          f"where error <= threshold; their mean CR {cr_ok:.1f} %)")
     print(f"{'CR tied in the good band':24}{rho_t:>14.3f}"
           f"{roc_auc(bad, -tied):>10.3f}  (every CR >= {d['good_floor']:g} % counted as one)")
     # where rho is decided: the CR's own values dealt out again in the error's order within one
@@ -229,13 +234,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"summary {a.scenario} {' '.join(a.set)}")
         print(f"{'seed':>6}{'CR rho':>9}{'CR AUC':>9}{'naive rho':>11}{'naive AUC':>11}"
               f"{'rho bounds: yes/no':>20}{'all but bias':>14}{'state known':>13}"
-              f"{'CR tied':>9}")
-        for seed, rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s, rho_t in rows:
+              f"{'CR tied':>9}{'healthy CR':>12}")
+        for seed, rho, auc, rho_n, auc_n, rho_o, rho_u, rho_s, rho_t, cr_ok in rows:
             print(f"{seed:>6}{rho:>9.3f}{auc:>9.3f}{rho_n:>11.3f}{auc_n:>11.3f}{rho_o:>20.3f}"
-                  f"{rho_u:>14.3f}{rho_s:>13.3f}{rho_t:>9.3f}")
+                  f"{rho_u:>14.3f}{rho_s:>13.3f}{rho_t:>9.3f}{cr_ok:>12.1f}")
         m = np.array([r[1:] for r in rows]).mean(axis=0)
         print(f"{'mean':>6}{m[0]:>9.3f}{m[1]:>9.3f}{m[2]:>11.3f}{m[3]:>11.3f}{m[4]:>20.3f}"
-              f"{m[5]:>14.3f}{m[6]:>13.3f}{m[7]:>9.3f}")
+              f"{m[5]:>14.3f}{m[6]:>13.3f}{m[7]:>9.3f}{m[8]:>12.1f}")
     return 0
 
 

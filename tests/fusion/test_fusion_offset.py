@@ -38,7 +38,7 @@ def test_the_level_of_fixes_on_their_doppler_track_is_where_the_run_began() -> N
     fixes = [(t, 10.0 + 3.0 + t + 0.05 * t * t, -5.0 + 2.0 * t, (1.0 + 0.1 * t, 2.0))
              for t in range(40)]
     levels = _levels(fixes)
-    for (t, e, n, _), lv in zip(fixes, levels, strict=True):
+    for (_t, e, n, _), lv in zip(fixes, levels, strict=True):
         assert (lv.mean_east, lv.mean_north) == pytest.approx((13.0, -5.0), abs=1e-9)
         assert offset.offset(lv, e, n) == pytest.approx(0.0, abs=1e-9)
         assert offset.offset(lv, e - 3.0, n) == pytest.approx(3.0)
@@ -172,3 +172,30 @@ def test_no_offset_without_a_usable_velocity_or_in_the_paper_profile() -> None:
 def test_offset_settings_out_of_range_refused(name: str, value: float) -> None:
     with pytest.raises(ValueError, match=name):
         FusionSettings(**{name: value})
+
+
+def test_a_track_dragged_off_slowly_is_capped() -> None:
+    """A spoofer dragging the fixes north at 0.1 m/s from 60 s while their Doppler says east:
+    each step is within every fix-to-fix rule, the filter follows, METHOD §2 sees nothing; the
+    offset from the level grows (12 m of drag by 180 s)."""
+
+    def run(pct: float) -> list[dict]:
+        rng = np.random.default_rng(1)
+        eng = FusionEngine(FusionSettings(cr_offset_pct=pct), GEO)
+        out: list = []
+        for k in range(240 * 50 + 1):
+            t = k / 50
+            if k % 5 == 0:
+                out += eng.handle(COMPASS, compass(t, 90.0))
+            out += eng.handle(IMU, imu(t))
+            if k % 50 == 0:
+                e, n = rng.normal(0.0, 1.5, 2)
+                out += eng.handle(GPS, gps(t, 2.0 * t + e, n + 0.1 * max(0.0, t - 60.0),
+                                           acc=2.0, speed_mps=2.0, course_deg=90.0))
+        return [m for m in _crs(out) if 170 * NS <= m["stamp_ns"]]
+
+    dragged, unseen = run(20.0), run(0.0)
+    assert all(m["mode"] == "update" for m in dragged + unseen)
+    assert np.mean([m["cr_pct"] for m in unseen]) > 95.0
+    assert np.median([m["offset_m"] for m in dragged]) > 6.0
+    assert np.mean([m["cr_pct"] for m in dragged]) < 75.0
