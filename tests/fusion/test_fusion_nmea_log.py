@@ -39,12 +39,14 @@ def test_bundg_zeus_log_fused_track_is_smoother(shared) -> None:
     eng = FusionEngine(FusionSettings(), geo)
     track: list[tuple[int, float, float]] = []
     cr_modes: list[str] = []
+    offsets: list[float | None] = []
     for topic, msg in msgs:
         for out_topic, out in eng.handle(topic, msg):
             if out_topic is FUSED:
                 track.append((out["stamp_ns"], out["east_m"], out["north_m"]))
             elif out_topic is CR:
                 cr_modes.append(out["mode"])
+                offsets.append(out["offset_m"])
     assert not eng.rejected, eng.rejected
     assert eng.details()["mode"] == "cv"
     # most fixes arrive after later headings: until 09:48:55 the plotter's cycle (gpsd's rule)
@@ -66,3 +68,9 @@ def test_bundg_zeus_log_fused_track_is_smoother(shared) -> None:
           f"fused-raw RMS {rms_gap:.2f} m")
     assert fused_sd < 0.7 * raw_sd
     assert rms_gap < 3.0  # smoother, not detached from the fixes
+    # the estimate's offset from the fixes' level (docs/fusion.md) on a real boat at 3 m/s: the
+    # plotter's speed and course carry the level without drifting off (measured: median 0.55 m,
+    # max 1.73 m over 107 fixes; the other 40 carry no speed and course, or are the first)
+    known = [o for o in offsets if o is not None]
+    assert len(known) > 0.6 * len(fixes)
+    assert float(np.median(known)) < 1.0 and max(known) < 2.5
