@@ -56,8 +56,12 @@ def extend(level: Level | None, t_ns: int, east: float, north: float, var: float
     d_east = level.d_east + 0.5 * (level.v_east + vel[0]) * dt
     d_north = level.d_north + 0.5 * (level.v_north + vel[1]) * dt
     u_east, u_north = east - d_east, north - d_north
-    step2 = (u_east - level.u_east) ** 2 + (u_north - level.u_north) ** 2
-    if step_sigma > 0 and step2 > step_sigma * step_sigma * (var + level.var):
+    de, dn = u_east - level.u_east, u_north - level.u_north
+    step2 = de * de + dn * dn  # not **: a float's ** raises OverflowError where * gives inf
+    # a step that is no number (velocities near the float range: max_speed_mps set huge) breaks
+    # the run too, so the level and the offset stay finite
+    if not math.isfinite(step2) or (
+            step_sigma > 0 and step2 > step_sigma * step_sigma * (var + level.var)):
         return start(t_ns, east, north, var, vel)
     age = level.age_s + dt
     # the run's plain mean while it is young, an exponential mean over window_s after

@@ -199,3 +199,22 @@ def test_a_track_dragged_off_slowly_is_capped() -> None:
     assert np.mean([m["cr_pct"] for m in unseen]) > 95.0
     assert np.median([m["offset_m"] for m in dragged]) > 6.0
     assert np.mean([m["cr_pct"] for m in dragged]) < 75.0
+
+
+@pytest.mark.parametrize("step_sigma", [5.0, 0.0])
+def test_velocities_near_the_float_range_start_a_new_run_instead_of_overflowing(
+        step_sigma: float) -> None:
+    # a step of ~1e160 m: its square overflows (a float's ** raised OverflowError); with the
+    # step rule off too, a new run, so the level and the offset stay finite
+    fixes = [(float(t), 0.0, 0.0, (1e160 if t else 2.0, 0.0)) for t in range(4)]
+    for lv in _levels(fixes, step_sigma=step_sigma):
+        assert lv.age_s == 0.0 and math.isfinite(offset.offset(lv, 0.0, 0.0))
+
+
+def test_huge_reported_speeds_do_not_crash_the_engine() -> None:
+    eng = FusionEngine(FusionSettings(max_speed_mps=1e200), GEO)
+    for t in range(6):
+        out = eng.handle(GPS, gps(t, 2.0 * t, 0.0, acc=2.0, speed_mps=2.0 if t == 0 else 1e160,
+                                  course_deg=90.0))
+    m = _crs(out)[-1]
+    assert m["offset_m"] is not None and math.isfinite(m["offset_m"])
