@@ -201,6 +201,17 @@ def test_a_track_dragged_off_slowly_is_capped() -> None:
     assert np.mean([m["cr_pct"] for m in dragged]) < 75.0
 
 
+def test_the_step_weighs_the_two_fixes_own_variances() -> None:
+    # variances 9 then 1 m²: from the first to the second the threshold is 5 sqrt(9 + 1) = 15.8 m
+    # (12 m: the same run); from the second to the third 5 sqrt(1 + 1) = 7.1 m (10 m: a new one)
+    v = (0.0, 0.0)
+    level = offset.extend(None, 0, 0.0, 0.0, 9.0, v, GAP, 120.0, 5.0)
+    level = offset.extend(level, NS, 12.0, 0.0, 1.0, v, GAP, 120.0, 5.0)
+    assert level.age_s == 1.0 and level.var == 1.0
+    level = offset.extend(level, 2 * NS, 22.0, 0.0, 1.0, v, GAP, 120.0, 5.0)
+    assert level.age_s == 0.0 and level.mean_east == 22.0
+
+
 @pytest.mark.parametrize("step_sigma", [5.0, 0.0])
 def test_velocities_near_the_float_range_start_a_new_run_instead_of_overflowing(
         step_sigma: float) -> None:
@@ -218,3 +229,102 @@ def test_huge_reported_speeds_do_not_crash_the_engine() -> None:
                                   course_deg=90.0))
     m = _crs(out)[-1]
     assert m["offset_m"] is not None and math.isfinite(m["offset_m"])
+
+
+def _fix(eng: FusionEngine, t: float, east: float | None = None, north: float = 0.0,
+         **kw) -> list[dict]:
+    """One fix east at 2 m/s (speed and course), accuracy 2 m; its CR messages."""
+    args = {"acc": 2.0, "speed_mps": 2.0, "course_deg": 90.0, **kw}
+    return _crs(eng.handle(GPS, gps(t, 2.0 * t if east is None else east, north, **args)))
+
+
+def test_the_offset_is_of_the_estimate_after_the_fix() -> None:
+    # the estimate after an update is its fused position, after a refusal the prediction
+    rng = np.random.default_rng(3)
+    eng = FusionEngine(FusionSettings(), GEO)
+    modes = set()
+    for t in range(60):
+        e, n = rng.normal(0.0, 1.5, 2) + (0.0, 30.0 * (t == 40))
+        for m in _fix(eng, t, 2.0 * t + e, n):
+            estimate = m["predicted_m"] if m["mode"] == "rejected" else m["fused_m"]
+            assert m["offset_m"] == pytest.approx(offset.offset(eng.st.level, *estimate),
+                                                  abs=1e-9)
+            modes.add(m["mode"])
+    assert modes == {"update", "rejected"}
+
+
+def test_fixes_refused_before_the_update_are_not_in_the_level() -> None:
+    eng = FusionEngine(FusionSettings(frozen_after_m=3.0), GEO)
+    for t in range(20):
+        _fix(eng, t)
+    for t, kw in ((20, {"fix_quality": 6}), (21, {"acc": 500.0})):
+        level = eng.st.level
+        _fix(eng, t, 50.0, **kw)
+        assert eng.st.level == level
+    _fix(eng, 22, 44.0)
+    level = eng.st.level
+    _fix(eng, 22, 60.0)  # the same stamp again
+    assert eng.st.level == level
+    for t in (23, 24, 25):  # the position of 22 repeated: refused from 4 m of motion (24 s)
+        _fix(eng, t, 44.0)
+    assert eng.rejected["gps: frozen"] == 2 and eng.st.level.t_ns == 23 * NS
+    assert eng.rejected["gps: dead reckoning"] == eng.rejected["gps: accuracy"] == 1
+    assert eng.rejected["gps: duplicate"] == 1
+
+
+def test_a_gap_beyond_the_outage_threshold_in_force_starts_a_new_run() -> None:
+    eng = FusionEngine(FusionSettings(), GEO)
+    for t in range(10):
+        _fix(eng, t)
+    _fix(eng, 12)  # 3 s: beyond outage_after_s (2.5 s)
+    assert eng.st.level.age_s == 0.0
+    # a 0.2 Hz receiver: once its period is learnt the threshold is 7.5 s, and 5 s is no gap
+    slow = FusionEngine(FusionSettings(), GEO)
+    for t in range(0, 60, 5):
+        _fix(slow, t)
+    assert slow.st.outage_after_ns == 7.5 * NS and slow.st.level.age_s >= 35.0
+
+
+def test_the_window_setting_is_the_level_s() -> None:
+    # on the track, then 3 m north from 30 s (within the step rule): after 10 s more, a 5 s
+    # window's level has taken in 1 - exp(-2) of it, the default's the plain mean's 10/41
+    levels = []
+    for window in (5.0, 120.0):
+        eng = FusionEngine(FusionSettings(cr_offset_window_s=window), GEO)
+        for t in range(41):
+            _fix(eng, t, north=3.0 * (t >= 31))
+        levels.append(eng.st.level.mean_north)
+    assert levels == pytest.approx([-3.0 * math.expm1(-2.0), 3.0 * 10 / 41], abs=0.05)
+
+
+@pytest.mark.parametrize("hz", [1, 5])
+def test_late_fixes_replayed_give_the_in_order_offsets(hz: int) -> None:
+    """Every fix delayed at random by less than a fix period (no fix overtakes another, so
+    each is published with the same fixes before it as in order): every CR message, offset_m
+    included, equals in-order processing, and so does the level."""
+    rng = np.random.default_rng(hz)
+    msgs = []
+    for k in range(60 * 50 + 1):
+        t = k / 50
+        if k % 5 == 0:
+            msgs.append((COMPASS, compass(t, 90.0)))
+        msgs.append((IMU, imu(t)))
+        if k % (50 // hz) == 0 and not 30 <= t < 34:  # an outage: a new run after it
+            e, n = rng.normal(0.0, 1.5, 2) + (0.0, 8.0 * (40 <= t < 45) + 40.0 * (t == 50))
+            vel = {"speed_mps": 2.0, "course_deg": 90.0} if rng.random() > 0.1 else {}
+            msgs.append((GPS, gps(t, 2.0 * t + e, n, acc=2.0, **vel)))
+    delay = [int(rng.uniform(0.0, 0.9 / hz) * NS) if topic is GPS else 0 for topic, _ in msgs]
+    order = sorted(range(len(msgs)), key=lambda i: (msgs[i][1]["stamp_ns"] + delay[i], i))
+    got = []
+    for seq in (msgs, [msgs[i] for i in order]):
+        eng = FusionEngine(FusionSettings(), GEO)
+        crs = {}
+        for topic, m in seq:
+            for c in _crs(eng.handle(topic, m)):
+                if c["mode"] != "outage":
+                    crs.setdefault(c["stamp_ns"], c)
+        got.append((crs, eng.st.level, eng.events["replays"]))
+    (ordered, level, _), (shuffled, level_shuffled, replays) = got
+    assert replays > 10 and shuffled == ordered and level_shuffled == level
+    assert sum(m["offset_m"] is not None for m in ordered.values()) > 0.8 * len(ordered)
+    assert any(m["mode"] == "rejected" for m in ordered.values())
