@@ -131,7 +131,7 @@ class FusionSettings:
     # unit of the scatter ratio above cr_scatter_free (the ratio of what the fixes moved over
     # cr_scatter_lag_s that their own speed and course do not explain, over the last
     # cr_scatter_window_s, or 3 fix periods if longer, to what their reported accuracy allows);
-    # 0: off. None: from cr_profile (paper 0; calibrated 20).
+    # 0: off. None: from cr_profile (paper 0; calibrated 10).
     cr_scatter_pct: float | None = None
     cr_scatter_free: float = 0.5
     cr_scatter_lag_s: float = 5.0
@@ -151,14 +151,16 @@ class FusionSettings:
     cr_spread_floor: float = 1.0 / 3.0
     # The estimate's offset from its fixes' level (docs/fusion.md): the CR is capped at 100 less
     # this many points for each cr_tolerance_m of distance between the estimate and where its
-    # fixes, carried along their own speed and course, have been over the last
-    # cr_offset_window_s (a run of them breaks at a gap or a step beyond gate_sigma); 0: off, as
-    # is cr_tolerance_m = 0. None: from cr_profile (paper 0; calibrated 20).
+    # fixes, carried along their own speed and course, have been: their mean over their run,
+    # exponential with time constant cr_offset_window_s once the run is that old (a bias b of
+    # their velocity shows as an offset of b x cr_offset_window_s). A run breaks at a gap beyond
+    # the outage threshold or a step beyond gate_sigma (gate_sigma <= 0: at a gap only). 0: off,
+    # as is cr_tolerance_m = 0. None: from cr_profile (paper 0; calibrated 20).
     cr_offset_pct: float | None = None
     cr_offset_window_s: float = 120.0
     # ...from fixes at least this fast only (a slower one is left out of the level, so a vessel
-    # that stops breaks its run): below it a receiver's course, and so its velocity, is mostly
-    # noise that the level would integrate, m/s.
+    # that stops for longer than the outage threshold breaks its run): below it a receiver's
+    # course, and so its velocity, is mostly noise that the level would integrate, m/s.
     cr_offset_min_speed_mps: float = 0.5
     # Weights w_i of CR(1..3); normalised to sum 1.
     cr_weights: list[float] = field(default_factory=lambda: [1 / 3, 1 / 3, 1 / 3])
