@@ -16,13 +16,15 @@ update samples: what the CR costs where nothing is wrong.
 Goal (issue 4): rho <= -0.6 and AUC >= 0.85.
 
     python bench/fusion_cr.py [--duration 600] [--seed 0 [1 2 ...]] [--set fusion_setting=value ...]
-        [--scenario scenarios/degraded_default.toml] [--spans] [--state-bound K]
+        [--sensor sim_setting=value ...] [--scenario scenarios/degraded_default.toml] [--spans]
+        [--state-bound K]
 """
 
 from __future__ import annotations
 
 import argparse
 import bisect
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -59,10 +61,11 @@ def roc_auc(positive: np.ndarray, score: np.ndarray) -> float:
     return float(mannwhitneyu(pos, neg).statistic) / (len(pos) * len(neg))
 
 
-def collect(scenario: str, seed: int, duration: float, fs: FusionSettings) -> dict:
+def collect(scenario: str, seed: int, duration: float, fs: FusionSettings,
+            sensors: SensorsSettings | None = None) -> dict:
     """Run the simulated vessel through the engine; per CR message: stamp, CR, mode, true error of
     the fused estimate, sigma(P_pos); plus the raw fixes' true errors and the nominal GPS error."""
-    ss = SensorsSettings(scenario=scenario, seed=seed)
+    ss = dataclasses.replace(sensors or SensorsSettings(), scenario=scenario, seed=seed)
     ch = chart_mod.load(ss.chart)
     path = [ch.geo.cell_to_en(x + 0.5, y + 0.5) for x, y in PATH_XY]
     eng = FusionEngine(fs, ch.geo)
@@ -210,6 +213,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="scenarios/degraded_default.toml")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a fusion setting, e.g. cr_k=1.5")
+    p.add_argument("--sensor", action="append", default=[], metavar="NAME=VALUE",
+                   help="a simulated sensor setting, e.g. gps_speed_noise_mps=0.3")
     p.add_argument("--spans", action="store_true",
                    help="also print where the CR misses and where it raises false alarms")
     p.add_argument("--state-bound", type=int, default=0, metavar="K",
@@ -218,20 +223,23 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     fs = settings_mod.load(FusionSettings, "fusion", env={},
                            flags=dict(kv.split("=", 1) for kv in a.set))
+    ss = settings_mod.load(SensorsSettings, "sensors", env={},
+                           flags=dict(kv.split("=", 1) for kv in a.sensor))
     rows = []
     print(f"CR settings: cr_profile {fs.cr_profile}, cr_k {fs.cr_k:.3f}, cr_reset_hold_s "
           f"{fs.cr_reset_hold_s}, cr_window_s {fs.cr_window_s}, outage_k {fs.outage_k:.3f}")
-    others = [collect(a.scenario, STATE_SEED0 + j, a.duration, fs) for j in range(a.state_bound)]
+    others = [collect(a.scenario, STATE_SEED0 + j, a.duration, fs, ss)
+              for j in range(a.state_bound)]
     for seed in a.seed:
         print(f"--- {a.scenario}, seed {seed}")
-        d = collect(a.scenario, seed, a.duration, fs)
+        d = collect(a.scenario, seed, a.duration, fs, ss)
         if others:  # every run has its own CR stamps (rejections, outages): interpolated
             d["expected"] = np.mean([np.interp(d["t"], o["t"], o["err"]) for o in others], axis=0)
         rows.append((seed, *report(d)))
         if a.spans:
             print_spans(d)
     if len(rows) > 1:
-        print(f"summary {a.scenario} {' '.join(a.set)}")
+        print(f"summary {a.scenario} {' '.join(a.set + a.sensor)}")
         print(f"{'seed':>6}{'CR rho':>9}{'CR AUC':>9}{'naive rho':>11}{'naive AUC':>11}"
               f"{'rho bounds: yes/no':>20}{'all but bias':>14}{'state known':>13}"
               f"{'CR tied':>9}{'healthy CR':>12}")

@@ -3,8 +3,9 @@ estimate's offset*). Pure: numbers in, numbers out.
 
 Carried back along the fixes' own velocities (speed and course over ground: Doppler), each fix of
 an unbroken run says where the run began: u = fix − the Doppler displacement since the run's
-first fix. Their mean over the run (the last window_s of it, weighted as an exponential mean once
-the run is that old) is the fixes' level; the level carried forward to the newest fix, less the
+first fix. Their mean over the run (each new fix weighted by its interval over the run's age,
+the plain mean at a steady rate; an exponential mean with time constant window_s once the run is
+that old) is the fixes' level; the level carried forward to the newest fix, less the
 estimate there, is the estimate's offset. It is what the filter's position took from the last
 seconds' fixes (multipath, a jump it followed) or from its own dead reckoning (after an outage,
 a compass off) beyond what the fixes agreed on over the window. An error the window's fixes
@@ -12,8 +13,9 @@ share (the receiver's slowly wandering bias) is in the level too, so it does not
 offset is a lower bound of the estimate's error, not the error.
 
 A run breaks, and a new level starts, after a gap (the outage threshold) or at a step: u moving
-from one fix to the next beyond step_sigma of the two fixes' accuracies (a jump; a frozen
-receiver): which of the two levels is right, nothing here says, and a level across a jump would
+from one fix to the next beyond step_sigma of the two fixes' accuracies (a jump; a receiver
+frozen while the vessel moves fast enough to cover that in one fix period; slower, the offset
+grows instead): which of the two levels is right, nothing here says, and a level across a jump would
 stand for neither.
 """
 

@@ -157,7 +157,10 @@ class FusionSettings:
     # the outage threshold or a step beyond gate_sigma (gate_sigma <= 0: at a gap only). 0: off,
     # as is cr_tolerance_m = 0. None: from cr_profile (paper 0; calibrated 20).
     cr_offset_pct: float | None = None
-    cr_offset_window_s: float = 120.0
+    # 60 s: the velocity's errors enter the level as a random walk over the window, and a bias as
+    # b x window; 120 s ranks the simulated scenarios as well and gives up twice as much to
+    # either (bench/RESULTS.md, nineteenth session).
+    cr_offset_window_s: float = 60.0
     # ...from fixes at least this fast only (a slower one is left out of the level, so a vessel
     # that stops for longer than the outage threshold breaks its run): below it a receiver's
     # course, and so its velocity, is mostly noise that the level would integrate, m/s.

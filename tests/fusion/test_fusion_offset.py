@@ -112,7 +112,7 @@ def _excursion(settings: FusionSettings, *, speed: float = 2.0, away_m: float = 
 
 def test_an_estimate_pulled_off_its_fixes_level_is_capped() -> None:
     s = FusionSettings(gate_sigma=0)  # every fix fused: the filter follows the excursion
-    assert s.cr_offset_pct == 20.0 and s.cr_offset_window_s == 120.0
+    assert s.cr_offset_pct == 20.0 and s.cr_offset_window_s == 60.0
     calm, away = _excursion(s), _excursion(s, away_m=8.0)
     for m in calm + away:
         validate("confidence_rate", m)
@@ -136,7 +136,7 @@ def test_an_estimate_pulled_off_its_fixes_level_is_capped() -> None:
     assert all(m["offset_m"] is None and m["offset_cap_pct"] is None for m in off)
     assert np.mean([m["cr_pct"] for m in during(away)]) < np.mean(
         [m["cr_pct"] for m in during(off)]) - 5.0
-    # fixes after the excursion's end: the level took in only a twelfth of it
+    # fixes after the excursion's end: the level took in only a sixth of it
     after = [m for m in away if 120 * NS <= m["stamp_ns"]]
     assert np.median([m["offset_m"] for m in after]) < 1.5
 
@@ -177,7 +177,7 @@ def test_offset_settings_out_of_range_refused(name: str, value: float) -> None:
 def test_a_track_dragged_off_slowly_is_capped() -> None:
     """A spoofer dragging the fixes north at 0.1 m/s from 60 s while their Doppler says east:
     each step is within every fix-to-fix rule, the filter follows, METHOD §2 sees nothing; the
-    offset from the level grows (12 m of drag by 180 s)."""
+    offset from the level grows towards the drag's rate times cr_offset_window_s (6 m)."""
 
     def run(pct: float) -> list[dict]:
         rng = np.random.default_rng(1)
@@ -197,8 +197,8 @@ def test_a_track_dragged_off_slowly_is_capped() -> None:
     dragged, unseen = run(20.0), run(0.0)
     assert all(m["mode"] == "update" for m in dragged + unseen)
     assert np.mean([m["cr_pct"] for m in unseen]) > 95.0
-    assert np.median([m["offset_m"] for m in dragged]) > 6.0
-    assert np.mean([m["cr_pct"] for m in dragged]) < 75.0
+    assert np.median([m["offset_m"] for m in dragged]) > 4.5
+    assert np.mean([m["cr_pct"] for m in dragged]) < 85.0
 
 
 def test_the_step_weighs_the_two_fixes_own_variances() -> None:
