@@ -8,6 +8,9 @@ fused message's decision (and its replan). Plans: an initial one at the first fu
 position, then every ``replan_interval_s`` of simulation time (message stamps) and at once when
 the risk grade changes, decided per fused message in publication order (fused and CR come
 through one subscriber), so the replans of a run do not depend on how messages were batched.
+A vessel whose start no plan can leave (on land beyond ``start_snap_cells``, off the map) is
+refused once per situation (cause and grade in force), not at every fix; health is "degraded"
+with ``details.refusing`` while it lasts (``Refusal``).
 A CR older than ``cr_max_age_s`` (sensor time, against the fused stamp) counts as 0 %. Stamps
 behind their stream or more than ``max_lead_s`` ahead are refused, and a clock reset re-bases
 the time (``timebase.py``). Replans
@@ -59,6 +62,26 @@ class Vessel:
     first_stamp_ns: int = -1  # the first fused stamp: initial_cr_pct's age is measured from it
 
 
+@dataclass
+class Refusal:
+    """The planner refusing to plan from the vessel's start (on land beyond start_snap_cells, or
+    off the map): one stay there, however many fixes it lasts. Refused once per situation — the
+    cause (``code``) and the grade in force (``ra``) — not at every fix (docs/planner.md)."""
+
+    code: str  # start_on_land | off_map: what its last counted rejection said
+    ra: int  # the grade in force its last risk message carried
+    message: str
+    since_ns: int  # the stay's first refused fix (kept across changes of code or grade)
+    risk_ns: int  # the stamp of its last risk message: repeated every replan_interval_s
+    fixes: int = 1  # fused messages refused in this stay
+    counted: int = 1  # rejections counted in this stay: its first fix and each change
+
+    def details(self, now_ns: int) -> dict[str, Any]:
+        return {"code": self.code, "message": self.message, "ra": self.ra,
+                "since_s": self.since_ns / 1e9, "for_s": max(0, now_ns - self.since_ns) / 1e9,
+                "fixes": self.fixes, "counted": self.counted}
+
+
 @dataclass(frozen=True)
 class Replan:
     """A replan decided at one fused message."""
@@ -83,6 +106,7 @@ class State:
         self.cr_stale = 0  # fused messages assessed with a stale CR (cr_max_age_s)
         self.cr_is_stale = False
         self.rebases = 0  # time base restarts (services/planner/timebase.py)
+        self.refusal: Refusal | None = None  # refusing to plan from where the vessel is
 
     def next_id(self) -> int:
         with self.lock:
@@ -193,7 +217,11 @@ class PlannerService:
             v.stamp_ns, v.cr_stamp_ns, v.first_stamp_ns = (
                 min(t, stamp) for t in (v.stamp_ns, v.cr_stamp_ns, v.first_stamp_ns))
             self.hold = risk.GradeHold(self.s.grade_clear_s)
+            refusal, self.state.refusal = self.state.refusal, None  # its stamps are the old base
         self._last_plan_ns = None  # the next fused message plans at once ("initial")
+        if refusal is not None:  # a start still not to be left is refused anew (counted)
+            log.info("planner: refusal (%s, %d fixes) ends with the time base", refusal.code,
+                     refusal.fixes)
         jump_s = self.timebase.jump_ns / 1e9
         log.warning("planner: time base restarted at %.3f s on %s, %.3f s back: %d messages in "
                     "a row behind (%d so far)", stamp / 1e9, topic.schema, -jump_s,
@@ -248,25 +276,72 @@ class PlannerService:
         with self.state.lock:  # a query peeks at the hold from the worker thread
             r = self.hold.in_force(raw, stamp)
         prev = self.state.risk
+        reason: str | None = None
         if self._last_plan_ns is None:
             reason = "initial"
         elif prev is not None and r.ra != prev.ra:
             reason = "grade_change"
         elif stamp - self._last_plan_ns >= self.s.replan_interval_s * 1e9:
             reason = "interval"
-        else:
+        refusal = self.state.refusal  # written only by this thread (details() reads it)
+        if reason is None and refusal is None:
             return None
         try:  # a start no plan can leave (on land beyond the snap, off the map) is no plan: the
             # next fix decides again (a failed replan taken as made held off the grade change,
-            # and the plan of the grade, until the interval, the old path's α in force)
+            # and the plan of the grade, until the interval, the old path's α in force). While
+            # refusing, every fix is compared with the refusal, a replan due or not (_refuse)
             self.planner.cell_of(start, "start")
         except PlanError as exc:
-            self._pub_risk.put(messages.risk_msg(r, stamp))  # as a replan's: the monitor's alert
-            self.bus.stats.reject(f"replan: {exc.code}", exc.message)
+            self._refuse(exc, r, stamp)
             return None
+        if refusal is not None:
+            self._end_refusal(refusal, start, stamp)
+            if reason is None:  # no replan due (the last plan's grade is in force again): the
+                # refusal's risk message said another grade, so say this one (the monitor's)
+                if r.ra != refusal.ra:
+                    self._pub_risk.put(messages.risk_msg(r, stamp))
+                return None
         self._last_plan_ns = stamp
         self.state.risk = r
         return Replan(stamp, start, r, reason)
+
+    def _refuse(self, exc: PlanError, r: risk.Risk, stamp: int) -> None:
+        """A fix whose start no plan can leave. The first of a stay, and the first after its
+        cause (off_map / start_on_land) or the grade in force changed, is the refusal: a risk
+        message (as a replan's: the monitor's grade and alert), a counted rejection (logged).
+        The same situation at the next fixes is counted only in ``Refusal.fixes``; its risk
+        message is repeated every replan_interval_s (message stamps), as replans would be, so
+        the recorded assessment stays as current as while planning."""
+        with self.state.lock:
+            ref = self.state.refusal
+            same = ref is not None and (ref.code, ref.ra) == (exc.code, r.ra)
+            if ref is not None and same:
+                ref.fixes += 1
+                repeat = stamp - ref.risk_ns >= self.s.replan_interval_s * 1e9
+                if repeat:
+                    ref.risk_ns = stamp
+            else:
+                repeat = True
+                self.state.refusal = Refusal(
+                    exc.code, r.ra, exc.message, stamp if ref is None else ref.since_ns, stamp,
+                    1 if ref is None else ref.fixes + 1, 1 if ref is None else ref.counted + 1)
+        if repeat:
+            self._pub_risk.put(messages.risk_msg(r, stamp))
+        if not same:
+            self.bus.stats.reject(f"replan: {exc.code}", f"{exc.message} (fix at "
+                                  f"{stamp / 1e9:.3f} s, RA {r.ra}): not counted again while "
+                                  "this lasts")
+
+    def _end_refusal(self, ref: Refusal, start: tuple[float, float], stamp: int) -> None:
+        with self.state.lock:
+            self.state.refusal = None
+        log.info("planner: start (%.1f, %.1f) can be left again at %.3f s: %d fixes refused "
+                 "over %.3f s (%s, %d counted)", *start, stamp / 1e9, ref.fixes,
+                 (stamp - ref.since_ns) / 1e9, ref.code, ref.counted)
+
+    def refusing(self) -> bool:
+        with self.state.lock:
+            return self.state.refusal is not None
 
     def replan(self, job: Replan) -> None:
         stamp, start, r, reason = job.stamp_ns, job.start, job.risk, job.reason
@@ -407,13 +482,15 @@ class PlannerService:
 
     def details(self) -> dict[str, Any]:
         with self.state.lock:
-            r = self.state.risk
+            r, refusal = self.state.risk, self.state.refusal
             return {"map_id": self.chart.map_id, "plans": self.state.plans,
                     "queries": self.state.queries, "query_errors": dict(self.state.query_errors),
                     "last_compute_ms": self.state.last_compute_ms,
                     "cr_stale": self.state.cr_stale, "cr_is_stale": self.state.cr_is_stale,
                     "time_rebases": self.state.rebases, "inbox_dropped": self.inbox.dropped,
-                    "ra": None if r is None else r.ra, "alpha": None if r is None else r.alpha}
+                    "ra": None if r is None else r.ra, "alpha": None if r is None else r.alpha,
+                    "refusing": None if refusal is None else refusal.details(
+                        self.state.vessel.stamp_ns)}
 
 
 def run_until_stopped(fn: Callable[[Replan], None], job: Replan, stop: threading.Event,
@@ -490,6 +567,8 @@ def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
             except Exception:  # a bug in one replan must not stop the service
                 log.exception("replan failed")
                 rt.bus.stats.reject("replan: internal", "see traceback")
+            # refusing to plan from where the vessel is: the health says so while it lasts
+            rt.state = "degraded" if svc.refusing() else "running"
             svc.progress()
         svc.abort[0] = 1  # a plan request being marched ends too
         worker.join(timeout=1.0)
