@@ -171,3 +171,93 @@ def test_a_fix_on_land_or_off_the_map_is_no_decision_the_next_fix_in_water_plans
     # the interval counts from that plan, not from the refused fixes
     assert feed(svc, 6.0, (85.5, 100.5)) is None
     assert feed(svc, 6.5, (85.5, 100.5)) == (6.5, "interval", 2)
+
+
+ISLAND = (100.5, 100.5)  # the island's middle: 10 cells from water, beyond start_snap_cells
+BESIDE = (85.5, 100.5)  # 5 cells off the island: II at CR 95 %, III at 10 %
+
+
+def risks(svc: PlannerService) -> list[dict]:
+    """The risk messages ``svc`` publishes from now on (still published)."""
+    sent: list[dict] = []
+    put = svc._pub_risk.put
+
+    def keep(msg: dict) -> None:
+        sent.append(msg)
+        put(msg)
+
+    svc._pub_risk.put = keep  # type: ignore[method-assign]
+    return sent
+
+
+def test_a_stay_on_land_is_refused_once_not_at_every_fix(make_svc, caplog) -> None:
+    # 12 s at 10 Hz on the island: one refusal (risk message, counted rejection), not 120; its
+    # risk message repeated every replan_interval_s, as replans would be; health says refusing
+    svc = make_svc(replan_interval_s=5.0, grade_clear_s=0.0, cr_max_age_s=0.0)
+    assert [p for t in range(6) if (p := feed(svc, t, OPEN, 95.0))] == [
+        (0.0, "initial", 0), (5.0, "interval", 0)]
+    sent = risks(svc)
+    with caplog.at_level(logging.INFO, logger="services.planner.service"):
+        for k in range(60, 180):
+            assert feed(svc, k / 10, ISLAND) is None
+        assert rejected(svc) == {"replan: start_on_land": 1}
+        assert [(m["stamp_ns"] / 1e9, m["ra"]) for m in sent] == [(6.0, 2), (11.0, 2), (16.0, 2)]
+        refusing = svc.details()["refusing"]
+        assert refusing == {"code": "start_on_land", "message": "start cell (100, 100) is land",
+                            "ra": 2, "since_s": 6.0, "for_s": refusing["for_s"], "fixes": 120,
+                            "counted": 1}
+        assert refusing["for_s"] == pytest.approx(11.9)
+        assert caplog.text.count("rejected replan: start_on_land") == 1
+        # back in water: the replan due since 6 s at once, the refusal over
+        assert feed(svc, 18.0, OPEN) == (18.0, "interval", 0)
+    assert svc.details()["refusing"] is None and svc.details()["plans"] == 3
+    assert "can be left again at 18.000 s: 120 fixes refused over 12.000 s" in caplog.text
+    # a new stay is a new refusal (II on land against the last plan's 0: a grade change due)
+    assert feed(svc, 19.0, ISLAND) is None and feed(svc, 19.1, ISLAND) is None
+    assert rejected(svc) == {"replan: start_on_land": 2}
+    assert svc.details()["refusing"]["since_s"] == 19.0
+
+
+def test_while_refusing_the_monitor_sees_the_grade_in_force_at_every_fix(make_svc) -> None:
+    # the monitor's risk_grade_change rule, fed the planner's risk messages, holds the grade in
+    # force after each fix: a grade change on land is a new refusal (counted), and leaving the
+    # land with no replan due says the grade again if the refusal's last message said another
+    from services.monitor.alerts import AlertConfig, AlertRules
+
+    svc = make_svc(replan_interval_s=5.0, grade_clear_s=0.0, cr_max_age_s=0.0)
+    sent, rules, alerts = risks(svc), AlertRules(AlertConfig(), 0.0), []
+    # (stamp s, cell, CR %, the grade in force there)
+    script = [(0.0, BESIDE, 95.0, 2),  # the initial plan
+              (1.0, ISLAND, 95.0, 2),  # on land, no replan due: nothing to refuse
+              (1.5, ISLAND, 10.0, 3),  # a grade change due: refused
+              *((t, ISLAND, None, 3) for t in (1.6, 1.7, 1.8, 1.9, 2.0)),  # the same: quiet
+              (2.5, ISLAND, 95.0, 2),  # the last plan's grade again, on land: a new situation
+              (3.0, ISLAND, 10.0, 3),  # and III again
+              (3.5, BESIDE, 95.0, 2),  # water, no replan due (II is the last plan's grade)
+              (4.0, BESIDE, 95.0, 2)]
+    for t, cell, cr_pct, ra in script:
+        feed(svc, t, cell, cr_pct)
+        while sent:
+            m = sent.pop(0)
+            alerts += rules.on_risk(m["stamp_ns"], m["ra"])
+        assert rules.ra == ra, t
+    assert [(a.stamp_ns / 1e9, a.values["ra_from"], a.values["ra_to"]) for a in alerts] == [
+        (0.0, 0, 2), (1.5, 2, 3), (2.5, 3, 2), (3.0, 2, 3), (3.5, 3, 2)]
+    assert rejected(svc) == {"replan: start_on_land": 3}
+    assert svc.details()["refusing"] is None and svc.details()["plans"] == 1
+
+
+def test_a_refusal_ends_with_the_time_base(make_svc) -> None:
+    # a clock reset while refusing: the first fix of the new base is a first decision
+    # ("initial"), refused and counted anew; its "since" is on the new base
+    svc = make_svc(replan_interval_s=5.0, resync_after=5, cr_max_age_s=0.0)
+    for t in range(10):
+        feed(svc, t, OPEN, 95.0)
+    for t in range(10, 20):
+        feed(svc, t, ISLAND)
+    assert rejected(svc) == {"replan: start_on_land": 1}
+    for t in range(5):  # fused only: the 5th behind is the new base
+        feed(svc, t, ISLAND)
+    assert rejected(svc) == {"replan: start_on_land": 2, "nav_fused: out of order": 4}
+    assert svc.details()["refusing"]["since_s"] == 4.0
+    assert svc.details()["refusing"]["fixes"] == 1
