@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import zenoh
 
-from schemas.registry import CR, FUSED, HEALTH, MAP, PATH, PLAN_ERROR, RISK
+from schemas.registry import CR, FUSED, HEALTH, MAP, PATH, PLAN_ERROR, PROGRESS, RISK
 from tests.conftest import fused_at as fused
 from tests.conftest import wait_until
 from usv import chart as chart_mod
@@ -206,3 +206,62 @@ def test_sigterm_while_starting_exits_at_once_without_the_interpreters_exit(rout
     finally:
         elapsed = procs.stop(p)
     assert p.returncode == 0 and elapsed < 2.0, (elapsed, log.read_text())
+
+
+def test_planner_process_refuses_a_stay_on_land_once(router, tmp_path) -> None:
+    # 3 s of fixes at 10 Hz on the island (beyond start_snap_cells): one counted rejection, the
+    # refusal's risk message at its first fix and again every replan_interval_s (2 s), and the
+    # health "degraded" with details.refusing while it lasts; back in water, a plan at once
+    # (docs/planner.md, *One decision per fused message*)
+    session = open_session(ZenohSettings(connect=[router]))
+    bus = Bus(session)
+    got: dict[str, list[dict]] = {"path": [], "risk": [], "progress": [], "health": []}
+    for t in (PATH, RISK, PROGRESS):
+        bus.subscribe(t, lambda topic, m: got[topic.name].append(m))
+    bus.subscribe(HEALTH, lambda _t, m: got["health"].append(m),
+                  key=bus.key(HEALTH, service="planner"))
+    pub_f, pub_c = bus.publisher(FUSED), bus.publisher(CR)
+    geo = lagoon_chart(tmp_path / "lagoon.png").geo
+    log = tmp_path / "planner.log"
+    p = procs.spawn_service("planner", router, log=log,
+                            extra=["--chart", str(tmp_path / "lagoon.png"),
+                                   "--replan-interval-s", "2", "--cr-max-age-s", "0"])
+
+    def decided(stamp_s: float) -> bool:
+        return any(m["stamp_ns"] == int(stamp_s * 1e9) for m in got["progress"])
+
+    def health(**want) -> dict | None:
+        h = got["health"][-1] if got["health"] else None
+        return h if h and all(f(h) for f in want.values()) else None
+
+    try:
+        assert wait_until(lambda: list(session.get(PATH.key, timeout=1.0)), 60), log.read_text()
+        pub_c.put(cr(0.0, 95.0))
+        pub_f.put(fused(geo, 0.0, (20.5, 20.5)))
+        assert wait_until(lambda: got["path"], 20), log.read_text()
+        for k in range(30, 60):
+            pub_f.put(fused(geo, k / 10, (100.5, 100.5)))
+        assert wait_until(lambda: decided(5.9), 10), log.read_text()
+        assert wait_until(lambda: len(got["risk"]) >= 3, 5), got["risk"]  # keys: any order
+        assert [(m["stamp_ns"] / 1e9, m["ra"]) for m in got["risk"]] == [
+            (0.0, 0), (3.0, 2), (5.0, 2)]
+        assert wait_until(lambda: health(
+            state=lambda h: h["state"] == "degraded",
+            fixes=lambda h: (h["details"]["refusing"] or {}).get("fixes") == 30), 5), \
+            got["health"][-1:]
+        h = got["health"][-1]
+        assert h["rejected"] == {"replan: start_on_land": 1}
+        assert h["details"]["refusing"]["since_s"] == 3.0
+        assert h["details"]["refusing"]["code"] == "start_on_land"
+        assert len(got["path"]) == 1
+        pub_f.put(fused(geo, 6.0, (20.5, 20.5)))
+        assert wait_until(lambda: len(got["path"]) == 2, 10), log.read_text()
+        # II assessed on land holds grade_clear_s (5 s) in water: a grade change from the 0 path
+        assert (got["path"][-1]["reason"], got["path"][-1]["risk"]["ra"]) == ("grade_change", 2)
+        assert wait_until(lambda: health(state=lambda h: h["state"] == "running",
+                                         over=lambda h: h["details"]["refusing"] is None), 5)
+        assert got["health"][-1]["rejected"] == {"replan: start_on_land": 1}
+    finally:
+        elapsed = procs.stop(p)
+        session.close()
+    assert p.returncode == 0 and elapsed < 2.0, log.read_text()
