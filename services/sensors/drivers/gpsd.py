@@ -82,9 +82,10 @@ class GpsdDriver(Driver):
                 probed = True
                 self.source.send(PROBE)
                 self.source.restart_idle()
-                if spells.begin("silent", f"gpsd {self.source.describe}: no reports for "
-                                f"{self.ctx.settings.idle_timeout_s:g} s"):
-                    self.silences += 1
+                if "silent" not in spells.active:
+                    self.silences += 1  # before the status says so: health never shows one short
+                    spells.begin("silent", f"gpsd {self.source.describe}: no reports for "
+                                 f"{self.ctx.settings.idle_timeout_s:g} s")
                 continue
             probed = probed and not lines
             for recv_s, line in lines:

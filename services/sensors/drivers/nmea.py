@@ -120,8 +120,9 @@ class NmeaDriver(Driver):
                 if spells.active:
                     spells.end("silent", f"{where}: data again")
             elif (self._silence_s > 0 and time.monotonic() - last > self._silence_s
-                    and spells.begin("silent", f"{where}: no data for {self._silence_s:g} s")):
-                self.silences += 1
+                    and "silent" not in spells.active):
+                self.silences += 1  # before the status says so: health never shows one short
+                spells.begin("silent", f"{where}: no data for {self._silence_s:g} s")
 
     def _valid(self) -> int:
         """Sentences read whole (checksum right), used or of a type we do not use (AIS too)."""
