@@ -52,6 +52,19 @@ def fused_at(geo, stamp_s: float, cell: tuple[float, float]) -> dict:
             "gps_age_s": 0.0}
 
 
+def far_side_alias(geo, east: float, north: float) -> tuple[float, float]:
+    """The lat/lon on the far side of the Earth whose east/north on ``geo``'s enu_wgs84 plane,
+    "up" dropped, are (east, north): where the vertical there leaves the ellipsoid again (up
+    about -2R; Newton on up, dh/du = -1 there)."""
+    import pymap3d
+
+    up = -2.0 * 6378137.0
+    for _ in range(8):
+        lat, lon, h = pymap3d.enu2geodetic(east, north, up, geo.center_lat, geo.center_lon, 0.0)
+        up += float(h)
+    return float(lat), float(lon)
+
+
 @pytest.fixture
 def shared() -> Path:
     """The reference data (NMEA logs, Plymouth Sound, the paper): skipped without it, unless

@@ -11,7 +11,11 @@ Two projections, chosen by the sidecar's ``projection`` (or the caller):
 - ``tangent_sphere`` (the sidecars' own definition, the default): east = R cos(lat0) dlon,
   north = R dlat, R = 6378137 m.
 - ``enu_wgs84``: the exact local east-north-up tangent plane on the WGS84 ellipsoid (pymap3d);
-  the better choice for charts of more than a few kilometres.
+  the better choice for charts of more than a few kilometres. Dropping "up" folds the globe onto
+  the plane twice: a point on the far side of the Earth lands on the same east/north as one on
+  the chart's side (the chart's vertical meets the ellipsoid again near the antipode), so
+  ``latlon_to_en`` raises ``FarFromChart`` for a point more than ``REACH_M`` beyond the chart
+  (the rule is on "up", see ``FarFromChart``), and every caller refuses it the same way.
 """
 
 from __future__ import annotations
@@ -27,6 +31,42 @@ import pymap3d
 from usv.settings import typed
 
 R_EARTH_M = 6378137.0
+# WGS84's smallest radius of curvature (the meridian's at the equator, b²/a): no normal section
+# of the ellipsoid curves more, so none drops below its tangent plane faster than this circle
+M_EQ_M = 6356752.314245 ** 2 / R_EARTH_M
+REACH_M = 1_000_000.0  # enu_wgs84: how far beyond the chart's corners a point is still in its frame
+
+
+class FarFromChart(ValueError):
+    """A latitude/longitude that the chart's ``enu_wgs84`` plane cannot represent: its height
+    below the chart's tangent plane ("up", which east/north drop) is more than any point on the
+    ellipsoid within ``reach_m`` (the chart's half-diagonal + REACH_M) of the centre can have.
+
+    The threshold: the ellipsoid curves at most 1/M_EQ_M, so a point at horizontal distance d
+    on the chart's side is at most M - sqrt(M² - d²) below the plane (79.4 km at 1000 km).
+    Every point within reach passes, its east/north bit for bit as before; from about 1.005 x
+    reach on (where the ellipsoid is flatter than M_EQ_M) a point is refused. The far side of
+    the Earth lies below the fold (the ring where the plane's verticals graze the ellipsoid),
+    which is at least M_EQ_M down, and reach is capped at M_EQ_M: no point of it ever passes,
+    and that is the case the rule is for (such a point came out on the chart). Within reach,
+    en_to_latlon brings east/north back to the point within 0.3 mm (1 µm within 300 km;
+    tests/test_geo.py): the plane is a faithful frame for every point it accepts. The check is
+    one comparison on "up", which pymap3d computes anyway. A NaN position is not refused here:
+    its east/north are NaN, as before, and callers refuse those already."""
+
+    def __init__(self, lat: float, lon: float, up_m: float, reach_m: float,
+                 center: tuple[float, float]) -> None:
+        self.lat, self.lon, self.up_m, self.reach_m = lat, lon, up_m, reach_m
+        # the great-circle distance (haversine, sphere of R_EARTH_M), for the message
+        p1, p2 = math.radians(lat), math.radians(center[0])
+        a = (math.sin((p2 - p1) / 2) ** 2 + math.cos(p1) * math.cos(p2)
+             * math.sin(math.radians(center[1] - lon) / 2) ** 2)
+        self.distance_m = 2 * R_EARTH_M * math.asin(min(1.0, math.sqrt(a)))
+        far = ", on the far side of the Earth" if self.distance_m > math.pi / 2 * R_EARTH_M else ""
+        super().__init__(
+            f"({lat:.6f}, {lon:.6f}) is about {self.distance_m / 1000:,.0f} km from the chart's "
+            f"centre{far}: beyond the reach of its enu_wgs84 plane ({reach_m / 1000:,.0f} km; "
+            f"the point is {-up_m / 1000:,.0f} km below the plane)")
 
 
 def wrap360(deg: float) -> float:
@@ -64,6 +104,12 @@ class GeoReference:
         if not (-90 < self.center_lat < 90 and math.isfinite(self.center_lon)):
             raise ValueError(f"center_lat must be in (-90, 90) and center_lon finite, got "
                              f"{self.center_lat}, {self.center_lon}")
+        # enu_wgs84's lowest "up" still in the frame (FarFromChart); reach capped at M_EQ_M,
+        # the near half of the Earth, so the far side never passes even for a continent's chart
+        reach = 0.5 * self.cell_m * math.hypot(self.width, self.height) + REACH_M
+        d = min(reach, M_EQ_M)
+        object.__setattr__(self, "_reach_m", reach)
+        object.__setattr__(self, "_up_min_m", -(M_EQ_M - math.sqrt(M_EQ_M * M_EQ_M - d * d)))
 
     @classmethod
     def from_sidecar(cls, data: dict | str | Path, projection: str | None = None) -> GeoReference:
@@ -87,8 +133,12 @@ class GeoReference:
 
     # geodetic <-> east/north metres
     def latlon_to_en(self, lat: float, lon: float) -> tuple[float, float]:
+        """East/north metres of a position; ``enu_wgs84``: FarFromChart beyond its reach."""
         if self.projection == "enu_wgs84":
-            e, n, _ = pymap3d.geodetic2enu(lat, lon, 0.0, self.center_lat, self.center_lon, 0.0)
+            e, n, u = pymap3d.geodetic2enu(lat, lon, 0.0, self.center_lat, self.center_lon, 0.0)
+            if u < self._up_min_m:  # NaN: not refused here (NaN east/north, as before)
+                raise FarFromChart(lat, lon, float(u), self._reach_m,
+                                   (self.center_lat, self.center_lon))
             return float(e), float(n)
         dlon = (lon - self.center_lon + 180.0) % 360.0 - 180.0
         return (R_EARTH_M * math.cos(math.radians(self.center_lat)) * math.radians(dlon),

@@ -15,7 +15,7 @@ from services.planner import constrained_map, descent
 from services.planner.planning import Plan, PlanError
 from services.planner.risk import Risk
 from usv.chart import Chart
-from usv.geo import GeoReference
+from usv.geo import FarFromChart, GeoReference
 
 NAME = "planner"
 
@@ -29,31 +29,13 @@ def position_cell(geo: GeoReference, pos: dict, what: str) -> tuple[float, float
             x, y = x + 0.5, y + 0.5
     else:
         lat, lon = float(pos["lat_deg"]), float(pos["lon_deg"])
-        x, y = geo.latlon_to_cell(lat, lon)
-        if math.isfinite(x) and math.isfinite(y) and geo.contains_cell(x, y):
-            _same_point(geo, lat, lon, x, y, what)
+        try:
+            x, y = geo.latlon_to_cell(lat, lon)
+        except FarFromChart as exc:  # enu_wgs84's rule, as fusion's (usv.geo)
+            raise PlanError("off_map", f"{what} {exc}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
         raise PlanError("malformed_request", f"{what} is not a finite position")
     return x, y
-
-
-ROUND_TRIP_M = 0.01  # a lat/lon and its cell's lat/lon further apart: not the same point
-
-
-def _same_point(geo: GeoReference, lat: float, lon: float, x: float, y: float,
-                what: str) -> None:
-    """off_map unless cell (x, y) is back at (lat, lon): enu_wgs84 drops "up", so a point on
-    the far side of the Earth, under the chart, came out on it (the chart's vertical leaves the
-    ellipsoid near the antipode and is planned to as the centre cell)."""
-    back_lat, back_lon = geo.cell_to_latlon(x, y)
-    dlon = (back_lon - lon + 180.0) % 360.0 - 180.0
-    r = 6_371_000.0
-    d = math.hypot(math.radians(back_lat - lat) * r,
-                   math.radians(dlon) * r * math.cos(math.radians(lat)))
-    if not d <= ROUND_TRIP_M:
-        raise PlanError("off_map", f"{what} ({lat:.6f}, {lon:.6f}) is on the far side of the "
-                        f"Earth from the {geo.width}x{geo.height} map: it projects onto cell "
-                        f"({x:.1f}, {y:.1f}), which is at ({back_lat:.6f}, {back_lon:.6f})")
 
 
 def default_goal(chart: Chart, goal_cell: list[float], lat: float | None,

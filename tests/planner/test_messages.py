@@ -93,15 +93,26 @@ def test_rounded_segment_never_clips_land(tmp_path) -> None:
 
 def test_a_lat_lon_on_the_far_side_of_the_earth_is_off_the_map_not_its_centre() -> None:
     # enu_wgs84 drops "up": the point where the chart's vertical leaves the ellipsoid on the far
-    # side (here -50.734, 175.852) came out as the chart's centre cell, and was planned to
+    # side (here -50.734, 175.852) came out as the chart's centre cell, and was planned to; the
+    # rule is usv.geo's (FarFromChart), fusion's too
+    import pymap3d
+
     from usv.geo import GeoReference
 
     geo = GeoReference(500, 500, 4.0, 50.3561085, -4.1477475, "enu_wgs84")
     far = {"lat_deg": -50.73400831800993, "lon_deg": 175.8522525}
-    assert geo.contains_cell(*geo.latlon_to_cell(far["lat_deg"], far["lon_deg"]))
+    e, n, _ = pymap3d.geodetic2enu(far["lat_deg"], far["lon_deg"], 0.0, geo.center_lat,
+                                   geo.center_lon, 0.0)
+    assert geo.contains_cell(*geo.en_to_cell(float(e), float(n)))  # up dropped: on the map
     with pytest.raises(PlanError, match="far side") as err:
         messages.position_cell(geo, far, "goal")
+    assert err.value.code == "off_map" and err.value.message.startswith("goal (-50.734008, ")
+    with pytest.raises(PlanError, match="about 5,0") as err:  # 5000 km south: off_map too
+        messages.position_cell(geo, {"lat_deg": 5.4, "lon_deg": -4.1477475}, "start")
     assert err.value.code == "off_map"
+    with pytest.raises(PlanError) as err:  # NaN: as before
+        messages.position_cell(geo, {"lat_deg": float("nan"), "lon_deg": 0.0}, "goal")
+    assert err.value.code == "malformed_request"
     for g in (geo, GeoReference(500, 500, 4.0, 50.3561085, -4.1477475)):  # on the map: as before
         for cell in ((0.001, 0.001), (250.5, 250.5), (499.999, 120.25)):
             lat, lon = g.cell_to_latlon(*cell)
