@@ -23,7 +23,7 @@ from schemas.registry import COMPASS, CR, FUSED, GPS, IMU, Topic
 from services.fusion import confidence, offset, scatter
 from services.fusion.filter import FixResult, PositionFilter, mahalanobis2
 from services.fusion.settings import FusionSettings
-from usv.geo import GeoReference, wrap360
+from usv.geo import FarFromChart, GeoReference, wrap360
 
 Output = tuple[Topic, dict]
 RejectFn = Callable[[str, str], None]
@@ -613,8 +613,13 @@ class FusionEngine:
             self._reject("gps: accuracy", f"accuracy {msg['accuracy_m']} m above "
                          f"{self.s.max_accuracy_m} m")
             return self._after_refused_fix(t)
+        try:
+            z = np.array(self.geo.latlon_to_en(float(msg["lat_deg"]), float(msg["lon_deg"])))
+        except FarFromChart as exc:  # enu_wgs84: its east/north would alias (usv.geo)
+            st.fixes_rejected += 1
+            self._reject("gps: far from chart", str(exc))
+            return self._after_refused_fix(t)
         st.fix_seen_ns = t
-        z = np.array(self.geo.latlon_to_en(float(msg["lat_deg"]), float(msg["lon_deg"])))
         r = np.eye(2) * (std * std)
         if self.s.cr_scatter_pct > 0:
             self._scatter_add(v_fix, t, z, std * std)

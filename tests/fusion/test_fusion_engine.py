@@ -166,6 +166,60 @@ def test_nan_and_impossible_values_never_reach_the_engine() -> None:
             decode("gps_fix", msgpack.packb({**base, **patch}))
 
 
+def test_a_fix_far_from_an_enu_chart_is_refused_not_fused() -> None:
+    """enu_wgs84 drops "up": a fix on the far side of the Earth came out on the chart, here on
+    the boat's own track, and was fused (elsewhere on the chart, gate_reset_after of them reset
+    the filter there). usv.geo's FarFromChart refuses it, counted, with its reason."""
+    import pymap3d
+
+    from tests.conftest import far_side_alias
+    from usv.codec import validate
+    from usv.geo import GeoReference
+
+    geo = GeoReference(500, 500, 4.0, 50.1, -4.5, "enu_wgs84")
+    reasons: list[tuple[str, str]] = []
+    eng = FusionEngine(FusionSettings(gate_reset_after=3), geo,
+                       on_reject=lambda what, why: reasons.append((what, why)))
+
+    def fix(t_s: float, lat: float, lon: float) -> dict:
+        return validate("gps_fix", {
+            "stamp_ns": round(t_s * NS), "source": "test.gps", "lat_deg": lat, "lon_deg": lon,
+            "alt_m": None, "fix_quality": 1, "num_sats": 9, "hdop": 1.0, "accuracy_m": 2.5,
+            "speed_mps": 2.0, "course_deg": 90.0})
+
+    far = far_side_alias(geo, 0.0, 0.0)
+    eng.handle(GPS, fix(0.0, *far))
+    assert not eng.kf.initialized and eng.fixes_rejected == 1  # no start there
+    for k in range(1, 11):
+        eng.handle(GPS, fix(float(k), *geo.en_to_latlon(2.0 * k, 0.0)))
+    used = eng.st.fixes_used
+    x = eng.kf.x.copy()
+    for k in range(11, 16):  # five fixes on the track's continuation, as up-dropped east/north
+        lat, lon = far_side_alias(geo, 2.0 * k, 0.0)
+        e, n, _ = pymap3d.geodetic2enu(lat, lon, 0.0, 50.1, -4.5, 0.0)
+        assert (float(e), float(n)) == pytest.approx((2.0 * k, 0.0), abs=1e-6)  # as it was
+        out = eng.handle(GPS, fix(float(k), lat, lon))
+        # brought to its stamp (dead-reckoned), not fused: no CR of a fix
+        assert [m["mode"] for t, m in out if t is CR] in ([], ["outage"]), out
+    lat, lon = _geodesic_end(50.1, -4.5, 5_000_000.0, 30.0)  # 5000 km away: refused too
+    eng.handle(GPS, fix(16.0, lat, lon))
+    assert eng.rejected["gps: far from chart"] == 7 and eng.fixes_rejected == 7
+    assert eng.st.fixes_used == used and eng.events["gate_resets"] == 0
+    assert eng.kf.x[0, 0] == pytest.approx(x[0, 0] + 2.0 * 6, abs=1.0)  # dead-reckoned on
+    what, why = reasons[-2]
+    assert what == "gps: far from chart" and "on the far side of the Earth" in why
+    assert "is about 5,0" in reasons[-1][1] or "is about 4,9" in reasons[-1][1]
+    eng.handle(GPS, fix(17.0, *geo.en_to_latlon(34.0, 0.0)))  # back on the chart: fused
+    assert eng.st.fixes_used == used + 1
+
+
+def _geodesic_end(lat0: float, lon0: float, dist_m: float, az_deg: float) -> tuple[float, float]:
+    from pymap3d.vincenty import vreckon
+
+    lat, lon = vreckon(lat0, lon0, dist_m, az_deg)
+    return float(lat), (float(lon) + 180.0) % 360.0 - 180.0
+
+
 def test_heading_wraps_into_schema_range() -> None:
     eng = FusionEngine(FusionSettings(), GEO)
     eng.handle(COMPASS, compass(0.0, 1.0, "magnetic", variation=-1.0 - 1e-15))
