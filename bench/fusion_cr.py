@@ -221,10 +221,16 @@ def main(argv: list[str] | None = None) -> int:
                    help="also the bound of a score knowing the degradation state: the mean error "
                         f"over K runs of seeds {STATE_SEED0}, {STATE_SEED0 + 1}, ...")
     a = p.parse_args(argv)
-    fs = settings_mod.load(FusionSettings, "fusion", env={},
-                           flags=dict(kv.split("=", 1) for kv in a.set))
-    ss = settings_mod.load(SensorsSettings, "sensors", env={},
-                           flags=dict(kv.split("=", 1) for kv in a.sensor))
+    flags = {}
+    for opt, cls, given, own in (("--set", FusionSettings, a.set, ()),
+                                 ("--sensor", SensorsSettings, a.sensor, ("seed", "scenario"))):
+        flags[opt] = dict(kv.split("=", 1) for kv in given if "=" in kv)
+        names = {f.name for f in dataclasses.fields(cls)} - set(own)
+        if bad := sorted(set(flags[opt]) - names) + [kv for kv in given if "=" not in kv]:
+            p.error(f"{opt}: not a setting of {cls.__name__} here: {', '.join(bad)}"
+                    + (f" ({', '.join(own)}: options of their own)" if own else ""))
+    fs = settings_mod.load(FusionSettings, "fusion", env={}, flags=flags["--set"])
+    ss = settings_mod.load(SensorsSettings, "sensors", env={}, flags=flags["--sensor"])
     rows = []
     print(f"CR settings: cr_profile {fs.cr_profile}, cr_k {fs.cr_k:.3f}, cr_reset_hold_s "
           f"{fs.cr_reset_hold_s}, cr_window_s {fs.cr_window_s}, outage_k {fs.outage_k:.3f}")

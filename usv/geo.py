@@ -50,7 +50,9 @@ class FarFromChart(ValueError):
     which is at least M_EQ_M down, and reach is capped at M_EQ_M: no point of it ever passes,
     and that is the case the rule is for (such a point came out on the chart). Within reach,
     en_to_latlon brings east/north back to the point within 0.3 mm (1 µm within 300 km;
-    tests/test_geo.py): the plane is a faithful frame for every point it accepts. The check is
+    tests/test_geo.py): the plane is a faithful frame for every point it accepts on a chart up
+    to a few hundred km across (its Newton steps run to convergence, a dozen at 3000 km; near
+    the fold, for a chart of a continent, they may not: not what the plane is for). The check is
     one comparison on "up", which pymap3d computes anyway. A NaN position is not refused here:
     its east/north are NaN, as before, and callers refuse those already."""
 
@@ -149,10 +151,11 @@ class GeoReference:
             # the inverse of latlon_to_en: the point on the ellipsoid (h = 0) with this east
             # and north, whose up is -d²/2R, not 0 (-70 m at 30 km: up = 0 put the point 0.33 m
             # off, 12 m at 100 km); Newton on up, dh/du = cos(d/R) ≈ 1, from the sphere's drop
-            # (one pymap3d call is then enough within a few km: fused output is a hot path)
+            # (one pymap3d call is then enough within a few km: fused output is a hot path;
+            # 3000 km takes a dozen)
             up = -(east * east + north * north) / (2.0 * R_EARTH_M)
             d = math.hypot(east, north)
-            for _ in range(4):
+            for _ in range(50):
                 lat, lon, h = pymap3d.enu2geodetic(east, north, up, self.center_lat,
                                                    self.center_lon, 0.0)
                 # done once h moves the point sideways by under 1 µm (h · d / R); NaN: as is

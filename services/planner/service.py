@@ -556,7 +556,13 @@ def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
                  svc.chart.name, svc.chart.map_id, *svc.goal, svc.planner.d_ref)
         while not rt.stop.is_set():
             item = svc.inbox.get(timeout=0.1)
-            if item is None or not svc.handle(*item):
+            if item is None:
+                continue
+            decides = svc.handle(*item)
+            # refusing to plan from where the vessel is: the health says so while it lasts (a
+            # re-base on any message ends a refusal, so after every message, not only fused)
+            rt.state = "degraded" if svc.refusing() else "running"
+            if not decides:
                 continue
             rt.sim_time_ns = max(svc.state.vessel.stamp_ns, 0)
             try:  # one decision per fused message, in order: reproducible whatever the batching
@@ -567,7 +573,6 @@ def main(settings: PlannerSettings, zs: ZenohSettings) -> int:
             except Exception:  # a bug in one replan must not stop the service
                 log.exception("replan failed")
                 rt.bus.stats.reject("replan: internal", "see traceback")
-            # refusing to plan from where the vessel is: the health says so while it lasts
             rt.state = "degraded" if svc.refusing() else "running"
             svc.progress()
         svc.abort[0] = 1  # a plan request being marched ends too

@@ -287,7 +287,7 @@ def test_a_gap_beyond_the_outage_threshold_in_force_starts_a_new_run() -> None:
 
 def test_the_window_setting_is_the_level_s() -> None:
     # on the track, then 3 m north from 30 s (within the step rule): after 10 s more, a 5 s
-    # window's level has taken in 1 - exp(-2) of it, the default's the plain mean's 10/41
+    # window's level has taken in 1 - exp(-2) of it, a 120 s window's the plain mean's 10/41
     levels = []
     for window in (5.0, 120.0):
         eng = FusionEngine(FusionSettings(cr_offset_window_s=window), GEO)

@@ -265,3 +265,36 @@ def test_planner_process_refuses_a_stay_on_land_once(router, tmp_path) -> None:
         elapsed = procs.stop(p)
         session.close()
     assert p.returncode == 0 and elapsed < 2.0, log.read_text()
+
+
+def test_planner_process_refusal_ends_with_a_rebase_on_cr_messages(router, tmp_path) -> None:
+    # refusing on the island, then the CR's clock goes back (3 behind in a row: a re-base,
+    # docs/planner.md *Time base*): the refusal ends with the old base, and the health says so
+    # at once, before any fused message on the new base
+    session = open_session(ZenohSettings(connect=[router]))
+    bus = Bus(session)
+    health: list[dict] = []
+    bus.subscribe(HEALTH, lambda _t, m: health.append(m), key=bus.key(HEALTH, service="planner"))
+    pub_f, pub_c = bus.publisher(FUSED), bus.publisher(CR)
+    geo = lagoon_chart(tmp_path / "lagoon.png").geo
+    log = tmp_path / "planner.log"
+    p = procs.spawn_service("planner", router, log=log,
+                            extra=["--chart", str(tmp_path / "lagoon.png"),
+                                   "--resync-after", "3", "--cr-max-age-s", "0"])
+    try:
+        assert wait_until(lambda: list(session.get(PATH.key, timeout=1.0)), 60), log.read_text()
+        pub_c.put(cr(10.0, 95.0))
+        for k in range(100, 110):
+            pub_f.put(fused(geo, k / 10, (100.5, 100.5)))
+        assert wait_until(lambda: health and health[-1]["state"] == "degraded"
+                          and health[-1]["details"]["refusing"] is not None, 10), health[-1:]
+        for k in range(3):
+            pub_c.put(cr(0.1 * (k + 1), 95.0))
+        assert wait_until(lambda: health[-1]["details"]["time_rebases"] == 1, 10), \
+            log.read_text()
+        assert wait_until(lambda: health[-1]["state"] == "running"
+                          and health[-1]["details"]["refusing"] is None, 5), health[-1:]
+    finally:
+        elapsed = procs.stop(p)
+        session.close()
+    assert p.returncode == 0 and elapsed < 2.0, log.read_text()

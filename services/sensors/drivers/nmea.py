@@ -109,10 +109,11 @@ class NmeaDriver(Driver):
                     spells.end("garbled", f"{where}: valid sentences again")
             elif (self._garble_s > 0 and self.lines > lines_then
                     and now - valid_t > self._garble_s and now - last < self._garble_s
-                    and spells.begin("garbled", f"{where}: lines arrive but no valid NMEA "
-                                     f"sentence for {self._garble_s:g} s (a wrong baud rate, "
-                                     "or not NMEA?)")):
-                self.garbled += 1  # lines do come (not a silence), none of them a sentence
+                    and "garbled" not in spells.active):
+                self.garbled += 1  # lines do come (not a silence), none of them a sentence;
+                # counted before the status says so, as a silence is
+                spells.begin("garbled", f"{where}: lines arrive but no valid NMEA sentence for "
+                             f"{self._garble_s:g} s (a wrong baud rate, or not NMEA?)")
             lines = self.source.read(READ_TIMEOUT_S)
             self._pending.extend(lines)
             if lines:
