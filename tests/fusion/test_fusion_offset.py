@@ -90,10 +90,11 @@ def test_the_cap() -> None:
 
 
 def _excursion(settings: FusionSettings, *, speed: float = 2.0, away_m: float = 0.0,
-               t1: int = 150) -> list[dict]:
+               t1: int = 150, drag_mps: float = 0.0) -> list[dict]:
     """East at ``speed``; GPS 1 Hz with 1.5 m white noise (reporting 2 m) and its speed and
-    course, ``away_m`` north of the track from 100 to 110 s (multipath the filter follows);
-    IMU 50 Hz, compass 10 Hz. The CR messages."""
+    course, ``away_m`` north of the track from 100 to 110 s (multipath the filter follows), and
+    dragged north at ``drag_mps`` from 60 s (a spoofer); IMU 50 Hz, compass 10 Hz. The CR
+    messages."""
     rng = np.random.default_rng(1)
     eng = FusionEngine(settings, GEO)
     out: list = []
@@ -104,7 +105,7 @@ def _excursion(settings: FusionSettings, *, speed: float = 2.0, away_m: float = 
         out += eng.handle(IMU, imu(t))
         if k % 50 == 0:
             e, n = rng.normal(0.0, 1.5, 2)
-            n += away_m if 100 <= t < 110 else 0.0
+            n += (away_m if 100 <= t < 110 else 0.0) + drag_mps * max(0.0, t - 60.0)
             out += eng.handle(GPS, gps(t, speed * t + e, n, acc=2.0, speed_mps=speed,
                                        course_deg=90.0))
     return _crs(out)
@@ -180,19 +181,8 @@ def test_a_track_dragged_off_slowly_is_capped() -> None:
     offset from the level grows towards the drag's rate times cr_offset_window_s (6 m)."""
 
     def run(pct: float) -> list[dict]:
-        rng = np.random.default_rng(1)
-        eng = FusionEngine(FusionSettings(cr_offset_pct=pct), GEO)
-        out: list = []
-        for k in range(240 * 50 + 1):
-            t = k / 50
-            if k % 5 == 0:
-                out += eng.handle(COMPASS, compass(t, 90.0))
-            out += eng.handle(IMU, imu(t))
-            if k % 50 == 0:
-                e, n = rng.normal(0.0, 1.5, 2)
-                out += eng.handle(GPS, gps(t, 2.0 * t + e, n + 0.1 * max(0.0, t - 60.0),
-                                           acc=2.0, speed_mps=2.0, course_deg=90.0))
-        return [m for m in _crs(out) if 170 * NS <= m["stamp_ns"]]
+        msgs = _excursion(FusionSettings(cr_offset_pct=pct), t1=240, drag_mps=0.1)
+        return [m for m in msgs if 170 * NS <= m["stamp_ns"]]
 
     dragged, unseen = run(20.0), run(0.0)
     assert all(m["mode"] == "update" for m in dragged + unseen)

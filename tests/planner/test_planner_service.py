@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -208,6 +209,15 @@ def test_sigterm_while_starting_exits_at_once_without_the_interpreters_exit(rout
     assert p.returncode == 0 and elapsed < 2.0, (elapsed, log.read_text())
 
 
+def _planner_on_lagoon(router: str, tmp_path: Path, *extra: str) -> tuple:
+    """The planner process on the lagoon chart: (process, its log file, the chart's geo)."""
+    geo = lagoon_chart(tmp_path / "lagoon.png").geo
+    log = tmp_path / "planner.log"
+    p = procs.spawn_service("planner", router, log=log,
+                            extra=["--chart", str(tmp_path / "lagoon.png"), *extra])
+    return p, log, geo
+
+
 def test_planner_process_refuses_a_stay_on_land_once(router, tmp_path) -> None:
     # 3 s of fixes at 10 Hz on the island (beyond start_snap_cells): one counted rejection, the
     # refusal's risk message at its first fix and again every replan_interval_s (2 s), and the
@@ -221,11 +231,8 @@ def test_planner_process_refuses_a_stay_on_land_once(router, tmp_path) -> None:
     bus.subscribe(HEALTH, lambda _t, m: got["health"].append(m),
                   key=bus.key(HEALTH, service="planner"))
     pub_f, pub_c = bus.publisher(FUSED), bus.publisher(CR)
-    geo = lagoon_chart(tmp_path / "lagoon.png").geo
-    log = tmp_path / "planner.log"
-    p = procs.spawn_service("planner", router, log=log,
-                            extra=["--chart", str(tmp_path / "lagoon.png"),
-                                   "--replan-interval-s", "2", "--cr-max-age-s", "0"])
+    p, log, geo = _planner_on_lagoon(router, tmp_path, "--replan-interval-s", "2",
+                                     "--cr-max-age-s", "0")
 
     def decided(stamp_s: float) -> bool:
         return any(m["stamp_ns"] == int(stamp_s * 1e9) for m in got["progress"])
@@ -276,11 +283,8 @@ def test_planner_process_refusal_ends_with_a_rebase_on_cr_messages(router, tmp_p
     health: list[dict] = []
     bus.subscribe(HEALTH, lambda _t, m: health.append(m), key=bus.key(HEALTH, service="planner"))
     pub_f, pub_c = bus.publisher(FUSED), bus.publisher(CR)
-    geo = lagoon_chart(tmp_path / "lagoon.png").geo
-    log = tmp_path / "planner.log"
-    p = procs.spawn_service("planner", router, log=log,
-                            extra=["--chart", str(tmp_path / "lagoon.png"),
-                                   "--resync-after", "3", "--cr-max-age-s", "0"])
+    p, log, geo = _planner_on_lagoon(router, tmp_path, "--resync-after", "3",
+                                     "--cr-max-age-s", "0")
     try:
         assert wait_until(lambda: list(session.get(PATH.key, timeout=1.0)), 60), log.read_text()
         pub_c.put(cr(10.0, 95.0))
