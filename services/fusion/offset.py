@@ -9,8 +9,8 @@ that old) is the fixes' level; the level carried forward to the newest fix, less
 estimate there, is the estimate's offset. It is what the filter's position took from the last
 seconds' fixes (multipath, a jump it followed) or from its own dead reckoning (after an outage,
 a compass off) beyond what the fixes agreed on over the window. An error the window's fixes
-share (the receiver's slowly wandering bias) is in the level too, so it does not show: the
-offset is a lower bound of the estimate's error, not the error.
+share (the receiver's slowly wandering bias) is in the level too, so it does not show, but for
+its wander over the window: the offset is a lower bound of the estimate's error, not the error.
 
 A run breaks, and a new level starts, after a gap (the outage threshold) or at a step: u moving
 from one fix to the next beyond step_sigma of the two fixes' accuracies (a jump; a receiver
@@ -36,7 +36,7 @@ class Level(NamedTuple):
     u_east: float  # the newest fix less that displacement, m
     u_north: float
     var: float  # the newest fix's reported variance per axis, m²
-    mean_east: float  # the level: the mean of u over the run (the last window_s of it), m
+    mean_east: float  # the level: the mean of u over the run (exponential once window_s old), m
     mean_north: float
     age_s: float  # from the run's first fix to the newest
 
