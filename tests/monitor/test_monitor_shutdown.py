@@ -165,6 +165,13 @@ def _queue_health(mon, **fields) -> None:
                    time.time_ns(), time.monotonic()))
 
 
+def _recorded_alerts(tmp_path) -> list[dict]:
+    """The alerts of the monitor's recording in tmp_path/logs, which must be complete."""
+    records, readers = read_all(tmp_path / "logs")
+    assert readers[0].complete
+    return [as_json(r) for r in records if r.topic == ALERTS.key]
+
+
 @pytest.mark.parametrize(("state", "backlog"), [("stopping", 0), (None, 0), ("stopping", 3000)])
 def test_a_loss_still_in_its_grace_at_the_stop_is_alerted_and_recorded(router, tmp_path,
                                                                          monkeypatch, state,
@@ -183,10 +190,7 @@ def test_a_loss_still_in_its_grace_at_the_stop_is_alerted_and_recorded(router, t
         mon.close()
     finally:
         rt.__exit__(None, None, None)
-    records, readers = read_all(tmp_path / "logs")
-    assert readers[0].complete
-    lost = [a for a in (as_json(r) for r in records if r.topic == ALERTS.key)
-            if a["kind"] == "service_lost"]
+    lost = [a for a in _recorded_alerts(tmp_path) if a["kind"] == "service_lost"]
     clean = state == "stopping"
     assert [(a["level"], a["values"]) for a in lost] == [
         ("info" if clean else "error", {"service": "fusion", "clean": clean})]
@@ -204,8 +208,6 @@ def test_an_alert_raised_after_unsubscribing_is_recorded(router, tmp_path, monke
         mon.close()
     finally:
         rt.__exit__(None, None, None)
-    records, readers = read_all(tmp_path / "logs")
-    assert readers[0].complete
-    alerts = [as_json(r) for r in records if r.topic == ALERTS.key]
+    alerts = _recorded_alerts(tmp_path)
     assert [(a["kind"], a["values"]["service"], a["values"]["new"]) for a in alerts
             if a["kind"] == "rejections"] == [("rejections", "fusion", 3)]
