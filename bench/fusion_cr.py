@@ -62,10 +62,10 @@ def roc_auc(positive: np.ndarray, score: np.ndarray) -> float:
 
 
 def collect(scenario: str, seed: int, duration: float, fs: FusionSettings,
-            sensors: SensorsSettings | None = None) -> dict:
+            sensors: SensorsSettings) -> dict:
     """Run the simulated vessel through the engine; per CR message: stamp, CR, mode, true error of
     the fused estimate, sigma(P_pos); plus the raw fixes' true errors and the nominal GPS error."""
-    ss = dataclasses.replace(sensors or SensorsSettings(), scenario=scenario, seed=seed)
+    ss = dataclasses.replace(sensors, scenario=scenario, seed=seed)
     ch = chart_mod.load(ss.chart)
     path = [ch.geo.cell_to_en(x + 0.5, y + 0.5) for x, y in PATH_XY]
     eng = FusionEngine(fs, ch.geo)
@@ -221,16 +221,17 @@ def main(argv: list[str] | None = None) -> int:
                    help="also the bound of a score knowing the degradation state: the mean error "
                         f"over K runs of seeds {STATE_SEED0}, {STATE_SEED0 + 1}, ...")
     a = p.parse_args(argv)
-    flags = {}
-    for opt, cls, given, own in (("--set", FusionSettings, a.set, ()),
-                                 ("--sensor", SensorsSettings, a.sensor, ("seed", "scenario"))):
-        flags[opt] = dict(kv.split("=", 1) for kv in given if "=" in kv)
-        names = {f.name for f in dataclasses.fields(cls)} - set(own)
-        if bad := sorted(set(flags[opt]) - names) + [kv for kv in given if "=" not in kv]:
-            p.error(f"{opt}: not a setting of {cls.__name__} here: {', '.join(bad)}"
-                    + (f" ({', '.join(own)}: options of their own)" if own else ""))
-    fs = settings_mod.load(FusionSettings, "fusion", env={}, flags=flags["--set"])
-    ss = settings_mod.load(SensorsSettings, "sensors", env={}, flags=flags["--sensor"])
+    try:
+        if bad := [kv for kv in a.set + a.sensor if "=" not in kv]:
+            raise ValueError(f"{', '.join(bad)}: NAME=VALUE expected")
+        sensor = dict(kv.split("=", 1) for kv in a.sensor)
+        if own := sorted({"seed", "scenario"} & set(sensor)):
+            raise ValueError(f"--sensor {', '.join(own)}: use --{own[0]}")
+        fs = settings_mod.load(FusionSettings, "fusion", env={},
+                               flags=dict(kv.split("=", 1) for kv in a.set))
+        ss = settings_mod.load(SensorsSettings, "sensors", env={}, flags=sensor)
+    except ValueError as exc:  # an unknown name or a bad value: as argparse would say it
+        p.error(str(exc))
     rows = []
     print(f"CR settings: cr_profile {fs.cr_profile}, cr_k {fs.cr_k:.3f}, cr_reset_hold_s "
           f"{fs.cr_reset_hold_s}, cr_window_s {fs.cr_window_s}, outage_k {fs.outage_k:.3f}")

@@ -49,6 +49,8 @@ def test_unknown_or_bad_settings_are_errors(tmp_path) -> None:
         settings.load(Demo, "demo", file=f, env={})
     with pytest.raises(ValueError, match="USV_DEMO_RATE_HZ"):
         settings.load(Demo, "demo", env={"USV_DEMO_RATE_HZ": "fast"})
+    with pytest.raises(ValueError, match="rate_hzz: demo has no such setting"):
+        settings.load(Demo, "demo", env={}, flags={"rate_hzz": "7"})  # a caller's typo
 
 
 @pytest.mark.parametrize(("key", "value"), [

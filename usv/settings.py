@@ -169,8 +169,11 @@ def load(cls: type[T], section: str, *, file: str | os.PathLike | None = None,
     read = {prefix + n.upper() for n in names}  # exactly what is read above: USV_X_driver is not
     if bad := sorted(k for k in env if k.startswith(prefix) and k not in read):
         raise ValueError(f"{', '.join(bad)}: {section} has no such setting")
-    for name, v in (flags or {}).items():
-        if name in names and v is not None:
+    flags = flags or {}
+    if bad := sorted(set(flags) - names):  # as a misspelt key of the file or env: not ignored
+        raise ValueError(f"{', '.join(bad)}: {section} has no such setting")
+    for name, v in flags.items():
+        if v is not None:
             values[name] = _convert(hints[name], v, f"--{name.replace('_', '-')}")
     return cls(**values)
 
