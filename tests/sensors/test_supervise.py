@@ -113,5 +113,6 @@ def test_spells_keep_the_driver_degraded_until_the_last_one_ends() -> None:
     sp.end("silent", "data again")
     sp.end("silent", "data again")  # not lasting: nothing
     sp.end("garbled", "sentences again")
+    assert sp.begun == {"garbled": 1, "silent": 1}  # counted once each, before the status
     assert states == [("degraded", "no valid sentence"), ("degraded", "no data"),
                       ("degraded", "no valid sentence"), ("running", None)]

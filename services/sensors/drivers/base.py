@@ -30,6 +30,7 @@ import logging
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -119,18 +120,21 @@ class DriverContext:
 
 class Spells:
     """Conditions of a live link that keep a driver degraded while any lasts (a silence, lines
-    that are not sentences): each begins once, logged with the status's error, and ends with
-    the data back; the driver is running again only when none lasts."""
+    that are not sentences): each begins once, counted in ``begun`` (the driver's, kept over
+    reconnections), logged with the status's error, and ends with the data back; the driver is
+    running again only when none lasts."""
 
-    def __init__(self, ctx: DriverContext) -> None:
+    def __init__(self, ctx: DriverContext, begun: Counter[str] | None = None) -> None:
         self.ctx = ctx
+        self.begun: Counter[str] = Counter() if begun is None else begun
         self.active: dict[str, str] = {}  # name: the error it reports
 
     def begin(self, name: str, error: str) -> bool:
-        """Start ``name`` (False if it lasts already: count a spell once)."""
+        """Start ``name`` (False if it lasts already: a spell is counted once)."""
         if name in self.active:
             return False
         self.active[name] = error
+        self.begun[name] += 1  # before the status says so: health never shows one short
         self.ctx.set_status("degraded", error=error)
         log.warning("%s", error)
         return True

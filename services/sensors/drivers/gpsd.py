@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections import Counter
 from typing import Any
 
 from services.sensors.drivers.base import Driver, DriverContext, Reconnector, Spells
@@ -42,7 +43,8 @@ class GpsdDriver(Driver):
         s = ctx.settings
         self.source = TcpSource(f"{s.gpsd_host}:{s.gpsd_port}", idle_timeout_s=s.idle_timeout_s,
                                 max_line=MAX_REPORT, stop=ctx.stop)
-        self.silences = 0  # spells of idle_timeout_s without a report, gpsd still answering
+        self.spells: Counter[str] = Counter()  # "silent": idle_timeout_s without a report,
+        # gpsd still answering: spells begun
         self.idle_timeouts = 0  # reopenings: the probe not answered either
         self.decoder = GpsdDecoder("gpsd", ctx.reject, device=s.gpsd_device)
         self.link = Reconnector(ctx, f"gpsd {self.source.describe}")
@@ -55,6 +57,10 @@ class GpsdDriver(Driver):
                 "overlong_lines": self.source.overlong, "devices": dict(self.decoder.devices),
                 "ignored_devices": dict(self.decoder.ignored_devices),
                 "silences": self.silences, "idle_timeouts": self.idle_timeouts}
+
+    @property
+    def silences(self) -> int:
+        return self.spells["silent"]
 
     def run(self) -> None:
         s = self.ctx.settings  # consumers first (a replay is not lost on them), not forever
@@ -69,7 +75,7 @@ class GpsdDriver(Driver):
 
     def _serve(self) -> bool:
         probed = False  # a probe unanswered
-        spells = Spells(self.ctx)  # "silent": no report for idle_timeout_s
+        spells = Spells(self.ctx, self.spells)  # "silent": no report for idle_timeout_s
         while not self.ctx.stop.is_set():
             try:
                 lines = self.source.read(0.2)
@@ -82,10 +88,8 @@ class GpsdDriver(Driver):
                 probed = True
                 self.source.send(PROBE)
                 self.source.restart_idle()
-                if "silent" not in spells.active:
-                    self.silences += 1  # before the status says so: health never shows one short
-                    spells.begin("silent", f"gpsd {self.source.describe}: no reports for "
-                                 f"{self.ctx.settings.idle_timeout_s:g} s")
+                spells.begin("silent", f"gpsd {self.source.describe}: no reports for "
+                             f"{self.ctx.settings.idle_timeout_s:g} s")
                 continue
             probed = probed and not lines
             for recv_s, line in lines:

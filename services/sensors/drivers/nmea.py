@@ -13,7 +13,7 @@ from __future__ import annotations
 import datetime as dt
 import logging
 import time
-from collections import deque
+from collections import Counter, deque
 from typing import Any
 
 from services.sensors.drivers.base import Driver, DriverContext, Reconnector, Spells
@@ -42,12 +42,12 @@ class NmeaDriver(Driver):
         self.finished = False
         self._reanchors_logged = 0
         self.idle_timeouts = 0  # reopenings because the source sent nothing for too long
-        self.silences = 0  # a UDP source's: reported degraded, nothing to reopen
+        self.spells: Counter[str] = Counter()  # "silent" (a UDP source's: reported degraded,
+        # nothing to reopen), "garbled" (below): spells begun
         self._silence_s = s.idle_timeout_s if isinstance(self.source, UdpSource) else 0.0
         # lines that arrive but none a sentence (a wrong baud rate, another protocol): degraded
         # after this long, not "running" while every line is refused; live sources only
         self._garble_s = 0.0 if isinstance(self.source, FileSource) else s.idle_timeout_s
-        self.garbled = 0  # such spells
         # lines read, not yet decoded: kept over a restart after a crash (the service calls
         # run() again), so a file replay loses none but the line it crashed on
         self._pending: deque[tuple[float, str]] = deque()
@@ -62,6 +62,14 @@ class NmeaDriver(Driver):
                 "resynced_lines": d.resynced, "overlong_lines": self.source.overlong,
                 "reconnects": self.link.reconnects, "idle_timeouts": self.idle_timeouts,
                 "silences": self.silences, "garbled": self.garbled, "finished": self.finished}
+
+    @property
+    def silences(self) -> int:
+        return self.spells["silent"]
+
+    @property
+    def garbled(self) -> int:
+        return self.spells["garbled"]
 
     def _emit_all(self, out: list) -> None:
         for topic, msg in out:
@@ -95,7 +103,7 @@ class NmeaDriver(Driver):
     def _read_until_stop(self) -> None:
         # wall time: this is about a live link
         last = valid_t = time.monotonic()
-        spells = Spells(self.ctx)
+        spells = Spells(self.ctx, self.spells)
         sentences, lines_then = self._valid(), self.lines
         where = self.source.describe
         while not self.ctx.stop.is_set():
@@ -109,9 +117,7 @@ class NmeaDriver(Driver):
                     spells.end("garbled", f"{where}: valid sentences again")
             elif (self._garble_s > 0 and self.lines > lines_then
                     and now - valid_t > self._garble_s and now - last < self._garble_s
-                    and "garbled" not in spells.active):
-                self.garbled += 1  # lines do come (not a silence), none of them a sentence;
-                # counted before the status says so, as a silence is
+                    and "garbled" not in spells.active):  # lines come, none a sentence
                 spells.begin("garbled", f"{where}: lines arrive but no valid NMEA sentence for "
                              f"{self._garble_s:g} s (a wrong baud rate, or not NMEA?)")
             lines = self.source.read(READ_TIMEOUT_S)
@@ -122,7 +128,6 @@ class NmeaDriver(Driver):
                     spells.end("silent", f"{where}: data again")
             elif (self._silence_s > 0 and time.monotonic() - last > self._silence_s
                     and "silent" not in spells.active):
-                self.silences += 1  # before the status says so: health never shows one short
                 spells.begin("silent", f"{where}: no data for {self._silence_s:g} s")
 
     def _valid(self) -> int:
