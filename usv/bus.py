@@ -93,6 +93,8 @@ class Overflow:
     def queued(self, size: int) -> None:
         """A message was queued; ``size``: the queue's length now."""
         # half, or for a queue of one: a put found room, so it had drained (1 // 2 is 0: never)
+        if not self.active:  # the common case, every put: no lock (a drop() racing it sets
+            return  # active after this read, and the next put sees it)
         with self._lock:  # against a drop() on another of Zenoh's threads
             if self.active and size <= max(self.maxsize // 2, 1):
                 self.active = False

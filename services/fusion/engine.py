@@ -283,7 +283,7 @@ class FusionEngine:
         if self._window_ns > 0:
             self._remember(topic, msg, t)
         st = self.st
-        if st.t_last is not None and t - st.t_last > self.s.reinit_gap_s * NS and (
+        if st.t_last is not None and t - st.t_last > self._reinit_gap_ns and (
                 st.fix_ns is not None):
             self._event("gap_reinit")
             self._reject_gap(t - st.t_last)

@@ -24,6 +24,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from services.fusion import scatter
+
 
 class Level(NamedTuple):
     """The fixes' level of the current run, as of its newest fix."""
@@ -83,7 +85,8 @@ def offset(level: Level, east: float, north: float) -> float:
 def cap(offset_m: float | None, tolerance_m: float, pct_per_tolerance: float,
         floor: float) -> float | None:
     """The CR's cap: 100 less pct_per_tolerance for each tolerance_m of offset, not below floor
-    (the worst band's CR). None: off, or no offset."""
-    if offset_m is None or not (pct_per_tolerance > 0 and tolerance_m > 0):
+    (the worst band's CR), as the scatter's cap is per unit of its ratio. None: off, or no
+    offset."""
+    if offset_m is None or not tolerance_m > 0:
         return None
-    return max(floor, 100.0 - pct_per_tolerance * offset_m / tolerance_m)
+    return scatter.cap(offset_m / tolerance_m, 0.0, pct_per_tolerance, floor)
