@@ -158,8 +158,8 @@ class FusionSettings:
     # as is cr_tolerance_m = 0. None: from cr_profile (paper 0; calibrated 20).
     cr_offset_pct: float | None = None
     # 60 s: the velocity's errors enter the level as a random walk over the window, and a bias as
-    # b x window; 120 s ranks the simulated scenarios as well and gives up twice as much to
-    # either (bench/RESULTS.md, nineteenth session).
+    # b x window; 120 s ranks the simulated scenarios up to 0.013 better and gives up twice as
+    # much to either (bench/RESULTS.md, nineteenth session).
     cr_offset_window_s: float = 60.0
     # ...from fixes at least this fast only (a slower one is left out of the level, so a vessel
     # that stops for longer than the outage threshold breaks its run): below it a receiver's

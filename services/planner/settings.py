@@ -39,8 +39,9 @@ class PlannerSettings:
     initial_cr_pct: float = 100.0  # CR assumed until the first usv/nav/cr message, percent
     # A CR (or initial_cr_pct, counted from the first fused stamp) older than this, in sensor
     # seconds before the fused message being assessed, counts as 0 % (no confidence: the worst
-    # grade the obstacle distance allows). 5 s is twice fusion's longest normal CR gap (its
-    # outage rule starts 2.5 s after the last fix and then sends a CR every 1 s). 0: never stale.
+    # grade the obstacle distance allows). 5 s is twice fusion's longest normal CR gap at 1 Hz
+    # or faster (its outage rule starts 2.5 s after the last fix, then a CR every 1 s); a slower
+    # receiver needs 1.5 fix periods + 1 s (docs/planner.md, *Stale CR*). 0: never stale.
     cr_max_age_s: float = 5.0
     # Time base (docs/planner.md): a fused or CR message stamped more than this after the newest
     # accepted stamp is refused ("future") unless it confirms the one refused just before it (a
